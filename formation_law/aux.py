@@ -1,0 +1,99 @@
+"""Auxiliary covert-attack detector, Paper II eqs. (15)-(28).
+
+A linear (LSMD) and a torsional (TSMD) spring-mass-damper ride on the chassis and are driven
+by the robot's TRUE acceleration (they physically sit on it; the attacker does not know them,
+Assumption 5). Each tracks an undamped reference oscillator (eq. 19) with a filtered-tracking-
+error controller (eqs. 21-24). Its observer (eq. 26) uses the commanded torque and the
+friction at the robot's ESTIMATED velocity; the residual Z_hat - Z detects a covert attack.
+
+State s = (z1 (2), z2 (2), z1_r (2), z2_r (2), z1_hat (2), z2_hat (2)): positions [m, rad] and
+rates [m/s, rad/s] of the LSMD/TSMD, of the reference, and of the observer.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .params import AuxParams, RobotParams
+from .robot import friction, rk4
+
+
+def _diag(p: AuxParams):
+    return ((p.m_lsmd, p.J_tsmd), (p.b_lsmd, p.b_tsmd), (p.k_lsmd, p.k_tsmd))
+
+
+def tracking_control(s, p: AuxParams):
+    """U_aux of eq. (21) with e, e_dot, r of eqs. (22)-(24)."""
+    M, B, K = _diag(p)
+    u = []
+    for i in range(2):
+        z1, z2, z1r, z2r = s[i], s[2 + i], s[4 + i], s[6 + i]
+        e, ed = z1r - z1, z2r - z2
+        r = ed + p.lam * e
+        z2r_dot = -K[i] / M[i] * z1r  # eq. (19), undamped
+        u.append(K[i] / M[i] * z1 + B[i] / M[i] * z2 + z2r_dot + p.lam * ed + p.k_v * r)
+    return u
+
+
+def aux_derivative(s, acc, acc_model, p: AuxParams):
+    """ds/dt: ``acc`` the true robot acceleration (drives eq. 20), ``acc_model`` the
+    observer's M^-1 (tau_hat - F(V_hat)) (eq. 26)."""
+    M, B, K = _diag(p)
+    u = tracking_control(s, p)
+    out = [0.0] * 12
+    for i in range(2):
+        z1, z2, z1r, z2r, z1h, z2h = (s[j * 2 + i] for j in range(6))
+        out[i] = z2
+        out[2 + i] = -B[i] / M[i] * z2 - K[i] / M[i] * z1 + acc[i] + u[i]  # eq. (20)
+        out[4 + i] = z2r
+        out[6 + i] = -K[i] / M[i] * z1r  # eq. (19)
+        # eq. (26): observer with output injection L_aux (Z_hat - Z)
+        out[8 + i] = z2h - p.l_aux * (z1h - z1)
+        out[10 + i] = -B[i] / M[i] * z2h - K[i] / M[i] * z1h + acc_model[i] + u[i] - p.l_aux * (z2h - z2)
+    return tuple(out)
+
+
+def aux_initial_state(p: AuxParams):
+    """All at rest except the reference oscillators, which start at their amplitude."""
+    return (0.0, 0.0, 0.0, 0.0, p.ref_amp_lsmd, p.ref_amp_tsmd, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def model_acceleration(tau_hat, v_hat, rp: RobotParams):
+    """M^-1 (tau_hat - F(V_hat)): the acceleration the auxiliary observer assumes (eq. 26)."""
+    fv, fw = friction(v_hat[0], v_hat[1], rp)
+    return ((tau_hat[0] - fv) / rp.m, (tau_hat[1] - fw) / rp.I)
+
+
+def aux_residual(s):
+    """Z_hat - Z (4 components) of eq. (27)."""
+    return (s[8] - s[0], s[9] - s[1], s[10] - s[2], s[11] - s[3])
+
+
+def aux_tracking_error(s, p: AuxParams):
+    """Filtered tracking error r_aux of eq. (24), both channels."""
+    return tuple((s[6 + i] - s[2 + i]) + p.lam * (s[4 + i] - s[i]) for i in range(2))
+
+
+class AuxDetector:
+    """The auxiliary system, its tracking controller, observer and residual detector."""
+
+    def __init__(self, p: AuxParams, robot: RobotParams):
+        self.p, self.robot = p, robot
+        self.s = aux_initial_state(p)
+        self.alarm_time = -1.0
+
+    def get_state(self) -> dict:
+        return {"s": list(self.s), "alarm_time": self.alarm_time}
+
+    def set_state(self, st: dict) -> None:
+        self.s = tuple(st["s"])
+        self.alarm_time = float(st["alarm_time"])
+
+    def residual_norm(self) -> float:
+        return math.sqrt(sum(a * a for a in aux_residual(self.s)))
+
+    def step(self, t: float, h: float, acc, tau_hat, v_hat) -> None:
+        if self.alarm_time < 0.0 and t >= self.p.arm_time and self.residual_norm() > self.p.threshold:
+            self.alarm_time = t
+        am = model_acceleration(tau_hat, v_hat, self.robot)
+        self.s = rk4(aux_derivative, self.s, h, tuple(acc), am, self.p)
