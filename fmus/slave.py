@@ -1,0 +1,220 @@
+"""Thin pythonfmu adapter shared by every FMU of the project.
+
+An FMU declares its variables once in a table of :class:`Var` (name, type, causality, start,
+unit, description and, for outputs, the inputs they depend on directly). The adapter
+registers them, keeps their values in one dict, recomputes outputs lazily when an input or
+the state changed, saves/restores the whole state (internal state included) for
+fmi2GetFMUstate/SetFMUstate, and turns a Python exception into an FMU log message naming the
+instance, the simulation time and the error (pythonfmu would otherwise report a bare
+"fatal").
+
+This file is bundled into every FMU under a content-hashed package name (see
+:mod:`fmus.build`); it imports nothing of the project.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import traceback
+from dataclasses import dataclass
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMU variable. ``depends``: for an output, the inputs it depends on directly
+    (direct feedthrough); ``None`` means none."""
+
+    name: str
+    causality: str  # "parameter", "input", "output"
+    start: object = 0.0
+    unit: str = ""
+    description: str = ""
+    type: str = "Real"
+    depends: tuple | None = None
+    tunable: bool = False
+
+
+def P(name, start, unit="", description="", type=None, tunable=False):  # noqa: N802 - table shorthand
+    """A parameter (type inferred from the start value)."""
+    t = type or {bool: "Boolean", int: "Integer", str: "String"}.get(start.__class__, "Real")
+    return Var(name, "parameter", start, unit, description, t, None, tunable)
+
+
+def In(name, start=0.0, unit="", description="", type="Real"):  # noqa: N802
+    return Var(name, "input", start, unit, description, type)
+
+
+def Out(name, start=0.0, unit="", description="", type="Real", depends=None):  # noqa: N802
+    return Var(name, "output", start, unit, description, type, tuple(depends) if depends else None)
+
+
+def array(prefix, n, factory, names=None, **kw):
+    """Variables ``prefix[1]`` .. ``prefix[n]`` (1-based, as Modelica tools export arrays)."""
+    return [factory(f"{prefix}[{i + 1}]", **{**kw, "description": f"{kw.get('description', '')} "
+                                                                  f"{names[i] if names else i + 1}".strip()})
+            for i in range(n)]
+
+
+class LawSlave(Fmi2Slave):
+    """Base of the project's FMUs. Subclasses set VARS, DESCRIPTION and implement
+    ``setup()`` (build the model from parameters), ``compute(t)`` (all outputs from state and
+    inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``."""
+
+    VARS: list = []
+    DESCRIPTION = ""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = self.DESCRIPTION
+        self.author = "formation-cosim"
+        self.license = "MIT"
+        self.v: dict = {}
+        self.t = 0.0
+        self._dirty = True
+        self._ready = False
+        for var in self.VARS:
+            self._register(var)
+
+    # -- registration -------------------------------------------------------------------
+    def _register(self, var: Var) -> None:
+        name = var.name
+        self.v[name] = _CAST[var.type](var.start)
+        kw = {"causality": getattr(Fmi2Causality, var.causality), "description": var.description or None}
+        if var.causality == "parameter":
+            kw["variability"] = Fmi2Variability.tunable if var.tunable else Fmi2Variability.fixed
+            kw["setter"] = self._setter(name, var.type)
+        elif var.causality == "input":
+            kw["setter"] = self._setter(name, var.type)
+        else:
+            kw["initial"] = Fmi2Initial.exact
+        if var.type in ("Integer", "Boolean", "String") and var.causality != "parameter":
+            kw["variability"] = Fmi2Variability.discrete
+        if var.causality == "output":
+            kw["getter"] = self._out_getter(name)
+        else:
+            kw["getter"] = self._getter(name)
+        self.register_variable(_TYPES[var.type](name, start=self.v[name], **kw), nested=False)
+
+    def _getter(self, name):
+        return lambda: self.v[name]
+
+    def _out_getter(self, name):
+        def get():
+            if self._dirty and self._ready:
+                self._refresh()
+            return self.v[name]
+        return get
+
+    def _setter(self, name, vtype):
+        cast = _CAST[vtype]
+
+        def set_(value):
+            self.v[name] = cast(value)
+            self._dirty = True
+        return set_
+
+    # -- helpers for subclasses -----------------------------------------------------------
+    def vals(self, *names):
+        v = self.v
+        return tuple(v[n] for n in names)
+
+    def put(self, names, values) -> None:
+        v = self.v
+        for n, x in zip(names, values):
+            v[n] = x
+
+    # -- FMI callbacks ---------------------------------------------------------------------
+    def _fail(self, where: str, t: float, exc: BaseException) -> None:
+        tb = "".join(traceback.format_exception(exc))
+        self.log(f"{self.__class__.__name__} instance '{self.instance_name}' failed in {where} at t={t:.6g}: "
+                 f"{type(exc).__name__}: {exc}\n{tb}", Fmi2Status.error, "logStatusError")
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.t = float(start_time)
+
+    def exit_initialization_mode(self):
+        try:
+            self.setup()
+            self._ready = True
+            self._refresh()
+        except Exception as exc:  # reported through the FMU logger, then an error status
+            self._fail("exitInitializationMode", self.t, exc)
+            raise
+
+    def _refresh(self) -> None:
+        try:
+            self.compute(self.t)
+        except Exception as exc:
+            self._fail("output evaluation", self.t, exc)
+            raise
+        self._dirty = False
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            self.t = current_time
+            if self._dirty:
+                self.compute(current_time)
+            self.advance(current_time, step_size)
+            self.t = current_time + step_size
+            self._dirty = True
+            return True
+        except Exception as exc:
+            self._fail("doStep", current_time, exc)
+            return False
+
+    # -- FMU state: every variable plus the model's internal state ---------------------------
+    def _get_fmu_state(self):
+        return {"v": dict(self.v), "t": self.t, "ready": self._ready,
+                "model": copy.deepcopy(self.model_state()) if self._ready else None}
+
+    def _set_fmu_state(self, state):
+        self.v = dict(state["v"])
+        self.t = state["t"]
+        self._ready = state["ready"]
+        if state["model"] is not None:
+            self.restore_model_state(copy.deepcopy(state["model"]))
+        self._dirty = True
+
+    # -- to implement -----------------------------------------------------------------------
+    def setup(self) -> None:
+        raise NotImplementedError
+
+    def compute(self, t: float) -> None:
+        raise NotImplementedError
+
+    def advance(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    def model_state(self):
+        raise NotImplementedError
+
+    def restore_model_state(self, s) -> None:
+        raise NotImplementedError
+
+
+def finite(x: float, what: str) -> float:
+    """x if finite, else a ValueError naming the quantity (divergence is reported, not hidden)."""
+    if not math.isfinite(x):
+        raise ValueError(f"{what} is not finite ({x}): the formation diverged")
+    return x
+
+
+def from_values(cls, v: dict, prefix: str, **overrides):
+    """Instance of the params dataclass ``cls`` from FMU values named ``prefix.<field>``."""
+    from dataclasses import fields
+
+    kw = {}
+    for f in fields(cls):
+        key = f"{prefix}.{f.name}"
+        if key in v:
+            kw[f.name] = v[key]
+    kw.update(overrides)
+    return cls(**kw)

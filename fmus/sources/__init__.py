@@ -1,0 +1,1 @@
+"""FMU source scripts (thin adapters over :mod:`formation_law`)."""

@@ -1,0 +1,66 @@
+"""Attacker FMU on one robot's actuator channel (controller -> plant) and sensor channel
+(plant -> controller): off, FDI (Paper I eq. 17) or covert (Paper II eqs. 8-14)."""
+
+from fmus.slave import In, LawSlave, Out, P, from_values
+from fmus.sources.common import robot_params
+from formation_law.attack import Attacker as AttackModel
+from formation_law.attack import actuator_attack, sensor_attack_active
+from formation_law.params import AttackParams, RobotParams
+
+TAU_IN = ("tau_in.tau_v", "tau_in.tau_w")
+SENS = ("x", "y", "theta", "v", "w", "L", "psi")
+S_IN = tuple(f"sensor_in.{n}" for n in SENS)
+S_OUT = tuple(f"sensor_out.{n}" for n in SENS)
+LP = ("leader_pose.x", "leader_pose.y", "leader_pose.theta")
+_U = {"x": "m", "y": "m", "theta": "rad", "v": "m/s", "w": "rad/s", "L": "m", "psi": "rad"}
+FOREVER = 1e9
+_ATT_DOC = {
+    "onset": ("s", "actuator attack start"), "duration": ("s", "actuator attack duration (1e9: for ever)"),
+    "offset_v": ("N", "w_v = offset_v + amp_v sin(freq_v t + phase_v)"), "offset_w": ("N.m", "w_w offset"),
+    "amp_v": ("N", "w_v amplitude"), "amp_w": ("N.m", "w_w amplitude"),
+    "freq_v": ("rad/s", "w_v angular frequency"), "freq_w": ("rad/s", "w_w angular frequency"),
+    "phase_v": ("rad", "w_v phase"), "phase_w": ("rad", "w_w phase"),
+    "sensor_onset": ("s", "covert: sensors replaced by the virtual robot from this time"),
+    "sensor_duration": ("s", "covert: sensor attack duration (1e9: for ever)"),
+}
+
+
+class Attacker(LawSlave):
+    DESCRIPTION = "Actuator FDI / covert attacker on one robot's actuator and sensor channels"
+    VARS = [
+        *robot_params(),
+        P("leader.d", 0.4, "m", "the leader's axle-to-controlled-point distance (virtual L, Psi)"),
+        P("attack.mode", 0, "", "0 off, 1 actuator FDI, 2 covert (actuator + virtual sensors)"),
+        *(P(f"attack.{k}", FOREVER if "duration" in k else 90.0 if "onset" in k else 0.0, u, d)
+          for k, (u, d) in _ATT_DOC.items()),
+        In("tau_in.tau_v", 0.0, "N", "commanded force from the controller"),
+        In("tau_in.tau_w", 0.0, "N.m", "commanded torque from the controller"),
+        *(In(f"sensor_in.{n}", 0.0, _U[n], f"true {n} from the plant") for n in SENS),
+        *(In(n, 0.0, u, "leader pose (followers: virtual L, Psi)") for n, u in zip(LP, ("m", "m", "rad"))),
+        Out("tau_out.tau_v", 0.0, "N", "force to the plant", depends=TAU_IN),
+        Out("tau_out.tau_w", 0.0, "N.m", "torque to the plant", depends=TAU_IN),
+        *(Out(f"sensor_out.{n}", 0.0, _U[n], f"{n} reported to the controller", depends=S_IN + LP) for n in SENS),
+        Out("attack.w_v", 0.0, "N", "injected force"),
+        Out("attack.w_w", 0.0, "N.m", "injected torque"),
+        Out("attack.sensor_active", False, "", "sensors replaced by the virtual robot", type="Boolean"),
+    ]
+
+    def setup(self):
+        self.m = AttackModel(from_values(AttackParams, self.v, "attack"), from_values(RobotParams, self.v, "robot"),
+                             RobotParams(d=self.v["leader.d"]))
+
+    def compute(self, t):
+        m, put = self.m, self.put
+        put(("tau_out.tau_v", "tau_out.tau_w"), m.torque(t, self.vals(*TAU_IN)))
+        put(S_OUT, m.sensors(t, self.vals(*S_IN), self.vals(*LP)))
+        put(("attack.w_v", "attack.w_w"), actuator_attack(t, m.p))
+        self.v["attack.sensor_active"] = sensor_attack_active(t, m.p)
+
+    def advance(self, t, h):
+        self.m.step(t, h, self.vals(*TAU_IN), self.vals(*S_IN))
+
+    def model_state(self):
+        return self.m.get_state()
+
+    def restore_model_state(self, s):
+        self.m.set_state(s)

@@ -1,0 +1,67 @@
+"""Auxiliary covert-attack detector FMU (Paper II eqs. 15-28), over
+:class:`formation_law.aux.AuxDetector`."""
+
+from fmus.slave import In, LawSlave, Out, P, array, from_values
+from fmus.sources.common import robot_params
+from formation_law.aux import AuxDetector as AuxModel
+from formation_law.aux import aux_residual, aux_tracking_error
+from formation_law.params import AuxParams, RobotParams
+
+ACC = ("acc.v_dot", "acc.w_dot")
+TAU = ("tau_hat.v", "tau_hat.w")
+VH = ("vel_hat.v", "vel_hat.w")
+_NAMES = ["z_lsmd", "z_tsmd", "z_lsmd rate", "z_tsmd rate"]
+_AUX_DOC = {
+    "m_lsmd": ("kg", "LSMD mass"), "b_lsmd": ("N.s/m", "LSMD damping"), "k_lsmd": ("N/m", "LSMD spring"),
+    "J_tsmd": ("kg.m2", "TSMD inertia"), "b_tsmd": ("N.m.s/rad", "TSMD damping"),
+    "k_tsmd": ("N.m/rad", "TSMD spring"), "lam": ("1/s", "Lambda_aux (diagonal)"),
+    "k_v": ("1/s", "K_v,aux (diagonal)"), "l_aux": ("1/s", "L_aux observer gain (diagonal)"),
+    "ref_amp_lsmd": ("m", "reference oscillator amplitude, LSMD"),
+    "ref_amp_tsmd": ("rad", "reference oscillator amplitude, TSMD"),
+    "threshold": ("", "auxiliary residual-norm threshold"), "arm_time": ("s", "armed from this time on"),
+}
+
+
+class AuxDetector(LawSlave):
+    DESCRIPTION = "Auxiliary LSMD/TSMD system, tracking controller, observer and covert-attack detector (Paper II)"
+    VARS = [
+        *robot_params(),
+        *(P(f"aux.{k}", getattr(AuxParams(), k), u, d) for k, (u, d) in _AUX_DOC.items()),
+        In("acc.v_dot", 0.0, "m/s2", "TRUE linear acceleration of the robot (the chassis)"),
+        In("acc.w_dot", 0.0, "rad/s2", "TRUE angular acceleration of the robot"),
+        In("tau_hat.v", 0.0, "N", "commanded force"),
+        In("tau_hat.w", 0.0, "N.m", "commanded torque"),
+        In("vel_hat.v", 0.0, "m/s", "estimated linear velocity (friction estimate, eq. 26)"),
+        In("vel_hat.w", 0.0, "rad/s", "estimated angular velocity"),
+        *array("z", 4, Out, start=0.0, description="auxiliary state Z_aux", names=_NAMES),
+        *array("z_hat", 4, Out, start=0.0, description="observer state", names=_NAMES),
+        *array("z_ref", 2, Out, start=0.0, description="reference oscillator position", names=_NAMES),
+        *array("residual", 4, Out, start=0.0, description="auxiliary residual Z_hat - Z", names=_NAMES),
+        Out("residual.norm", 0.0, "", "norm of the auxiliary residual"),
+        *array("r_aux", 2, Out, start=0.0, description="filtered tracking error (eq. 24)", names=_NAMES),
+        Out("alarm", False, "", "auxiliary detector alarm (latched)", type="Boolean"),
+        Out("alarm_time", -1.0, "s", "time of the alarm, -1 if none"),
+    ]
+
+    def setup(self):
+        self.m = AuxModel(from_values(AuxParams, self.v, "aux"), from_values(RobotParams, self.v, "robot"))
+
+    def compute(self, t):
+        s, put = self.m.s, self.put
+        put([f"z[{i}]" for i in range(1, 5)], s[0:4])
+        put([f"z_hat[{i}]" for i in range(1, 5)], s[8:12])
+        put(("z_ref[1]", "z_ref[2]"), s[4:6])
+        put([f"residual[{i}]" for i in range(1, 5)], aux_residual(s))
+        self.v["residual.norm"] = self.m.residual_norm()
+        put(("r_aux[1]", "r_aux[2]"), aux_tracking_error(s, self.m.p))
+        self.v["alarm"] = self.m.alarm_time >= 0.0
+        self.v["alarm_time"] = self.m.alarm_time
+
+    def advance(self, t, h):
+        self.m.step(t, h, self.vals(*ACC), self.vals(*TAU), self.vals(*VH))
+
+    def model_state(self):
+        return self.m.get_state()
+
+    def restore_model_state(self, s):
+        self.m.set_state(s)

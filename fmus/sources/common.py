@@ -1,0 +1,42 @@
+"""Variable tables shared by several FMUs (defined once; bundled into each FMU)."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+from fmus.slave import P
+from formation_law.params import ControlGains, RobotParams
+
+_ROBOT_DOC = {
+    "m": ("kg", "robot mass"),
+    "I": ("kg.m2", "robot moment of inertia"),
+    "R": ("m", "half axle: wheel to centre"),
+    "r": ("m", "wheel radius"),
+    "d": ("m", "axle centre to the controlled point ahead of it"),
+    "mu1": ("N", "linear static (sign) friction coefficient"),
+    "mu2": ("N.s/m", "linear viscous friction coefficient"),
+    "mu3": ("N.m", "angular static (sign) friction coefficient"),
+    "mu4": ("N.m.s/rad", "angular viscous friction coefficient"),
+    "sign_eps": ("m/s", "width of the smooth sign tanh(x/eps) in the friction"),
+    "exact_sign": ("", "use the exact sign in the friction instead of tanh(x/eps)"),
+}
+
+_GAIN_DOC = {
+    "k1": ("1/s", "backstepping gain k1"), "k2": ("1/s", "backstepping gain k2"),
+    "k3": ("1/s", "backstepping gain k3"), "k4": ("1/s", "velocity loop gain k4"),
+    "l1": ("1/s", "observer gain l1"), "l2": ("1/s", "observer gain l2"), "l3": ("1/s", "observer gain l3"),
+    "l4": ("1/s", "observer gain l4"), "l5": ("1/s", "observer gain l5"),
+}
+
+
+def dataclass_params(cls, prefix, docs):
+    d = cls()
+    return [P(f"{prefix}.{f.name}", getattr(d, f.name), *docs[f.name]) for f in fields(cls)]
+
+
+def robot_params():
+    return dataclass_params(RobotParams, "robot", _ROBOT_DOC)
+
+
+def gain_params():
+    return dataclass_params(ControlGains, "gain", _GAIN_DOC)

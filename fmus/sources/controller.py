@@ -1,0 +1,138 @@
+"""Controller-observer FMUs (leader and follower role): observer-based backstepping control
+(Paper I eqs. 18-32), residual threshold detector (Corollary 1) and FLNN mitigation
+(eqs. 38-49). A thin adapter over :class:`formation_law.control.ControllerObserver`.
+"""
+
+import math
+
+from fmus.slave import In, LawSlave, Out, P, array, finite, from_values
+from fmus.sources.common import gain_params, robot_params
+from formation_law.control import FOLLOWER, LEADER, ControllerObserver, ControllerParams
+from formation_law.params import ControlGains, DetectorParams, FLNNParams, FormationGeometry, RobotParams
+
+XH = tuple(f"x_hat[{i}]" for i in range(1, 6))
+RES = tuple(f"residual[{i}]" for i in range(1, 6))
+TRK = tuple(f"track.e[{i}]" for i in range(1, 4))
+
+
+def _shared_vars(y_names, ref_names, state_doc):
+    deps = y_names + ref_names
+    return [
+        *robot_params(),
+        *gain_params(),
+        P("detector.threshold", 0.01, "", "residual-norm threshold delta (Corollary 1)"),
+        P("detector.arm_time", 10.0, "s", "the detector is armed from this time on"),
+        P("mitigation.enable", False, "", "switch the FLNN mitigation on after an alarm"),
+        P("mitigation.delay", 5.0, "s", "delay from the alarm to the mitigation"),
+        P("nn.F", 10.0, "", "FLNN learning gain F (F I)"),
+        P("nn.kappa", 0.1, "", "FLNN leakage kappa"),
+        P("nn.l_mit1", 1.0, "1/s", "L_mit = M diag(l_mit1, l_mit2)"),
+        P("nn.l_mit2", 1.0, "1/s", "L_mit = M diag(l_mit1, l_mit2)"),
+        P("nn.n_hidden", 10, "", "number of sigmoid basis functions"),
+        P("nn.seed", 1, "", "seed of the fixed random input weights"),
+        P("nn.input_weight_scale", 1.0, "", "std of the fixed input weights"),
+        P("nn.position_scale", 100.0, "m", "normalisation of positions in the NN input"),
+        *array("init.x_hat", 5, P, start=0.0, description="initial observer state", names=state_doc),
+        P("init.theta_R", 0.0, "rad", "initial observer reference orientation theta_R_hat"),
+        *(In(n, 0.0, u, d) for n, u, d in y_names_doc(y_names)),
+        *(In(n, 0.0, u, d) for n, u, d in ref_names_doc(ref_names)),
+        Out("torque.tau_v", 0.0, "N", "commanded force tau_hat - tau_mit", depends=deps),
+        Out("torque.tau_w", 0.0, "N.m", "commanded torque tau_hat - tau_mit", depends=deps),
+        Out("tau_hat.v", 0.0, "N", "observer-based control tau_hat (eq. 31)", depends=deps),
+        Out("tau_hat.w", 0.0, "N.m", "observer-based control tau_hat (eq. 31)", depends=deps),
+        *array("x_hat", 5, Out, start=0.0, description="observer state", names=state_doc),
+        Out("theta_R_hat", 0.0, "rad", "observer reference orientation (eq. 21/22)"),
+        Out("vel_hat.v", 0.0, "m/s", "estimated linear velocity"),
+        Out("vel_hat.w", 0.0, "rad/s", "estimated angular velocity"),
+        Out("acc_hat.v_dot", 0.0, "m/s2", "observer's linear acceleration", depends=deps),
+        Out("acc_hat.w_dot", 0.0, "rad/s2", "observer's angular acceleration", depends=deps),
+        *array("residual", 5, Out, start=0.0, description="residual x_hat - y (eq. 19)", names=state_doc,
+               depends=y_names),
+        Out("residual.norm", 0.0, "", "Euclidean norm of the residual", depends=y_names),
+        Out("alarm", False, "", "residual detector alarm (latched)", type="Boolean"),
+        Out("alarm_time", -1.0, "s", "time of the alarm, -1 if none"),
+        Out("mitigation.active", False, "", "FLNN mitigation switched on", type="Boolean"),
+        Out("nn.w_norm", 0.0, "", "Frobenius norm of the FLNN weights W_hat"),
+        Out("nn.tau_mit_v", 0.0, "N", "mitigation tau_mit (eq. 39)", depends=deps),
+        Out("nn.tau_mit_w", 0.0, "N.m", "mitigation tau_mit (eq. 39)", depends=deps),
+        *array("track.e", 3, Out, start=0.0, description="observer position tracking error (eq. 20)"),
+        Out("track.e_norm", 0.0, "", "norm of the tracking error (e1..e3 of eq. 20, e4, e5 of eq. 28)",
+            depends=y_names),
+        Out("vc.v", 0.0, "m/s", "control velocity v_c_hat (eq. 26/27)", depends=ref_names),
+        Out("vc.w", 0.0, "rad/s", "control velocity w_c_hat (eq. 26/27)", depends=ref_names),
+    ]
+
+
+_DOC = {
+    "y.x": ("m", "measured X"), "y.y": ("m", "measured Y"), "y.theta": ("rad", "measured heading"),
+    "y.v": ("m/s", "measured linear velocity"), "y.w": ("rad/s", "measured angular velocity"),
+    "y.L": ("m", "measured separation to the leader"), "y.psi": ("rad", "measured bearing to the leader"),
+    "cart.x": ("m", "reference cart X_r"), "cart.y": ("m", "reference cart Y_r"),
+    "cart.theta": ("rad", "reference cart theta_r"), "cart.v": ("m/s", "reference cart v_r"),
+    "cart.w": ("rad/s", "reference cart w_r"), "cart.v_dot": ("m/s2", "dv_r/dt"),
+    "cart.w_dot": ("rad/s2", "dw_r/dt"),
+    "leader.theta": ("rad", "leader heading (Assumption 6)"), "leader.v": ("m/s", "leader linear velocity"),
+    "leader.w": ("rad/s", "leader angular velocity"), "leader.v_dot": ("m/s2", "leader linear acceleration"),
+    "leader.w_dot": ("rad/s2", "leader angular acceleration"),
+}
+
+
+def y_names_doc(names):
+    return [(n, *_DOC[n]) for n in names]
+
+
+ref_names_doc = y_names_doc
+
+
+class _Controller(LawSlave):
+    ROLE = LEADER
+    Y: tuple = ()
+    REF: tuple = ()
+
+    def setup(self):
+        v = self.v
+        p = ControllerParams(
+            robot=from_values(RobotParams, v, "robot"),
+            gains=from_values(ControlGains, v, "gain"),
+            geometry=from_values(FormationGeometry, v, "geom"),
+            detector=from_values(DetectorParams, v, "detector"),
+            flnn=from_values(FLNNParams, v, "nn", enable=v["mitigation.enable"], delay=v["mitigation.delay"]),
+        )
+        self.co = ControllerObserver(self.ROLE, p, (*self.vals(*(f"init.x_hat[{i}]" for i in range(1, 6))),
+                                                    v["init.theta_R"]))
+        self.out = None
+
+    def compute(self, t):
+        co = self.co
+        y, ref = self.vals(*self.Y), self.vals(*self.REF)
+        o = co.evaluate(y, ref)
+        self.out = (y, ref, o)
+        put, terms = self.put, o["terms"]
+        put(("torque.tau_v", "torque.tau_w"), o["tau_cmd"])
+        put(("tau_hat.v", "tau_hat.w"), terms.tau)
+        put(XH, co.z[:5])
+        self.v["theta_R_hat"] = co.z[5]
+        put(("vel_hat.v", "vel_hat.w"), co.z[3:5])
+        put(("acc_hat.v_dot", "acc_hat.w_dot"), o["acc_hat"])
+        put(RES, o["residual"])
+        self.v["residual.norm"] = o["residual_norm"]
+        self.v["alarm"] = co.alarm_time >= 0.0
+        self.v["alarm_time"] = co.alarm_time
+        self.v["mitigation.active"] = co.mitigating
+        self.v["nn.w_norm"] = float((co.W ** 2).sum() ** 0.5)
+        put(("nn.tau_mit_v", "nn.tau_mit_w"), o["tau_mit"])
+        put(TRK, terms.e)
+        e = (*terms.e, *o["ec"])
+        self.v["track.e_norm"] = math.sqrt(sum(a * a for a in e))
+        put(("vc.v", "vc.w"), terms.vc)
+        finite(o["tau_cmd"][0] + o["tau_cmd"][1], f"controller '{self.instance_name}' torque")
+
+    def advance(self, t, h):
+        y, ref, o = self.out
+        self.co.step(t, h, y, ref, o)
+
+    def model_state(self):
+        return self.co.get_state()
+
+    def restore_model_state(self, s):
+        self.co.set_state(s)
