@@ -59,7 +59,17 @@ for _name, _mod in list(_sys.modules.items()):
         if _paths is not None and _dir not in _paths:
             _paths.insert(0, _dir)
 
-from {pkg}.sources.{module} import {model}  # noqa: E402,F401
+from {pkg}.sources.{module} import {model} as _Impl  # noqa: E402
+
+# pythonfmu 0.7.0 re-executes this file at every fmi2Instantiate and then releases one
+# reference to this module's globals that it never took (findClass: Py_DECREF on the borrowed
+# PyModule_GetDict result). Without spare references the dict is freed after a few instances
+# of a subclassed slave and the next instantiation fails or crashes. Hold enough of them.
+_GLOBALS_REFS = [globals()] * 1_000_000
+
+
+class {model}(_Impl):
+    """pythonfmu finds a second instance's class only when it is defined in this module."""
 '''
 
 

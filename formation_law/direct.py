@@ -44,6 +44,22 @@ def initial_poses(parents, geometry: FormationGeometry, robot: RobotParams, erro
     return poses
 
 
+def initial_states(parents, geometry: FormationGeometry, robot: RobotParams, errors: InitialErrors):
+    """Per robot (x0, z0): plant state (X, Y, theta, v, w) at rest and the controller-observer
+    state (x_hat (5), theta_R_hat) = measured state + observer error, theta_R_hat = theta_hat."""
+    poses = initial_poses(parents, geometry, robot, errors)
+    out = []
+    for i, par in enumerate(parents):
+        x0 = (*poses[i], 0.0, 0.0)
+        if par < 0:
+            y0 = x0
+        else:
+            y0 = (*separation_bearing(poses[par], x0, robot), x0[2], 0.0, 0.0)
+        xh = tuple(a + b for a, b in zip(y0, errors.observer))
+        out.append((x0, (*xh, xh[2])))
+    return out
+
+
 def topological_order(parents):
     """Indices with every leader before its followers; raises on a cycle or a bad index."""
     n = len(parents)
@@ -87,17 +103,12 @@ class DirectFormation:
         self.cart_p, self.robot_p = cart, robot
         self.cart = (0.0, 0.0, 0.0)
         base = ctrl or ControllerParams(robot=robot)
-        poses = initial_poses(self.parents, base.geometry, robot, errors)
+        states = initial_states(self.parents, base.geometry, robot, errors)
         self.robots = []
         for i, par in enumerate(self.parents):
             role = LEADER if par < 0 else FOLLOWER
             cp = (ctrl_overrides or {}).get(i, base)
-            x0 = (*poses[i], 0.0, 0.0)
-            if role == LEADER:
-                y0 = x0
-            else:
-                y0 = (*separation_bearing((*poses[par], 0, 0), x0, robot), x0[2], 0.0, 0.0)
-            z0 = (*(a + b for a, b in zip(y0, errors.observer)), y0[2] + errors.observer[2])
+            x0, z0 = states[i]
             att = (attacks or {}).get(i, AttackParams())
             self.robots.append(Robot(role, par, x0, ControllerObserver(role, cp, z0),
                                      Attacker(att, robot), AuxDetector(aux, robot)))

@@ -1,0 +1,230 @@
+"""The component protocol of the co-simulation master, and its local-FMU implementation.
+
+The master only talks to :class:`Component`: ``setup`` / ``set_inputs`` / ``step`` /
+``get_outputs`` / ``terminate``, with variables addressed by position in lists fixed at
+setup (value references are resolved once). A local FMU is one implementation; the bridges
+add remote ones without any change to the master.
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import logging
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+from .errors import ComponentError, SystemDescriptionError
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class VarInfo:
+    """What the master needs to know of one variable of a component."""
+
+    name: str
+    type: str  # Real, Integer, Boolean, String
+    causality: str  # input, output, parameter, local, ...
+    variability: str
+    unit: str
+    description: str
+    vr: int
+    depends: tuple | None  # outputs: names of inputs with direct feedthrough; None = all inputs
+
+
+class Component:
+    """Protocol every component implements (local FMU, Zenoh remote, CAN remote)."""
+
+    name: str
+    variables: dict  # name -> VarInfo
+
+    def setup(self, start_time: float, stop_time: float, parameters: dict, inputs: list, outputs: list) -> None:
+        """Instantiate, apply parameters, enter/exit initialisation. ``inputs``/``outputs`` fix
+        the order of the values exchanged with :meth:`set_inputs` and :meth:`get_outputs`."""
+        raise NotImplementedError
+
+    def set_inputs(self, values: list, which: list | None = None) -> None:
+        """Set the inputs (all, or the positions in ``which``)."""
+        raise NotImplementedError
+
+    def step(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    def get_outputs(self) -> list:
+        raise NotImplementedError
+
+    def get_extra(self, names: list) -> list:
+        """Values of non-Real outputs (read at recording instants only)."""
+        raise NotImplementedError
+
+    def terminate(self) -> None:
+        raise NotImplementedError
+
+
+_EXTRACTED: dict[str, str] = {}
+
+
+def _extracted(path: str) -> str:
+    """Extract an FMU once per process (shared by all its instances)."""
+    key = str(Path(path).resolve())
+    if key not in _EXTRACTED:
+        d = tempfile.mkdtemp(prefix="formation_fmu_")
+        extract(key, d)
+        _EXTRACTED[key] = d
+    return _EXTRACTED[key]
+
+
+@atexit.register
+def _cleanup():
+    for d in _EXTRACTED.values():
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def describe_fmu(path) -> tuple[object, dict]:
+    """(model description, name -> VarInfo) of an FMU file."""
+    path = str(path)
+    if not Path(path).is_file():
+        raise SystemDescriptionError(f"FMU file not found: {path}")
+    try:
+        md = read_model_description(path, validate=False)
+    except Exception as exc:
+        raise SystemDescriptionError(f"{path}: not a readable FMU ({exc})") from exc
+    deps = {}
+    for unk in md.outputs:
+        deps[unk.variable.name] = None if unk.dependencies is None else tuple(d.name for d in unk.dependencies)
+    variables = {}
+    for v in md.modelVariables:
+        variables[v.name] = VarInfo(v.name, v.type, v.causality, v.variability, v.unit or "",
+                                    v.description or "", v.valueReference, deps.get(v.name))
+    return md, variables
+
+
+class LocalFMU(Component):
+    """A co-simulation FMU run in this process through fmpy's FMU2Slave."""
+
+    def __init__(self, name: str, path):
+        self.name, self.path = name, str(path)
+        self.md, self.variables = describe_fmu(self.path)
+        if self.md.coSimulation is None:
+            raise SystemDescriptionError(f"{self.path}: not a co-simulation FMU")
+        self.fmu = None
+        self.messages: list[str] = []
+        self.t = 0.0
+
+    def _logger(self, env, instance, status, category, message):
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.append(text)
+        if status >= 3:
+            logger.debug("%s: %s", self.name, text)
+
+    def _fail(self, what: str, exc: Exception):
+        detail = "\n".join(self.messages[-3:]).strip() or str(exc)
+        # keep the first line of the FMU's own message (instance, time, Python error) readable
+        raise ComponentError(self.name, self.t, f"{what}: {detail}") from exc
+
+    def setup(self, start_time, stop_time, parameters, inputs, outputs):
+        self.t = start_time
+        unknown = [n for n in parameters if n not in self.variables]
+        if unknown:
+            raise SystemDescriptionError(
+                f"component '{self.name}': no variable named {unknown[0]!r} in {Path(self.path).name} "
+                f"(parameters: {', '.join(n for n, v in self.variables.items() if v.causality == 'parameter')})")
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        libc = ctypes.CDLL(None)
+        libc.calloc.restype = ctypes.c_void_p
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s))
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: libc.free(ctypes.c_void_p(p)))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=_extracted(self.path),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+        try:
+            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+            self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+            self.fmu.enterInitializationMode()
+            self._apply(parameters)
+            self.fmu.exitInitializationMode()
+        except ComponentError:
+            raise
+        except Exception as exc:
+            self._fail("initialisation", exc)
+        self.in_vrs = [self.variables[n].vr for n in inputs]
+        self.out_vrs = [self.variables[n].vr for n in outputs]
+        self._set = self.fmu.setReal
+        self._get = self.fmu.getReal
+        self._do = self.fmu.doStep
+
+    def _apply(self, values: dict):
+        for name, value in values.items():
+            v = self.variables[name]
+            if v.type == "Real":
+                self.fmu.setReal([v.vr], [float(value)])
+            elif v.type == "Integer" or v.type == "Enumeration":
+                self.fmu.setInteger([v.vr], [int(value)])
+            elif v.type == "Boolean":
+                self.fmu.setBoolean([v.vr], [bool(value)])
+            else:
+                self.fmu.setString([v.vr], [str(value)])
+
+    def set_inputs(self, values, which=None):
+        try:
+            if which is None:
+                self._set(self.in_vrs, values)
+            else:
+                self._set([self.in_vrs[i] for i in which], [values[i] for i in which])
+        except Exception as exc:
+            self._fail("setReal", exc)
+
+    def step(self, t, h):
+        self.t = t
+        try:
+            self._do(t, h)
+        except Exception as exc:
+            self._fail("doStep", exc)
+
+    def get_outputs(self):
+        try:
+            return self._get(self.out_vrs)
+        except Exception as exc:
+            self._fail("getReal", exc)
+
+    def get_extra(self, names):
+        out = []
+        try:
+            for n in names:
+                v = self.variables[n]
+                if v.type == "Boolean":
+                    out.append(float(self.fmu.getBoolean([v.vr])[0]))
+                elif v.type in ("Integer", "Enumeration"):
+                    out.append(float(self.fmu.getInteger([v.vr])[0]))
+                else:
+                    out.append(self.fmu.getReal([v.vr])[0])
+        except Exception as exc:
+            self._fail("get", exc)
+        return out
+
+    def get_state(self):
+        return self.fmu.getFMUState()
+
+    def set_state(self, state):
+        self.fmu.setFMUState(state)
+
+    def terminate(self):
+        if self.fmu is not None:
+            try:
+                self.fmu.terminate()
+                self.fmu.freeInstance()
+            except Exception:  # an instance that failed may refuse; nothing left to save
+                logger.debug("terminate %s failed", self.name, exc_info=True)
+            self.fmu = None

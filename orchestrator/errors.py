@@ -1,0 +1,33 @@
+"""The project's exceptions: one root, subclasses that also derive from the builtin they resemble."""
+
+
+class FormationError(Exception):
+    """Root of every error this project raises on purpose."""
+
+
+class SystemDescriptionError(FormationError, ValueError):
+    """A system (SSP/SSD) is malformed or inconsistent: names, causality, types, loops."""
+
+
+class ScenarioError(FormationError, ValueError):
+    """A scenario file is malformed or names something that does not exist."""
+
+
+class AlgebraicLoopError(SystemDescriptionError):
+    """Direct-feedthrough outputs form a cycle."""
+
+
+class ComponentError(FormationError, RuntimeError):
+    """A component failed during the run (an FMU returned an error, a remote peer failed)."""
+
+    def __init__(self, component: str, time: float, message: str):
+        super().__init__(f"component '{component}' failed at t={time:.6g} s: {message}")
+        self.component, self.time, self.detail = component, time, message
+
+
+class DivergenceError(ComponentError):
+    """The co-simulation produced a non-finite value."""
+
+
+class RunInterrupted(FormationError, KeyboardInterrupt):
+    """The run was stopped (Ctrl-C); the results up to then were written."""

@@ -1,0 +1,188 @@
+"""Fixed-step co-simulation master over the component protocol.
+
+Orderings:
+- ``jacobi`` (default): at each communication point t_k every component's outputs are read,
+  direct-feedthrough outputs are then resolved in dependency order (set inputs, read outputs),
+  every input is set and all components step from t_k to t_k + h. Every component sees its
+  inputs at t_k: the sample-and-hold semantics of :mod:`formation_law.direct`.
+- ``gauss-seidel``: components step one after the other (feedthrough order first); each reads
+  the outputs its predecessors produced in the same macro step.
+
+Value references are resolved once at setup; the loop moves plain lists of floats.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .component import Component
+from .errors import ComponentError, DivergenceError, FormationError, RunInterrupted, SystemDescriptionError
+from .system import System, check, evaluation_stages
+
+logger = logging.getLogger(__name__)
+
+ORDERINGS = ("jacobi", "gauss-seidel")
+
+
+@dataclass
+class Result:
+    columns: list  # "time", then "<component>.<variable>"
+    data: np.ndarray  # rows: recording instants
+    error: Exception | None = None
+    wall_time: float = 0.0
+    steps: int = 0
+    stats: dict = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        try:
+            return self.data[:, self.columns.index(name)]
+        except ValueError:
+            raise KeyError(f"no recorded column {name!r}") from None
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data[:, 0]
+
+
+class Master:
+    def __init__(self, system: System, components: dict, step: float, start: float = 0.0, stop: float = 150.0,
+                 ordering: str = "jacobi", record="all", record_interval: float | None = None):
+        if ordering not in ORDERINGS:
+            raise SystemDescriptionError(f"ordering: expected one of {ORDERINGS}, got {ordering!r}")
+        if not (step > 0 and stop > start):
+            raise SystemDescriptionError(f"step/time: need step > 0 and stop > start, got step={step}, "
+                                         f"start={start}, stop={stop}")
+        self.system, self.h, self.t0, self.t1, self.ordering = system, step, start, stop, ordering
+        self.names = list(system.components)
+        missing = [n for n in self.names if n not in components]
+        if missing:
+            raise SystemDescriptionError(f"no component instance for {missing}")
+        self.comps: list[Component] = [components[n] for n in self.names]
+        self.variables = {n: components[n].variables for n in self.names}
+        check(system, self.variables)
+        self.n_steps = int(round((stop - start) / step))
+        rec_every = 1 if record_interval is None else max(1, int(round(record_interval / step)))
+        self.rec_every = rec_every
+        self._plan(record)
+
+    def _plan(self, record):
+        idx = {n: i for i, n in enumerate(self.names)}
+        inputs = {n: [] for n in self.names}
+        outputs = {n: [] for n in self.names}
+        for c in self.system.connections:
+            inputs[c.dst[0]].append(c.dst[1])
+            if c.src[1] not in outputs[c.src[0]]:
+                outputs[c.src[0]].append(c.src[1])
+        extra = {n: [] for n in self.names}
+        if record == "all":
+            record = [(n, v) for n in self.names for v, info in self.variables[n].items() if info.causality == "output"]
+        for comp, var in record:
+            info = self.variables.get(comp, {}).get(var)
+            if info is None or info.causality != "output":
+                raise SystemDescriptionError(f"record: no output '{var}' in component '{comp}'")
+            if info.type == "Real":
+                if var not in outputs[comp]:
+                    outputs[comp].append(var)
+            else:
+                extra[comp].append(var)
+        self.inputs, self.outputs, self.extra = inputs, outputs, extra
+        self.record = [(n, v) for n, v in record]
+        # routes: per component, (source component index, source output position) per input
+        self.routes = []
+        for n in self.names:
+            r = []
+            for inp in inputs[n]:
+                c = next(c for c in self.system.connections if c.dst == (n, inp))
+                r.append((idx[c.src[0]], outputs[c.src[0]].index(c.src[1])))
+            self.routes.append(r)
+        self.stages = [idx[n] for n in evaluation_stages(self.system, self.variables, self.names)]
+        staged = set(self.stages)
+        self.gs_order = list(dict.fromkeys(self.stages)) + [i for i in range(len(self.names)) if i not in staged]
+        self._rec_map = []  # (component index, kind, position)
+        for comp, var in self.record:
+            ci = idx[comp]
+            if var in self.extra[comp]:
+                self._rec_map.append((ci, 1, self.extra[comp].index(var)))
+            else:
+                self._rec_map.append((ci, 0, self.outputs[comp].index(var)))
+        self.columns = ["time"] + [f"{c}.{v}" for c, v in self.record]
+
+    def setup(self, parameters: dict | None = None):
+        parameters = parameters or {}
+        for n, comp in zip(self.names, self.comps):
+            params = {**self.system.components[n].parameters, **parameters.get(n, {})}
+            comp.setup(self.t0, self.t1, params, self.inputs[n], self.outputs[n])
+
+    def _row(self, t, outs):
+        extras = {}
+        row = [t]
+        for ci, kind, p in self._rec_map:
+            if kind == 0:
+                row.append(outs[ci][p])
+            else:
+                if ci not in extras:
+                    extras[ci] = self.comps[ci].get_extra(self.extra[self.names[ci]])
+                row.append(extras[ci][p])
+        return row
+
+    def run(self, progress=None) -> Result:
+        """Run from start to stop. Never raises for a failure during the run: the Result holds
+        the rows up to the failure and the error (see :func:`run_or_raise`)."""
+        comps, routes, h, t0 = self.comps, self.routes, self.h, self.t0
+        rows, error, k = [], None, 0
+        wall = _time.perf_counter()
+        try:
+            outs = [c.get_outputs() for c in comps]
+            for k in range(self.n_steps + 1):
+                t = t0 + k * h
+                if self.ordering == "jacobi":
+                    for ci in self.stages:
+                        comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
+                        outs[ci] = comps[ci].get_outputs()
+                if k % self.rec_every == 0:
+                    rows.append(self._row(t, outs))
+                    if not math.isfinite(sum(rows[-1])):
+                        bad = next(self.columns[j] for j, x in enumerate(rows[-1]) if not math.isfinite(x))
+                        raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the formation diverged")
+                if k == self.n_steps:
+                    break
+                if self.ordering == "jacobi":
+                    for ci, c in enumerate(comps):
+                        c.set_inputs([outs[s][p] for s, p in routes[ci]])
+                    for c in comps:
+                        c.step(t, h)
+                    for ci, c in enumerate(comps):
+                        outs[ci] = c.get_outputs()
+                else:
+                    for ci in self.gs_order:
+                        comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
+                        comps[ci].step(t, h)
+                        outs[ci] = comps[ci].get_outputs()
+                if progress is not None and k % 100 == 0:
+                    progress(k, self.n_steps)
+        except KeyboardInterrupt:
+            error = RunInterrupted(f"run stopped by the user at t={t0 + k * h:.6g} s")
+        except FormationError as exc:
+            error = exc
+        except Exception as exc:  # a component implementation's own bug: still keep the results
+            error = ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
+        if progress is not None:
+            progress(self.n_steps if error is None else k, self.n_steps)
+        data = np.array(rows, dtype=float) if rows else np.zeros((0, len(self.columns)))
+        return Result(self.columns, data, error, _time.perf_counter() - wall, k)
+
+    def terminate(self):
+        for c in self.comps:
+            c.terminate()
+
+
+def run_or_raise(master: Master, progress=None) -> Result:
+    res = master.run(progress)
+    if res.error is not None:
+        raise res.error
+    return res
