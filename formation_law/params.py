@@ -117,7 +117,7 @@ class AuxParams:
     l_aux: float = 2.0
     ref_amp_lsmd: float = 0.1
     ref_amp_tsmd: float = 0.1
-    threshold: float = 0.01
+    threshold: float = 0.005
     arm_time: float = 10.0
 
 

@@ -1,0 +1,147 @@
+"""Per-robot figures of merit of a run (summary.json), computed from the recorded series.
+
+True quantities (tracking error, estimation error) come from the plants' outputs, not from
+what the robot's possibly falsified sensors report; the laws are those of
+:mod:`formation_law.control`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from formation_law.control import FOLLOWER, LEADER, ControllerParams, true_tracking_error
+from formation_law.robot import wrap_angle
+
+
+def default_record(system) -> list:
+    """Variables recorded by default: what the summary, figures and report need."""
+    rec = [("cart", v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w")]
+    for r in robots_of(system):
+        rec += [(f"{r}.plant", v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w", "sep.L",
+                                             "sep.psi", "acc.v_dot", "acc.w_dot")]
+        rec += [(f"{r}.ctrl", v) for v in (*(f"x_hat[{i}]" for i in range(1, 6)), "theta_R_hat", "vc.v", "vc.w",
+                                            "torque.tau_v", "torque.tau_w", "residual.norm", "alarm",
+                                            "alarm_time", "mitigation.active", "nn.w_norm", "track.e_norm")]
+        rec += [(f"{r}.aux", v) for v in ("residual.norm", "alarm", "alarm_time")]
+        rec += [(f"{r}.attacker", v) for v in ("attack.w_v", "attack.w_w", "attack.sensor_active")]
+    return [(c, v) for c, v in rec if c in system.components]
+
+
+def robots_of(system) -> list:
+    robots = system.annotations.get("robots")
+    if robots:
+        return list(robots)
+    return [n[: -len(".plant")] for n in system.components if n.endswith(".plant")]
+
+
+def leader_of(system, robot) -> str | None:
+    """The robot whose plant drives this robot's plant's leader_pose (None for the leader)."""
+    for c in system.connections:
+        if c.dst == (f"{robot}.plant", "leader_pose.x"):
+            return c.src[0][: -len(".plant")]
+    return None
+
+
+def _col(res, name):
+    try:
+        return res.column(name)
+    except KeyError:
+        return None
+
+
+def robot_series(res, system, robot) -> dict:
+    """True and estimated series of one robot, aligned with res.time."""
+    leader = leader_of(system, robot)
+    role = LEADER if leader is None else FOLLOWER
+    p = f"{robot}.plant."
+    c = f"{robot}.ctrl."
+    n = len(res.time)
+    if role == LEADER:
+        truth = [res.column(p + v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w")]
+        ref = [res.column("cart." + v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w")]
+        ref += [np.zeros(n), np.zeros(n)]
+    else:
+        truth = [res.column(p + v) for v in ("sep.L", "sep.psi", "pose.theta", "vel.v", "vel.w")]
+        lp = f"{leader}.plant."
+        ref = [res.column(lp + v) for v in ("pose.theta", "vel.v", "vel.w", "acc.v_dot", "acc.w_dot")]
+    xhat = [res.column(f"{c}x_hat[{i}]") for i in range(1, 6)]
+    thR, vcv, vcw = res.column(c + "theta_R_hat"), res.column(c + "vc.v"), res.column(c + "vc.w")
+    cp = ControllerParams()
+    track = np.empty(n)
+    est = np.empty(n)
+    ang = (1, 2) if role == FOLLOWER else (2,)
+    for k in range(n):
+        x = tuple(a[k] for a in truth)
+        e = true_tracking_error(role, x, thR[k], (vcv[k], vcw[k]), tuple(a[k] for a in ref), cp)
+        track[k] = math.sqrt(sum(v * v for v in e))
+        d = [xhat[i][k] - x[i] for i in range(5)]
+        for i in ang:
+            d[i] = wrap_angle(d[i])
+        est[k] = math.sqrt(sum(v * v for v in d))
+    return {"role": role, "leader": leader, "true_tracking_error": track, "true_estimation_error": est}
+
+
+def _peak(t, y, t0=None, t1=None):
+    if y is None or len(y) == 0:
+        return None
+    m = np.ones(len(t), bool)
+    if t0 is not None:
+        m &= t >= t0
+    if t1 is not None:
+        m &= t < t1
+    return float(np.max(y[m])) if m.any() else None
+
+
+def _first(t, cond):
+    idx = np.flatnonzero(cond)
+    return float(t[idx[0]]) if len(idx) else None
+
+
+def summarize(res, system, scenario) -> dict:
+    """summary.json content (keys documented in README.md)."""
+    t = res.time
+    onset = scenario.onset
+    arm = scenario.detector["arm_time"]
+    aux_arm = scenario.aux_detector["arm_time"]
+    attacks = {a.robot: a for a in scenario.attacks}
+    out = {"scenario": scenario.name, "title": scenario.title, "onset": onset,
+           "status": "ok" if res.error is None else "error",
+           "error": None if res.error is None else str(res.error),
+           "simulated_until": float(t[-1]) if len(t) else None,
+           "wall_time_s": round(res.wall_time, 3), "steps": res.steps, "robots": {}}
+    cart_th = _col(res, "cart.pose.theta")
+    for r in robots_of(system):
+        s = robot_series(res, system, r)
+        resid = res.column(f"{r}.ctrl.residual.norm")
+        aux = res.column(f"{r}.aux.residual.norm")
+        alarm = res.column(f"{r}.ctrl.alarm_time")[-1]
+        aux_alarm = res.column(f"{r}.aux.alarm_time")[-1]
+        a = attacks.get(r)
+        a_on = a.onset if a else None
+        last20 = t >= t[-1] - 20.0
+        after = (t >= a_on) if a_on is not None else np.zeros(len(t), bool)
+        theta = res.column(f"{r}.plant.pose.theta")
+        info = {
+            "role": s["role"],
+            "leader": s["leader"],
+            "attacked": a is not None,
+            "attack_type": a.type if a else None,
+            "attack_onset": a_on,
+            "residual_peak_before_onset": _peak(t, resid, arm, onset),
+            "residual_peak_after_onset": _peak(t, resid, onset) if onset is not None else None,
+            "residual_first_above_0.1": _first(t, (resid > 0.1) & (t >= arm)),
+            "alarm_time": float(alarm) if alarm >= 0 else None,
+            "aux_alarm_time": float(aux_alarm) if aux_alarm >= 0 else None,
+            "aux_residual_peak": _peak(t, aux, aux_arm),
+            "mean_tracking_error_last_20s": float(np.mean(s["true_tracking_error"][last20])),
+            "true_estimation_error_peak_after_onset": _peak(t, s["true_estimation_error"], a_on) if a_on else None,
+            "true_estimation_error_above_1m_at": _first(t, after & (s["true_estimation_error"] > 1.0)),
+            "heading_offset_end_deg": (math.degrees(wrap_angle(theta[-1] - cart_th[-1]))
+                                       if cart_th is not None and len(t) else None),
+            "nn_weight_norm_end": float(res.column(f"{r}.ctrl.nn.w_norm")[-1]),
+            "mitigation_active_end": bool(res.column(f"{r}.ctrl.mitigation.active")[-1]),
+        }
+        out["robots"][r] = {k: (round(v, 9) if isinstance(v, float) else v) for k, v in info.items()}
+    return out

@@ -1,0 +1,180 @@
+"""``formation``: the project's command line.
+
+    formation run SCENARIO... --out DIR     co-simulate scenarios (names or .toml files, or 'all')
+    formation list                          the shipped scenarios
+    formation export SCENARIO --out F.ssp   the scenario's system as SSP (.ssp or .ssd)
+    formation validate FILE...              check scenario (.toml) or system (.ssp/.ssd) files
+    formation build-fmus --out DIR          build every FMU, reproducibly
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+from .errors import FormationError
+
+logger = logging.getLogger(__name__)
+
+
+class Progress:
+    """A one-line progress bar on stderr (only when stderr is a terminal, or forced)."""
+
+    def __init__(self, label: str, enabled: bool):
+        self.label, self.enabled, self.t0, self.last = label, enabled, time.perf_counter(), -1
+
+    def __call__(self, k: int, n: int):
+        if not self.enabled:
+            return
+        pct = int(100 * k / max(n, 1))
+        if pct == self.last:
+            return
+        self.last = pct
+        bar = "#" * (pct // 4)
+        sys.stderr.write(f"\r{self.label:<22} [{bar:<25}] {pct:3d}% {time.perf_counter() - self.t0:6.1f} s")
+        if k >= n:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _scenario_paths(names):
+    from .scenario import resolve, shipped_scenarios
+
+    if names == ["all"]:
+        return shipped_scenarios()
+    return [resolve(n) for n in names]
+
+
+def cmd_run(args) -> int:
+    from .report import write_report
+    from .runner import ensure_fmus, run_scenario
+    from .scenario import load_scenario
+
+    scenarios = [load_scenario(p) for p in _scenario_paths(args.scenarios)]
+    out = Path(args.out)
+    fmu_dir = ensure_fmus(args.fmus)
+    summaries, figs, lines, failed = [], {}, [], 0
+    show = args.progress or sys.stderr.isatty()
+    for sc in scenarios:
+        try:
+            oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, show))
+            summaries.append(oc.summary)
+            figs[sc.name] = oc.figures
+            alarms = ", ".join(f"{r} {i['alarm_time']:.2f}" for r, i in oc.summary["robots"].items()
+                               if i["alarm_time"] is not None) or "none"
+            aux = ", ".join(f"{r} {i['aux_alarm_time']:.2f}" for r, i in oc.summary["robots"].items()
+                            if i["aux_alarm_time"] is not None) or "none"
+            lines.append(f"{sc.name}: ok in {oc.result.wall_time:.1f} s; alarms: {alarms}; aux alarms: {aux}")
+        except KeyboardInterrupt:
+            lines.append(f"{sc.name}: stopped by the user; results up to then in {out / sc.name}")
+            failed += 1
+            break
+        except FormationError as exc:
+            lines.append(f"{sc.name}: FAILED: {exc} (results up to then in {out / sc.name})")
+            failed += 1
+    if summaries:
+        report = write_report(summaries, out, figs)
+        lines.append(f"report: {report}")
+    print("\n".join(lines))
+    return 1 if failed else 0
+
+
+def cmd_list(args) -> int:
+    from .scenario import load_scenario, shipped_scenarios
+
+    for p in shipped_scenarios():
+        sc = load_scenario(p)
+        print(f"{sc.name:<22} {sc.title}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .runner import ensure_fmus, scenario_system
+    from .scenario import load_scenario, resolve
+    from .ssp import write_ssp
+
+    sc = load_scenario(resolve(args.scenario))
+    system, _ = scenario_system(sc, ensure_fmus(args.fmus))
+    path = write_ssp(system, args.out, {"start": sc.run["start"], "stop": sc.run["stop"], "step": sc.run["step"]})
+    print(f"wrote {path} ({len(system.components)} components, {len(system.connections)} connections)")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from .component import describe_fmu
+    from .runner import ensure_fmus, scenario_system
+    from .scenario import load_scenario
+    from .ssp import read_ssp
+    from .system import check
+
+    for f in args.files:
+        p = Path(f)
+        if p.suffix == ".toml":
+            sc = load_scenario(p)
+            system, _ = scenario_system(sc, ensure_fmus(args.fmus))
+        else:
+            system, _ = read_ssp(p)
+        variables = {n: describe_fmu(s.source)[1] for n, s in system.components.items() if not s.remote}
+        local = {n for n in variables}
+        if local == set(system.components):
+            check(system, variables)
+        print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections)")
+    return 0
+
+
+def cmd_build(args) -> int:
+    from fmus.build import build_fmus, core_hash
+
+    paths = build_fmus(args.out)
+    for m, p in paths.items():
+        print(f"{m}: {p}")
+    print(f"core {core_hash()}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0])
+    ap.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="co-simulate scenarios and write results, figures and a report")
+    r.add_argument("scenarios", nargs="+", help="scenario names or .toml files, or 'all'")
+    r.add_argument("--out", default="out", help="output folder (default: out)")
+    r.add_argument("--fmus", help="folder of built FMUs (default: a cache built on first use)")
+    r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
+    r.set_defaults(func=cmd_run)
+    s = sub.add_parser("list", help="list the shipped scenarios")
+    s.set_defaults(func=cmd_list)
+    e = sub.add_parser("export", help="write a scenario's system as SSP")
+    e.add_argument("scenario")
+    e.add_argument("--out", required=True, help="a .ssp package or an .ssd file")
+    e.add_argument("--fmus")
+    e.set_defaults(func=cmd_export)
+    v = sub.add_parser("validate", help="check scenario or system files")
+    v.add_argument("files", nargs="+")
+    v.add_argument("--fmus")
+    v.set_defaults(func=cmd_validate)
+    b = sub.add_parser("build-fmus", help="build all FMUs into a folder")
+    b.add_argument("--out", required=True)
+    b.set_defaults(func=cmd_build)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except FormationError as exc:
+        print(f"formation: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("formation: stopped by the user", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""Figures like the thesis's (PNG) and a Markdown report over all scenarios of a run."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import robot_series, robots_of
+
+logger = logging.getLogger(__name__)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figures(res, system, scenario, out_dir) -> list[Path]:
+    """Write the scenario's figures; returns their paths."""
+    plt = _plt()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t = res.time
+    robots = robots_of(system)
+    series = {r: robot_series(res, system, r) for r in robots}
+    onset = scenario.onset
+    paths = []
+
+    def save(fig, name):
+        p = out_dir / f"{name}.png"
+        fig.tight_layout()
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+
+    def mark(ax):
+        for a in scenario.attacks:
+            ax.axvline(a.onset, color="k", ls=":", lw=0.8)
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=1, label="reference cart")
+    for r in robots:
+        x, y = res.column(f"{r}.plant.pose.x"), res.column(f"{r}.plant.pose.y")
+        ax.plot(x, y, lw=1.2, label=r)
+        if onset is not None:
+            k = np.searchsorted(t, onset)
+            if k < len(t):
+                ax.plot(x[k], y[k], "kx")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.set_title(f"{scenario.name}: trajectories")
+    ax.axis("equal")
+    ax.legend(fontsize=8)
+    save(fig, "trajectories")
+
+    def per_robot(key_fn, name, ylabel, log=False):
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        for r in robots:
+            y = key_fn(r)
+            (ax.semilogy if log else ax.plot)(t, np.maximum(y, 1e-16) if log else y, lw=1, label=r)
+        mark(ax)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{scenario.name}: {name.replace('_', ' ')}")
+        ax.legend(fontsize=8)
+        save(fig, name)
+
+    per_robot(lambda r: series[r]["true_tracking_error"], "tracking_error_norms", "||e|| (true)")
+    per_robot(lambda r: res.column(f"{r}.ctrl.residual.norm"), "residual_norms", "||x_hat - y||", log=True)
+    per_robot(lambda r: res.column(f"{r}.aux.residual.norm"), "aux_residual_norms", "||Z_hat - Z||", log=True)
+    per_robot(lambda r: res.column(f"{r}.ctrl.nn.w_norm"), "nn_weight_norms", "||W_hat||_F")
+    if any(a.type == "covert" for a in scenario.attacks):
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        for a in scenario.attacks:
+            r = a.robot
+            ax.semilogy(t, np.maximum(res.column(f"{r}.ctrl.residual.norm"), 1e-16), lw=1,
+                        label=f"{r}: residual the robot sees")
+            ax.semilogy(t, np.maximum(series[r]["true_estimation_error"], 1e-16), lw=1,
+                        label=f"{r}: true estimation error")
+        mark(ax)
+        ax.set_xlabel("t [s]")
+        ax.set_title(f"{scenario.name}: falsified vs true estimation error")
+        ax.legend(fontsize=8)
+        save(fig, "covert_estimation_error")
+    return paths
+
+
+def _fmt(v, digits=3):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
+    """report.md: detection table, mitigation comparison and every scenario's figures."""
+    out_dir = Path(out_dir)
+    lines = ["# Attack detection and mitigation in mobile robot formations: co-simulation report", ""]
+    lines += ["## Detection", "",
+              "| scenario | robot | attacked | onset [s] | alarm [s] | aux alarm [s] | residual peak before / after "
+              "onset | aux residual peak | mean ||e|| last 20 s |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        for r, i in s["robots"].items():
+            lines.append(f"| {s['scenario']} | {r} | {i['attack_type'] or 'no'} | {_fmt(i['attack_onset'])} | "
+                         f"{_fmt(i['alarm_time'], 5)} | {_fmt(i['aux_alarm_time'], 5)} | "
+                         f"{_fmt(i['residual_peak_before_onset'])} / {_fmt(i['residual_peak_after_onset'])} | "
+                         f"{_fmt(i['aux_residual_peak'])} | {_fmt(i['mean_tracking_error_last_20s'])} |")
+    by_name = {s["scenario"]: s for s in summaries}
+    comps = [(s, by_name.get(s.get("compare", {}).get("baseline"))) for s in summaries if s.get("compare")]
+    comps = [(a, b) for a, b in comps if b is not None]
+    if comps:
+        lines += ["", "## Mitigation", "",
+                  "| scenario | baseline | robot | mean ||e|| last 20 s | baseline | reduction |", "|---|---|---|---|---|---|"]
+        for a, b in comps:
+            for r, i in a["robots"].items():
+                x, y = i["mean_tracking_error_last_20s"], b["robots"][r]["mean_tracking_error_last_20s"]
+                lines.append(f"| {a['scenario']} | {b['scenario']} | {r} | {x:.4g} | {y:.4g} | "
+                             f"{100 * (1 - x / y):.1f} % |")
+    for s in summaries:
+        lines += ["", f"## {s['scenario']}: {s.get('title', '')}", "",
+                  f"status: {s['status']}" + (f" ({s['error']})" if s["error"] else ""), ""]
+        for p in figure_dirs.get(s["scenario"], []):
+            lines.append(f"![{p.stem}]({p.relative_to(out_dir).as_posix()})")
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
