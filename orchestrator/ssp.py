@@ -73,7 +73,7 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
                 ET.SubElement(p, _q(SSV, v.type if v.type != "Enumeration" else "Integer"),
                               {"value": _fmt(value, v.type)})
         if spec.remote:
-            ann = ET.SubElement(ET.SubElement(comp, _q(SSC, "Annotations")), _q(SSC, "Annotation"), {"type": REMOTE})
+            ann = ET.SubElement(ET.SubElement(comp, _q(SSD, "Annotations")), _q(SSC, "Annotation"), {"type": REMOTE})
             ET.SubElement(ann, "remote", {k: str(v) for k, v in spec.remote.items()})
     connections = ET.SubElement(sysel, _q(SSD, "Connections"))
     for c in system.connections:
@@ -82,7 +82,7 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
     exp = experiment or {}
     de = ET.SubElement(root, _q(SSD, "DefaultExperiment"),
                        {"startTime": repr(float(exp.get("start", 0.0))), "stopTime": repr(float(exp.get("stop", 150.0)))})
-    ann = ET.SubElement(ET.SubElement(de, _q(SSC, "Annotations")), _q(SSC, "Annotation"),
+    ann = ET.SubElement(ET.SubElement(de, _q(SSD, "Annotations")), _q(SSC, "Annotation"),
                         {"type": "com.opensimulationplatform"})
     alg = ET.SubElement(ann, _q(OSP, "Algorithm"))
     ET.SubElement(alg, _q(OSP, "FixedStepAlgorithm"), {"baseStepSize": repr(float(exp.get("step", 0.01)))})

@@ -1,0 +1,22 @@
+"""Shared fixtures: FMUs built once per test session into a temporary folder."""
+
+import os
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    from fmus.build import build_fmus
+
+    d = tmp_path_factory.mktemp("fmus")
+    build_fmus(d)
+    # the CLI and the runner use the same FMUs (no second build)
+    from orchestrator import runner
+
+    os.environ["FORMATION_FMU_CACHE"] = str(d.parent / "fmu_cache")
+    target = runner.fmu_cache_dir()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if not target.exists():
+        target.symlink_to(d, target_is_directory=True)
+    return d
