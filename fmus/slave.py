@@ -78,6 +78,7 @@ class LawSlave(Fmi2Slave):
         self.license = "MIT"
         self.v: dict = {}
         self.t = 0.0
+        self._t_ref, self._h_ref, self._n, self._t_end = 0.0, None, 0, None
         self._dirty = True
         self._ready = False
         for var in self.VARS:
@@ -163,7 +164,12 @@ class LawSlave(Fmi2Slave):
             if self._dirty:
                 self.compute(current_time)
             self.advance(current_time, step_size)
-            self.t = current_time + step_size
+            # time after the step as a master computes it (t0 + n h), not by accumulating h
+            if step_size == self._h_ref and current_time == self._t_end:
+                self._n += 1
+            else:
+                self._t_ref, self._h_ref, self._n = current_time, step_size, 1
+            self.t = self._t_end = self._t_ref + self._n * self._h_ref
             self._dirty = True
             return True
         except Exception as exc:
@@ -173,11 +179,13 @@ class LawSlave(Fmi2Slave):
     # -- FMU state: every variable plus the model's internal state ---------------------------
     def _get_fmu_state(self):
         return {"v": dict(self.v), "t": self.t, "ready": self._ready,
+                "clock": (self._t_ref, self._h_ref, self._n, self._t_end),
                 "model": copy.deepcopy(self.model_state()) if self._ready else None}
 
     def _set_fmu_state(self, state):
         self.v = dict(state["v"])
         self.t = state["t"]
+        self._t_ref, self._h_ref, self._n, self._t_end = state["clock"]
         self._ready = state["ready"]
         if state["model"] is not None:
             self.restore_model_state(copy.deepcopy(state["model"]))

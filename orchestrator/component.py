@@ -130,9 +130,11 @@ class LocalFMU(Component):
             logger.debug("%s: %s", self.name, text)
 
     def _fail(self, what: str, exc: Exception):
-        detail = "\n".join(self.messages[-3:]).strip() or str(exc)
-        # keep the first line of the FMU's own message (instance, time, Python error) readable
-        raise ComponentError(self.name, self.t, f"{what}: {detail}") from exc
+        # the FMU's own last message names instance, time and Python error on its first line;
+        # the traceback that follows goes to the log and the exception's ``detail``
+        detail = self.messages[-1].strip() if self.messages else str(exc)
+        logger.debug("%s: %s failed:\n%s", self.name, what, detail)
+        raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0]}", detail) from exc
 
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
         self.t = start_time

@@ -20,9 +20,9 @@ class AlgebraicLoopError(SystemDescriptionError):
 class ComponentError(FormationError, RuntimeError):
     """A component failed during the run (an FMU returned an error, a remote peer failed)."""
 
-    def __init__(self, component: str, time: float, message: str):
+    def __init__(self, component: str, time: float, message: str, detail: str | None = None):
         super().__init__(f"component '{component}' failed at t={time:.6g} s: {message}")
-        self.component, self.time, self.detail = component, time, message
+        self.component, self.time, self.detail = component, time, detail or message
 
 
 class DivergenceError(ComponentError):

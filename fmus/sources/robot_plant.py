@@ -57,7 +57,9 @@ class RobotPlant(LawSlave):
         finite(v["pose.x"] + v["pose.y"] + v["vel.v"] + v["vel.w"], f"plant '{self.instance_name}' state")
 
     def advance(self, t, h):
-        self.x = plant_step(self.x, self.vals(*TAU), h, self.p)
+        tau = self.vals(*TAU)
+        finite(tau[0] + tau[1], f"plant '{self.instance_name}' torque input")
+        self.x = plant_step(self.x, tau, h, self.p)
 
     def model_state(self):
         return list(self.x)
