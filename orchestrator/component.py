@@ -132,7 +132,8 @@ class LocalFMU(Component):
     def _fail(self, what: str, exc: Exception):
         # the FMU's own last message names instance, time and Python error on its first line;
         # the traceback that follows goes to the log and the exception's ``detail``
-        detail = self.messages[-1].strip() if self.messages else str(exc)
+        ours = [m for m in self.messages if " instance '" in m and " failed in " in m]
+        detail = (ours or self.messages or [str(exc)])[-1].strip()
         logger.debug("%s: %s failed:\n%s", self.name, what, detail)
         raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0]}", detail) from exc
 
