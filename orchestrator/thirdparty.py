@@ -1,0 +1,89 @@
+"""Run the project's FMUs and systems in third-party masters (cross-checks, not the main path).
+
+- libcosim (the Open Simulation Platform's C++ master, through ``libcosimpy``): an exported
+  ``.ssp`` system, stepped at its fixed step, chosen variables recorded after every step.
+- FMU containers of ``fmu-manipulation-toolbox``: several FMUs and their links packed into one
+  FMU that any FMI 2.0 importer runs.
+
+Both packages are optional (``pip install formation-cosim[test]``).
+"""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FormationError
+
+
+def run_libcosim(ssp_path, step: float, stop: float, record: list) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate ``ssp_path`` in libcosim; returns (time, values) with one column per
+    (component, variable) of ``record``, sampled after every step (and at t = 0)."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.ERROR)
+    # libcosim counts time in integer nanoseconds
+    ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=int(round(step * 1e9)))
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    refs = {}
+    for comp, var in record:
+        idx = ex.slave_index_from_instance_name(comp)
+        if idx is None or idx < 0:
+            raise FormationError(f"libcosim: no component named '{comp}' in {ssp_path}")
+        names = {v.name.decode(): v.reference for v in ex.slave_variables(idx)}
+        if var not in names:
+            raise FormationError(f"libcosim: no variable '{var}' in component '{comp}'")
+        refs[(comp, var)] = (idx, names[var])
+    n = int(round(stop / step))
+    times = np.arange(n + 1) * step
+    data = np.zeros((n + 1, len(record)))
+    ex.step(1)  # libcosim initialises on the first step; record from there on
+    for k in range(1, n + 1):
+        for j, key in enumerate(record):
+            idx, ref = refs[key]
+            data[k, j] = obs.last_real_values(idx, [ref])[0]
+        if k < n:
+            ex.step(1)
+    return times[1:], data[1:]
+
+
+def build_container(fmus: dict, links: list, outputs: list, start_values: dict, dest, step: float) -> Path:
+    """Pack FMUs into one container FMU with fmu-manipulation-toolbox.
+
+    ``fmus``: file name -> path; ``links``: ((fmu, port), (fmu, port)); ``outputs``: (fmu, port)
+    exposed by the container; ``start_values``: (fmu, port) -> value.
+    """
+    dest = Path(dest)
+    work = dest.parent / f"{dest.stem}_container"
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    for name, path in fmus.items():
+        shutil.copy(path, work / name)
+    desc = work / f"{dest.stem}.csv"
+    with open(desc, "w", newline="") as f:
+        w = csv.writer(f, delimiter=";")
+        w.writerow(["rule", "from_fmu", "from_port", "to_fmu", "to_port"])
+        for name in fmus:
+            w.writerow(["FMU", name, "", "", ""])
+        for (a, pa), (b, pb) in links:
+            w.writerow(["LINK", a, pa, b, pb])
+        for a, pa in outputs:
+            w.writerow(["OUTPUT", a, pa, "", f"{Path(a).stem}_{pa}"])
+        for (a, pa), value in start_values.items():
+            w.writerow(["START", a, pa, repr(value), ""])
+    exe = shutil.which("fmucontainer") or str(Path(sys.executable).parent / "fmucontainer")
+    proc = subprocess.run([exe, "-container", f"{desc.name}:{step}", "-fmu-directory", str(work)],
+                          capture_output=True, text=True)
+    built = work / f"{dest.stem}.fmu"
+    if proc.returncode != 0 or not built.is_file():
+        raise FormationError(f"fmucontainer failed ({proc.returncode}): {proc.stdout[-2000:]} {proc.stderr[-2000:]}")
+    shutil.move(built, dest)
+    return dest
