@@ -81,6 +81,7 @@ class LawSlave(Fmi2Slave):
         self._t_ref, self._h_ref, self._n, self._t_end = 0.0, None, 0, None
         self._dirty = True
         self._ready = False
+        self._failed = False
         for var in self.VARS:
             self._register(var)
 
@@ -109,7 +110,7 @@ class LawSlave(Fmi2Slave):
 
     def _out_getter(self, name):
         def get():
-            if self._dirty and self._ready:
+            if self._dirty and self._ready and not self._failed:
                 self._refresh()
             return self.v[name]
         return get
@@ -134,6 +135,7 @@ class LawSlave(Fmi2Slave):
 
     # -- FMI callbacks ---------------------------------------------------------------------
     def _fail(self, where: str, t: float, exc: BaseException) -> None:
+        self._failed = True
         tb = "".join(traceback.format_exception(exc))
         self.log(f"{self.__class__.__name__} instance '{self.instance_name}' failed in {where} at t={t:.6g}: "
                  f"{type(exc).__name__}: {exc}\n{tb}", Fmi2Status.error, "logStatusError")
@@ -141,24 +143,31 @@ class LawSlave(Fmi2Slave):
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.t = float(start_time)
 
+    # No exception may leave these methods: pythonfmu 0.7.0 answers one by releasing the Python
+    # instance (cleanPyObject) while the host still holds it, and the next call crashes the
+    # process. Errors are logged with fmi2Error status (the host sees them at once), outputs
+    # become NaN and the next doStep returns an error.
     def exit_initialization_mode(self):
         try:
             self.setup()
             self._ready = True
             self._refresh()
-        except Exception as exc:  # reported through the FMU logger, then an error status
+        except Exception as exc:
             self._fail("exitInitializationMode", self.t, exc)
-            raise
 
     def _refresh(self) -> None:
         try:
             self.compute(self.t)
         except Exception as exc:
             self._fail("output evaluation", self.t, exc)
-            raise
+            for var in self.VARS:
+                if var.causality == "output" and var.type == "Real":
+                    self.v[var.name] = math.nan
         self._dirty = False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._failed:
+            return False
         try:
             self.t = current_time
             if self._dirty:

@@ -74,6 +74,9 @@ class Component:
 
 
 _EXTRACTED: dict[str, str] = {}
+# FMI callback structures handed to FMU instances: kept for the life of the process, since an
+# instance (or the library it lives in) may call its logger after the Python side let go of it
+_CALLBACKS: list = []
 
 
 def _extracted(path: str) -> str:
@@ -121,13 +124,21 @@ class LocalFMU(Component):
             raise SystemDescriptionError(f"{self.path}: not a co-simulation FMU")
         self.fmu = None
         self.messages: list[str] = []
+        self.errors: list[str] = []
         self.t = 0.0
 
     def _logger(self, env, instance, status, category, message):
         text = message.decode("utf-8", "replace") if message else ""
         self.messages.append(text)
-        if status >= 3:
+        if status >= 3:  # fmi2Error, fmi2Fatal: raised after the call that reported it
+            self.errors.append(text)
             logger.debug("%s: %s", self.name, text)
+
+    def _check(self, what: str):
+        if self.errors:
+            detail = self.errors[-1].strip()
+            self.errors.clear()
+            raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0]}", detail)
 
     def _fail(self, what: str, exc: Exception):
         # the FMU's own last message names instance, time and Python error on its first line;
@@ -150,6 +161,7 @@ class LocalFMU(Component):
         libc.calloc.restype = ctypes.c_void_p
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s))
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: libc.free(ctypes.c_void_p(p)))
+        _CALLBACKS.append(self.callbacks)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=_extracted(self.path),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
         try:
@@ -158,9 +170,12 @@ class LocalFMU(Component):
             self.fmu.enterInitializationMode()
             self._apply(parameters)
             self.fmu.exitInitializationMode()
+            self._check("initialisation")
         except ComponentError:
+            self._free()
             raise
         except Exception as exc:
+            self._free()
             self._fail("initialisation", exc)
         self.in_vrs = [self.variables[n].vr for n in inputs]
         self.out_vrs = [self.variables[n].vr for n in outputs]
@@ -198,9 +213,12 @@ class LocalFMU(Component):
 
     def get_outputs(self):
         try:
-            return self._get(self.out_vrs)
+            values = self._get(self.out_vrs)
         except Exception as exc:
             self._fail("getReal", exc)
+        if self.errors:
+            self._check("output evaluation")
+        return values
 
     def get_extra(self, names):
         out = []
@@ -223,11 +241,24 @@ class LocalFMU(Component):
     def set_state(self, state):
         self.fmu.setFMUState(state)
 
+    def _free(self):
+        fmu, self.fmu = self.fmu, None
+        if fmu is not None and fmu.component is not None:
+            try:
+                fmu.freeInstance()
+            except Exception:  # nothing left to save
+                logger.debug("freeInstance %s failed", self.name, exc_info=True)
+
     def terminate(self):
-        if self.fmu is not None:
+        if self.fmu is not None and self.fmu.component is not None:
             try:
                 self.fmu.terminate()
-                self.fmu.freeInstance()
             except Exception:  # an instance that failed may refuse; nothing left to save
                 logger.debug("terminate %s failed", self.name, exc_info=True)
-            self.fmu = None
+        self._free()
+
+    def __del__(self):
+        try:
+            self._free()
+        except Exception:  # interpreter shutting down
+            pass

@@ -102,7 +102,10 @@ class Master:
             self.routes.append(r)
         self.stages = [idx[n] for n in evaluation_stages(self.system, self.variables, self.names)]
         staged = set(self.stages)
-        self.gs_order = list(dict.fromkeys(self.stages)) + [i for i in range(len(self.names)) if i not in staged]
+        # Gauss-Seidel: components in the order of their last feedthrough stage (the signal flow:
+        # controller, attacker, plant), then those without feedthrough
+        last = list(dict.fromkeys(reversed(self.stages)))[::-1]
+        self.gs_order = last + [i for i in range(len(self.names)) if i not in staged]
         self._rec_map = []  # (component index, kind, position)
         for comp, var in self.record:
             ci = idx[comp]
@@ -172,7 +175,10 @@ class Master:
         except Exception as exc:  # a component implementation's own bug: still keep the results
             error = ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
         if progress is not None:
-            progress(self.n_steps if error is None else k, self.n_steps)
+            try:
+                progress(self.n_steps if error is None else k, self.n_steps)
+            except KeyboardInterrupt:
+                error = error or RunInterrupted(f"run stopped by the user at t={t0 + k * h:.6g} s")
         data = np.array(rows, dtype=float) if rows else np.zeros((0, len(self.columns)))
         return Result(self.columns, data, error, _time.perf_counter() - wall, k)
 

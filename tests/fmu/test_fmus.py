@@ -234,7 +234,7 @@ def test_python_error_in_fmu_names_instance_time_and_error(fmu_dir):
     with pytest.raises(ComponentError) as info:
         bad.setup(0.0, 10.0, {"init.x_hat[1]": 0.0}, ["y.L"], ["torque.tau_v"])
     msg = str(info.value)
-    assert "'f7.ctrl'" in msg and "ZeroDivisionError" in msg and "exitInitializationMode at t=0" in msg
+    assert "'f7.ctrl'" in msg and "ZeroDivisionError" in msg and "initialisation" in msg and "at t=0" in msg
     # during a step: a non-finite torque reaching the plant
     p = fmu(fmu_dir, "RobotPlant", "leader.plant", ["torque.tau_v"], ["pose.x"])
     for k in range(3):
