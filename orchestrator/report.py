@@ -118,7 +118,8 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
     comps = [(a, b) for a, b in comps if b is not None]
     if comps:
         lines += ["", "## Mitigation", "",
-                  "| scenario | baseline | robot | mean ||e|| last 20 s | baseline | reduction |", "|---|---|---|---|---|---|"]
+                  "| scenario | baseline | robot | mean ||e|| last 20 s | baseline | reduction |",
+                  "|---|---|---|---|---|---|"]
         for a, b in comps:
             for r, i in a["robots"].items():
                 x, y = i["mean_tracking_error_last_20s"], b["robots"][r]["mean_tracking_error_last_20s"]

@@ -80,8 +80,8 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
         ET.SubElement(connections, _q(SSD, "Connection"), {
             "startElement": c.src[0], "startConnector": c.src[1], "endElement": c.dst[0], "endConnector": c.dst[1]})
     exp = experiment or {}
-    de = ET.SubElement(root, _q(SSD, "DefaultExperiment"),
-                       {"startTime": repr(float(exp.get("start", 0.0))), "stopTime": repr(float(exp.get("stop", 150.0)))})
+    de = ET.SubElement(root, _q(SSD, "DefaultExperiment"), {"startTime": repr(float(exp.get("start", 0.0))),
+                                                              "stopTime": repr(float(exp.get("stop", 150.0)))})
     ann = ET.SubElement(ET.SubElement(de, _q(SSD, "Annotations")), _q(SSC, "Annotation"),
                         {"type": "com.opensimulationplatform"})
     alg = ET.SubElement(ann, _q(OSP, "Algorithm"))

@@ -7,7 +7,7 @@ import math
 
 from fmus.slave import In, LawSlave, Out, P, array, finite, from_values
 from fmus.sources.common import gain_params, robot_params
-from formation_law.control import FOLLOWER, LEADER, ControllerObserver, ControllerParams
+from formation_law.control import LEADER, ControllerObserver, ControllerParams
 from formation_law.params import ControlGains, DetectorParams, FLNNParams, FormationGeometry, RobotParams
 
 XH = tuple(f"x_hat[{i}]" for i in range(1, 6))

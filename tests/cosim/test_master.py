@@ -11,7 +11,13 @@ from formation_law.direct import DirectFormation
 from formation_law.params import AttackParams
 from orchestrator.cli import main
 from orchestrator.component import LocalFMU
-from orchestrator.errors import AlgebraicLoopError, ComponentError, RunInterrupted, ScenarioError, SystemDescriptionError
+from orchestrator.errors import (
+    AlgebraicLoopError,
+    ComponentError,
+    RunInterrupted,
+    ScenarioError,
+    SystemDescriptionError,
+)
 from orchestrator.formation import formation_system, tree_depth, tree_parents
 from orchestrator.master import Master
 from orchestrator.runner import run_scenario

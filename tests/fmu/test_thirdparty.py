@@ -92,7 +92,8 @@ def test_pair_in_fmu_container_runs_in_fmpy(fmu_dir, tmp_path, fmpy_pair):
     container = build_container(fmus, links, outputs, start, tmp_path / "leader_pair.fmu", 0.01)
     res = fmpy.simulate_fmu(str(container), stop_time=STOP, output_interval=0.01)
     names = res.dtype.names
-    x, y = res[[n for n in names if n.endswith("plant_pose.x")][0]], res[[n for n in names if n.endswith("plant_pose.y")][0]]
+    x = res[next(n for n in names if n.endswith("plant_pose.x"))]
+    y = res[next(n for n in names if n.endswith("plant_pose.y"))]
     ours = fmpy_pair
     k = min(len(x), len(ours.time))
     np.testing.assert_allclose(x[:k], ours.column("plant.pose.x")[:k], atol=0.02)
