@@ -5,6 +5,7 @@
     formation export SCENARIO --out F.ssp   the scenario's system as SSP (.ssp or .ssd)
     formation validate FILE...              check scenario (.toml) or system (.ssp/.ssd) files
     formation build-fmus --out DIR          build every FMU, reproducibly
+    formation serve --zenoh INSTANCE=MODEL  serve components to a remote master (bridges)
 """
 
 from __future__ import annotations
@@ -135,6 +136,73 @@ def cmd_build(args) -> int:
     return 0
 
 
+def _served_component(name: str, what: str, fmu_dir):
+    """A component to serve: a model name of this project, an .fmu file, or
+    ``python:module:Class`` (a Python object with the component interface)."""
+    from fmus.build import MODELS
+
+    from .component import LocalFMU
+    from .errors import ScenarioError
+    from .runner import ensure_fmus
+
+    if what.startswith("python:"):
+        import importlib
+
+        try:
+            _, module, cls = what.split(":")
+            return getattr(importlib.import_module(module), cls)(name)
+        except (ValueError, ImportError, AttributeError) as exc:
+            raise ScenarioError(f"serve: cannot load {what!r} ({exc})") from None
+    if what in MODELS:
+        return LocalFMU(name, ensure_fmus(fmu_dir) / f"{what}.fmu")
+    if Path(what).suffix == ".fmu":
+        return LocalFMU(name, what)
+    raise ScenarioError(f"serve: {what!r} is neither a model ({', '.join(MODELS)}), an .fmu file nor "
+                        f"python:module:Class")
+
+
+def cmd_serve(args) -> int:
+    import signal
+    import threading
+
+    from .errors import ScenarioError
+
+    hosts = {}
+    for item in args.instances:
+        name, sep, what = item.partition("=")
+        if not sep or not name or not what:
+            raise ScenarioError(f"serve: expected INSTANCE=MODEL_OR_FMU, got {item!r}")
+        hosts[name] = _served_component(name, what, args.fmus)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    if args.zenoh:
+        from bridges.common import SampleLog
+        from bridges.zenoh_bridge import ZenohServer
+
+        log = SampleLog(args.log) if args.log else None
+        server = ZenohServer(hosts, system=args.system, listen=args.listen or ["tcp/127.0.0.1:7447"],
+                             connect=args.connect,
+                             free_running=args.free_running, rate=args.rate,
+                             publish_variables=args.publish_variables, log=log)
+        where = ", ".join(args.listen or ["tcp/127.0.0.1:7447"])
+        for n in hosts:
+            print(f"serving {n} on {server.prefix(n)}/rpc at {where}"
+                  f"{' (free-running at %g Hz)' % args.rate if args.free_running else ''}", flush=True)
+    else:
+        from bridges.can_bridge import serve_can
+
+        server = serve_can(hosts, args)
+    print("ready", flush=True)
+    try:
+        while not stop.wait(0.2):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0])
     ap.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -159,6 +227,24 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build-fmus", help="build all FMUs into a folder")
     b.add_argument("--out", required=True)
     b.set_defaults(func=cmd_build)
+    sv = sub.add_parser("serve", help="serve components to a remote master over Zenoh or CAN")
+    tr = sv.add_mutually_exclusive_group(required=True)
+    tr.add_argument("--zenoh", action="store_true", help="serve over Zenoh")
+    tr.add_argument("--can", action="store_true", help="serve as CAN nodes")
+    sv.add_argument("instances", nargs="+", metavar="INSTANCE=MODEL_OR_FMU",
+                    help="e.g. leader.ctrl=LeaderController, f1.aux=path/AuxDetector.fmu, x=python:mod:Class")
+    sv.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    sv.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
+    sv.add_argument("--system", default="formation", help="system name in the key expressions")
+    sv.add_argument("--free-running", action="store_true", help="run on the server's clock instead of lockstep")
+    sv.add_argument("--rate", type=float, default=100.0, help="free-running rate [Hz]")
+    sv.add_argument("--publish-variables", action="store_true", help="also publish every output on its own key")
+    sv.add_argument("--log", help="CSV log of every exchanged sample")
+    sv.add_argument("--fmus", help="folder of built FMUs")
+    sv.add_argument("--interface", default="socketcan", help="python-can interface (CAN)")
+    sv.add_argument("--channel", default="vcan0", help="python-can channel (CAN)")
+    sv.add_argument("--dbc", help="DBC file of the served component (CAN; default: generated)")
+    sv.set_defaults(func=cmd_serve)
     return ap
 
 

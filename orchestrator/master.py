@@ -51,13 +51,17 @@ class Result:
 
 class Master:
     def __init__(self, system: System, components: dict, step: float, start: float = 0.0, stop: float = 150.0,
-                 ordering: str = "jacobi", record="all", record_interval: float | None = None):
+                 ordering: str = "jacobi", record="all", record_interval: float | None = None,
+                 realtime: float | None = None):
         if ordering not in ORDERINGS:
             raise SystemDescriptionError(f"ordering: expected one of {ORDERINGS}, got {ordering!r}")
         if not (step > 0 and stop > start):
             raise SystemDescriptionError(f"step/time: need step > 0 and stop > start, got step={step}, "
                                          f"start={start}, stop={stop}")
         self.system, self.h, self.t0, self.t1, self.ordering = system, step, start, stop, ordering
+        if realtime is not None and not realtime > 0:
+            raise SystemDescriptionError(f"realtime: expected a factor > 0, got {realtime!r}")
+        self.realtime = realtime  # None: as fast as possible; 1.0: each step paced to the wall clock
         self.names = list(system.components)
         missing = [n for n in self.names if n not in components]
         if missing:
@@ -139,6 +143,8 @@ class Master:
         comps, routes, h, t0 = self.comps, self.routes, self.h, self.t0
         rows, error, k = [], None, 0
         wall = _time.perf_counter()
+        pace = self.h / self.realtime if self.realtime else None
+        starts, overruns = [], 0
         try:
             outs = [c.get_outputs() for c in comps]
             for k in range(self.n_steps + 1):
@@ -166,6 +172,17 @@ class Master:
                         comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
                         comps[ci].step(t, h)
                         outs[ci] = comps[ci].get_outputs()
+                if pace is not None:
+                    target = wall + (k + 1) * pace
+                    now = _time.perf_counter()
+                    if now > target:
+                        overruns += 1
+                    else:
+                        if target - now > 0.002:
+                            _time.sleep(target - now - 0.001)
+                        while _time.perf_counter() < target:
+                            pass
+                    starts.append(_time.perf_counter())
                 if progress is not None and k % 100 == 0:
                     progress(k, self.n_steps)
         except KeyboardInterrupt:
@@ -180,7 +197,15 @@ class Master:
             except KeyboardInterrupt:
                 error = error or RunInterrupted(f"run stopped by the user at t={t0 + k * h:.6g} s")
         data = np.array(rows, dtype=float) if rows else np.zeros((0, len(self.columns)))
-        return Result(self.columns, data, error, _time.perf_counter() - wall, k)
+        stats = {"remote": {n: c.stats() for n, c in zip(self.names, comps) if hasattr(c, "stats")}}
+        if pace is not None:
+            periods = np.diff(np.array(starts)) if len(starts) > 1 else np.zeros(1)
+            jitter = np.abs(periods - pace)
+            stats["realtime"] = {"factor": self.realtime, "step_s": pace, "overruns": overruns,
+                                 "jitter_p50_s": float(np.percentile(jitter, 50)),
+                                 "jitter_p99_s": float(np.percentile(jitter, 99)),
+                                 "jitter_max_s": float(jitter.max())}
+        return Result(self.columns, data, error, _time.perf_counter() - wall, k, stats)
 
     def terminate(self):
         for c in self.comps:

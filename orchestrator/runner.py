@@ -23,8 +23,8 @@ from .ssp import read_ssp
 
 logger = logging.getLogger(__name__)
 
-# transport name -> factory(name, spec) -> Component; the bridges register theirs
-TRANSPORTS: dict = {}
+# transport name -> (module, class) of its remote component, imported on first use
+TRANSPORTS: dict = {"zenoh": ("bridges.zenoh_bridge", "ZenohRemote"), "can": ("bridges.can_bridge", "CanRemote")}
 
 
 def fmu_cache_dir() -> Path:
@@ -61,6 +61,10 @@ def scenario_system(sc: Scenario, fmu_dir):
             raise ScenarioError(f"{sc.path}: [[attack]] robot '{a.robot}' has no attacker in the system "
                                 f"(robots: {', '.join(robots)})")
         system.components[comp].parameters.update(a.parameters())
+    for comp, spec in sc.remote.items():
+        if comp not in system.components:
+            raise ScenarioError(f'{sc.path}: [remote."{comp}"]: no component named {comp!r} in the system')
+        system.components[comp].remote = {**(system.components[comp].remote or {}), **spec}
     for r in robots:
         ctrl, aux = f"{r}.ctrl", f"{r}.aux"
         if ctrl in system.components:
@@ -74,16 +78,25 @@ def scenario_system(sc: Scenario, fmu_dir):
 
 
 def make_components(system) -> dict:
+    """A component per system element: a local FMU, or the remote named by its ``remote`` spec."""
+    import importlib
+
     comps = {}
-    for name, spec in system.components.items():
-        if spec.remote:
-            transport = spec.remote.get("transport")
-            if transport not in TRANSPORTS:
-                raise ScenarioError(f"component '{name}': unknown remote transport {transport!r} "
-                                    f"(available: {', '.join(TRANSPORTS) or 'none'})")
-            comps[name] = TRANSPORTS[transport](name, spec)
-        else:
-            comps[name] = LocalFMU(name, spec.source)
+    try:
+        for name, spec in system.components.items():
+            if spec.remote:
+                transport = spec.remote.get("transport")
+                if transport not in TRANSPORTS:
+                    raise ScenarioError(f"component '{name}': unknown remote transport {transport!r} "
+                                        f"(available: {', '.join(TRANSPORTS)})")
+                module, cls = TRANSPORTS[transport]
+                comps[name] = getattr(importlib.import_module(module), cls)(name, spec, system.name)
+            else:
+                comps[name] = LocalFMU(name, spec.source)
+    except BaseException:
+        for c in comps.values():
+            c.terminate()
+        raise
     return comps
 
 
@@ -104,7 +117,7 @@ def write_results(res: Result, out_dir: Path, meta: dict) -> None:
     """results.csv (time + <component>.<variable>) and metadata.json; called on success and failure."""
     out_dir.mkdir(parents=True, exist_ok=True)
     np.savetxt(out_dir / "results.csv", res.data, delimiter=",", header=",".join(res.columns), comments="",
-               fmt="%.10g")
+               fmt="%.17g")  # exact: a run and its replay compare bit for bit from disk
     (out_dir / "metadata.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
 
 
@@ -126,7 +139,8 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     comps = components or make_components(system)
     record = "all" if run["record"] == "all" else default_record(system)
     master = Master(system, comps, step=run["step"], start=run["start"], stop=run["stop"],
-                    ordering=run["ordering"], record=record, record_interval=run["record_interval"])
+                    ordering=run["ordering"], record=record, record_interval=run["record_interval"],
+                    realtime=run.get("realtime"))
     out_dir = Path(out_dir)
     meta = {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
             "scenario_text": sc.path.read_text() if sc.path else None, "versions": _versions(),
@@ -142,12 +156,14 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     meta["status"] = "ok" if res.error is None else "error"
     meta["error"] = None if res.error is None else str(res.error)
     meta["wall_time_s"] = res.wall_time
+    meta["stats"] = res.stats
     write_results(res, out_dir, meta)
     summary = None
     figs = []
     if len(res.time) > 1:
         summary = summarize(res, system, sc)
         summary["compare"] = sc.compare
+        summary["stats"] = res.stats
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if make_figures:
             figs = figures(res, system, sc, out_dir / "figures")

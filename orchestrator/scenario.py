@@ -17,11 +17,12 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
 
 _TOP = {"name", "title", "description", "formation", "system", "run", "detector", "aux_detector", "mitigation",
-        "attack", "compare"}
+        "attack", "compare", "remote"}
+REMOTE_TRANSPORTS = ("zenoh", "can")
 _SECTIONS = {
     "formation": {"robots": int, "topology": str, "branching": int, "accel_source": str},
     "run": {"step": float, "start": float, "stop": float, "ordering": str, "record_interval": float,
-            "record": str},
+            "record": str, "realtime": float},
     "detector": {"threshold": float, "arm_time": float},
     "aux_detector": {"threshold": float, "arm_time": float},
     "mitigation": {"enable": bool, "delay": float},
@@ -75,6 +76,7 @@ class Scenario:
     mitigation: dict = field(default_factory=lambda: {"enable": False, "delay": 5.0})
     attacks: list = field(default_factory=list)
     compare: dict = field(default_factory=dict)
+    remote: dict = field(default_factory=dict)  # component -> how to reach it (bridges)
 
     @property
     def onset(self) -> float | None:
@@ -164,6 +166,13 @@ def load_scenario(path) -> Scenario:
         raise ScenarioError(f"{path}: more than one [[attack]] on one robot")
     if "compare" in data:
         sc.compare = dict(data["compare"])
+    for comp, spec in data.get("remote", {}).items():
+        where = f'{path}: [remote."{comp}"]'
+        if not isinstance(spec, dict):
+            raise ScenarioError(f"{where}: must be a table")
+        if spec.get("transport") not in REMOTE_TRANSPORTS:
+            raise ScenarioError(f"{where}: transport must be one of {REMOTE_TRANSPORTS}, got {spec.get('transport')!r}")
+        sc.remote[comp] = dict(spec)
     return sc
 
 

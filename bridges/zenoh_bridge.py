@@ -1,0 +1,464 @@
+"""Zenoh bridge: any component of a system served from another process or machine.
+
+Key expressions (``<prefix>`` = ``formation/<system>/<instance>``, e.g.
+``formation/paper2_covert1/leader.ctrl``):
+
+| key | who | what |
+|---|---|---|
+| ``<prefix>/rpc`` | queryable of the server | lockstep requests: describe, setup, eval, step, terminate |
+| ``<prefix>/in`` | master publishes | free-running: the inputs, once per communication step |
+| ``<prefix>/out`` | server publishes | free-running: the outputs, at the server's own rate |
+| ``<prefix>/var/<variable>`` | server publishes | free-running: each output alone (float64 LE), for other tools |
+
+Messages are binary, little-endian: header ``<2sBBBIQddH`` = magic ``b"FC"``, version 1, kind,
+status, sequence number, step number, t, dt, n; then n float64 values; then optional UTF-8
+text (JSON for describe/setup, the error for an error status).
+
+Sessions are Zenoh peers with explicit endpoints (loopback by default), multicast scouting
+off: nothing listens on all interfaces unless an endpoint says so; no router is needed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import struct
+import threading
+import time
+
+import zenoh
+
+from orchestrator.component import Component
+
+from .common import (
+    BridgeError,
+    BridgeProtocolError,
+    BridgeTimeout,
+    Counters,
+    HostedComponent,
+    SampleLog,
+    variables_from_description,
+)
+
+logger = logging.getLogger(__name__)
+
+HDR = struct.Struct("<2sBBBIQddH")
+MAGIC, VERSION = b"FC", 1
+DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA = 1, 2, 3, 4, 5, 6, 7
+OK, ERROR, MALFORMED, STALE = 0, 1, 2, 3
+KINDS = {DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA}
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+
+
+class Malformed(ValueError):
+    pass
+
+
+def encode(kind, status, seq, step, t, dt, values=(), text: str = "") -> bytes:
+    n = len(values)
+    return (HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, step, t, dt, n)
+            + struct.pack(f"<{n}d", *values) + text.encode())
+
+
+def decode(buf: bytes):
+    """(kind, status, seq, step, t, dt, values, text); raises :class:`Malformed`."""
+    if len(buf) < HDR.size:
+        raise Malformed(f"{len(buf)} bytes, shorter than the {HDR.size}-byte header")
+    magic, version, kind, status, seq, step, t, dt, n = HDR.unpack_from(buf)
+    if magic != MAGIC or version != VERSION:
+        raise Malformed(f"magic/version {magic!r}/{version}, expected {MAGIC!r}/{VERSION}")
+    if kind not in KINDS:
+        raise Malformed(f"unknown kind {kind}")
+    end = HDR.size + 8 * n
+    if len(buf) < end:
+        raise Malformed(f"{len(buf)} bytes for {n} values (need {end})")
+    values = list(struct.unpack_from(f"<{n}d", buf, HDR.size))
+    text = buf[end:].decode("utf-8", "replace")
+    return kind, status, seq, step, t, dt, values, text
+
+
+def zenoh_config(listen=None, connect=None) -> zenoh.Config:
+    """A peer on explicit endpoints with multicast scouting off."""
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(list(listen) if listen else [DEFAULT_LISTEN]))
+    c.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    return c
+
+
+def _as_list(v):
+    if v is None or v == "":
+        return []
+    if isinstance(v, str):
+        return [s.strip() for s in v.split(",") if s.strip()]
+    return list(v)
+
+
+_SESSIONS: dict = {}
+_SESSIONS_LOCK = threading.Lock()
+
+
+def shared_session(listen, connect) -> zenoh.Session:
+    """One session per (listen, connect) per process, shared by remote components."""
+    key = (tuple(listen), tuple(connect))
+    with _SESSIONS_LOCK:
+        s = _SESSIONS.get(key)
+        if s is None:
+            s = _SESSIONS[key] = zenoh.open(zenoh_config(listen, connect))
+        return s
+
+
+# --- serving side --------------------------------------------------------------------------
+
+
+class ZenohServer:
+    """Serves components over Zenoh: lockstep (queryable) or free-running (own clock)."""
+
+    def __init__(self, hosts: dict, system: str = "formation", listen=None, connect=None,
+                 free_running: bool = False, rate: float = 100.0, publish_variables: bool = False,
+                 log: SampleLog | None = None, session: zenoh.Session | None = None):
+        self.hosts = {n: (h if isinstance(h, HostedComponent) else HostedComponent(n, h, log))
+                      for n, h in hosts.items()}
+        self.system, self.free_running, self.rate = system, free_running, rate
+        self.publish_variables = publish_variables
+        self._own = session is None
+        self.session = session or zenoh.open(zenoh_config(_as_list(listen) or [DEFAULT_LISTEN], _as_list(connect)))
+        self._decl = []
+        self._threads = []
+        self._stop = threading.Event()
+        self._latest_in: dict = {}
+        for name, host in self.hosts.items():
+            prefix = f"formation/{system}/{name}"
+            self._decl.append(self.session.declare_queryable(f"{prefix}/**", self._on_query(name, host, prefix)))
+            if free_running:
+                self._decl.append(self.session.declare_subscriber(f"{prefix}/in", self._on_input(name, host)))
+
+    def prefix(self, name) -> str:
+        return f"formation/{self.system}/{name}"
+
+    def _reply(self, query, *args, **kw):
+        query.reply(query.key_expr, encode(*args, **kw))
+
+    def _on_query(self, name, host: HostedComponent, prefix):
+        rpc = f"{prefix}/rpc"
+
+        def handler(query):
+            try:
+                if str(query.key_expr) != rpc:
+                    host.counters.add("unexpected_key")
+                    self._reply(query, DESCRIBE, MALFORMED, 0, 0, 0.0, 0.0, text=f"unexpected key {query.key_expr}")
+                    return
+                buf = query.payload.to_bytes() if query.payload is not None else b""
+                try:
+                    kind, _, seq, step, t, dt, values, text = decode(buf)
+                except Malformed as exc:
+                    host.counters.add("malformed")
+                    self._reply(query, DESCRIBE, MALFORMED, 0, 0, 0.0, 0.0, text=str(exc))
+                    return
+                host.counters.add("received")
+                self._dispatch(query, name, host, kind, seq, step, t, dt, values, text)
+            except Exception as exc:  # never let a request kill the server
+                logger.exception("%s: request failed", name)
+                try:
+                    self._reply(query, DESCRIBE, ERROR, 0, 0, 0.0, 0.0, text=f"{type(exc).__name__}: {exc}")
+                except Exception:
+                    logger.debug("reply failed", exc_info=True)
+
+        return handler
+
+    def _dispatch(self, query, name, host, kind, seq, step, t, dt, values, text):
+        if kind == DESCRIBE:
+            self._reply(query, DESCRIBE, OK, seq, 0, 0.0, 0.0, text=json.dumps(
+                {"variables": host.describe(), "free_running": self.free_running, "rate": self.rate}))
+            return
+        if kind == SETUP:
+            req = json.loads(text)
+            try:
+                out = host.setup(req["start"], req["stop"], req["parameters"], req["inputs"], req["outputs"])
+            except Exception as exc:
+                self._reply(query, SETUP, ERROR, seq, 0, 0.0, 0.0, text=str(exc))
+                return
+            self._reply(query, SETUP, OK, seq, 0, req["start"], 0.0, out)
+            if self.free_running:
+                self._start_clock(name, host, req["start"])
+            return
+        if kind == EXTRA:
+            try:
+                out = host.component.get_extra(json.loads(text))
+            except Exception as exc:
+                self._reply(query, EXTRA, ERROR, seq, step, t, dt, text=str(exc))
+                return
+            self._reply(query, EXTRA, OK, seq, step, t, dt, out)
+            return
+        if kind == TERMINATE:
+            host.terminate()
+            self._reply(query, TERMINATE, OK, seq, step, t, 0.0)
+            return
+        if kind in (EVAL, STEP):
+            cached = host.check_seq(seq)
+            if cached is False:
+                self._reply(query, kind, STALE, seq, step, t, dt, text=f"sequence {seq} <= {host.last_seq}")
+                return
+            if cached is not None:
+                query.reply(query.key_expr, cached)
+                return
+            if len(values) != len(host.inputs):
+                host.counters.add("malformed")
+                self._reply(query, kind, MALFORMED, seq, step, t, dt,
+                            text=f"{len(values)} inputs, expected {len(host.inputs)}")
+                return
+            try:
+                out = host.evaluate(seq, step, t, values) if kind == EVAL else host.step(seq, step, t, dt, values)
+            except Exception as exc:
+                self._reply(query, kind, ERROR, seq, step, t, dt, text=str(exc))
+                return
+            reply = encode(kind, OK, seq, step, t, dt, out)
+            host.last_seq, host.last_reply = seq, reply
+            host.counters.add("sent")
+            query.reply(query.key_expr, reply)
+            return
+        host.counters.add("malformed")
+        self._reply(query, kind, MALFORMED, seq, step, t, dt, text=f"kind {kind} not served")
+
+    # free-running: the component runs on the server's wall clock
+    def _on_input(self, name, host):
+        def handler(sample):
+            try:
+                kind, _, seq, step, t, dt, values, _ = decode(sample.payload.to_bytes())
+            except Malformed:
+                host.counters.add("malformed")
+                return
+            last = self._latest_in.get(name)
+            if kind != SAMPLE or len(values) != len(host.inputs):
+                host.counters.add("malformed")
+            elif last is not None and seq <= last[0]:
+                host.counters.add("duplicate" if seq == last[0] else "stale")
+            else:
+                host.counters.add("received")
+                self._latest_in[name] = (seq, values)
+        return handler
+
+    def _start_clock(self, name, host, t0):
+        pub = self.session.declare_publisher(f"{self.prefix(name)}/out")
+        var_pubs = ([self.session.declare_publisher(f"{self.prefix(name)}/var/{v}") for v in host.outputs]
+                    if self.publish_variables else [])
+
+        def loop():
+            dt, k, t = 1.0 / self.rate, 0, t0
+            wall0 = time.perf_counter()
+            while not self._stop.is_set() and host.ready:
+                latest = self._latest_in.get(name)
+                inputs = latest[1] if latest else None
+                try:
+                    if inputs is not None:
+                        out = host.step(k, k, t, dt, inputs)
+                    else:
+                        out = host.evaluate(k, k, t, [0.0] * len(host.inputs)) if host.inputs else \
+                            host.step(k, k, t, dt, [])
+                except Exception:
+                    logger.exception("%s: free-running step failed", name)
+                    break
+                pub.put(encode(SAMPLE, OK, k, k, t, dt, out))
+                for p, v in zip(var_pubs, out):
+                    p.put(struct.pack("<d", v))
+                host.counters.add("sent")
+                k += 1
+                t = t0 + k * dt
+                delay = wall0 + k * dt - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+
+        th = threading.Thread(target=loop, name=f"free-running {name}", daemon=True)
+        th.start()
+        self._threads.append(th)
+
+    def close(self):
+        self._stop.set()
+        for th in self._threads:
+            th.join(timeout=2.0)
+        for d in self._decl:
+            try:
+                d.undeclare()
+            except Exception:
+                logger.debug("undeclare failed", exc_info=True)
+        for h in self.hosts.values():
+            h.terminate()
+        if self._own:
+            self.session.close()
+
+
+# --- master side ---------------------------------------------------------------------------
+
+
+class ZenohRemote(Component):
+    """A component served over Zenoh, behind the same protocol as a local FMU.
+
+    ``spec.remote``: ``transport = "zenoh"``, ``connect`` (endpoints of the server), optional
+    ``listen`` (default ``tcp/127.0.0.1:0``), ``key`` (default
+    ``formation/<system>/<instance>``), ``system``, ``mode`` (``lockstep`` or
+    ``free-running``), ``timeout`` [s] (default 1), ``max_age`` [s] (free-running, default
+    2 steps), ``log`` (CSV of every exchanged sample).
+    """
+
+    def __init__(self, name: str, spec, system_name: str = "formation", session: zenoh.Session | None = None):
+        r = dict(spec.remote or {})
+        self.name = name
+        self.mode = r.get("mode", "lockstep")
+        if self.mode not in ("lockstep", "free-running"):
+            raise BridgeError(f"component '{name}': remote mode must be 'lockstep' or 'free-running', "
+                              f"got {self.mode!r}")
+        self.timeout = float(r.get("timeout", 1.0))
+        self.max_age = float(r["max_age"]) if "max_age" in r else None
+        self.key = r.get("key") or f"formation/{r.get('system', system_name)}/{name}"
+        self.connect = _as_list(r.get("connect"))
+        self.session = session or shared_session(_as_list(r.get("listen")) or [DEFAULT_LISTEN], self.connect)
+        self.log = SampleLog(r["log"]) if r.get("log") else None
+        self.counters = Counters()
+        self.seq = 0
+        self.t = 0.0
+        self.k = 0
+        # every queryable on the key answers (a rogue one cannot hide the server); we pick the
+        # valid reply
+        self._querier = self.session.declare_querier(f"{self.key}/rpc", timeout=self.timeout,
+                                                     target=zenoh.QueryTarget.ALL,
+                                                     consolidation=zenoh.ConsolidationMode.NONE)
+        info = self._call(DESCRIBE, 0, 0.0, 0.0, [], "", what="describe", timeout_hint=True)
+        self.variables = variables_from_description(json.loads(info[1])["variables"])
+        self._pub = None
+        self._sub = None
+        self._latest = None
+        self._latest_lock = threading.Lock()
+
+    def where(self) -> str:
+        return f"{self.key}/rpc via {', '.join(self.connect) or 'scouting'}"
+
+    def _call(self, kind, step, t, dt, values, text="", what="", timeout_hint=False):
+        self.seq += 1
+        seq = self.seq
+        msg = encode(kind, OK, seq, step, t, dt, values, text)
+        self.counters.add("sent")
+        if self.log is not None:
+            self.log.write("tx", self.name, what or str(kind), seq, step, t, values)
+        got = None
+        for reply in self._querier.get(payload=msg):
+            if reply.ok is None:
+                continue
+            try:
+                rkind, status, rseq, rstep, rt, rdt, rvalues, rtext = decode(reply.ok.payload.to_bytes())
+            except Malformed:
+                self.counters.add("malformed")
+                continue
+            if status == MALFORMED:
+                self.counters.add("malformed")
+                raise BridgeProtocolError(self.name, t, f"{what}: the server rejected the request: {rtext}")
+            if rseq != seq or rkind != kind:
+                self.counters.add("stale" if rseq < seq else "unexpected_key")
+                continue
+            if status != OK:
+                raise BridgeProtocolError(self.name, t, f"{what} failed on the server: {rtext}")
+            got = (rvalues, rtext)
+        if got is None:
+            hint = " (is `formation serve` running there?)" if timeout_hint else ""
+            raise BridgeTimeout(self.name, t,
+                                f"no answer to {what} from {self.where()} within {self.timeout:g} s{hint}")
+        self.counters.add("received")
+        if self.log is not None:
+            self.log.write("rx", self.name, what or str(kind), seq, step, t, got[0])
+        return got
+
+    def setup(self, start_time, stop_time, parameters, inputs, outputs):
+        self.t, self.k = start_time, 0
+        self.inputs, self.outputs = list(inputs), list(outputs)
+        self.in_values = [0.0] * len(inputs)
+        req = {"start": start_time, "stop": stop_time, "parameters": parameters, "inputs": inputs, "outputs": outputs}
+        self.out_values = self._call(SETUP, 0, start_time, 0.0, [], json.dumps(req), what="setup")[0]
+        deps = set()
+        for o in outputs:
+            d = self.variables[o].depends
+            deps.update(self.inputs if d is None else d)
+        self.feedthrough = bool(deps & set(self.inputs))
+        self._dirty = False
+        if self.mode == "free-running":
+            self._pub = self.session.declare_publisher(f"{self.key}/in")
+            self._sub = self.session.declare_subscriber(f"{self.key}/out", self._on_sample)
+            self._in_seq = 0
+            self._last_rx = time.perf_counter()
+            self.max_age = self.max_age if self.max_age is not None else 0.05
+
+    def _on_sample(self, sample):
+        try:
+            kind, status, seq, step, t, dt, values, _ = decode(sample.payload.to_bytes())
+        except Malformed:
+            self.counters.add("malformed")
+            return
+        with self._latest_lock:
+            if kind != SAMPLE or len(values) != len(self.outputs):
+                self.counters.add("malformed")
+            elif self._latest is not None and seq <= self._latest[0]:
+                self.counters.add("duplicate" if seq == self._latest[0] else "stale")
+            else:
+                self.counters.add("received")
+                self._latest = (seq, time.perf_counter(), t, values)
+
+    def set_inputs(self, values, which=None):
+        if which is None:
+            self.in_values = list(values)
+        else:
+            for i in which:
+                self.in_values[i] = values[i]
+        self._dirty = True
+
+    def get_outputs(self):
+        if self.mode == "lockstep" and self._dirty and self.feedthrough:
+            self.out_values = self._call(EVAL, self.k, self.t, 0.0, self.in_values, what="eval")[0]
+            self._dirty = False
+        return self.out_values
+
+    def step(self, t, h):
+        self.t = t
+        if self.mode == "lockstep":
+            self.out_values = self._call(STEP, self.k, t, h, self.in_values, what="step")[0]
+            self._dirty = False
+        else:
+            self._in_seq += 1
+            self._pub.put(encode(SAMPLE, OK, self._in_seq, self.k, t, h, self.in_values))
+            now = time.perf_counter()
+            with self._latest_lock:
+                latest = self._latest
+            if latest is None or now - latest[1] > self.timeout:
+                since = now - (latest[1] if latest else self._last_rx)
+                raise BridgeTimeout(self.name, t, f"no sample on {self.key}/out for {since:.3g} s "
+                                                  f"(timeout {self.timeout:g} s)")
+            age = now - latest[1]
+            if age > self.max_age:
+                self.counters.add("stale_samples")
+            with self.counters.lock:
+                self.counters.max_age_s = max(self.counters.max_age_s, age)
+            self.out_values = latest[3]
+        self.k += 1
+
+    def get_extra(self, names):
+        """Non-Real outputs (alarms, flags), read at recording instants only."""
+        if self.mode == "free-running":
+            return [float("nan")] * len(names)
+        return self._call(EXTRA, self.k, self.t, 0.0, [], json.dumps(list(names)), what="get_extra")[0]
+
+    def terminate(self):
+        try:
+            self._call(TERMINATE, self.k, self.t, 0.0, [], what="terminate")
+        except Exception:  # the server may be gone: nothing to save
+            logger.debug("%s: terminate not answered", self.name)
+        for d in (self._sub, self._pub, self._querier):
+            if d is not None:
+                try:
+                    d.undeclare()
+                except Exception:
+                    logger.debug("undeclare failed", exc_info=True)
+        self._sub = self._pub = self._querier = None
+        if self.log is not None:
+            self.log.close()
+            self.log = None
+
+    def stats(self) -> dict:
+        return {"transport": "zenoh", "mode": self.mode, "key": self.key, **self.counters.as_dict()}
