@@ -95,18 +95,31 @@ def _as_list(v):
     return list(v)
 
 
-_SESSIONS: dict = {}
+_SESSIONS: dict = {}  # (listen, connect) -> [session, users]
 _SESSIONS_LOCK = threading.Lock()
 
 
-def shared_session(listen, connect) -> zenoh.Session:
-    """One session per (listen, connect) per process, shared by remote components."""
+def acquire_session(listen, connect) -> zenoh.Session:
+    """A session per (listen, connect), shared by the remote components of a run and closed
+    with the last of them: a participant restarted between runs is reached afresh."""
     key = (tuple(listen), tuple(connect))
     with _SESSIONS_LOCK:
-        s = _SESSIONS.get(key)
-        if s is None:
-            s = _SESSIONS[key] = zenoh.open(zenoh_config(listen, connect))
-        return s
+        entry = _SESSIONS.get(key)
+        if entry is None:
+            entry = _SESSIONS[key] = [zenoh.open(zenoh_config(listen, connect)), 0]
+        entry[1] += 1
+        return entry[0]
+
+
+def release_session(session) -> None:
+    with _SESSIONS_LOCK:
+        for key, entry in list(_SESSIONS.items()):
+            if entry[0] is session:
+                entry[1] -= 1
+                if entry[1] <= 0:
+                    del _SESSIONS[key]
+                    session.close()
+                return
 
 
 # --- serving side --------------------------------------------------------------------------
@@ -312,7 +325,8 @@ class ZenohRemote(Component):
         self.max_age = float(r["max_age"]) if "max_age" in r else None
         self.key = r.get("key") or f"formation/{r.get('system', system_name)}/{name}"
         self.connect = _as_list(r.get("connect"))
-        self.session = session or shared_session(_as_list(r.get("listen")) or [DEFAULT_LISTEN], self.connect)
+        self._own_session = session is None
+        self.session = session or acquire_session(_as_list(r.get("listen")) or [DEFAULT_LISTEN], self.connect)
         self.log = SampleLog(r["log"]) if r.get("log") else None
         self.counters = Counters()
         self.seq = 0
@@ -323,7 +337,17 @@ class ZenohRemote(Component):
         self._querier = self.session.declare_querier(f"{self.key}/rpc", timeout=self.timeout,
                                                      target=zenoh.QueryTarget.ALL,
                                                      consolidation=zenoh.ConsolidationMode.NONE)
-        info = self._call(DESCRIBE, 0, 0.0, 0.0, [], "", what="describe", timeout_hint=True)
+        # first contact: the link to the server may still be coming up; retry until the timeout
+        deadline = time.monotonic() + max(self.timeout, 2.0)
+        while True:
+            try:
+                info = self._call(DESCRIBE, 0, 0.0, 0.0, [], "", what="describe", timeout_hint=True)
+                break
+            except BridgeTimeout:
+                if time.monotonic() > deadline:
+                    self._close()
+                    raise
+                time.sleep(0.05)
         self.variables = variables_from_description(json.loads(info[1])["variables"])
         self._pub = None
         self._sub = None
@@ -400,6 +424,8 @@ class ZenohRemote(Component):
             else:
                 self.counters.add("received")
                 self._latest = (seq, time.perf_counter(), t, values)
+                if self.log is not None:
+                    self.log.write("rx", self.name, "sample", seq, step, t, values)
 
     def set_inputs(self, values, which=None):
         if which is None:
@@ -423,6 +449,8 @@ class ZenohRemote(Component):
         else:
             self._in_seq += 1
             self._pub.put(encode(SAMPLE, OK, self._in_seq, self.k, t, h, self.in_values))
+            if self.log is not None:
+                self.log.write("tx", self.name, "sample", self._in_seq, self.k, t, self.in_values)
             now = time.perf_counter()
             with self._latest_lock:
                 latest = self._latest
@@ -445,11 +473,16 @@ class ZenohRemote(Component):
         return self._call(EXTRA, self.k, self.t, 0.0, [], json.dumps(list(names)), what="get_extra")[0]
 
     def terminate(self):
+        if self.session is None:
+            return
         try:
             self._call(TERMINATE, self.k, self.t, 0.0, [], what="terminate")
         except Exception:  # the server may be gone: nothing to save
             logger.debug("%s: terminate not answered", self.name)
-        for d in (self._sub, self._pub, self._querier):
+        self._close()
+
+    def _close(self):
+        for d in (getattr(self, "_sub", None), getattr(self, "_pub", None), self._querier):
             if d is not None:
                 try:
                     d.undeclare()
@@ -459,6 +492,9 @@ class ZenohRemote(Component):
         if self.log is not None:
             self.log.close()
             self.log = None
+        if self._own_session and self.session is not None:
+            release_session(self.session)
+        self.session = None
 
     def stats(self) -> dict:
         return {"transport": "zenoh", "mode": self.mode, "key": self.key, **self.counters.as_dict()}

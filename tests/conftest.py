@@ -20,3 +20,13 @@ def fmu_dir(tmp_path_factory):
     if not target.exists():
         target.symlink_to(d, target_is_directory=True)
     return d
+
+
+@pytest.fixture(scope="session")
+def run_all(fmu_dir, tmp_path_factory):
+    """Every shipped scenario run once by the main job (`formation run all`)."""
+    from orchestrator.cli import main
+
+    out = tmp_path_factory.mktemp("run_all")
+    assert main(["run", "all", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
+    return out

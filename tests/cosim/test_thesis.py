@@ -7,17 +7,11 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
+from tests.helpers import load_results
 
 ONSET = {"paper1_case1": 90.0, "paper1_case2": 80.0, "paper2_covert1": 90.0, "paper2_covert2": 80.0}
 ATTACKED = {"paper1_case1": "leader", "paper1_case2": "f1", "paper2_covert1": "leader", "paper2_covert2": "f1"}
 ROBOTS = ("leader", "f1", "f2")
-
-
-@pytest.fixture(scope="session")
-def run_all(fmu_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("run_all")
-    assert main(["run", "all", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
-    return out
 
 
 def summary(run_all, name):
@@ -25,10 +19,7 @@ def summary(run_all, name):
 
 
 def series(run_all, name):
-    path = run_all / name / "results.csv"
-    cols = path.open().readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1)
-    return {c: data[:, i] for i, c in enumerate(cols)}
+    return load_results(run_all / name / "results.csv")[1]
 
 
 def test_outputs_written(run_all):

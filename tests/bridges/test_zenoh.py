@@ -1,0 +1,171 @@
+"""Zenoh bridge over real Zenoh sessions on loopback: served components give the all-local
+results bit for bit; a killed participant ends the run; bad traffic is rejected and counted."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from bridges.common import BridgeTimeout
+from bridges.zenoh_bridge import MAGIC, STEP, ZenohServer, decode, encode, zenoh_config
+from orchestrator.component import LocalFMU
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import load_scenario, resolve
+from tests.helpers import free_port, load_results, start_server, stop_server
+
+
+def covert1(remote, stop=None):
+    sc = load_scenario(resolve("paper2_covert1"))
+    if stop is not None:
+        sc.run["stop"] = stop
+    sc.remote = remote
+    return sc
+
+
+def remote_spec(port, **kw):
+    return {"transport": "zenoh", "connect": f"tcp/127.0.0.1:{port}", **kw}
+
+
+@pytest.fixture()
+def server(fmu_dir):
+    port = free_port()
+    proc = start_server(["--zenoh", "--listen", f"tcp/127.0.0.1:{port}", "--system", "paper2_covert1",
+                         "--fmus", str(fmu_dir), "leader.ctrl=LeaderController", "f1.aux=AuxDetector"])
+    yield port, proc
+    stop_server(proc)
+
+
+def test_codec_round_trip_and_rejections():
+    msg = encode(STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x")
+    assert decode(msg) == (STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x")
+    for bad in (b"", MAGIC + b"\x01", b"XX" + msg[2:], msg[:2] + b"\x09" + msg[3:], msg[:-9]):
+        with pytest.raises(ValueError):
+            decode(bad)
+
+
+def test_covert1_with_served_controller_and_aux_is_bit_for_bit(server, fmu_dir, run_all, tmp_path):
+    port, _ = server
+    sc = covert1({"leader.ctrl": remote_spec(port), "f1.aux": remote_spec(port)})
+    oc = run_scenario(sc, tmp_path / "remote", fmu_dir, make_figures=False)
+    cols_r, _, remote = load_results(tmp_path / "remote" / "results.csv")
+    cols_l, _, local = load_results(run_all / "paper2_covert1" / "results.csv")
+    assert cols_r == cols_l
+    assert np.array_equal(remote, local)
+    st = oc.result.stats["remote"]
+    # per step: the controller's feedthrough evaluation and its step; the aux detector's step
+    assert st["leader.ctrl"]["received"] >= 2 * 15000 and st["f1.aux"]["received"] >= 15000
+    assert all(v["malformed"] == 0 and v["stale"] == 0 for v in st.values())
+    s_r = json.loads((tmp_path / "remote" / "summary.json").read_text())["robots"]
+    s_l = json.loads((run_all / "paper2_covert1" / "summary.json").read_text())["robots"]
+    assert s_r == s_l
+
+
+def test_killed_participant_ends_the_run_within_two_steps(server, fmu_dir, tmp_path):
+    port, proc = server
+    sc = covert1({"leader.ctrl": remote_spec(port, timeout=0.5)}, stop=30.0)
+
+    def kill_at_10s(k, n):
+        if k == 1000:
+            proc.kill()
+            proc.wait()
+
+    with pytest.raises(BridgeTimeout) as info:
+        run_scenario(sc, tmp_path / "killed", fmu_dir, progress=kill_at_10s, make_figures=False)
+    err = info.value
+    assert err.component == "leader.ctrl" and 10.0 <= err.time <= 10.02
+    assert "leader.ctrl" in str(err) and "no answer" in str(err)
+    _, s, _ = load_results(tmp_path / "killed" / "results.csv")
+    assert s["time"][-1] >= 9.95
+    meta = json.loads((tmp_path / "killed" / "metadata.json").read_text())
+    assert meta["status"] == "error" and "leader.ctrl" in meta["error"]
+
+
+def test_restarted_participant_reattaches(fmu_dir, tmp_path):
+    port = free_port()
+    args = ["--zenoh", "--listen", f"tcp/127.0.0.1:{port}", "--system", "paper2_covert1", "--fmus", str(fmu_dir),
+            "leader.ctrl=LeaderController"]
+    results = []
+    for i in range(2):
+        proc = start_server(args)
+        try:
+            oc = run_scenario(covert1({"leader.ctrl": remote_spec(port)}, stop=2.0), tmp_path / f"r{i}", fmu_dir,
+                              make_figures=False)
+            results.append(oc.result.data)
+        finally:
+            stop_server(proc)
+    assert np.array_equal(results[0], results[1])
+
+
+def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
+    port = free_port()
+    served = LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")
+    server = ZenohServer({"leader.ctrl": served}, system="paper2_covert1", listen=[f"tcp/127.0.0.1:{port}"])
+    rogue = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
+    key = "formation/paper2_covert1/leader.ctrl/rpc"
+    # a rogue queryable on the master's key answers garbage to every request
+    garbage = rogue.declare_queryable(key, lambda q: q.reply(q.key_expr, b"\x00garbage"))
+    answers = []
+
+    def attack(k, n):
+        if k == 300:
+            for sel, payload in ((key + "/x", encode(STEP, 0, 1, 0, 0.0, 0.01, [])),  # wrong key
+                                 (key, b"FC\x01"),  # wrong size
+                                 (key, encode(STEP, 0, 5, 0, 0.0, 0.01, [0.0] * 12))):  # old sequence
+                for rep in rogue.get(sel, payload=payload, timeout=1.0):
+                    if rep.ok is not None:
+                        try:
+                            answers.append(decode(rep.ok.payload.to_bytes())[1])
+                        except ValueError:
+                            pass
+
+    try:
+        oc = run_scenario(covert1({"leader.ctrl": remote_spec(port)}, stop=6.0), tmp_path / "r", fmu_dir,
+                          progress=attack, make_figures=False)
+        local = run_scenario(covert1({}, stop=6.0), tmp_path / "l", fmu_dir, make_figures=False)
+        assert np.array_equal(oc.result.data, local.result.data)
+        c = server.hosts["leader.ctrl"].counters
+        assert (c.unexpected_key, c.malformed, c.stale) == (1, 1, 1)
+        assert sorted(answers) == [2, 2, 3]  # MALFORMED, MALFORMED, STALE
+        client = oc.result.stats["remote"]["leader.ctrl"]
+        assert client["malformed"] >= 600  # every garbage reply, discarded
+    finally:
+        garbage.undeclare()
+        rogue.close()
+        server.close()
+
+
+def test_free_running_component_with_realtime_pacing(fmu_dir, tmp_path):
+    # the cart runs on its own clock at 100 Hz; the master, paced to the wall clock, reads its
+    # latest sample and the leader still tracks it
+    port = free_port()
+    cart = LocalFMU("cart", fmu_dir / "ReferenceCart.fmu")
+    server = ZenohServer({"cart": cart}, system="paper2_covert1", listen=[f"tcp/127.0.0.1:{port}"],
+                         free_running=True, rate=100.0, publish_variables=True)
+    seen = []
+    watcher = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
+    sub = watcher.declare_subscriber("formation/paper2_covert1/cart/var/pose.x",
+                                     lambda s: seen.append(np.frombuffer(s.payload.to_bytes(), "<f8")[0]))
+    try:
+        sc = covert1({"cart": remote_spec(port, mode="free-running", timeout=0.5, max_age=0.05,
+                                          log=str(tmp_path / "samples.csv"))}, stop=3.0)
+        sc.run["realtime"] = 1.0
+        t0 = time.monotonic()
+        oc = run_scenario(sc, tmp_path / "fr", fmu_dir, make_figures=False)
+        assert time.monotonic() - t0 >= 3.0  # paced: not faster than the wall clock
+        st = oc.result.stats
+        assert st["realtime"]["factor"] == 1.0 and st["realtime"]["jitter_p50_s"] < 0.005
+        fr = st["remote"]["cart"]
+        assert fr["received"] >= 200 and fr["max_age_s"] < 0.5
+        _, s, _ = load_results(tmp_path / "fr" / "results.csv")
+        # the cart as the master saw it: 0.8 m/s, lagging the wall clock by at most a few samples
+        assert abs(s["cart.pose.x"][-1] - 0.8 * 3.0) < 0.3
+        assert s["cart.pose.x"][-1] > s["cart.pose.x"][len(s["time"]) // 2] > 0
+        assert len(seen) > 100 and seen[-1] > 0
+        lines = (tmp_path / "samples.csv").read_text().splitlines()
+        assert lines[0].startswith("wall_time,direction") and len(lines) > 300
+    finally:
+        sub.undeclare()
+        watcher.close()
+        server.close()

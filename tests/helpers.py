@@ -1,0 +1,47 @@
+"""Helpers shared by the test tiers."""
+
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def load_results(path):
+    """(columns, {column: array}, data) of a results.csv."""
+    cols = open(path).readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return cols, {c: data[:, i] for i, c in enumerate(cols)}, data
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(args, timeout=60.0):
+    """Start `formation serve ...` in a subprocess; return it once it printed 'ready'."""
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "serve", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + timeout
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.strip() == "ready":
+            return proc
+        if time.monotonic() > deadline:
+            break
+    proc.kill()
+    raise RuntimeError("server did not start: " + "".join(lines))
+
+
+def stop_server(proc):
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
