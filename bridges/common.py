@@ -150,6 +150,15 @@ class HostedComponent:
                 self.ready = False
 
 
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` now (for loopback endpoints of tests and benchmarks)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
+
+
 def variables_from_description(rows: list) -> dict:
     from orchestrator.component import VarInfo
 

@@ -119,3 +119,23 @@ def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source:
         sysm.connect((ctrl, "vel_hat.v"), (aux, "vel_hat.v"))
         sysm.connect((ctrl, "vel_hat.w"), (aux, "vel_hat.w"))
     return sysm
+
+
+_POSE_VEL = (("pose.x", "x"), ("pose.y", "y"), ("pose.theta", "theta"), ("vel.v", "v"), ("vel.w", "w"))
+
+
+def leader_pair_system(fmu_dir, plant_init=None, ctrl_init=None) -> System:
+    """The smallest closed loop: cart, leader plant and controller-observer, the torque straight
+    to the plant (no attacker, no aux). Components ``cart``, ``plant``, ``ctrl``."""
+    fmu_dir = Path(fmu_dir)
+    s = System("leader_pair", {}, [])
+    s.add("cart", str(fmu_dir / "ReferenceCart.fmu"))
+    s.add("plant", str(fmu_dir / "RobotPlant.fmu"), **(plant_init or {}))
+    s.add("ctrl", str(fmu_dir / "LeaderController.fmu"), **(ctrl_init or {}))
+    for a, b in _POSE_VEL:
+        s.connect(("plant", a), ("ctrl", f"y.{b}"))
+    for a, b in (*_POSE_VEL, ("acc.v_dot", "v_dot"), ("acc.w_dot", "w_dot")):
+        s.connect(("cart", a), ("ctrl", f"cart.{b}"))
+    for c in ("tau_v", "tau_w"):
+        s.connect(("ctrl", f"torque.{c}"), ("plant", f"torque.{c}"))
+    return s

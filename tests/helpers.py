@@ -1,11 +1,12 @@
 """Helpers shared by the test tiers."""
 
-import socket
 import subprocess
 import sys
 import time
 
 import numpy as np
+
+from bridges.common import free_port  # noqa: F401  (re-exported for the tests)
 
 
 def load_results(path):
@@ -13,12 +14,6 @@ def load_results(path):
     cols = open(path).readline().strip().split(",")
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     return cols, {c: data[:, i] for i, c in enumerate(cols)}, data
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_server(args, timeout=60.0):

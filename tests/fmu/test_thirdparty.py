@@ -6,9 +6,9 @@ import pytest
 
 from formation_law.control import ControllerParams, true_tracking_error
 from orchestrator.component import LocalFMU
+from orchestrator.formation import leader_pair_system
 from orchestrator.master import Master
 from orchestrator.ssp import write_ssp
-from orchestrator.system import System
 from orchestrator.thirdparty import build_container, run_libcosim
 
 INIT_PLANT = {"init.x": -0.3, "init.y": 0.2, "init.theta": 0.05}
@@ -20,17 +20,7 @@ STOP = 30.0
 
 def pair_system(fmu_dir):
     """Leader plant + controller-observer tracking the cart, torque straight to the plant."""
-    s = System("leader_pair", {}, [])
-    s.add("cart", str(fmu_dir / "ReferenceCart.fmu"))
-    s.add("plant", str(fmu_dir / "RobotPlant.fmu"), **INIT_PLANT)
-    s.add("ctrl", str(fmu_dir / "LeaderController.fmu"), **INIT_CTRL)
-    for a, b in Y:
-        s.connect(("plant", a), ("ctrl", f"y.{b}"))
-    for a, b in CART:
-        s.connect(("cart", a), ("ctrl", f"cart.{b}"))
-    for c in ("tau_v", "tau_w"):
-        s.connect(("ctrl", f"torque.{c}"), ("plant", f"torque.{c}"))
-    return s
+    return leader_pair_system(fmu_dir, INIT_PLANT, INIT_CTRL)
 
 
 RECORD = [("plant", "pose.x"), ("plant", "pose.y"), ("plant", "pose.theta"), ("plant", "vel.v"), ("plant", "vel.w"),
