@@ -8,7 +8,7 @@ Frames of one component (11-bit ids, classic CAN, 8 bytes), block of 0x80 ids fr
 | base + 0x00 + i | master -> node | inputs 2i, 2i+1 |
 | base + 0x20 + j | node -> master | outputs 2j, 2j+1 (Real) |
 | base + 0x7C | node -> master | Boolean outputs, one bit each |
-| base + 0x7E | master -> node | CONTROL: command (1 reset, 2 evaluate, 3 step), counter, step (u32), dt [0.1 ms] (u16) |
+| base + 0x7E | master -> node | CONTROL: command (1 reset, 2 evaluate, 3 step), counter, step, dt |
 | base + 0x7F | node -> master | STATUS: status (0 ok, 1 error), counter, step (u32) |
 
 A data frame holds two signed 28-bit signals (bits 0-27, 28-55, Intel byte order) and an 8-bit
