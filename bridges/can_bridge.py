@@ -433,7 +433,9 @@ class CanRemote(Component):
             if msg.is_extended_id or not (lay.base_id <= arb < lay.base_id + BLOCK):
                 continue  # someone else's traffic
             off = arb - lay.base_id
-            if off < OUT_OFF or (off >= OUT_OFF + n_out and off not in (FLAGS_OFF, STATUS_OFF)):
+            if off < OUT_OFF or off == CONTROL_OFF:
+                continue  # master -> node direction: our own frames on buses that echo them
+            if off >= OUT_OFF + n_out and off not in (FLAGS_OFF, STATUS_OFF):
                 self.counters.add("unexpected_key")
                 continue
             if msg.dlc != 8 or len(msg.data) != 8:
@@ -712,15 +714,35 @@ class CanServer:
         self.bus.shutdown()
 
 
-def serve_can(hosts: dict, args) -> CanServer:
-    """`formation serve --can`: INSTANCE=MODEL[@BASE_ID] on --interface/--channel."""
+def serve_can(hosts: dict, args, plans: dict | None = None) -> CanServer:
+    """`formation serve --can`: the instances as CAN nodes on --interface/--channel, id blocks
+    0x100, 0x180, ... in the order given (the master's default for its CAN components)."""
     bus = open_bus(args.interface, args.channel)
     nodes = []
+    plans = plans or {}
     for i, (name, comp) in enumerate(hosts.items()):
-        base = getattr(comp, "can_base_id", None) or 0x100 + BLOCK * i
-        layout = layout_from_dbc(args.dbc, comp.variables) if args.dbc else layout_for(comp.variables, base)
-        nodes.append(CanNode(HostedComponent(name, comp), layout, bus, free_running=args.free_running,
-                             rate=args.rate))
+        base = 0x100 + BLOCK * i
+        params, ins, outs = plans.get(name, ({}, None, None))
+        if args.dbc:
+            layout = layout_from_dbc(args.dbc, comp.variables)
+        elif args.signals == "used":
+            if name not in plans:
+                raise BridgeError("serve --can --signals used needs --scenario")
+            layout = layout_for(comp.variables, base, ins, outs)
+        else:
+            layout = layout_for(comp.variables, base)
+        nodes.append(CanNode(HostedComponent(name, comp), layout, bus, parameters=params,
+                             free_running=args.free_running, rate=args.rate))
         print(f"serving {name} as CAN node, ids 0x{layout.base_id:03x}-0x{layout.base_id + BLOCK - 1:03x} on "
               f"{args.interface}:{args.channel}", flush=True)
     return CanServer(nodes, bus)
+
+
+def can_component(name: str, spec, system_name: str = "formation"):
+    """The CAN remote for a system element: ODrive wheel drivers (``device = "odrive"``) for a
+    robot plant, else a component node (:class:`CanRemote`)."""
+    if (spec.remote or {}).get("device") == "odrive":
+        from .odrive import ODriveWheels
+
+        return ODriveWheels(name, spec, system_name)
+    return CanRemote(name, spec, system_name)

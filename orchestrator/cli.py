@@ -167,12 +167,21 @@ def cmd_serve(args) -> int:
 
     from .errors import ScenarioError
 
-    hosts = {}
+    hosts, plans = {}, {}
+    sc = None
+    if args.scenario:
+        from .scenario import load_scenario, resolve
+
+        sc = load_scenario(resolve(args.scenario))
     for item in args.instances:
         name, sep, what = item.partition("=")
         if not sep or not name or not what:
             raise ScenarioError(f"serve: expected INSTANCE=MODEL_OR_FMU, got {item!r}")
         hosts[name] = _served_component(name, what, args.fmus)
+        if sc is not None:
+            from .runner import component_plan
+
+            plans[name] = component_plan(sc, args.fmus, name)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
     if args.zenoh:
@@ -191,7 +200,7 @@ def cmd_serve(args) -> int:
     else:
         from bridges.can_bridge import serve_can
 
-        server = serve_can(hosts, args)
+        server = serve_can(hosts, args, plans)
     print("ready", flush=True)
     try:
         while not stop.wait(0.2):
@@ -244,6 +253,10 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--interface", default="socketcan", help="python-can interface (CAN)")
     sv.add_argument("--channel", default="vcan0", help="python-can channel (CAN)")
     sv.add_argument("--dbc", help="DBC file of the served component (CAN; default: generated)")
+    sv.add_argument("--scenario", help="take the served components' parameters (and, with --signals used, "
+                                       "their CAN signals) from this scenario")
+    sv.add_argument("--signals", choices=["all", "used"], default="all",
+                    help="CAN: every Real input/output of the FMU, or those the scenario's system uses")
     sv.set_defaults(func=cmd_serve)
     return ap
 

@@ -24,7 +24,7 @@ from .ssp import read_ssp
 logger = logging.getLogger(__name__)
 
 # transport name -> (module, class) of its remote component, imported on first use
-TRANSPORTS: dict = {"zenoh": ("bridges.zenoh_bridge", "ZenohRemote"), "can": ("bridges.can_bridge", "CanRemote")}
+TRANSPORTS: dict = {"zenoh": ("bridges.zenoh_bridge", "ZenohRemote"), "can": ("bridges.can_bridge", "can_component")}
 
 
 def fmu_cache_dir() -> Path:
@@ -77,13 +77,32 @@ def scenario_system(sc: Scenario, fmu_dir):
     return system, experiment
 
 
+def component_plan(sc: Scenario, fmu_dir, name: str):
+    """(parameters, inputs, outputs) of one component as the master will run it: what a
+    server needs to host it with the same configuration and signal layout."""
+    fmu_dir = ensure_fmus(fmu_dir)
+    system, _ = scenario_system(sc, fmu_dir)
+    if name not in system.components:
+        raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
+    comps = {n: LocalFMU(n, s.source) for n, s in system.components.items()}
+    record = "all" if sc.run["record"] == "all" else default_record(system)
+    plan = Master(system, comps, step=sc.run["step"], start=sc.run["start"], stop=sc.run["stop"],
+                  ordering=sc.run["ordering"], record=record, record_interval=sc.run["record_interval"])
+    return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
+
+
 def make_components(system) -> dict:
     """A component per system element: a local FMU, or the remote named by its ``remote`` spec."""
     import importlib
 
     comps = {}
+    can_index = 0
     try:
         for name, spec in system.components.items():
+            if spec.remote and spec.remote.get("transport") == "can" and spec.remote.get("device") != "odrive":
+                # several CAN components get non-overlapping id blocks unless told otherwise
+                spec.remote.setdefault("base_id", hex(0x100 + 0x80 * can_index))
+                can_index += 1
             if spec.remote:
                 transport = spec.remote.get("transport")
                 if transport not in TRANSPORTS:
