@@ -166,7 +166,7 @@ def test_malformed_burst_counted_and_survived(fmu_dir, tmp_path):
 
     def burst(k, n):
         if k == 200:
-            for i in range(25):
+            for _ in range(25):
                 rogue.send(can.Message(arbitration_id=0x100 + OUT_OFF, data=b"\x01\x02\x03", is_extended_id=False))
                 rogue.send(can.Message(arbitration_id=0x100 + 0x70, data=bytes(8), is_extended_id=False))
                 rogue.send(can.Message(arbitration_id=0x100 + OUT_OFF + 1, data=pack((1 << 27) - 1, 0, 0),
