@@ -6,6 +6,7 @@
     formation validate FILE...              check scenario (.toml) or system (.ssp/.ssd) files
     formation build-fmus --out DIR          build every FMU, reproducibly
     formation serve --zenoh INSTANCE=MODEL  serve components to a remote master (bridges)
+    formation dbc SCENARIO COMPONENT --out F.dbc   the CAN layout of a component
 """
 
 from __future__ import annotations
@@ -126,6 +127,32 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def cmd_dbc(args) -> int:
+    from bridges.can_bridge import layout_for, write_dbc
+
+    from .component import describe_fmu
+    from .runner import component_plan, ensure_fmus, scenario_system
+    from .scenario import load_scenario, resolve
+
+    sc = load_scenario(resolve(args.scenario))
+    fmu_dir = ensure_fmus(args.fmus)
+    system, _ = scenario_system(sc, fmu_dir)
+    if args.component not in system.components:
+        from .errors import ScenarioError
+
+        raise ScenarioError(f"dbc: no component named {args.component!r} (components: {', '.join(system.components)})")
+    _, variables = describe_fmu(system.components[args.component].source)
+    if args.signals == "used":
+        _, ins, outs = component_plan(sc, fmu_dir, args.component)
+        layout = layout_for(variables, int(args.base_id, 0), ins, outs)
+    else:
+        layout = layout_for(variables, int(args.base_id, 0))
+    path = write_dbc(layout, args.component, args.out)
+    print(f"wrote {path}: {layout.in_frames()} input frames, {layout.out_frames()} output frames, ids "
+          f"0x{layout.base_id:03x}-0x{layout.base_id + 0x7f:03x}")
+    return 0
+
+
 def cmd_build(args) -> int:
     from fmus.build import build_fmus, core_hash
 
@@ -236,6 +263,14 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build-fmus", help="build all FMUs into a folder")
     b.add_argument("--out", required=True)
     b.set_defaults(func=cmd_build)
+    d = sub.add_parser("dbc", help="write the DBC of a component of a scenario's system")
+    d.add_argument("scenario")
+    d.add_argument("component", help="e.g. f1.ctrl")
+    d.add_argument("--out", required=True)
+    d.add_argument("--signals", choices=["all", "used"], default="all")
+    d.add_argument("--base-id", default="0x100")
+    d.add_argument("--fmus")
+    d.set_defaults(func=cmd_dbc)
     sv = sub.add_parser("serve", help="serve components to a remote master over Zenoh or CAN")
     tr = sv.add_mutually_exclusive_group(required=True)
     tr.add_argument("--zenoh", action="store_true", help="serve over Zenoh")

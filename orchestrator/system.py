@@ -153,11 +153,24 @@ def evaluation_stages(system: System, variables: dict, names: list) -> list:
             succs[p].append(nd)
     indeg = {nd: len(ps) for nd, ps in preds.items()}
     ready = [nd for nd in nodes if indeg[nd] == 0]
+    left = {}  # component -> its nodes not scheduled yet
+    for nd in nodes:
+        left[nd[0]] = left.get(nd[0], 0) + 1
     stages, current = [], None
     while ready:
-        # prefer a node of the component being evaluated: fewer stages
-        pick = next((nd for nd in ready if nd[0] == current), ready[0])
+        # fewer stages (each one a round trip for a remote component): first a node of the
+        # component being evaluated, then one of a component all of whose nodes are ready,
+        # then one that other nodes wait for
+        n_ready = {}
+        for nd in ready:
+            n_ready[nd[0]] = n_ready.get(nd[0], 0) + 1
+        pick = next((nd for nd in ready if nd[0] == current), None)
+        if pick is None:
+            pick = next((nd for nd in ready if n_ready[nd[0]] == left[nd[0]]), None)
+        if pick is None:  # a node others wait for; one nobody reads can wait for its component
+            pick = next((nd for nd in ready if succs[nd]), ready[0])
         ready.remove(pick)
+        left[pick[0]] -= 1
         if pick[0] != current:
             current = pick[0]
             stages.append(current)

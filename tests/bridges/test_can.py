@@ -139,6 +139,7 @@ def test_covert2_with_f1_controller_on_virtual_bus_matches_local(fmu_dir, run_al
         assert a[r]["alarm_time"] == b[r]["alarm_time"] and a[r]["aux_alarm_time"] == b[r]["aux_alarm_time"]
         assert a[r]["heading_offset_end_deg"] == pytest.approx(b[r]["heading_offset_end_deg"], abs=0.05)
     st = oc.result.stats["remote"]["f1.ctrl"]
+    # one reset, then per step the feedthrough evaluation and the step
     assert st["malformed"] == st["stale"] == st["out_of_range"] == 0 and st["received"] == 2 * 15000 + 1
 
 
@@ -290,3 +291,18 @@ def test_covert2_over_socketcan_vcan0(fmu_dir, tmp_path):
     assert proc.returncode == 0 and out["ok"], out
     assert out["interface"] == "socketcan" and out["stats"]["received"] > 0
     assert math.isfinite(out["max_abs_diff"]["pose.x"])
+
+
+def test_dbc_command_writes_the_used_layout(fmu_dir, tmp_path, capsys):
+    from orchestrator.cli import main
+
+    out = tmp_path / "f1_ctrl.dbc"
+    assert main(["dbc", "paper2_covert2", "f1.ctrl", "--out", str(out), "--signals", "used", "--fmus",
+                 str(fmu_dir)]) == 0
+    assert "5 input frames" in capsys.readouterr().out
+    db = cantools.database.load_file(str(out), strict=True)
+    names = {m.name for m in db.messages}
+    assert {"f1_ctrl_in_0", "f1_ctrl_out_0", "f1_ctrl_control", "f1_ctrl_status"} <= names
+    y_l = db.get_message_by_name("f1_ctrl_in_0").get_signal_by_name("y_L")
+    assert (y_l.scale, y_l.unit, y_l.minimum, y_l.maximum) == (1e-5, "m", -1000.0, 1000.0)
+    assert main(["dbc", "paper2_covert2", "f9.ctrl", "--out", str(out), "--fmus", str(fmu_dir)]) == 2

@@ -57,6 +57,19 @@ def test_cosim_equals_direct_python_bit_for_bit(fmu_dir):
     assert np.array_equal(res.data[:, 1:], np.array(rows))
 
 
+def test_feedthrough_stages_visit_each_controller_once(fmu_dir):
+    s = formation_system(tree_parents(3), fmu_dir)
+    comps = {n: LocalFMU(n, c.source) for n, c in s.components.items()}
+    m = Master(s, comps, 0.01, record=[(r + ".ctrl", "residual.norm") for r in ("leader", "f1", "f2")])
+    stages = [m.names[i] for i in m.stages]
+    for r in ("leader", "f1", "f2"):
+        assert stages.count(f"{r}.ctrl") == 1, stages
+        # the controller's torque needs the attacker's sensor output, the plant's acceleration
+        # the attacker's torque: a variable-level order visits attacker and plant twice
+        assert stages.index(f"{r}.attacker") < stages.index(f"{r}.ctrl") < len(stages) - 1 - \
+            stages[::-1].index(f"{r}.attacker")
+
+
 def test_gauss_seidel_close_to_jacobi(fmu_dir):
     a = run(covert_system(fmu_dir))
     b = run(covert_system(fmu_dir), ordering="gauss-seidel")

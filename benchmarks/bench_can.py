@@ -1,0 +1,109 @@
+"""CAN bridge benchmark: raw frame round trip and the per-step cost of a CAN remote component.
+
+    python benchmarks/bench_can.py [--interface virtual --channel bench]
+
+1. raw round trip on the bus: one frame out, an echo node answers one frame (2000 times);
+2. the leader pair (cart, plant, controller-observer), 3000 steps, all local vs the controller
+   as a CAN node (lockstep, used signals) on the same bus: per-step cost, frames per step.
+For udp_multicast run it inside a network namespace with multicast on its loopback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+import can
+import numpy as np
+
+from bridges.can_bridge import CanNode, CanServer, layout_for, open_bus
+from bridges.common import HostedComponent
+from orchestrator.component import LocalFMU
+from orchestrator.formation import leader_pair_system
+from orchestrator.master import Master
+from orchestrator.runner import ensure_fmus
+from orchestrator.system import ComponentSpec
+
+
+def raw_rtt(interface, channel, n=2000):
+    a, b = open_bus(interface, channel), open_bus(interface, channel)
+    stop = threading.Event()
+
+    def echo():
+        while not stop.is_set():
+            m = b.recv(timeout=0.1)
+            if m is not None and m.arbitration_id == 0x10:
+                b.send(can.Message(arbitration_id=0x11, data=m.data, is_extended_id=False))
+
+    th = threading.Thread(target=echo, daemon=True)
+    th.start()
+    lat = []
+    for i in range(n):
+        t = time.perf_counter()
+        a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(8, "little"), is_extended_id=False))
+        while True:
+            m = a.recv(timeout=1.0)
+            if m is None:
+                raise RuntimeError("no echo")
+            if m.arbitration_id == 0x11:
+                break
+        lat.append(time.perf_counter() - t)
+    stop.set()
+    th.join()
+    a.shutdown()
+    b.shutdown()
+    return np.array(lat)
+
+
+def pair(fmu_dir, interface, channel, remote):
+    from bridges.can_bridge import CanRemote
+
+    s = leader_pair_system(fmu_dir, {"init.x": -0.3, "init.y": 0.2})
+    comps = {n: LocalFMU(n, c.source) for n, c in s.components.items()}
+    server = None
+    m = Master(s, comps, 0.01, 0.0, 30.0, record=[("plant", "pose.x")])
+    if remote:
+        served = LocalFMU("ctrl", s.components["ctrl"].source)
+        bus = open_bus(interface, channel)
+        lay = layout_for(served.variables, 0x100, m.inputs["ctrl"], m.outputs["ctrl"])
+        server = CanServer([CanNode(HostedComponent("ctrl", served), lay, bus,
+                                    parameters=s.components["ctrl"].parameters)], bus)
+        spec = ComponentSpec("ctrl", s.components["ctrl"].source, {},
+                             {"transport": "can", "interface": interface, "channel": channel, "signals": "used"})
+        comps["ctrl"] = CanRemote("ctrl", spec)
+        m = Master(s, comps, 0.01, 0.0, 30.0, record=[("plant", "pose.x")])
+    m.setup()
+    res = m.run()
+    m.terminate()
+    if server:
+        server.close()
+    if res.error:
+        raise res.error
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--interface", default="virtual")
+    ap.add_argument("--channel", default="bench")
+    args = ap.parse_args()
+    fmu_dir = ensure_fmus()
+    lat = raw_rtt(args.interface, args.channel)
+    print(f"raw frame round trip on {args.interface}:{args.channel} (2000 frames, echo node in a thread)")
+    print(f"  p50 {np.percentile(lat, 50) * 1e6:7.1f} us  p99 {np.percentile(lat, 99) * 1e6:7.1f} us  "
+          f"max {lat.max() * 1e6:7.1f} us")
+    loc = pair(fmu_dir, args.interface, args.channel, False)
+    rem = pair(fmu_dir, args.interface, args.channel, True)
+    st = rem.stats["remote"]["ctrl"]
+    frames = (st["sent"]) / rem.steps
+    print("leader pair (cart, plant, controller-observer), 3000 steps")
+    print(f"  all local          : {loc.wall_time * 1e3 / 3000:7.3f} ms/step")
+    print(f"  controller on CAN  : {rem.wall_time * 1e3 / 3000:7.3f} ms/step "
+          f"(+{(rem.wall_time - loc.wall_time) * 1e6 / 3000:7.1f} us/step, {frames:.1f} frames sent/step, "
+          f"2 exchanges/step: feedthrough evaluation + step)")
+    print(f"  largest |x_CAN - x_local| : {np.abs(rem.data[:, 1] - loc.data[:, 1]).max():.2e} m")
+
+
+if __name__ == "__main__":
+    main()
