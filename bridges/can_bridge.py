@@ -36,7 +36,7 @@ import can
 
 from orchestrator.component import Component, describe_fmu
 
-from .common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters, HostedComponent
+from .common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters, HostedComponent, RemoteInputs
 
 logger = logging.getLogger(__name__)
 
@@ -327,7 +327,7 @@ class RecordingBus:
 # --- master side -------------------------------------------------------------------------------
 
 
-class CanRemote(Component):
+class CanRemote(RemoteInputs, Component):
     """A component on a CAN bus, behind the same protocol as a local FMU.
 
     ``spec.remote``: ``transport = "can"``, ``interface`` (python-can name, default socketcan),
@@ -385,11 +385,7 @@ class CanRemote(Component):
         self.flag_values = [0.0] * len(layout.flags)
         self.in_values = [0.0] * len(inputs)
         self.t, self.k, self.h = start_time, 0, 0.0
-        deps = set()
-        for o in outputs:
-            d = self.variables[o].depends
-            deps.update(inputs if d is None else d)
-        self.feedthrough = bool(deps & set(inputs))
+        self.feedthrough = self.has_feedthrough(self.variables, list(inputs), list(outputs))
         self._dirty = False
         self.start_time = start_time
         self.xseq = -1
@@ -471,14 +467,6 @@ class CanRemote(Component):
                 self.counters.add("duplicate")
             got.add(j)
             self.all_out[2 * j: 2 * j + len(vals)] = vals
-
-    def set_inputs(self, values, which=None):
-        if which is None:
-            self.in_values = list(values)
-        else:
-            for i in which:
-                self.in_values[i] = values[i]
-        self._dirty = True
 
     def get_outputs(self):
         if self.mode == "lockstep" and self._dirty and self.feedthrough:

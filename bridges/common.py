@@ -150,6 +150,31 @@ class HostedComponent:
                 self.ready = False
 
 
+class RemoteInputs:
+    """What the remote components (Zenoh, CAN) share on the master side: inputs held until the
+    next exchange, and whether an output read needs an exchange (direct feedthrough)."""
+
+    in_values: list
+    _dirty: bool = False
+
+    def set_inputs(self, values, which=None):
+        if which is None:
+            self.in_values = list(values)
+        else:
+            for i in which:
+                self.in_values[i] = values[i]
+        self._dirty = True
+
+    @staticmethod
+    def has_feedthrough(variables: dict, inputs: list, outputs: list) -> bool:
+        """True if one of ``outputs`` depends directly on one of ``inputs``."""
+        deps = set()
+        for o in outputs:
+            d = variables[o].depends
+            deps.update(inputs if d is None else d)
+        return bool(deps & set(inputs))
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port free on ``host`` now (for loopback endpoints of tests and benchmarks)."""
     import socket

@@ -36,6 +36,7 @@ from .common import (
     BridgeTimeout,
     Counters,
     HostedComponent,
+    RemoteInputs,
     SampleLog,
     variables_from_description,
 )
@@ -304,7 +305,7 @@ class ZenohServer:
 # --- master side ---------------------------------------------------------------------------
 
 
-class ZenohRemote(Component):
+class ZenohRemote(RemoteInputs, Component):
     """A component served over Zenoh, behind the same protocol as a local FMU.
 
     ``spec.remote``: ``transport = "zenoh"``, ``connect`` (endpoints of the server), optional
@@ -397,11 +398,7 @@ class ZenohRemote(Component):
         self.in_values = [0.0] * len(inputs)
         req = {"start": start_time, "stop": stop_time, "parameters": parameters, "inputs": inputs, "outputs": outputs}
         self.out_values = self._call(SETUP, 0, start_time, 0.0, [], json.dumps(req), what="setup")[0]
-        deps = set()
-        for o in outputs:
-            d = self.variables[o].depends
-            deps.update(self.inputs if d is None else d)
-        self.feedthrough = bool(deps & set(self.inputs))
+        self.feedthrough = self.has_feedthrough(self.variables, list(inputs), list(outputs))
         self._dirty = False
         if self.mode == "free-running":
             self._pub = self.session.declare_publisher(f"{self.key}/in")
@@ -426,14 +423,6 @@ class ZenohRemote(Component):
                 self._latest = (seq, time.perf_counter(), t, values)
                 if self.log is not None:
                     self.log.write("rx", self.name, "sample", seq, step, t, values)
-
-    def set_inputs(self, values, which=None):
-        if which is None:
-            self.in_values = list(values)
-        else:
-            for i in which:
-                self.in_values[i] = values[i]
-        self._dirty = True
 
     def get_outputs(self):
         if self.mode == "lockstep" and self._dirty and self.feedthrough:

@@ -84,6 +84,7 @@ class LawSlave(Fmi2Slave):
         self._failed = False
         for var in self.VARS:
             self._register(var)
+        self._index()
 
     # -- registration -------------------------------------------------------------------
     def _register(self, var: Var) -> None:
@@ -122,6 +123,32 @@ class LawSlave(Fmi2Slave):
             self.v[name] = cast(value)
             self._dirty = True
         return set_
+
+    # -- fast paths for Real values (the co-simulation hot loop) -------------------------------
+    def _index(self):
+        self._real_name = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
+        self._settable = {vr for vr, var in self.vars.items()
+                          if isinstance(var, Real) and var.causality != Fmi2Causality.output}
+
+    def get_real(self, vrs):
+        if self._dirty and self._ready and not self._failed:
+            self._refresh()
+        names, v = self._real_name, self.v
+        try:
+            return [float(v[names[vr]]) for vr in vrs]
+        except KeyError:
+            bad = [vr for vr in vrs if vr not in names]
+            self._fail("getReal", self.t, TypeError(f"value references {bad} are not Real variables"))
+            return [math.nan] * len(vrs)
+
+    def set_real(self, vrs, values):
+        names, v = self._real_name, self.v
+        for vr, x in zip(vrs, values):
+            if vr not in self._settable:
+                self._fail("setReal", self.t, TypeError(f"value reference {vr} is not a Real input or parameter"))
+                return
+            v[names[vr]] = float(x)
+        self._dirty = True
 
     # -- helpers for subclasses -----------------------------------------------------------
     def vals(self, *names):

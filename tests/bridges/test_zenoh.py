@@ -113,7 +113,8 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
             for sel, payload in ((key + "/x", encode(STEP, 0, 1, 0, 0.0, 0.01, [])),  # wrong key
                                  (key, b"FC\x01"),  # wrong size
                                  (key, encode(STEP, 0, 5, 0, 0.0, 0.01, [0.0] * 12))):  # old sequence
-                for rep in rogue.get(sel, payload=payload, timeout=1.0):
+                for rep in rogue.get(sel, payload=payload, timeout=1.0, target=zenoh.QueryTarget.ALL,
+                                     consolidation=zenoh.ConsolidationMode.NONE):
                     if rep.ok is not None:
                         try:
                             answers.append(decode(rep.ok.payload.to_bytes())[1])
