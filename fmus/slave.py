@@ -152,13 +152,10 @@ class LawSlave(Fmi2Slave):
 
     # -- helpers for subclasses -----------------------------------------------------------
     def vals(self, *names):
-        v = self.v
-        return tuple(v[n] for n in names)
+        return tuple(map(self.v.__getitem__, names))
 
     def put(self, names, values) -> None:
-        v = self.v
-        for n, x in zip(names, values):
-            v[n] = x
+        self.v.update(zip(names, values))
 
     # -- FMI callbacks ---------------------------------------------------------------------
     def _fail(self, where: str, t: float, exc: BaseException) -> None:

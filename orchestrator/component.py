@@ -179,9 +179,21 @@ class LocalFMU(Component):
             self._fail("initialisation", exc)
         self.in_vrs = [self.variables[n].vr for n in inputs]
         self.out_vrs = [self.variables[n].vr for n in outputs]
-        self._set = self.fmu.setReal
-        self._get = self.fmu.getReal
-        self._do = self.fmu.doStep
+        # the hot loop calls the FMI functions directly on arrays allocated once (fmpy's wrappers
+        # allocate and check per call)
+        dll, c = self.fmu.dll, self.fmu.component
+        self._comp = c
+        self._raw_set, self._raw_get, self._raw_do = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
+        arr = ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.POINTER(ctypes.c_double)
+        for f in (self._raw_set, self._raw_get):
+            f.argtypes, f.restype = [ctypes.c_void_p, *arr], ctypes.c_int
+        self._raw_do.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+        self._raw_do.restype = ctypes.c_int
+        self._n_in, self._n_out = len(self.in_vrs), len(self.out_vrs)
+        self._in_vr = (ctypes.c_uint * max(1, self._n_in))(*self.in_vrs)
+        self._in_val = (ctypes.c_double * max(1, self._n_in))()
+        self._out_vr = (ctypes.c_uint * max(1, self._n_out))(*self.out_vrs)
+        self._out_val = (ctypes.c_double * max(1, self._n_out))()
 
     def _apply(self, values: dict):
         for name, value in values.items():
@@ -195,30 +207,31 @@ class LocalFMU(Component):
             else:
                 self.fmu.setString([v.vr], [str(value)])
 
+    def _status(self, what: str, status: int):
+        if status > 1 or self.errors:  # fmi2Discard, fmi2Error, fmi2Fatal, or an error logged
+            self._check(what)
+            raise ComponentError(self.name, self.t, f"{what} returned status {status}")
+
     def set_inputs(self, values, which=None):
-        try:
-            if which is None:
-                self._set(self.in_vrs, values)
-            else:
-                self._set([self.in_vrs[i] for i in which], [values[i] for i in which])
-        except Exception as exc:
-            self._fail("setReal", exc)
+        if which is None:
+            if self._n_in:
+                self._in_val[: self._n_in] = values
+                self._status("setReal", self._raw_set(self._comp, self._in_vr, self._n_in, self._in_val))
+        else:
+            n = len(which)
+            vr = (ctypes.c_uint * n)(*(self.in_vrs[i] for i in which))
+            val = (ctypes.c_double * n)(*(values[i] for i in which))
+            self._status("setReal", self._raw_set(self._comp, vr, n, val))
 
     def step(self, t, h):
         self.t = t
-        try:
-            self._do(t, h)
-        except Exception as exc:
-            self._fail("doStep", exc)
+        self._status("doStep", self._raw_do(self._comp, t, h, 1))
 
     def get_outputs(self):
-        try:
-            values = self._get(self.out_vrs)
-        except Exception as exc:
-            self._fail("getReal", exc)
-        if self.errors:
-            self._check("output evaluation")
-        return values
+        if not self._n_out:
+            return []
+        self._status("output evaluation", self._raw_get(self._comp, self._out_vr, self._n_out, self._out_val))
+        return self._out_val[: self._n_out]
 
     def get_extra(self, names):
         out = []
