@@ -236,7 +236,6 @@ def layout_from_dbc(path, variables: dict) -> CanLayout:
     db = cantools.database.load_file(str(path), strict=True)
     ins, outs, base = [], [], None
     for m in sorted(db.messages, key=lambda m: m.frame_id):
-        kind = m.name.rsplit("_", 2)
         for s in m.signals:
             if s.comment and s.comment.startswith("FMU variable "):
                 var = s.comment[len("FMU variable "):]
@@ -249,7 +248,6 @@ def layout_from_dbc(path, variables: dict) -> CanLayout:
                     outs.append(spec)
         if m.name.endswith("_control"):
             base = m.frame_id - CONTROL_OFF
-        del kind
     if base is None:
         raise BridgeError(f"{path}: no *_control message")
     flags = [s for n, v in variables.items() if v.causality == "output" and v.type == "Boolean"
@@ -352,7 +350,6 @@ class CanRemote(RemoteInputs, Component):
         if self.signals not in ("all", "used"):
             raise BridgeError(f"component '{name}': CAN signals must be 'all' or 'used', got {self.signals!r}")
         self.counters = Counters()
-        self.counters.out_of_range = 0
         self.where = f"{r.get('interface', 'socketcan')}:{r.get('channel', 'vcan0')}"
         if bus is not None:
             self.bus = bus
@@ -535,8 +532,7 @@ class CanRemote(RemoteInputs, Component):
                 logger.debug("bus shutdown failed", exc_info=True)
 
     def stats(self) -> dict:
-        d = {"transport": "can", "mode": self.mode, "bus": self.where, **self.counters.as_dict(),
-             "out_of_range": self.counters.out_of_range}
+        d = {"transport": "can", "mode": self.mode, "bus": self.where, **self.counters.as_dict()}
         if isinstance(getattr(self, "bus", None), ReplayBus):
             d["mismatched_tx"] = self.bus.mismatched_tx
         return d
@@ -557,7 +553,6 @@ class CanNode:
         self.inputs = [0.0] * len(layout.inputs)
         self.in_counters = [-1] * layout.in_frames()
         self.counters = host.counters
-        self.counters.out_of_range = 0
         self.last = None  # (counter, step, frames) of the last answer
         self._stop = threading.Event()
         self._t0 = start_time
@@ -604,7 +599,7 @@ class CanNode:
             try:
                 vals, c = decode_frame(lay.inputs, j, data)
             except ValueError:
-                self.counters.out_of_range += 1
+                self.counters.add("out_of_range")
                 return
             self.inputs[2 * j: 2 * j + len(vals)] = vals
             self.in_counters[j] = c
@@ -645,7 +640,6 @@ class CanNode:
 
     def run_free(self):
         """Free-running: step at ``rate`` on the wall clock, send outputs cyclically."""
-        lay = self.layout
         self._setup()
         dt, k = 1.0 / self.rate, 0
         wall0 = time.perf_counter()
@@ -656,7 +650,6 @@ class CanNode:
             delay = wall0 + k * dt - time.perf_counter()
             if delay > 0:
                 self._stop.wait(delay)
-        del lay
 
     _dt = 0.0
 

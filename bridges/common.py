@@ -49,6 +49,7 @@ class Counters:
     duplicate: int = 0
     stale_samples: int = 0  # free-running: steps that used a sample older than max_age
     max_age_s: float = 0.0
+    out_of_range: int = 0  # CAN: values outside the DBC range
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def add(self, name: str, n: int = 1) -> None:
@@ -57,7 +58,7 @@ class Counters:
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("sent", "received", "malformed", "unexpected_key", "stale", "duplicate",
-                                               "stale_samples", "max_age_s")}
+                                               "stale_samples", "max_age_s", "out_of_range")}
 
 
 class SampleLog:

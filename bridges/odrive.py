@@ -84,9 +84,7 @@ class ODriveWheels(Component):
         self.heartbeats = {self.node_r: 0, self.node_l: 0}
 
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
-        v = {n: info for n, info in self.variables.items()}
-        defaults = {n: 0.0 for n in v}
-        p = {**defaults, **parameters}
+        p = parameters
         self.p = _robot_params(parameters)
         self.leader_p = RobotParams(d=parameters.get("leader.d", 0.4))
         self.x = [p.get("init.x", 0.0), p.get("init.y", 0.0), p.get("init.theta", 0.0), p.get("init.v", 0.0),
