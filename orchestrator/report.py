@@ -105,7 +105,7 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
     lines = ["# Attack detection and mitigation in mobile robot formations: co-simulation report", ""]
     lines += ["## Detection", "",
               "| scenario | robot | attacked | onset [s] | alarm [s] | aux alarm [s] | residual peak before / after "
-              "onset | aux residual peak | mean ||e|| last 20 s |",
+              "onset | aux residual peak | mean norm(e) last 20 s |",
               "|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         for r, i in s["robots"].items():
@@ -118,7 +118,7 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
     comps = [(a, b) for a, b in comps if b is not None]
     if comps:
         lines += ["", "## Mitigation", "",
-                  "| scenario | baseline | robot | mean ||e|| last 20 s | baseline | reduction |",
+                  "| scenario | baseline | robot | mean norm(e) last 20 s | baseline | reduction |",
                   "|---|---|---|---|---|---|"]
         for a, b in comps:
             for r, i in a["robots"].items():
