@@ -37,6 +37,7 @@ from formation_law.robot import (
     wheel_speeds,
     wheel_torques,
 )
+from orchestrator import checks
 from orchestrator.component import Component, describe_fmu
 
 from .can_bridge import open_bus
@@ -73,7 +74,8 @@ class ODriveWheels(Component):
         r = dict(spec.remote or {})
         self.name = name
         self.md, self.variables = describe_fmu(spec.source)
-        ids = [int(x, 0) for x in str(r.get("node_ids", "0,1")).split(",")]
+        ids = checks.remote_spec({"transport": "can", "node_ids": r.get("node_ids", [0, 1])}, f"component '{name}'",
+                                 BridgeError)["node_ids"]
         if len(ids) != 2:
             raise BridgeError(f"component '{name}': node_ids must name two ODrives (right, left), got {ids}")
         self.node_r, self.node_l = ids

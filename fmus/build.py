@@ -25,6 +25,8 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from .native import patch_linux_library
+
 logger = logging.getLogger(__name__)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -61,12 +63,17 @@ for _name, _mod in list(_sys.modules.items()):
 
 from {pkg}.sources.{module} import {model} as _Impl  # noqa: E402
 
-# pythonfmu 0.7.0 re-executes this file at every fmi2Instantiate and then releases one
-# reference to this module's globals that it never took (findClass: Py_DECREF on the borrowed
-# PyModule_GetDict result). Without spare references the dict is freed after a few instances
-# of a subclassed slave and the next instantiation fails or crashes. Hold enough of them.
-_GLOBALS_REFS = [globals()] * 1_000_000
+# pythonfmu 0.7.0 (findClass in PySlaveInstance.cpp) runs this file a second time at every
+# fmi2Instantiate, with this module's dict as globals and a fresh dict as locals, then calls
+# Py_DECREF on that dict although PyModule_GetDict returned a borrowed reference. Each
+# instantiation thus takes one reference the module never gave away; the dict is freed while
+# the module still uses it (at the latest while the interpreter clears modules at exit: an
+# invalid write in insertdict). That execution is the only one whose locals are not the
+# globals, so it returns exactly the reference findClass will take.
+if locals() is not globals():
+    import ctypes as _ctypes
 
+    _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 
 class {model}(_Impl):
     """pythonfmu finds a second instance's class only when it is defined in this module."""
@@ -74,8 +81,9 @@ class {model}(_Impl):
 
 
 def _sources():
+    """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
     files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / "slave.py"] + sorted((FMUS_DIR / "sources").glob("*.py"))
-    return files
+    return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py"]
 
 
 def core_hash() -> str:
@@ -157,14 +165,21 @@ def _rezip(src: Path, dest: Path, model: str, digest: str) -> None:
     with zipfile.ZipFile(src) as zin:
         entries = {n: zin.read(n) for n in zin.namelist() if "__pycache__" not in n and not n.endswith("/")}
     entries["modelDescription.xml"] = _complete_model_description(entries["modelDescription.xml"], model, digest)
-    tmp = dest.with_suffix(".fmu.part")
+    for name in entries:
+        if name.startswith("binaries/linux64/") and name.endswith(".so"):
+            entries[name] = patch_linux_library(entries[name], f"{model}.fmu/{name}")
+    # a name of this process's own: concurrent builds into one folder never share a file
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.stem}.", suffix=".part", dir=dest.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
     with zipfile.ZipFile(tmp, "w") as zout:
         for name in sorted(entries):
             info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
             zout.writestr(info, entries[name])
-    tmp.replace(dest)
+    os.chmod(tmp, 0o644)
+    tmp.replace(dest)  # atomic: a reader sees the old file or the whole new one
 
 
 def build_fmus(out_dir, models=None) -> dict[str, Path]:

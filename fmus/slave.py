@@ -15,6 +15,7 @@ This file is bundled into every FMU under a content-hashed package name (see
 from __future__ import annotations
 
 import copy
+import json
 import math
 import traceback
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+_STATE_KEYS = {"v", "t", "ready", "clock", "model"}
 
 
 @dataclass(frozen=True)
@@ -124,31 +126,87 @@ class LawSlave(Fmi2Slave):
             self._dirty = True
         return set_
 
-    # -- fast paths for Real values (the co-simulation hot loop) -------------------------------
+    # -- the FMI boundary -----------------------------------------------------------------------
+    # pythonfmu 0.7.0 (PySlaveInstance.cpp, handle_py_exception) answers ANY Python exception
+    # raised out of a method it calls by releasing the class, the instance and its log queue
+    # (cleanPyObject) and throwing a C++ error that fmi2.cpp turns into fmi2Error; the host
+    # still holds the instance and its next call uses the freed objects (segfault). So nothing
+    # may leave these methods: every entry point pythonfmu calls is overridden here and catches
+    # BaseException (KeyboardInterrupt and SystemExit included), logs it with fmi2Error status
+    # (the host sees it on the same call), and returns a value of the shape the C++ side reads
+    # (a list of nvr items for getters). The master re-raises an interrupt it finds in that log.
     def _index(self):
         self._real_name = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
         self._settable = {vr for vr, var in self.vars.items()
                           if isinstance(var, Real) and var.causality != Fmi2Causality.output}
 
     def get_real(self, vrs):
-        if self._dirty and self._ready and not self._failed:
-            self._refresh()
-        names, v = self._real_name, self.v
         try:
-            return [float(v[names[vr]]) for vr in vrs]
-        except KeyError:
-            bad = [vr for vr in vrs if vr not in names]
-            self._fail("getReal", self.t, TypeError(f"value references {bad} are not Real variables"))
+            if self._dirty and self._ready and not self._failed:
+                self._refresh()
+            names, v = self._real_name, self.v
+            try:
+                return [float(v[names[vr]]) for vr in vrs]
+            except KeyError:
+                bad = [vr for vr in vrs if vr not in names]
+                raise TypeError(f"value references {bad} are not Real variables") from None
+        except BaseException as exc:
+            self._fail("getReal", self.t, exc)
             return [math.nan] * len(vrs)
 
     def set_real(self, vrs, values):
-        names, v = self._real_name, self.v
-        for vr, x in zip(vrs, values):
-            if vr not in self._settable:
-                self._fail("setReal", self.t, TypeError(f"value reference {vr} is not a Real input or parameter"))
-                return
-            v[names[vr]] = float(x)
-        self._dirty = True
+        try:
+            names, v = self._real_name, self.v
+            for vr, x in zip(vrs, values):
+                if vr not in self._settable:
+                    raise TypeError(f"value reference {vr} is not a Real input or parameter")
+                v[names[vr]] = float(x)
+            self._dirty = True
+        except BaseException as exc:
+            self._fail("setReal", self.t, exc)
+
+    def _typed_get(self, where, cls, cast, default, vrs):
+        try:
+            if self._dirty and self._ready and not self._failed:
+                self._refresh()
+            out = []
+            for vr in vrs:
+                var = self.vars.get(vr)
+                if not isinstance(var, cls):
+                    raise TypeError(f"value reference {vr} is not a {cls.__name__} variable")
+                out.append(cast(var.getter()))
+            return out
+        except BaseException as exc:
+            self._fail(where, self.t, exc)
+            return [default] * len(vrs)
+
+    def _typed_set(self, where, cls, vrs, values):
+        try:
+            for vr, x in zip(vrs, values):
+                var = self.vars.get(vr)
+                if not isinstance(var, cls) or var.causality == Fmi2Causality.output or var.setter is None:
+                    raise TypeError(f"value reference {vr} is not a settable {cls.__name__} variable")
+                var.setter(x)
+        except BaseException as exc:
+            self._fail(where, self.t, exc)
+
+    def get_integer(self, vrs):
+        return self._typed_get("getInteger", Integer, int, 0, vrs)
+
+    def get_boolean(self, vrs):
+        return self._typed_get("getBoolean", Boolean, bool, False, vrs)
+
+    def get_string(self, vrs):
+        return self._typed_get("getString", String, str, "", vrs)
+
+    def set_integer(self, vrs, values):
+        self._typed_set("setInteger", Integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._typed_set("setBoolean", Boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        self._typed_set("setString", String, vrs, values)
 
     # -- helpers for subclasses -----------------------------------------------------------
     def vals(self, *names):
@@ -160,29 +218,34 @@ class LawSlave(Fmi2Slave):
     # -- FMI callbacks ---------------------------------------------------------------------
     def _fail(self, where: str, t: float, exc: BaseException) -> None:
         self._failed = True
-        tb = "".join(traceback.format_exception(exc))
-        self.log(f"{self.__class__.__name__} instance '{self.instance_name}' failed in {where} at t={t:.6g}: "
-                 f"{type(exc).__name__}: {exc}\n{tb}", Fmi2Status.error, "logStatusError")
+        try:
+            tb = "".join(traceback.format_exception(exc))
+            self.log(f"{self.__class__.__name__} instance '{self.instance_name}' failed in {where} at t={t:.6g}: "
+                     f"{type(exc).__name__}: {exc}\n{tb}", Fmi2Status.error, "logStatusError")
+        except BaseException:  # even formatting failed: log the bare minimum, never raise
+            self.log(f"instance failed in {where}", Fmi2Status.error, "logStatusError")
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.t = float(start_time)
+        try:
+            self.t = float(start_time)
+        except BaseException as exc:
+            self._fail("setupExperiment", 0.0, exc)
 
-    # No exception may leave these methods: pythonfmu 0.7.0 answers one by releasing the Python
-    # instance (cleanPyObject) while the host still holds it, and the next call crashes the
-    # process. Errors are logged with fmi2Error status (the host sees them at once), outputs
-    # become NaN and the next doStep returns an error.
+    def enter_initialization_mode(self):
+        pass
+
     def exit_initialization_mode(self):
         try:
             self.setup()
             self._ready = True
             self._refresh()
-        except Exception as exc:
+        except BaseException as exc:
             self._fail("exitInitializationMode", self.t, exc)
 
     def _refresh(self) -> None:
         try:
             self.compute(self.t)
-        except Exception as exc:
+        except BaseException as exc:
             self._fail("output evaluation", self.t, exc)
             for var in self.VARS:
                 if var.causality == "output" and var.type == "Real":
@@ -190,9 +253,9 @@ class LawSlave(Fmi2Slave):
         self._dirty = False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._failed:
-            return False
         try:
+            if self._failed:
+                return False
             self.t = current_time
             if self._dirty:
                 self.compute(current_time)
@@ -205,24 +268,58 @@ class LawSlave(Fmi2Slave):
             self.t = self._t_end = self._t_ref + self._n * self._h_ref
             self._dirty = True
             return True
-        except Exception as exc:
+        except BaseException as exc:
             self._fail("doStep", current_time, exc)
             return False
 
+    def terminate(self):
+        pass
+
     # -- FMU state: every variable plus the model's internal state ---------------------------
+    # pythonfmu keeps the returned object as the fmi2FMUstate and serializes it with the class's
+    # _fmu_state_to_bytes/_fmu_state_from_bytes (JSON); bytes a host hands back may be anything,
+    # so decoding never raises: an unreadable state becomes a marker that _set_fmu_state reports.
     def _get_fmu_state(self):
-        return {"v": dict(self.v), "t": self.t, "ready": self._ready,
-                "clock": (self._t_ref, self._h_ref, self._n, self._t_end),
-                "model": copy.deepcopy(self.model_state()) if self._ready else None}
+        try:
+            return {"v": dict(self.v), "t": self.t, "ready": self._ready,
+                    "clock": (self._t_ref, self._h_ref, self._n, self._t_end),
+                    "model": copy.deepcopy(self.model_state()) if self._ready else None}
+        except BaseException as exc:
+            self._fail("getFMUstate", self.t, exc)
+            return {"invalid": f"{type(exc).__name__}: {exc}"}
 
     def _set_fmu_state(self, state):
-        self.v = dict(state["v"])
-        self.t = state["t"]
-        self._t_ref, self._h_ref, self._n, self._t_end = state["clock"]
-        self._ready = state["ready"]
-        if state["model"] is not None:
-            self.restore_model_state(copy.deepcopy(state["model"]))
-        self._dirty = True
+        try:
+            if not isinstance(state, dict) or "invalid" in state or set(state) != _STATE_KEYS:
+                why = state.get("invalid") if isinstance(state, dict) else None
+                raise ValueError(f"not an FMU state of this model ({why or 'unexpected content'})")
+            if set(state["v"]) != set(self.v):
+                raise ValueError("FMU state of another model (its variables differ)")
+            self.v = dict(state["v"])
+            self.t = state["t"]
+            self._t_ref, self._h_ref, self._n, self._t_end = state["clock"]
+            self._ready = state["ready"]
+            if state["model"] is not None:
+                self.restore_model_state(copy.deepcopy(state["model"]))
+            self._dirty = True
+            self._failed = False
+        except BaseException as exc:
+            self._fail("setFMUstate", self.t, exc)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        try:
+            return json.dumps(state).encode("utf-8")
+        except BaseException as exc:
+            return json.dumps({"invalid": f"{type(exc).__name__}: {exc}"}).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+            return state if isinstance(state, dict) else {"invalid": "serialized FMU state is not an object"}
+        except BaseException as exc:
+            return {"invalid": f"serialized FMU state unreadable ({type(exc).__name__}: {exc})"}
 
     # -- to implement -----------------------------------------------------------------------
     def setup(self) -> None:

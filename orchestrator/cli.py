@@ -14,10 +14,12 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import threading
 import time
 from pathlib import Path
 
-from .errors import FormationError
+from . import interrupt
+from .errors import FormationError, RunInterrupted
 
 logger = logging.getLogger(__name__)
 
@@ -58,30 +60,41 @@ def cmd_run(args) -> int:
     scenarios = [load_scenario(p) for p in _scenario_paths(args.scenarios)]
     out = Path(args.out)
     fmu_dir = ensure_fmus(args.fmus)
-    summaries, figs, lines, failed = [], {}, [], 0
+    summaries, figs, lines, status = [], {}, [], 0
     show = args.progress or sys.stderr.isatty()
     for sc in scenarios:
         try:
             oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, show))
+        except RunInterrupted as exc:
+            oc = getattr(exc, "outcome", None)
+            kept = f"; results up to then in {out / sc.name}" if oc is not None else ""
+            lines.append(f"{sc.name}: {exc}{kept}")
+            status = interrupt.exit_status(exc)
+        except FormationError as exc:
+            oc = getattr(exc, "outcome", None)
+            kept = f" (results up to then in {out / sc.name})" if oc is not None else ""
+            lines.append(f"{sc.name}: FAILED: {exc}{kept}")
+            status = status or 1
+        else:
+            lines.append(f"{sc.name}: ok in {oc.result.wall_time:.1f} s; {_alarms(oc.summary)}")
+        if oc is not None and oc.summary is not None:
             summaries.append(oc.summary)
             figs[sc.name] = oc.figures
-            alarms = ", ".join(f"{r} {i['alarm_time']:.2f}" for r, i in oc.summary["robots"].items()
-                               if i["alarm_time"] is not None) or "none"
-            aux = ", ".join(f"{r} {i['aux_alarm_time']:.2f}" for r, i in oc.summary["robots"].items()
-                            if i["aux_alarm_time"] is not None) or "none"
-            lines.append(f"{sc.name}: ok in {oc.result.wall_time:.1f} s; alarms: {alarms}; aux alarms: {aux}")
-        except KeyboardInterrupt:
-            lines.append(f"{sc.name}: stopped by the user; results up to then in {out / sc.name}")
-            failed += 1
+        if status > 1:  # interrupted: the report of what was computed, then stop
             break
-        except FormationError as exc:
-            lines.append(f"{sc.name}: FAILED: {exc} (results up to then in {out / sc.name})")
-            failed += 1
     if summaries:
-        report = write_report(summaries, out, figs)
+        with interrupt.guard():  # a second Ctrl-C does not cut the report short
+            report = write_report(summaries, out, figs)
         lines.append(f"report: {report}")
     print("\n".join(lines))
-    return 1 if failed else 0
+    return status
+
+
+def _alarms(summary) -> str:
+    robots = summary["robots"].items()
+    alarms = ", ".join(f"{r} {i['alarm_time']:.2f}" for r, i in robots if i["alarm_time"] is not None) or "none"
+    aux = ", ".join(f"{r} {i['aux_alarm_time']:.2f}" for r, i in robots if i["aux_alarm_time"] is not None) or "none"
+    return f"alarms: {alarms}; aux alarms: {aux}"
 
 
 def cmd_list(args) -> int:
@@ -300,14 +313,19 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if threading.current_thread() is threading.main_thread():
+        interrupt.install()  # SIGTERM like Ctrl-C: what was computed is written (exit 143 / 130)
     try:
         return args.func(args)
-    except FormationError as exc:
-        print(f"formation: error: {exc}", file=sys.stderr)
-        return 2
+    except RunInterrupted as exc:
+        print(f"formation: {exc}", file=sys.stderr)
+        return interrupt.exit_status(exc)
     except KeyboardInterrupt:
         print("formation: stopped by the user", file=sys.stderr)
         return 130
+    except FormationError as exc:
+        print(f"formation: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -24,8 +24,10 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError
+from .safezip import extract as safe_extract
 
 logger = logging.getLogger(__name__)
 
@@ -84,7 +86,11 @@ def _extracted(path: str) -> str:
     key = str(Path(path).resolve())
     if key not in _EXTRACTED:
         d = tempfile.mkdtemp(prefix="formation_fmu_")
-        extract(key, d)
+        try:
+            safe_extract(key, d, what="FMU")
+        except BaseException:
+            shutil.rmtree(d, ignore_errors=True)
+            raise
         _EXTRACTED[key] = d
     return _EXTRACTED[key]
 
@@ -123,28 +129,46 @@ class LocalFMU(Component):
         if self.md.coSimulation is None:
             raise SystemDescriptionError(f"{self.path}: not a co-simulation FMU")
         self.fmu = None
+        self._comp, self._n_in, self._n_out = None, 0, 0
+        self._raw_set = self._raw_get = self._raw_do = self._refuse
         self.messages: list[str] = []
         self.errors: list[str] = []
         self.t = 0.0
 
     def _logger(self, env, instance, status, category, message):
+        # fmpy's native proxy (addLoggerProxy) has formatted the printf-style message already
         text = message.decode("utf-8", "replace") if message else ""
         self.messages.append(text)
-        if status >= 3:  # fmi2Error, fmi2Fatal: raised after the call that reported it
+        del self.messages[:-50]
+        if status >= 3:  # fmi2Error, fmi2Fatal: the detail of the failure the call reports
             self.errors.append(text)
+            del self.errors[:-20]
             logger.debug("%s: %s", self.name, text)
 
+    def _interrupt_in_log(self):
+        """An interrupt the FMU's Python code caught (it may not cross into pythonfmu) is raised
+        again here, in the host, as the interrupt it was."""
+        for text in self.errors:
+            first = text.strip().splitlines()[0] if text.strip() else ""
+            for exc in (KeyboardInterrupt, SystemExit):
+                if f": {exc.__name__}" in first and " failed in " in first:
+                    self.errors.clear()
+                    raise exc()
+
     def _check(self, what: str):
+        self._interrupt_in_log()
         if self.errors:
             detail = self.errors[-1].strip()
             self.errors.clear()
-            raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0]}", detail)
+            raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0] if detail else 'error'}",
+                                 detail)
 
     def _fail(self, what: str, exc: Exception):
         # the FMU's own last message names instance, time and Python error on its first line;
         # the traceback that follows goes to the log and the exception's ``detail``
-        ours = [m for m in self.messages if " instance '" in m and " failed in " in m]
-        detail = (ours or self.messages or [str(exc)])[-1].strip()
+        self._interrupt_in_log()
+        ours = [m for m in self.errors or self.messages if " instance '" in m and " failed in " in m]
+        detail = (ours or self.errors or self.messages or [str(exc)])[-1].strip() or str(exc)
         logger.debug("%s: %s failed:\n%s", self.name, what, detail)
         raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0]}", detail) from exc
 
@@ -161,16 +185,22 @@ class LocalFMU(Component):
         libc.calloc.restype = ctypes.c_void_p
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s))
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: libc.free(ctypes.c_void_p(p)))
+        addLoggerProxy(ctypes.byref(self.callbacks))  # formats the printf-style messages in C
         _CALLBACKS.append(self.callbacks)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=_extracted(self.path),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+        try:
+            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=_extracted(self.path),
+                                 modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+        except Exception as exc:  # no binary for this platform, a library that does not load
+            raise SystemDescriptionError(f"component '{self.name}': {Path(self.path).name} cannot be loaded on this "
+                                         f"platform ({type(exc).__name__}: {exc})") from None
         try:
             self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
             self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
             self.fmu.enterInitializationMode()
             self._apply(parameters)
             self.fmu.exitInitializationMode()
-            self._check("initialisation")
+            if self.errors and self._slave_failed():
+                self._check("initialisation")
         except ComponentError:
             self._free()
             raise
@@ -207,8 +237,19 @@ class LocalFMU(Component):
             else:
                 self.fmu.setString([v.vr], [str(value)])
 
+    def _slave_failed(self) -> bool:
+        """The status decides (FMI 2.0): a call that returned fmi2OK/fmi2Warning succeeded, even
+        if the FMU logged an error-level line. One exception: this project's slaves, which can
+        only return a status from doStep (pythonfmu answers fmi2OK for every other call whose
+        Python code returns), log their failures as "<Model> instance '<name>' failed in ...";
+        such a line is the failure of the call that logged it."""
+        if any(" instance '" in m and " failed in " in m for m in self.errors):
+            return True
+        self.errors.clear()
+        return False
+
     def _status(self, what: str, status: int):
-        if status > 1 or self.errors:  # fmi2Discard, fmi2Error, fmi2Fatal, or an error logged
+        if status > 1 or (self.errors and self._slave_failed()):  # fmi2Discard, fmi2Error, fmi2Fatal
             self._check(what)
             raise ComponentError(self.name, self.t, f"{what} returned status {status}")
 
@@ -233,8 +274,14 @@ class LocalFMU(Component):
         self._status("output evaluation", self._raw_get(self._comp, self._out_vr, self._n_out, self._out_val))
         return self._out_val[: self._n_out]
 
+    def _live(self):
+        if self.fmu is None:
+            self._refuse()
+        return self.fmu
+
     def get_extra(self, names):
         out = []
+        self._live()
         try:
             for n in names:
                 v = self.variables[n]
@@ -249,12 +296,19 @@ class LocalFMU(Component):
         return out
 
     def get_state(self):
-        return self.fmu.getFMUState()
+        return self._live().getFMUState()
 
     def set_state(self, state):
-        self.fmu.setFMUState(state)
+        self._live().setFMUState(state)
+
+    def _refuse(self, *args):
+        raise ComponentError(self.name, self.t, "no FMU instance (not set up, or freed by terminate): "
+                                                "it takes no calls")
 
     def _free(self):
+        # the raw entry points of the hot loop go first: a call after this raises, it never
+        # reaches a freed instance
+        self._raw_set = self._raw_get = self._raw_do = self._refuse
         fmu, self.fmu = self.fmu, None
         if fmu is not None and fmu.component is not None:
             try:

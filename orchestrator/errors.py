@@ -30,4 +30,12 @@ class DivergenceError(ComponentError):
 
 
 class RunInterrupted(FormationError, KeyboardInterrupt):
-    """The run was stopped (Ctrl-C); the results up to then were written."""
+    """The run was stopped (Ctrl-C or SIGTERM); the results up to then were written."""
+
+    def __init__(self, message: str = "stopped by the user", signum: int = 2):
+        super().__init__(message)
+        self.signum = signum
+
+
+class ResultsError(FormationError, OSError):
+    """Results could not be written (disk full, no permission); earlier results stay intact."""

@@ -20,8 +20,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import interrupt
 from .component import Component
-from .errors import ComponentError, DivergenceError, FormationError, RunInterrupted, SystemDescriptionError
+from .errors import (
+    ComponentError,
+    DivergenceError,
+    FormationError,
+    ResultsError,
+    RunInterrupted,
+    SystemDescriptionError,
+)
 from .system import System, check, evaluation_stages
 
 logger = logging.getLogger(__name__)
@@ -120,10 +128,16 @@ class Master:
         self.columns = ["time"] + [f"{c}.{v}" for c, v in self.record]
 
     def setup(self, parameters: dict | None = None):
+        """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
+        RunInterrupted once the component being set up is done)."""
         parameters = parameters or {}
-        for n, comp in zip(self.names, self.comps):
-            params = {**self.system.components[n].parameters, **parameters.get(n, {})}
-            comp.setup(self.t0, self.t1, params, self.inputs[n], self.outputs[n])
+        with interrupt.guard():
+            for n, comp in zip(self.names, self.comps):
+                params = {**self.system.components[n].parameters, **parameters.get(n, {})}
+                comp.setup(self.t0, self.t1, params, self.inputs[n], self.outputs[n])
+                if interrupt.pending() is not None:
+                    raise RunInterrupted(f"stopped by {interrupt.describe(interrupt.pending())} during setup "
+                                         f"(at component '{n}')", interrupt.pending())
 
     def _row(self, t, outs):
         extras = {}
@@ -137,18 +151,30 @@ class Master:
                 row.append(extras[ci][p])
         return row
 
-    def run(self, progress=None) -> Result:
+    def run(self, progress=None, sink=None) -> Result:
         """Run from start to stop. Never raises for a failure during the run: the Result holds
-        the rows up to the failure and the error (see :func:`run_or_raise`)."""
+        the rows up to the failure and the error (see :func:`run_or_raise`).
+
+        ``sink``: an object with ``write(rows)`` that receives the recorded rows while the run
+        goes (every :data:`FLUSH_ROWS` rows and at the end), so they reach disk as computed.
+        SIGINT/SIGTERM stop the run at the next communication point (:mod:`.interrupt`)."""
+        with interrupt.guard():
+            return self._run(progress, sink)
+
+    def _run(self, progress, sink) -> Result:
         comps, routes, h, t0 = self.comps, self.routes, self.h, self.t0
-        rows, error, k = [], None, 0
+        rows, error, k, flushed = [], None, 0, 0
         wall = _time.perf_counter()
         pace = self.h / self.realtime if self.realtime else None
         starts, overruns = [], 0
+        pending = interrupt.pending
         try:
             outs = [c.get_outputs() for c in comps]
             for k in range(self.n_steps + 1):
                 t = t0 + k * h
+                if pending() is not None:
+                    raise RunInterrupted(f"run stopped by {interrupt.describe(pending())} at t={t:.6g} s",
+                                         pending())
                 if self.ordering == "jacobi":
                     for ci in self.stages:
                         comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
@@ -158,6 +184,9 @@ class Master:
                     if not math.isfinite(sum(rows[-1])):
                         bad = next(self.columns[j] for j, x in enumerate(rows[-1]) if not math.isfinite(x))
                         raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the formation diverged")
+                    if sink is not None and len(rows) - flushed >= FLUSH_ROWS:
+                        _write(sink, rows[flushed:])
+                        flushed = len(rows)
                 if k == self.n_steps:
                     break
                 if self.ordering == "jacobi":
@@ -185,13 +214,20 @@ class Master:
                     starts.append(_time.perf_counter())
                 if progress is not None and k % 100 == 0:
                     progress(k, self.n_steps)
-        except KeyboardInterrupt:
+        except RunInterrupted as exc:
+            error = exc
+        except KeyboardInterrupt:  # raised inside a component (guarded runs defer signals instead)
             error = RunInterrupted(f"run stopped by the user at t={t0 + k * h:.6g} s")
         except FormationError as exc:
             error = exc
         except Exception as exc:  # a component implementation's own bug: still keep the results
             error = ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
-        if progress is not None:
+        if sink is not None and len(rows) > flushed:
+            try:
+                _write(sink, rows[flushed:])
+            except ResultsError as exc:
+                error = exc
+        if progress is not None and not isinstance(error, ResultsError):
             try:
                 progress(self.n_steps if error is None else k, self.n_steps)
             except KeyboardInterrupt:
@@ -210,6 +246,17 @@ class Master:
     def terminate(self):
         for c in self.comps:
             c.terminate()
+
+
+FLUSH_ROWS = 100  # rows handed to the sink at a time
+
+
+def _write(sink, rows):
+    try:
+        sink.write(rows)
+    except OSError as exc:
+        raise ResultsError(f"results could not be written ({exc.strerror or exc}); "
+                           f"the run was stopped and earlier results were left as they were") from None
 
 
 def run_or_raise(master: Master, progress=None) -> Result:

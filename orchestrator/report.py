@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import robot_series, robots_of
+from .results import write_text
 
 logger = logging.getLogger(__name__)
 
@@ -131,5 +132,5 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
         for p in figure_dirs.get(s["scenario"], []):
             lines.append(f"![{p.stem}]({p.relative_to(out_dir).as_posix()})")
     path = out_dir / "report.md"
-    path.write_text("\n".join(lines) + "\n")
+    write_text(path, "\n".join(lines) + "\n")
     return path

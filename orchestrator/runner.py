@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import platform
@@ -14,10 +13,11 @@ import numpy as np
 
 from .analysis import default_record, summarize
 from .component import LocalFMU
-from .errors import FormationError, ScenarioError
+from .errors import FormationError, ResultsError, RunInterrupted, ScenarioError
 from .formation import formation_system, robot_names, tree_parents
 from .master import Master, Result
 from .report import figures
+from .results import ResultsWriter, discard, publish, staging_dir, write_json
 from .scenario import Scenario
 from .ssp import read_ssp
 
@@ -39,9 +39,17 @@ def ensure_fmus(fmu_dir=None) -> Path:
     from fmus.build import MODELS, build_fmus
 
     d = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
-    if not all((d / f"{m}.fmu").is_file() for m in MODELS):
-        logger.info("building FMUs into %s", d)
-        build_fmus(d)
+    if all((d / f"{m}.fmu").is_file() for m in MODELS):
+        return d
+    import fcntl
+
+    d.parent.mkdir(parents=True, exist_ok=True)
+    # one builder at a time per folder; the others wait, then find the FMUs built
+    with open(d.parent / f".{d.name}.build-lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not all((d / f"{m}.fmu").is_file() for m in MODELS):
+            logger.info("building FMUs into %s", d)
+            build_fmus(d)
     return d
 
 
@@ -132,14 +140,6 @@ def _versions() -> dict:
     return out
 
 
-def write_results(res: Result, out_dir: Path, meta: dict) -> None:
-    """results.csv (time + <component>.<variable>) and metadata.json; called on success and failure."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    np.savetxt(out_dir / "results.csv", res.data, delimiter=",", header=",".join(res.columns), comments="",
-               fmt="%.17g")  # exact: a run and its replay compare bit for bit from disk
-    (out_dir / "metadata.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
-
-
 @dataclass
 class Outcome:
     scenario: Scenario
@@ -151,44 +151,74 @@ class Outcome:
 
 def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
                  components=None) -> Outcome:
-    """Run one scenario; results (up to a failure) are on disk before any error is raised."""
+    """Run one scenario. What was computed is on disk before any error is raised (the error
+    carries the :class:`Outcome` as ``outcome``); the folder is replaced whole (see
+    :mod:`.results`)."""
     fmu_dir = ensure_fmus(fmu_dir)
     system, experiment = scenario_system(sc, fmu_dir)
     run = sc.run
     comps = components or make_components(system)
-    record = "all" if run["record"] == "all" else default_record(system)
-    master = Master(system, comps, step=run["step"], start=run["start"], stop=run["stop"],
-                    ordering=run["ordering"], record=record, record_interval=run["record_interval"],
-                    realtime=run.get("realtime"))
     out_dir = Path(out_dir)
+    try:
+        record = "all" if run["record"] == "all" else default_record(system)
+        master = Master(system, comps, step=run["step"], start=run["start"], stop=run["stop"],
+                        ordering=run["ordering"], record=record, record_interval=run["record_interval"],
+                        realtime=run.get("realtime"))
+    except BaseException:
+        for c in comps.values():
+            c.terminate()
+        raise
     meta = {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
-            "scenario_text": sc.path.read_text() if sc.path else None, "versions": _versions(),
+            "scenario_text": sc.text, "versions": _versions(),
             "step": run["step"], "start": run["start"], "stop": run["stop"], "ordering": run["ordering"],
             "record_interval": run["record_interval"], "seed": "nn.seed parameter of each controller (default 1)",
             "parameters": {n: s.parameters for n, s in system.components.items()},
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
+    stage = staging_dir(out_dir)
     try:
-        master.setup()
-        res = master.run(progress)
-    finally:
-        master.terminate()
-    meta["status"] = "ok" if res.error is None else "error"
-    meta["error"] = None if res.error is None else str(res.error)
-    meta["wall_time_s"] = res.wall_time
-    meta["stats"] = res.stats
-    write_results(res, out_dir, meta)
-    summary = None
-    figs = []
-    if len(res.time) > 1:
-        summary = summarize(res, system, sc)
-        summary["compare"] = sc.compare
-        summary["stats"] = res.stats
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        if make_figures:
-            figs = figures(res, system, sc, out_dir / "figures")
+        writer = ResultsWriter(stage / "results.csv", master.columns)
+        try:
+            try:
+                master.setup()
+                res = master.run(progress, sink=writer)
+            except FormationError as exc:  # failed or stopped during setup: nothing computed
+                res = Result(master.columns, np.zeros((0, len(master.columns))), exc)
+        finally:
+            master.terminate()
+            writer.close()
+        if isinstance(res.error, ResultsError):
+            raise res.error
+        meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
+            res.error, RunInterrupted) else "error"
+        meta["error"] = None if res.error is None else str(res.error)
+        meta["wall_time_s"] = res.wall_time
+        meta["stats"] = res.stats
+        write_json(stage / "metadata.json", meta)
+        summary, figs = None, []
+        if len(res.time) > 1:
+            summary = summarize(res, system, sc)
+            summary["status"] = meta["status"]
+            summary["compare"] = sc.compare
+            summary["stats"] = res.stats
+            write_json(stage / "summary.json", summary)
+            if make_figures:
+                try:
+                    figs = figures(res, system, sc, stage / "figures")
+                except ResultsError:
+                    raise
+                except Exception as exc:  # results and summary are kept; the figures are not essential
+                    logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
+                    figs = []
+        publish(stage, out_dir)
+    except BaseException:
+        discard(stage)
+        raise
+    figs = [out_dir / Path(f).relative_to(stage) for f in figs]
+    outcome = Outcome(sc, summary, res, figs, out_dir)
     if res.error is not None:
+        res.error.outcome = outcome
         raise res.error
-    return Outcome(sc, summary, res, figs, out_dir)
+    return outcome
 
 
 __all__ = ["run_scenario", "scenario_system", "ensure_fmus", "make_components", "TRANSPORTS", "FormationError",

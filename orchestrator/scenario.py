@@ -11,6 +11,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import checks
 from .errors import ScenarioError
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -77,6 +78,7 @@ class Scenario:
     attacks: list = field(default_factory=list)
     compare: dict = field(default_factory=dict)
     remote: dict = field(default_factory=dict)  # component -> how to reach it (bridges)
+    text: str | None = None  # the file as read (kept in the run's metadata)
 
     @property
     def onset(self) -> float | None:
@@ -84,17 +86,32 @@ class Scenario:
 
 
 def _typed(value, want, where):
-    if want is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
+    if want is float:
+        if isinstance(value, str):
+            raise ScenarioError(f"{where}: expected a number, got str {value!r}")
+        return checks.number(value, where, allow_inf=True)  # the bounds below decide on inf
     if not isinstance(value, want) or (want is int and isinstance(value, bool)):
         raise ScenarioError(f"{where}: expected {want.__name__}, got {type(value).__name__} {value!r}")
     return value
 
 
 def _pair(value, where):
-    if not isinstance(value, list) or len(value) != 2 or not all(isinstance(v, int | float) for v in value):
+    if not isinstance(value, list) or len(value) != 2:
         raise ScenarioError(f"{where}: expected a pair of numbers [v, w], got {value!r}")
-    return (float(value[0]), float(value[1]))
+    return (checks.number(value[0], where, -1e6, 1e6), checks.number(value[1], where, -1e6, 1e6))
+
+
+_BOUNDS = {  # (section, key): (lo, hi, lo excluded); inf is allowed only where a duration means "for ever"
+    ("run", "step"): (checks.MIN_STEP, 10.0, False), ("run", "start"): (-1e9, 1e9, False),
+    ("run", "stop"): (-1e9, 1e9, False), ("run", "record_interval"): (0.0, 1e9, True),
+    ("run", "realtime"): (0.0, 1e3, True),
+    ("detector", "threshold"): (0.0, 1e9, True), ("detector", "arm_time"): (0.0, 1e9, False),
+    ("aux_detector", "threshold"): (0.0, 1e9, True), ("aux_detector", "arm_time"): (0.0, 1e9, False),
+    ("mitigation", "delay"): (0.0, 1e9, False),
+    ("formation", "robots"): (1, checks.MAX_ROBOTS, False), ("formation", "branching"): (1, 20, False),
+}
+_CHOICES = {("formation", "topology"): ("right-wing", "chain", "star", "tree"),
+            ("formation", "accel_source"): ("true", "estimated")}
 
 
 def load_scenario(path) -> Scenario:
@@ -103,14 +120,25 @@ def load_scenario(path) -> Scenario:
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
         raise ScenarioError(f"scenario file not found: {path} (shipped scenarios: {known})")
+    if path.suffix.lower() in (".ssp", ".ssd"):
+        raise ScenarioError(f"{path}: a system file, not a scenario; a scenario names it with "
+                            f"system = \"{path.name}\" (see README, Scenario files)")
     try:
-        data = tomllib.loads(path.read_text())
+        raw = path.read_bytes()
+        if len(raw) > 1 << 20:
+            raise ScenarioError(f"{path}: {len(raw)} bytes; a scenario file is at most 1 MiB")
+        text = raw.decode("utf-8")
+        data = tomllib.loads(text)
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a text file (not UTF-8 at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     unknown = set(data) - _TOP
     if unknown:
         raise ScenarioError(f"{path}: unknown key '{sorted(unknown)[0]}' (known: {', '.join(sorted(_TOP))})")
-    sc = Scenario(name=_typed(data.get("name", path.stem), str, f"{path}: name"), path=path)
+    sc = Scenario(name=checks.safe_name(data.get("name", path.stem), f"{path}: name"), path=path, text=text)
     sc.title = _typed(data.get("title", ""), str, f"{path}: title")
     sc.description = _typed(data.get("description", ""), str, f"{path}: description")
     for section, schema in _SECTIONS.items():
@@ -123,7 +151,15 @@ def load_scenario(path) -> Scenario:
         for key, value in table.items():
             if key not in schema:
                 raise ScenarioError(f"{path}: [{section}] unknown key '{key}' (known: {', '.join(schema)})")
-            target[key] = _typed(value, schema[key], f"{path}: [{section}] {key}")
+            where = f"{path}: [{section}] {key}"
+            value = _typed(value, schema[key], where)
+            if (section, key) in _BOUNDS:
+                lo, hi, lo_open = _BOUNDS[section, key]
+                value = (checks.integer(value, where, lo, hi) if schema[key] is int
+                         else checks.number(value, where, lo, hi, lo_open=lo_open))
+            if (section, key) in _CHOICES:
+                value = checks.choice(value, where, _CHOICES[section, key])
+            target[key] = value
     if "system" in data:
         sysfile = Path(_typed(data["system"], str, f"{path}: system"))
         sc.system = sysfile if sysfile.is_absolute() else (path.parent / sysfile)
@@ -131,6 +167,10 @@ def load_scenario(path) -> Scenario:
     if run["step"] <= 0 or run["stop"] <= run["start"]:
         raise ScenarioError(f"{path}: [run] needs step > 0 and stop > start (step={run['step']}, "
                             f"start={run['start']}, stop={run['stop']})")
+    n_steps = (run["stop"] - run["start"]) / run["step"]
+    if n_steps > checks.MAX_STEPS:
+        raise ScenarioError(f"{path}: [run] {n_steps:.3g} communication steps (stop - start) / step; at most "
+                            f"{checks.MAX_STEPS}")
     if run["ordering"] not in ("jacobi", "gauss-seidel"):
         raise ScenarioError(f"{path}: [run] ordering must be 'jacobi' or 'gauss-seidel', got {run['ordering']!r}")
     if run["record"] not in ("default", "all"):
@@ -148,13 +188,14 @@ def load_scenario(path) -> Scenario:
         for key in ("robot", "type", "onset"):
             if key not in a:
                 raise ScenarioError(f"{where}: missing '{key}'")
-        if a["type"] not in ATTACK_TYPES:
+        if not isinstance(a["type"], str) or a["type"] not in ATTACK_TYPES:
             raise ScenarioError(f"{where}: type must be one of {sorted(ATTACK_TYPES)}, got {a['type']!r}")
-        at = Attack(robot=_typed(a["robot"], str, f"{where} robot"), type=a["type"],
-                    onset=_typed(a["onset"], float, f"{where} onset"))
-        for key in ("duration", "sensor_onset", "sensor_duration"):
+        at = Attack(robot=checks.safe_name(a["robot"], f"{where} robot"), type=a["type"],
+                    onset=checks.number(a["onset"], f"{where} onset", 0.0, 1e9))
+        for key, forever in (("duration", True), ("sensor_onset", False), ("sensor_duration", True)):
             if key in a:
-                setattr(at, key, _typed(a[key], float, f"{where} {key}"))
+                setattr(at, key, checks.number(a[key], f"{where} {key}", 0.0, 1e9, lo_open=forever,
+                                               allow_inf=forever))
         for key in ("offset", "amplitude", "frequency", "phase"):
             if key in a:
                 setattr(at, key, _pair(a[key], f"{where} {key}"))
@@ -165,14 +206,18 @@ def load_scenario(path) -> Scenario:
     if len(set(robots)) != len(robots):
         raise ScenarioError(f"{path}: more than one [[attack]] on one robot")
     if "compare" in data:
-        sc.compare = dict(data["compare"])
-    for comp, spec in data.get("remote", {}).items():
-        where = f'{path}: [remote."{comp}"]'
-        if not isinstance(spec, dict):
-            raise ScenarioError(f"{where}: must be a table")
-        if spec.get("transport") not in REMOTE_TRANSPORTS:
-            raise ScenarioError(f"{where}: transport must be one of {REMOTE_TRANSPORTS}, got {spec.get('transport')!r}")
-        sc.remote[comp] = dict(spec)
+        cmp = data["compare"]
+        if not isinstance(cmp, dict) or set(cmp) - {"baseline"}:
+            raise ScenarioError(f"{path}: [compare] must be a table with the key 'baseline' (a scenario name), "
+                                f"got {cmp!r}")
+        if "baseline" in cmp:
+            checks.safe_name(cmp["baseline"], f"{path}: [compare] baseline")
+        sc.compare = dict(cmp)
+    remote = data.get("remote", {})
+    if not isinstance(remote, dict):
+        raise ScenarioError(f'{path}: remote must be tables [remote."<component>"], got {remote!r}')
+    for comp, spec in remote.items():
+        sc.remote[comp] = checks.remote_spec(spec, f'{path}: [remote."{comp}"]')
     return sc
 
 

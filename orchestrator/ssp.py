@@ -14,8 +14,10 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import checks
 from .component import describe_fmu
 from .errors import SystemDescriptionError
+from .safezip import extract as safe_extract
 from .system import ComponentSpec, Connection, System
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -124,7 +126,7 @@ def _parse_value(el, where):
         raise SystemDescriptionError(f"{where}: value missing")
     try:
         if tag == "Real":
-            return float(raw)
+            return checks.number(raw, where, err=SystemDescriptionError)
         if tag in ("Integer", "Enumeration"):
             return int(raw)
         if tag == "Boolean":
@@ -136,53 +138,59 @@ def _parse_value(el, where):
         raise SystemDescriptionError(f"{where}: {raw!r} is not a valid {tag}") from None
 
 
-def read_ssd(path, base_dir=None) -> tuple[System, dict]:
+def read_ssd(path, base_dir=None, label=None) -> tuple[System, dict]:
     """Parse an SSD file: (System, experiment dict with start/stop/step where given)."""
     path = Path(path)
     base = Path(base_dir) if base_dir else path.parent
+    where = label or path  # errors name the user's file, never a temporary folder
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
-        raise SystemDescriptionError(f"{path}: not well-formed XML ({exc})") from None
+        raise SystemDescriptionError(f"{where}: not well-formed XML ({exc})") from None
     if root.tag != _q(SSD, "SystemStructureDescription"):
-        raise SystemDescriptionError(f"{path}: root element is {root.tag}, expected ssd:SystemStructureDescription")
+        raise SystemDescriptionError(f"{where}: root element is {root.tag}, expected ssd:SystemStructureDescription")
     sysel = root.find(_q(SSD, "System"))
     if sysel is None:
-        raise SystemDescriptionError(f"{path}: no ssd:System element")
+        raise SystemDescriptionError(f"{where}: no ssd:System element")
     system = System(sysel.get("name") or root.get("name") or path.stem, {}, [])
+    if sysel.find(f"{_q(SSD, 'Elements')}/{_q(SSD, 'Component')}") is None:
+        raise SystemDescriptionError(f"{where}: ssd:System '{system.name}' has no ssd:Component")
     for comp in sysel.iterfind(f"{_q(SSD, 'Elements')}/{_q(SSD, 'Component')}"):
         name, source = comp.get("name"), comp.get("source")
         if not name or not source:
-            raise SystemDescriptionError(f"{path}: ssd:Component without name or source")
+            raise SystemDescriptionError(f"{where}: ssd:Component without name or source")
         if name in system.components:
-            raise SystemDescriptionError(f"{path}: component '{name}' defined twice")
+            raise SystemDescriptionError(f"{where}: component '{name}' defined twice")
         params = {}
         for p in comp.iter(_q(SSV, "Parameter")):
             pname = p.get("name")
             vals = list(p)
             if not pname or len(vals) != 1:
-                raise SystemDescriptionError(f"{path}: component '{name}': malformed ssv:Parameter {pname!r}")
-            params[pname] = _parse_value(vals[0], f"{path}: component '{name}' parameter '{pname}'")
+                raise SystemDescriptionError(f"{where}: component '{name}': malformed ssv:Parameter {pname!r}")
+            params[pname] = _parse_value(vals[0], f"{where}: component '{name}' parameter '{pname}'")
         remote = None
         for ann in comp.iter(_q(SSC, "Annotation")):
             if ann.get("type") == REMOTE and ann.find("remote") is not None:
-                remote = dict(ann.find("remote").attrib)
+                remote = checks.remote_spec(dict(ann.find("remote").attrib),
+                                            f"{where}: component '{name}' remote annotation", SystemDescriptionError)
         src_path = (base / source).resolve()
         system.components[name] = ComponentSpec(name, str(src_path), params, remote)
     for c in sysel.iterfind(f"{_q(SSD, 'Connections')}/{_q(SSD, 'Connection')}"):
         a = [c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector")]
         if not all(a):
-            raise SystemDescriptionError(f"{path}: ssd:Connection missing an attribute ({c.attrib})")
+            raise SystemDescriptionError(f"{where}: ssd:Connection missing an attribute ({c.attrib})")
         system.connections.append(Connection((a[0], a[1]), (a[2], a[3])))
     experiment = {}
     de = root.find(_q(SSD, "DefaultExperiment"))
     if de is not None:
         for key, attr in (("start", "startTime"), ("stop", "stopTime")):
             if de.get(attr) is not None:
-                experiment[key] = float(de.get(attr))
+                experiment[key] = checks.number(de.get(attr), f"{where}: ssd:DefaultExperiment {attr}",
+                                                err=SystemDescriptionError)
         fs = de.find(f".//{_q(OSP, 'FixedStepAlgorithm')}")
         if fs is not None and fs.get("baseStepSize"):
-            experiment["step"] = float(fs.get("baseStepSize"))
+            experiment["step"] = checks.number(fs.get("baseStepSize"), f"{where}: FixedStepAlgorithm baseStepSize",
+                                               checks.MIN_STEP, 10.0, err=SystemDescriptionError)
     return system, experiment
 
 
@@ -198,13 +206,13 @@ def read_ssp(path) -> tuple[System, dict]:
         return read_ssd(path)
     if not zipfile.is_zipfile(path):
         raise SystemDescriptionError(f"{path}: not an SSP package (zip) nor an .ssd file")
-    d = Path(tempfile.mkdtemp(prefix="formation_ssp_"))
-    _SSP_DIRS.append(d)
     with zipfile.ZipFile(path) as z:
         if "SystemStructure.ssd" not in z.namelist():
             raise SystemDescriptionError(f"{path}: no SystemStructure.ssd in the package")
-        z.extractall(d)
-    return read_ssd(d / "SystemStructure.ssd")
+    d = Path(tempfile.mkdtemp(prefix="formation_ssp_"))
+    _SSP_DIRS.append(d)
+    safe_extract(path, d, what="SSP package")
+    return read_ssd(d / "SystemStructure.ssd", label=f"{path}!SystemStructure.ssd")
 
 
 def _cleanup():

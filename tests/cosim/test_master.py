@@ -125,7 +125,7 @@ def test_algebraic_loop_detected(fmu_dir):
 def test_bad_scenario_files_get_one_clear_error(tmp_path, capsys):
     cases = {
         "unknown_key.toml": ("[run]\nstep = 0.01\nspeed = 3\n", "[run] unknown key 'speed'"),
-        "bad_type.toml": ('[run]\nstop = "long"\n', "[run] stop: expected float, got str"),
+        "bad_type.toml": ('[run]\nstop = "long"\n', "[run] stop: expected a number, got str"),
         "bad_attack.toml": ('[[attack]]\nrobot = "f1"\ntype = "jam"\nonset = 1\n', "type must be one of"),
         "bad_toml.toml": ("[run\n", "not valid TOML"),
         "bad_robot.toml": ('[[attack]]\nrobot = "f9"\ntype = "fdi"\nonset = 1\n', "robot 'f9' has no attacker"),
@@ -168,7 +168,7 @@ def test_interrupted_run_keeps_results(tmp_path, fmu_dir):
         run_scenario(sc, tmp_path / "o", fmu_dir, progress=progress)
     data = np.loadtxt(tmp_path / "o" / "results.csv", delimiter=",", skiprows=1)
     assert data[-1, 0] == pytest.approx(5.0, abs=0.06)
-    assert json.loads((tmp_path / "o" / "metadata.json").read_text())["status"] == "error"
+    assert json.loads((tmp_path / "o" / "metadata.json").read_text())["status"] == "interrupted"
 
 
 def test_formation_trees():

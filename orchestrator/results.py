@@ -1,0 +1,113 @@
+"""Results on disk that survive: rows written while the run goes, every file replaced whole.
+
+A scenario's outputs are written into a staging folder next to the target
+(``.<name>.partial-<pid>``): ``results.csv`` grows there row block by row block during the run;
+metadata, summary and figures follow; then the staging folder replaces the target folder.
+A crash or a kill leaves the earlier results untouched and what was computed in the staging
+folder; a full disk stops the run with one :class:`~orchestrator.errors.ResultsError`, removes
+the staging folder and leaves the earlier results as they were.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+from .errors import ResultsError
+
+
+def _oserror(what, path, exc: OSError) -> ResultsError:
+    return ResultsError(f"{path}: {what} failed ({exc.strerror or exc}); earlier results were left as they were")
+
+
+class ResultsWriter:
+    """``results.csv`` (header ``time,<component>.<variable>...``; values ``%.17g``: exact, a
+    run and its replay compare bit for bit from disk), written as rows arrive."""
+
+    def __init__(self, path, columns):
+        self.path = Path(path)
+        self.columns = list(columns)
+        self._fmt = ",".join(["%.17g"] * len(self.columns)) + "\n"
+        try:
+            self._f = open(self.path, "w")
+            self._f.write(",".join(self.columns) + "\n")
+        except OSError as exc:
+            raise _oserror("writing", self.path, exc) from None
+
+    def write(self, rows) -> None:
+        fmt = self._fmt
+        self._f.write("".join(fmt % tuple(r) for r in rows))
+        self._f.flush()
+
+    def close(self) -> None:
+        f, self._f = self._f, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError as exc:
+                raise _oserror("writing", self.path, exc) from None
+
+
+def _clean(value):
+    """JSON without NaN/Infinity (not JSON): non-finite floats become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_json(path, data) -> None:
+    """``data`` as strict JSON (non-finite numbers as null), replacing ``path`` whole."""
+    text = json.dumps(_clean(data), indent=2, default=str, allow_nan=False) + "\n"
+    write_text(path, text)
+
+
+def write_text(path, text: str) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise _oserror("writing", path, exc) from None
+
+
+def staging_dir(target) -> Path:
+    """A fresh staging folder next to ``target``."""
+    target = Path(target)
+    stage = target.parent / f".{target.name}.partial-{os.getpid()}"
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(stage, ignore_errors=True)
+        stage.mkdir()
+    except OSError as exc:
+        raise _oserror("creating the output folder", target.parent, exc) from None
+    return stage
+
+
+def publish(stage, target) -> None:
+    """Replace ``target`` by ``stage``: the old folder is moved aside first, then removed."""
+    stage, target = Path(stage), Path(target)
+    old = target.parent / f".{target.name}.old-{os.getpid()}"
+    try:
+        if target.exists():
+            shutil.rmtree(old, ignore_errors=True)
+            os.rename(target, old)
+        os.rename(stage, target)
+    except OSError as exc:
+        if old.exists() and not target.exists():
+            os.rename(old, target)
+        raise _oserror("publishing", target, exc) from None
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def discard(stage) -> None:
+    shutil.rmtree(stage, ignore_errors=True)
