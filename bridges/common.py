@@ -50,6 +50,8 @@ class Counters:
     stale_samples: int = 0  # free-running: steps that used a sample older than max_age
     max_age_s: float = 0.0
     out_of_range: int = 0  # CAN: values outside the DBC range
+    foreign: int = 0  # traffic of another session or participant, refused
+    out_of_order: int = 0  # requests the component's state does not allow, refused
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def add(self, name: str, n: int = 1) -> None:
@@ -58,7 +60,8 @@ class Counters:
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("sent", "received", "malformed", "unexpected_key", "stale", "duplicate",
-                                               "stale_samples", "max_age_s", "out_of_range")}
+                                               "stale_samples", "max_age_s", "out_of_range", "foreign",
+                                               "out_of_order")}
 
 
 class SampleLog:
@@ -81,37 +84,75 @@ class SampleLog:
             self._f.close()
 
 
+class BridgeStateError(BridgeError):
+    """A request that the hosted component's state does not allow (answered, never a crash)."""
+
+
 class HostedComponent:
     """The serving side of one component: runs any :class:`orchestrator.component.Component`
     (a local FMU, or a Python object with the same interface) for a remote master.
+
+    States: ``idle`` (not set up, or terminated) -> ``ready`` (set up; evaluate, step, extra)
+    -> ``idle`` (terminate). A request the state does not allow raises
+    :class:`BridgeStateError` (the transports answer it as an error), so a freed component is
+    never called. A setup binds the component to the caller's ``session`` (0: transports
+    without sessions): requests of another session are refused until that session terminates
+    or stays silent for ``lease`` seconds.
 
     Requests arrive with a sequence number; a repeated one is answered from the cache (never
     stepped twice), an older one is rejected.
     """
 
-    def __init__(self, name: str, component, log: SampleLog | None = None):
+    def __init__(self, name: str, component, log: SampleLog | None = None, lease: float = 10.0):
         self.name, self.component, self.log = name, component, log
         self.counters = Counters()
         self.last_seq = -1
         self.last_reply = None
         self.inputs: list = []
         self.outputs: list = []
-        self.ready = False
+        self.state = "idle"
+        self.session = 0
+        self.lease = lease
+        self._last_seen = 0.0
         self.lock = threading.Lock()
+
+    @property
+    def ready(self) -> bool:
+        return self.state == "ready"
 
     def describe(self) -> list:
         return [dict(name=v.name, type=v.type, causality=v.causality, variability=v.variability, unit=v.unit,
                      description=v.description, vr=v.vr, depends=None if v.depends is None else list(v.depends))
                 for v in self.component.variables.values()]
 
-    def setup(self, start: float, stop: float, parameters: dict, inputs: list, outputs: list) -> list:
+    def _require(self, session: int, what: str) -> None:
+        """Called with the lock held: the state allows ``what`` for ``session``."""
+        if self.state != "ready":
+            self.counters.add("out_of_order")
+            raise BridgeStateError(f"{self.name}: {what} refused: the component is not set up (state {self.state})")
+        if session != self.session:
+            self.counters.add("foreign")
+            raise BridgeStateError(f"{self.name}: {what} refused: the component serves another master's session")
+        self._last_seen = time.monotonic()
+
+    def setup(self, start: float, stop: float, parameters: dict, inputs: list, outputs: list,
+              session: int = 0) -> list:
         with self.lock:
-            if self.ready:
+            if self.state == "ready" and session != self.session:
+                idle = time.monotonic() - self._last_seen
+                if idle < self.lease:
+                    self.counters.add("foreign")
+                    raise BridgeStateError(f"{self.name}: setup refused: bound to another master's session, active "
+                                           f"{idle:.1f} s ago (lease {self.lease:g} s)")
+                logger.warning("%s: session silent for %.1f s (lease %g s): a new master takes it over", self.name,
+                               idle, self.lease)
+            if self.state == "ready":
+                self.state = "idle"
                 self.component.terminate()
-                self.ready = False
             self.component.setup(start, stop, parameters, inputs, outputs)
             self.inputs, self.outputs = list(inputs), list(outputs)
-            self.last_seq, self.last_reply, self.ready = -1, None, True
+            self.last_seq, self.last_reply = -1, None
+            self.state, self.session, self._last_seen = "ready", session, time.monotonic()
             return list(self.component.get_outputs())
 
     def check_seq(self, seq: int):
@@ -124,31 +165,41 @@ class HostedComponent:
         self.counters.add("stale")
         return False
 
-    def evaluate(self, seq: int, step: int, t: float, inputs: list) -> list:
+    def evaluate(self, seq: int, step: int, t: float, inputs: list, session: int = 0) -> list:
         with self.lock:
+            self._require(session, "evaluate")
             self.component.set_inputs(inputs)
             out = list(self.component.get_outputs())
             self._log("eval", seq, step, t, inputs, out)
             return out
 
-    def step(self, seq: int, step: int, t: float, dt: float, inputs: list) -> list:
+    def step(self, seq: int, step: int, t: float, dt: float, inputs: list, session: int = 0) -> list:
         with self.lock:
+            self._require(session, "step")
             self.component.set_inputs(inputs)
             self.component.step(t, dt)
             out = list(self.component.get_outputs())
             self._log("step", seq, step, t, inputs, out)
             return out
 
+    def extra(self, names: list, session: int = 0) -> list:
+        with self.lock:
+            self._require(session, "get_extra")
+            return list(self.component.get_extra(names))
+
     def _log(self, kind, seq, step, t, inputs, outputs):
         if self.log is not None:
             self.log.write("rx", self.name, kind, seq, step, t, inputs)
             self.log.write("tx", self.name, kind, seq, step, t, outputs)
 
-    def terminate(self):
+    def terminate(self, session: int | None = None):
+        """End the session (``session`` None: the server shuts down, whoever is bound)."""
         with self.lock:
-            if self.ready:
+            if session is not None:
+                self._require(session, "terminate")
+            if self.state == "ready":
+                self.state = "idle"
                 self.component.terminate()
-                self.ready = False
 
 
 class RemoteInputs:

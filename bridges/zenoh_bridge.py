@@ -10,9 +10,16 @@ Key expressions (``<prefix>`` = ``formation/<system>/<instance>``, e.g.
 | ``<prefix>/out`` | server publishes | free-running: the outputs, at the server's own rate |
 | ``<prefix>/var/<variable>`` | server publishes | free-running: each output alone (float64 LE), for other tools |
 
-Messages are binary, little-endian: header ``<2sBBBIQddH`` = magic ``b"FC"``, version 1, kind,
-status, sequence number, step number, t, dt, n; then n float64 values; then optional UTF-8
-text (JSON for describe/setup, the error for an error status).
+Messages are binary, little-endian: header ``<2sBBBIQQddH`` = magic ``b"FC"``, version 2, kind,
+status, sequence number, session id, step number, t, dt, n; then n float64 values; then
+optional UTF-8 text (JSON for describe/setup, the error for an error status).
+
+A lockstep session is bound to one master: the master draws a random 64-bit session id at
+SETUP; the server then serves only requests carrying it (others get an ERROR reply and are
+counted as ``foreign``) until that master sends TERMINATE or stays silent for the lease
+(``--lease``, default 10 s). The master, for its part, binds to the Zenoh id of the server that
+answered SETUP: replies from any other participant are ignored and counted, and two servers
+answering SETUP on one key stop the run with one error.
 
 Sessions are Zenoh peers with explicit endpoints (loopback by default), multicast scouting
 off: nothing listens on all interfaces unless an endpoint says so; no router is needed.
@@ -22,17 +29,21 @@ from __future__ import annotations
 
 import json
 import logging
+import secrets
 import struct
 import threading
 import time
+from typing import NamedTuple
 
 import zenoh
 
+from orchestrator.checks import is_loopback
 from orchestrator.component import Component
 
 from .common import (
     BridgeError,
     BridgeProtocolError,
+    BridgeStateError,
     BridgeTimeout,
     Counters,
     HostedComponent,
@@ -43,8 +54,8 @@ from .common import (
 
 logger = logging.getLogger(__name__)
 
-HDR = struct.Struct("<2sBBBIQddH")
-MAGIC, VERSION = b"FC", 1
+HDR = struct.Struct("<2sBBBIQQddH")
+MAGIC, VERSION = b"FC", 2
 DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA = 1, 2, 3, 4, 5, 6, 7
 OK, ERROR, MALFORMED, STALE = 0, 1, 2, 3
 KINDS = {DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA}
@@ -55,17 +66,30 @@ class Malformed(ValueError):
     pass
 
 
-def encode(kind, status, seq, step, t, dt, values=(), text: str = "") -> bytes:
+class Message(NamedTuple):
+    kind: int
+    status: int
+    seq: int
+    step: int
+    t: float
+    dt: float
+    values: list
+    text: str
+    session: int
+
+
+def encode(kind, status, seq, step, t, dt, values=(), text: str = "", session: int = 0) -> bytes:
     n = len(values)
-    return (HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, step, t, dt, n)
+    return (HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, session & 0xFFFFFFFFFFFFFFFF,
+                     step & 0xFFFFFFFFFFFFFFFF, t, dt, n)
             + struct.pack(f"<{n}d", *values) + text.encode())
 
 
-def decode(buf: bytes):
-    """(kind, status, seq, step, t, dt, values, text); raises :class:`Malformed`."""
+def decode(buf: bytes) -> Message:
+    """The message in ``buf``; raises :class:`Malformed`."""
     if len(buf) < HDR.size:
         raise Malformed(f"{len(buf)} bytes, shorter than the {HDR.size}-byte header")
-    magic, version, kind, status, seq, step, t, dt, n = HDR.unpack_from(buf)
+    magic, version, kind, status, seq, session, step, t, dt, n = HDR.unpack_from(buf)
     if magic != MAGIC or version != VERSION:
         raise Malformed(f"magic/version {magic!r}/{version}, expected {MAGIC!r}/{VERSION}")
     if kind not in KINDS:
@@ -75,17 +99,43 @@ def decode(buf: bytes):
         raise Malformed(f"{len(buf)} bytes for {n} values (need {end})")
     values = list(struct.unpack_from(f"<{n}d", buf, HDR.size))
     text = buf[end:].decode("utf-8", "replace")
-    return kind, status, seq, step, t, dt, values, text
+    return Message(kind, status, seq, step, t, dt, values, text, session)
 
 
-def zenoh_config(listen=None, connect=None) -> zenoh.Config:
-    """A peer on explicit endpoints with multicast scouting off."""
-    c = zenoh.Config()
-    c.insert_json5("mode", '"peer"')
+def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
+    """A peer on explicit endpoints with multicast scouting off.
+
+    ``config_file``: a Zenoh configuration file (JSON5) for what this project does not set
+    itself, TLS (``transport/link/tls``: certificates, ``enable_mtls``) and access control
+    (``access_control``) above all; ``listen``/``connect`` given here replace the file's."""
+    if config_file is not None:
+        try:
+            c = zenoh.Config.from_file(str(config_file))
+        except Exception as exc:
+            raise BridgeError(f"{config_file}: not a usable Zenoh configuration ({exc})") from None
+    else:
+        c = zenoh.Config()
+        c.insert_json5("mode", '"peer"')
     c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("listen/endpoints", json.dumps(list(listen) if listen else [DEFAULT_LISTEN]))
-    c.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    if listen or config_file is None:
+        c.insert_json5("listen/endpoints", json.dumps(list(listen) if listen else [DEFAULT_LISTEN]))
+    if connect or config_file is None:
+        c.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    exposed = [ep for ep in _config_list(c, "listen/endpoints") if not ep.startswith("tls/") and not is_loopback(ep)]
+    if exposed:
+        logger.warning("Zenoh listens on %s without TLS: anyone who reaches it can join the session (give a Zenoh "
+                       "configuration with TLS, see README 'Securing a Zenoh link')", ", ".join(exposed))
     return c
+
+
+def _config_list(c: zenoh.Config, key: str) -> list:
+    try:
+        v = json.loads(c.get_json(key))
+    except Exception:
+        return []
+    if isinstance(v, dict):  # per-mode endpoints {"peer": [...], ...}
+        v = [e for eps in v.values() for e in (eps or [])]
+    return [str(e) for e in v or []]
 
 
 def _as_list(v):
@@ -100,14 +150,21 @@ _SESSIONS: dict = {}  # (listen, connect) -> [session, users]
 _SESSIONS_LOCK = threading.Lock()
 
 
-def acquire_session(listen, connect) -> zenoh.Session:
-    """A session per (listen, connect), shared by the remote components of a run and closed
-    with the last of them: a participant restarted between runs is reached afresh."""
-    key = (tuple(listen), tuple(connect))
+def acquire_session(listen, connect, config_file=None) -> zenoh.Session:
+    """A session per (listen, connect, config), shared by the remote components of a run and
+    closed with the last of them: a participant restarted between runs is reached afresh."""
+    key = (tuple(listen), tuple(connect), config_file)
     with _SESSIONS_LOCK:
         entry = _SESSIONS.get(key)
         if entry is None:
-            entry = _SESSIONS[key] = [zenoh.open(zenoh_config(listen, connect)), 0]
+            try:
+                session = zenoh.open(zenoh_config(listen, connect, config_file))
+            except BridgeError:
+                raise
+            except Exception as exc:
+                raise BridgeError(f"Zenoh session on {', '.join(listen) or 'the configured endpoints'} could not be "
+                                  f"opened ({exc})") from None
+            entry = _SESSIONS[key] = [session, 0]
         entry[1] += 1
         return entry[0]
 
@@ -131,13 +188,23 @@ class ZenohServer:
 
     def __init__(self, hosts: dict, system: str = "formation", listen=None, connect=None,
                  free_running: bool = False, rate: float = 100.0, publish_variables: bool = False,
-                 log: SampleLog | None = None, session: zenoh.Session | None = None):
-        self.hosts = {n: (h if isinstance(h, HostedComponent) else HostedComponent(n, h, log))
+                 log: SampleLog | None = None, session: zenoh.Session | None = None, config_file=None,
+                 lease: float = 10.0):
+        self.hosts = {n: (h if isinstance(h, HostedComponent) else HostedComponent(n, h, log, lease))
                       for n, h in hosts.items()}
         self.system, self.free_running, self.rate = system, free_running, rate
         self.publish_variables = publish_variables
         self._own = session is None
-        self.session = session or zenoh.open(zenoh_config(_as_list(listen) or [DEFAULT_LISTEN], _as_list(connect)))
+        if session is None:
+            try:
+                session = zenoh.open(zenoh_config(_as_list(listen) or ([] if config_file else [DEFAULT_LISTEN]),
+                                                  _as_list(connect), config_file))
+            except BridgeError:
+                raise
+            except Exception as exc:
+                raise BridgeError(f"Zenoh session could not be opened on {listen or 'the configured endpoints'} "
+                                  f"({exc})") from None
+        self.session = session
         self._decl = []
         self._threads = []
         self._stop = threading.Event()
@@ -165,83 +232,114 @@ class ZenohServer:
                     return
                 buf = query.payload.to_bytes() if query.payload is not None else b""
                 try:
-                    kind, _, seq, step, t, dt, values, text = decode(buf)
+                    m = decode(buf)
                 except Malformed as exc:
                     host.counters.add("malformed")
                     self._reply(query, DESCRIBE, MALFORMED, 0, 0, 0.0, 0.0, text=str(exc))
                     return
                 host.counters.add("received")
-                self._dispatch(query, name, host, kind, seq, step, t, dt, values, text)
-            except Exception as exc:  # never let a request kill the server
-                logger.exception("%s: request failed", name)
+                self._dispatch(query, name, host, m)
+            except BaseException as exc:  # never let a request kill the server
+                logger.error("%s: request failed: %s: %s", name, type(exc).__name__, exc)
                 try:
                     self._reply(query, DESCRIBE, ERROR, 0, 0, 0.0, 0.0, text=f"{type(exc).__name__}: {exc}")
-                except Exception:
+                except BaseException:
                     logger.debug("reply failed", exc_info=True)
 
         return handler
 
-    def _dispatch(self, query, name, host, kind, seq, step, t, dt, values, text):
+    def _dispatch(self, query, name, host, m: Message):
+        kind, seq, step, t, dt, session = m.kind, m.seq, m.step, m.t, m.dt, m.session
+
+        def reply(status, values=(), text="", k=kind):
+            self._reply(query, k, status, seq, step, t, dt, values, text=text, session=session)
+
         if kind == DESCRIBE:
-            self._reply(query, DESCRIBE, OK, seq, 0, 0.0, 0.0, text=json.dumps(
-                {"variables": host.describe(), "free_running": self.free_running, "rate": self.rate}))
+            reply(OK, text=json.dumps({"variables": host.describe(), "free_running": self.free_running,
+                                       "rate": self.rate}))
             return
         if kind == SETUP:
-            req = json.loads(text)
             try:
-                out = host.setup(req["start"], req["stop"], req["parameters"], req["inputs"], req["outputs"])
-            except Exception as exc:
-                self._reply(query, SETUP, ERROR, seq, 0, 0.0, 0.0, text=str(exc))
+                req = json.loads(m.text)
+                args = [req[k] for k in ("start", "stop", "parameters", "inputs", "outputs")]
+                if not (isinstance(args[2], dict) and isinstance(args[3], list) and isinstance(args[4], list)):
+                    raise ValueError("parameters must be an object, inputs and outputs lists")
+            except (ValueError, KeyError, TypeError) as exc:
+                host.counters.add("malformed")
+                reply(MALFORMED, text=f"setup request unreadable ({type(exc).__name__}: {exc})")
                 return
-            self._reply(query, SETUP, OK, seq, 0, req["start"], 0.0, out)
+            if session == 0:
+                host.counters.add("malformed")
+                reply(MALFORMED, text="setup without a session id")
+                return
+            try:
+                out = host.setup(*args, session=session)
+            except Exception as exc:
+                reply(ERROR, text=str(exc))
+                return
+            reply(OK, out)
             if self.free_running:
-                self._start_clock(name, host, req["start"])
+                self._start_clock(name, host, args[0])
             return
         if kind == EXTRA:
             try:
-                out = host.component.get_extra(json.loads(text))
+                names = json.loads(m.text)
+                out = host.extra(names if isinstance(names, list) else [], session)
             except Exception as exc:
-                self._reply(query, EXTRA, ERROR, seq, step, t, dt, text=str(exc))
+                reply(ERROR, text=str(exc))
                 return
-            self._reply(query, EXTRA, OK, seq, step, t, dt, out)
+            reply(OK, out)
             return
         if kind == TERMINATE:
-            host.terminate()
-            self._reply(query, TERMINATE, OK, seq, step, t, 0.0)
+            try:
+                host.terminate(session)
+            except BridgeStateError as exc:
+                reply(ERROR, text=str(exc))
+                return
+            reply(OK)
             return
         if kind in (EVAL, STEP):
+            if host.state != "ready" or session != host.session:
+                try:
+                    host._require(session, "step" if kind == STEP else "evaluate")  # counts and explains
+                except BridgeStateError as exc:
+                    reply(ERROR, text=str(exc))
+                return
             cached = host.check_seq(seq)
             if cached is False:
-                self._reply(query, kind, STALE, seq, step, t, dt, text=f"sequence {seq} <= {host.last_seq}")
+                reply(STALE, text=f"sequence {seq} <= {host.last_seq}")
                 return
             if cached is not None:
                 query.reply(query.key_expr, cached)
                 return
-            if len(values) != len(host.inputs):
+            if len(m.values) != len(host.inputs):
                 host.counters.add("malformed")
-                self._reply(query, kind, MALFORMED, seq, step, t, dt,
-                            text=f"{len(values)} inputs, expected {len(host.inputs)}")
+                reply(MALFORMED, text=f"{len(m.values)} inputs, expected {len(host.inputs)}")
                 return
             try:
-                out = host.evaluate(seq, step, t, values) if kind == EVAL else host.step(seq, step, t, dt, values)
+                out = (host.evaluate(seq, step, t, m.values, session) if kind == EVAL
+                       else host.step(seq, step, t, dt, m.values, session))
             except Exception as exc:
-                self._reply(query, kind, ERROR, seq, step, t, dt, text=str(exc))
+                reply(ERROR, text=str(exc))
                 return
-            reply = encode(kind, OK, seq, step, t, dt, out)
-            host.last_seq, host.last_reply = seq, reply
+            rep = encode(kind, OK, seq, step, t, dt, out, session=session)
+            host.last_seq, host.last_reply = seq, rep
             host.counters.add("sent")
-            query.reply(query.key_expr, reply)
+            query.reply(query.key_expr, rep)
             return
         host.counters.add("malformed")
-        self._reply(query, kind, MALFORMED, seq, step, t, dt, text=f"kind {kind} not served")
+        reply(MALFORMED, text=f"kind {kind} not served")
 
     # free-running: the component runs on the server's wall clock
     def _on_input(self, name, host):
         def handler(sample):
             try:
-                kind, _, seq, step, t, dt, values, _ = decode(sample.payload.to_bytes())
+                kind, _, seq, step, t, dt, values, _, session = decode(sample.payload.to_bytes())
             except Malformed:
                 host.counters.add("malformed")
+                return
+            if session != host.session:
+                host.counters.add("foreign")
                 return
             last = self._latest_in.get(name)
             if kind != SAMPLE or len(values) != len(host.inputs):
@@ -266,14 +364,14 @@ class ZenohServer:
                 inputs = latest[1] if latest else None
                 try:
                     if inputs is not None:
-                        out = host.step(k, k, t, dt, inputs)
+                        out = host.step(k, k, t, dt, inputs, host.session)
                     else:
-                        out = host.evaluate(k, k, t, [0.0] * len(host.inputs)) if host.inputs else \
-                            host.step(k, k, t, dt, [])
+                        out = host.evaluate(k, k, t, [0.0] * len(host.inputs), host.session) if host.inputs else \
+                            host.step(k, k, t, dt, [], host.session)
                 except Exception:
                     logger.exception("%s: free-running step failed", name)
                     break
-                pub.put(encode(SAMPLE, OK, k, k, t, dt, out))
+                pub.put(encode(SAMPLE, OK, k, k, t, dt, out, session=host.session))
                 for p, v in zip(var_pubs, out):
                     p.put(struct.pack("<d", v))
                 host.counters.add("sent")
@@ -327,12 +425,17 @@ class ZenohRemote(RemoteInputs, Component):
         self.key = r.get("key") or f"formation/{r.get('system', system_name)}/{name}"
         self.connect = _as_list(r.get("connect"))
         self._own_session = session is None
-        self.session = session or acquire_session(_as_list(r.get("listen")) or [DEFAULT_LISTEN], self.connect)
+        self.config_file = r.get("config")
+        self.session = session or acquire_session(_as_list(r.get("listen")) or ([] if self.config_file else
+                                                                                [DEFAULT_LISTEN]),
+                                                  self.connect, self.config_file)
         self.log = SampleLog(r["log"]) if r.get("log") else None
         self.counters = Counters()
         self.seq = 0
         self.t = 0.0
         self.k = 0
+        self.session_id = 0  # drawn at setup
+        self.server_id = None  # Zenoh id of the server bound at setup
         # every queryable on the key answers (a rogue one cannot hide the server); we pick the
         # valid reply
         self._querier = self.session.declare_querier(f"{self.key}/rpc", timeout=self.timeout,
@@ -361,32 +464,45 @@ class ZenohRemote(RemoteInputs, Component):
     def _call(self, kind, step, t, dt, values, text="", what="", timeout_hint=False):
         self.seq += 1
         seq = self.seq
-        msg = encode(kind, OK, seq, step, t, dt, values, text)
+        msg = encode(kind, OK, seq, step, t, dt, values, text, session=self.session_id)
         self.counters.add("sent")
         if self.log is not None:
             self.log.write("tx", self.name, what or str(kind), seq, step, t, values)
-        got = None
+        got, repliers, refused = None, set(), None
         for reply in self._querier.get(payload=msg):
             if reply.ok is None:
                 continue
+            replier = str(reply.replier_id) if reply.replier_id is not None else "?"
+            if self.server_id is not None and replier != self.server_id:
+                self.counters.add("foreign")  # another participant answering on our key
+                continue
             try:
-                rkind, status, rseq, rstep, rt, rdt, rvalues, rtext = decode(reply.ok.payload.to_bytes())
+                m = decode(reply.ok.payload.to_bytes())
             except Malformed:
                 self.counters.add("malformed")
                 continue
-            if status == MALFORMED:
-                self.counters.add("malformed")
-                raise BridgeProtocolError(self.name, t, f"{what}: the server rejected the request: {rtext}")
-            if rseq != seq or rkind != kind:
-                self.counters.add("stale" if rseq < seq else "unexpected_key")
+            if m.seq != seq or m.kind != kind or m.session != self.session_id:
+                self.counters.add("stale" if m.seq < seq else "foreign")
                 continue
-            if status != OK:
-                raise BridgeProtocolError(self.name, t, f"{what} failed on the server: {rtext}")
-            got = (rvalues, rtext)
+            if m.status == MALFORMED:
+                self.counters.add("malformed")
+                refused = refused or f"{what}: the server rejected the request: {m.text}"
+                continue
+            if m.status != OK:
+                refused = refused or f"{what} failed on the server: {m.text}"
+                continue
+            repliers.add(replier)
+            got = (m.values, m.text, replier)
+        if got is None and refused is not None:
+            raise BridgeProtocolError(self.name, t, refused)
         if got is None:
             hint = " (is `formation serve` running there?)" if timeout_hint else ""
             raise BridgeTimeout(self.name, t,
                                 f"no answer to {what} from {self.where()} within {self.timeout:g} s{hint}")
+        if len(repliers) > 1:
+            raise BridgeProtocolError(self.name, t, f"{what}: {len(repliers)} participants answer on {self.key}/rpc "
+                                                    f"(Zenoh ids {', '.join(sorted(repliers))}); refusing to guess "
+                                                    "which one is the server")
         self.counters.add("received")
         if self.log is not None:
             self.log.write("rx", self.name, what or str(kind), seq, step, t, got[0])
@@ -397,7 +513,12 @@ class ZenohRemote(RemoteInputs, Component):
         self.inputs, self.outputs = list(inputs), list(outputs)
         self.in_values = [0.0] * len(inputs)
         req = {"start": start_time, "stop": stop_time, "parameters": parameters, "inputs": inputs, "outputs": outputs}
-        self.out_values = self._call(SETUP, 0, start_time, 0.0, [], json.dumps(req), what="setup")[0]
+        self.session_id = secrets.randbits(64) | 1
+        self.server_id = None
+        self.out_values, _, self.server_id = self._call(SETUP, 0, start_time, 0.0, [], json.dumps(req), what="setup")
+        if len(self.out_values) != len(outputs):
+            raise BridgeProtocolError(self.name, start_time, f"setup: {len(self.out_values)} outputs answered, "
+                                                             f"expected {len(outputs)}")
         self.feedthrough = self.has_feedthrough(self.variables, list(inputs), list(outputs))
         self._dirty = False
         if self.mode == "free-running":
@@ -409,9 +530,12 @@ class ZenohRemote(RemoteInputs, Component):
 
     def _on_sample(self, sample):
         try:
-            kind, status, seq, step, t, dt, values, _ = decode(sample.payload.to_bytes())
+            kind, status, seq, step, t, dt, values, _, session = decode(sample.payload.to_bytes())
         except Malformed:
             self.counters.add("malformed")
+            return
+        if session != self.session_id:
+            self.counters.add("foreign")
             return
         with self._latest_lock:
             if kind != SAMPLE or len(values) != len(self.outputs):
@@ -437,7 +561,7 @@ class ZenohRemote(RemoteInputs, Component):
             self._dirty = False
         else:
             self._in_seq += 1
-            self._pub.put(encode(SAMPLE, OK, self._in_seq, self.k, t, h, self.in_values))
+            self._pub.put(encode(SAMPLE, OK, self._in_seq, self.k, t, h, self.in_values, session=self.session_id))
             if self.log is not None:
                 self.log.write("tx", self.name, "sample", self._in_seq, self.k, t, self.in_values)
             now = time.perf_counter()

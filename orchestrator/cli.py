@@ -155,11 +155,14 @@ def cmd_dbc(args) -> int:
 
         raise ScenarioError(f"dbc: no component named {args.component!r} (components: {', '.join(system.components)})")
     _, variables = describe_fmu(system.components[args.component].source)
+    from .checks import remote_spec
+
+    base_id = remote_spec({"transport": "can", "base_id": args.base_id}, "dbc --base-id")["base_id"]
     if args.signals == "used":
         _, ins, outs = component_plan(sc, fmu_dir, args.component)
-        layout = layout_for(variables, int(args.base_id, 0), ins, outs)
+        layout = layout_for(variables, base_id, ins, outs)
     else:
-        layout = layout_for(variables, int(args.base_id, 0))
+        layout = layout_for(variables, base_id)
     path = write_dbc(layout, args.component, args.out)
     print(f"wrote {path}: {layout.in_frames()} input frames, {layout.out_frames()} output frames, ids "
           f"0x{layout.base_id:03x}-0x{layout.base_id + 0x7f:03x}")
@@ -229,11 +232,20 @@ def cmd_serve(args) -> int:
         from bridges.zenoh_bridge import ZenohServer
 
         log = SampleLog(args.log) if args.log else None
-        server = ZenohServer(hosts, system=args.system, listen=args.listen or ["tcp/127.0.0.1:7447"],
-                             connect=args.connect,
+        from .checks import endpoints, number, safe_name
+
+        for ep_list, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
+            if ep_list:
+                endpoints(ep_list, f"serve {opt}")
+        safe_name(args.system, "serve --system")
+        number(args.lease, "serve --lease", 0.0, 86400.0, lo_open=True)
+        number(args.rate, "serve --rate", 0.0, 1e5, lo_open=True)
+        default_listen = [] if args.zenoh_config else ["tcp/127.0.0.1:7447"]
+        server = ZenohServer(hosts, system=args.system, listen=args.listen or default_listen,
+                             connect=args.connect, config_file=args.zenoh_config, lease=args.lease,
                              free_running=args.free_running, rate=args.rate,
                              publish_variables=args.publish_variables, log=log)
-        where = ", ".join(args.listen or ["tcp/127.0.0.1:7447"])
+        where = ", ".join(args.listen or default_listen) or f"the endpoints of {args.zenoh_config}"
         for n in hosts:
             print(f"serving {n} on {server.prefix(n)}/rpc at {where}"
                   f"{' (free-running at %g Hz)' % args.rate if args.free_running else ''}", flush=True)
@@ -293,6 +305,9 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
     sv.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
     sv.add_argument("--system", default="formation", help="system name in the key expressions")
+    sv.add_argument("--zenoh-config", help="Zenoh configuration file (JSON5): TLS, mutual TLS, access control")
+    sv.add_argument("--lease", type=float, default=10.0,
+                    help="seconds a silent master keeps its session before another may set the component up")
     sv.add_argument("--free-running", action="store_true", help="run on the server's clock instead of lockstep")
     sv.add_argument("--rate", type=float, default=100.0, help="free-running rate [Hz]")
     sv.add_argument("--publish-variables", action="store_true", help="also publish every output on its own key")

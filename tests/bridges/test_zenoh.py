@@ -9,7 +9,7 @@ import pytest
 import zenoh
 
 from bridges.common import BridgeTimeout
-from bridges.zenoh_bridge import MAGIC, STEP, ZenohServer, decode, encode, zenoh_config
+from bridges.zenoh_bridge import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
 from orchestrator.component import LocalFMU
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario, resolve
@@ -38,8 +38,8 @@ def server(fmu_dir):
 
 
 def test_codec_round_trip_and_rejections():
-    msg = encode(STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x")
-    assert decode(msg) == (STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x")
+    msg = encode(STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x", session=2**64 - 1)
+    assert decode(msg) == (STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x", 2**64 - 1)
     for bad in (b"", MAGIC + b"\x01", b"XX" + msg[2:], msg[:2] + b"\x09" + msg[3:], msg[:-9]):
         with pytest.raises(ValueError):
             decode(bad)
@@ -106,13 +106,21 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
     key = "formation/paper2_covert1/leader.ctrl/rpc"
     # a rogue queryable on the master's key answers garbage to every request
     garbage = rogue.declare_queryable(key, lambda q: q.reply(q.key_expr, b"\x00garbage"))
-    answers = []
+    answers, impostor = [], []
+
+    def echo_made_up(q):  # answers every request as the server would, with made-up outputs
+        m = decode(q.payload.to_bytes())
+        q.reply(q.key_expr, encode(m.kind, 0, m.seq, m.step, m.t, m.dt, [0.123] * 12, session=m.session))
+
+    setup = json.dumps({"start": 0.0, "stop": 6.0, "parameters": {}, "inputs": ["y.x"], "outputs": ["torque.tau_v"]})
 
     def attack(k, n):
         if k == 300:
+            impostor.append(rogue.declare_queryable(key, echo_made_up))
             for sel, payload in ((key + "/x", encode(STEP, 0, 1, 0, 0.0, 0.01, [])),  # wrong key
                                  (key, b"FC\x01"),  # wrong size
-                                 (key, encode(STEP, 0, 5, 0, 0.0, 0.01, [0.0] * 12))):  # old sequence
+                                 (key, encode(SETUP, 0, 9, 0, 0.0, 0.0, [], setup, session=77)),  # takeover
+                                 (key, encode(STEP, 0, 5, 0, 0.0, 0.01, [0.0] * 12))):  # another session
                 for rep in rogue.get(sel, payload=payload, timeout=1.0, target=zenoh.QueryTarget.ALL,
                                      consolidation=zenoh.ConsolidationMode.NONE):
                     if rep.ok is not None:
@@ -127,11 +135,16 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
         local = run_scenario(covert1({}, stop=6.0), tmp_path / "l", fmu_dir, make_figures=False)
         assert np.array_equal(oc.result.data, local.result.data)
         c = server.hosts["leader.ctrl"].counters
-        assert (c.unexpected_key, c.malformed, c.stale) == (1, 1, 1)
-        assert sorted(answers) == [2, 2, 3]  # MALFORMED, MALFORMED, STALE
+        assert (c.unexpected_key, c.malformed, c.foreign) == (1, 1, 2)
+        # the server: ERROR (takeover), ERROR (foreign step), MALFORMED x2; the impostor: 2 OK
+        assert sorted(answers) == [0, 0, 1, 1, 2, 2]
         client = oc.result.stats["remote"]["leader.ctrl"]
-        assert client["malformed"] >= 600  # every garbage reply, discarded
+        # garbage replies: malformed until the master bound the server (describe, setup), then
+        # refused as foreign like every impostor reply (about 2 x 600 + 300 requests after that)
+        assert client["malformed"] == 2 and client["foreign"] >= 1200
     finally:
+        for q in impostor:
+            q.undeclare()
         garbage.undeclare()
         rogue.close()
         server.close()
