@@ -8,7 +8,7 @@ Frames of one component (11-bit ids, classic CAN, 8 bytes), block of 0x80 ids fr
 | base + 0x00 + i | master -> node | inputs 2i, 2i+1 |
 | base + 0x20 + j | node -> master | outputs 2j, 2j+1 (Real) |
 | base + 0x7C | node -> master | Boolean outputs, one bit each |
-| base + 0x7E | master -> node | CONTROL: command (1 reset, 2 evaluate, 3 step), counter, step, dt |
+| base + 0x7E | master -> node | CONTROL: command (1 reset, 2 evaluate, 3 step, 4 terminate), counter, step, dt |
 | base + 0x7F | node -> master | STATUS: status (0 ok, 1 error), counter, step (u32) |
 
 A data frame holds two signed 28-bit signals (bits 0-27, 28-55, Intel byte order) and an 8-bit
@@ -19,6 +19,13 @@ told from a fresh one. The scale of a signal follows its unit
 and CONTROL; the node answers its output frames, then STATUS, within the deadline.
 Free-running: the node sends its output frames cyclically with a running counter; the master
 sends inputs each step and reads the latest outputs.
+
+CAN frames carry no sender, so sequence is the protection: a node honours RESET only when it
+is not in a run (never set up, after TERMINATE, or silent for the lease, default 10 s), and
+EVALUATE/STEP only with the next exchange counter (or the last one again: answered from the
+cache); anything else is ignored and counted. The master, which never hears its own frames,
+stops the run with one error when it sees a frame in the master -> node direction of its
+block that it did not send: another participant is driving its node.
 """
 
 from __future__ import annotations
@@ -50,7 +57,7 @@ DEFAULT_SCALE = (1e-6, 100.0)
 RAW_MAX = (1 << 27) - 1
 MASK28 = (1 << 28) - 1
 IN_OFF, OUT_OFF, FLAGS_OFF, CONTROL_OFF, STATUS_OFF = 0x00, 0x20, 0x7C, 0x7E, 0x7F
-RESET, EVAL, STEP = 1, 2, 3
+RESET, EVAL, STEP, TERMINATE = 1, 2, 3, 4
 BLOCK = 0x80
 
 
@@ -209,7 +216,7 @@ def layout_to_dbc(layout: CanLayout, node: str, cycle_time_ms: int | None = None
                                     comment=f"FMU variable {s.variable}") for i, s in enumerate(layout.flags)],
                             senders=[node_name]))
     msgs.append(Message(layout.control_id, f"{node_name}_control", 8, [
-        Signal("command", 0, 8, minimum=1, maximum=3, comment="1 reset, 2 evaluate, 3 step"),
+        Signal("command", 0, 8, minimum=1, maximum=4, comment="1 reset, 2 evaluate, 3 step, 4 terminate"),
         Signal("counter", 8, 8, minimum=0, maximum=255, comment="exchange number mod 256"),
         Signal("step", 16, 32, minimum=0, maximum=2 ** 32 - 1),
         Signal("dt", 48, 16, conversion=BaseConversion.factory(scale=1e-4, offset=0.0), minimum=0, maximum=6.5535,
@@ -350,6 +357,7 @@ class CanRemote(RemoteInputs, Component):
         if self.signals not in ("all", "used"):
             raise BridgeError(f"component '{name}': CAN signals must be 'all' or 'used', got {self.signals!r}")
         self.counters = Counters()
+        self._sent: dict = {}
         self.where = f"{r.get('interface', 'socketcan')}:{r.get('channel', 'vcan0')}"
         if bus is not None:
             self.bus = bus
@@ -395,7 +403,20 @@ class CanRemote(RemoteInputs, Component):
 
     def _send(self, arb, data):
         self.bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+        self._sent[arb] = data
         self.counters.add("sent")
+
+    def _foreign(self, msg, t, what):
+        """A master -> node frame we did not send (an echo of ours is identical and ignored)."""
+        if self._sent.get(msg.arbitration_id) == bytes(msg.data):
+            return
+        if msg.dlc != 8 or len(msg.data) != 8:
+            self.counters.add("malformed")  # a node rejects these too: harmless
+            return
+        self.counters.add("foreign")
+        raise BridgeProtocolError(self.name, t, f"{what}: frame 0x{msg.arbitration_id:03x} "
+                                                f"[{bytes(msg.data).hex()}] on {self.where} was not sent by this "
+                                                "master: another participant is driving the node; run stopped")
 
     def _exchange(self, command, step, t, what):
         lay = self.layout
@@ -427,7 +448,8 @@ class CanRemote(RemoteInputs, Component):
                 continue  # someone else's traffic
             off = arb - lay.base_id
             if off < OUT_OFF or off == CONTROL_OFF:
-                continue  # master -> node direction: our own frames on buses that echo them
+                self._foreign(msg, t, what)  # master -> node direction: only ours (echoed) may appear
+                continue
             if off >= OUT_OFF + n_out and off not in (FLAGS_OFF, STATUS_OFF):
                 self.counters.add("unexpected_key")
                 continue
@@ -525,6 +547,12 @@ class CanRemote(RemoteInputs, Component):
 
     def terminate(self):
         bus, self.bus = getattr(self, "bus", None), None
+        if bus is not None and self.mode == "lockstep" and getattr(self, "layout", None) is not None:
+            try:  # the node may take a RESET from the next run at once
+                bus.send(can.Message(arbitration_id=self.layout.control_id, is_extended_id=False,
+                                     data=control_frame(TERMINATE, self.xseq + 1, self.k, 0.0)))
+            except Exception:
+                logger.debug("terminate frame not sent", exc_info=True)
         if bus is not None:
             try:
                 bus.shutdown()
@@ -545,7 +573,7 @@ class CanNode:
     """Serves one component as a CAN node (lockstep, or free-running at ``rate``)."""
 
     def __init__(self, host: HostedComponent, layout: CanLayout, bus, parameters=None, start_time=0.0,
-                 stop_time=150.0, free_running=False, rate=100.0):
+                 stop_time=150.0, free_running=False, rate=100.0, lease=10.0):
         self.host, self.layout, self.bus = host, layout, bus
         self.parameters = dict(parameters or {})
         self.start_time, self.stop_time = start_time, stop_time
@@ -553,7 +581,9 @@ class CanNode:
         self.inputs = [0.0] * len(layout.inputs)
         self.in_counters = [-1] * layout.in_frames()
         self.counters = host.counters
-        self.last = None  # (counter, step, frames) of the last answer
+        self.last = None  # (counter, step, command, frames) of the last answer
+        self.lease = lease
+        self._last_seen = 0.0
         self._stop = threading.Event()
         self._t0 = start_time
 
@@ -607,9 +637,21 @@ class CanNode:
             return
         command, counter, step, dt_raw = struct.unpack("<BBIH", data)
         dt = dt_raw / 1e4
+        in_run = self.host.ready and time.monotonic() - self._last_seen < self.lease
         try:
+            if command == TERMINATE:
+                if in_run and self.last is not None and counter == (self.last[0] + 1) & 0xFF:
+                    self.host.terminate()
+                    self.last = None
+                else:
+                    self.counters.add("out_of_order")
+                return
             if command == RESET:
+                if in_run:  # a run is going on: only its own master's next exchange is honoured
+                    self.counters.add("foreign")
+                    return
                 out = self._setup()
+                self._last_seen = time.monotonic()
                 self.last = (counter, step, command, self._frames(out, counter, step))
                 self._send_all(self.last[3])
                 return
@@ -620,6 +662,10 @@ class CanNode:
                 self.counters.add("duplicate")
                 self._send_all(self.last[3])
                 return
+            if not self.host.ready or self.last is None or counter != (self.last[0] + 1) & 0xFF:
+                self.counters.add("out_of_order")  # not the next exchange of the run: ignored
+                return
+            self._last_seen = time.monotonic()
             if any(c != counter for c in self.in_counters):
                 self.counters.add("stale")  # an input frame of this step is missing: answer an error
                 self._send_all([(lay.status_id, status_frame(1, counter, step))])

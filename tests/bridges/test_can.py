@@ -21,13 +21,14 @@ from bridges.can_bridge import (
     OUT_OFF,
     CanNode,
     CanServer,
+    control_frame,
     layout_for,
     open_bus,
     pack,
     unpack,
     write_dbc,
 )
-from bridges.common import BridgeTimeout, HostedComponent
+from bridges.common import BridgeProtocolError, BridgeTimeout, HostedComponent
 from bridges.odrive import ODriveWheels, SimulatedODrivePair
 from fmus.build import MODELS
 from orchestrator.component import LocalFMU, describe_fmu
@@ -185,6 +186,33 @@ def test_malformed_burst_counted_and_survived(fmu_dir, tmp_path):
     st = dirty.result.stats["remote"]["f1.ctrl"]
     assert st["malformed"] >= 25 and st["unexpected_key"] >= 25 and st["out_of_range"] >= 25
     assert node.counters.malformed >= 25
+
+
+def test_rogue_control_frame_is_refused_and_stops_the_run(fmu_dir, tmp_path):
+    # one CONTROL frame with the reset command mid-run (it used to re-initialise the node and
+    # change the results by up to 83): the node ignores it, the master sees a frame it did not
+    # send on its CONTROL id and stops with one error; never "ok" with other numbers
+    chan = channel()
+    server, node = serve_f1_ctrl(fmu_dir, "virtual", chan, 6.0)
+    rogue = can.Bus(interface="virtual", channel=chan)
+
+    def reset(k, n):
+        if k == 200:
+            rogue.send(can.Message(arbitration_id=0x100 + 0x7E, data=control_frame(1, 0, 0, 0.0), is_extended_id=False))
+
+    try:
+        with pytest.raises(BridgeProtocolError, match="0x17e .* was not sent by this master") as info:
+            run_scenario(covert2(6.0, can_spec(chan)), tmp_path / "r", fmu_dir, progress=reset, make_figures=False)
+        assert node.counters.foreign == 1  # the reset was refused: the node was in a run
+        meta = json.loads((tmp_path / "r" / "metadata.json").read_text())
+        assert meta["status"] == "error" and "not sent by this master" in meta["error"]
+        assert 2.0 <= info.value.time <= 2.1
+        # the node is free again after the failed run ended it: a new run is served normally
+        again = run_scenario(covert2(1.0, can_spec(chan)), tmp_path / "again", fmu_dir, make_figures=False)
+        assert again.result.error is None
+    finally:
+        rogue.shutdown()
+        server.close()
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc"])
