@@ -36,7 +36,8 @@ def host(tmp_path_factory):
     libdir = sysconfig.get_config_var("LIBDIR")
     pyver = sysconfig.get_config_var("LDVERSION")
     subprocess.run(["gcc", "-O1", "-Wall", "-I", str(Path(fmpy.__file__).parent / "c-code"), str(HERE / "host.c"),
-                    "-o", str(out), "-ldl", f"-L{libdir}", "-Wl,--no-as-needed", f"-lpython{pyver}", f"-Wl,-rpath,{libdir}"], check=True)
+                    "-o", str(out), "-ldl", f"-L{libdir}", "-Wl,--no-as-needed", f"-lpython{pyver}",
+                    f"-Wl,-rpath,{libdir}"], check=True)
     return out
 
 

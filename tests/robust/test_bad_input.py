@@ -1,0 +1,94 @@
+"""Bad input gets one line naming what and where, exit 2, no traceback; nothing is written
+outside --out; a run never hangs on absurd sizes."""
+
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+BAD_SCENARIOS = {
+    "stop_inf": ("[run]\nstop = inf\n", "[run] stop"),
+    "stop_nan": ("[run]\nstop = nan\n", "[run] stop"),
+    "compare_5": ("compare = 5\n", "[compare]"),
+    "remote_5": ("remote = 5\n", "remote must be tables"),
+    "type_list": ('[[attack]]\nrobot = "f1"\ntype = ["fdi"]\nonset = 1\n', "type must be one of"),
+    "connect_garbage": ('[remote."leader.ctrl"]\ntransport = "zenoh"\nconnect = "garbage"\n', "not an endpoint"),
+    "timeout_abc": ('[remote."leader.ctrl"]\ntransport = "zenoh"\ntimeout = "abc"\n', "timeout: expected a number"),
+    "timout_typo": ('[remote."leader.ctrl"]\ntransport = "zenoh"\ntimout = 1.0\n', "unknown key 'timout'"),
+    "base_id_zz": ('[remote."f1.ctrl"]\ntransport = "can"\nbase_id = "zz"\n', "base_id: expected an integer"),
+    "node_ids_ab": ('[remote."leader.plant"]\ntransport = "can"\ndevice = "odrive"\nnode_ids = "a,b"\n',
+                    "node_ids: expected an integer"),
+    "threshold_nan": ("[detector]\nthreshold = nan\n", "[detector] threshold"),
+    "threshold_zero": ("[detector]\nthreshold = 0.0\n", "[detector] threshold"),
+    "onset_nan": ('[[attack]]\nrobot = "f1"\ntype = "fdi"\nonset = nan\n', "onset"),
+    "step_tiny": ("[run]\nstep = 1e-300\n", "[run] step"),
+    "too_many_steps": ("[run]\nstep = 1e-6\nstop = 1e6\n", "communication steps"),
+    "robots_10000": ("[formation]\nrobots = 10000\n", "[formation] robots"),
+    "name_traversal": ('name = "../../x"\n', "not a safe name"),
+    "topology": ('[formation]\ntopology = "ring"\n', "[formation] topology"),
+}
+
+
+def formation(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
+                          timeout=120, cwd=cwd)
+
+
+def one_line_exit_2(p, needle, where):
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == 2, (p.returncode, p.stderr[-2000:])
+    assert len(err) == 1 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert needle in err[0] and where in err[0], err[0]
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENARIOS))
+def test_bad_scenario_value_one_line_exit_2_in_validate_and_run(case, tmp_path, fmu_dir):
+    text, needle = BAD_SCENARIOS[case]
+    f = tmp_path / f"{case}.toml"
+    f.write_text(text)
+    for cmd in (["validate", "--fmus", str(fmu_dir), str(f)],
+                ["run", str(f), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir)]):
+        one_line_exit_2(formation(*cmd), needle, f.name)
+    assert not (tmp_path / "out").exists() and not (tmp_path.parent / "x").exists()
+
+
+def test_bad_files_and_cli_values(tmp_path, fmu_dir):
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    one_line_exit_2(formation("validate", str(binary)), "not a text file", "bin.toml")
+    ssp = tmp_path / "x.ssp"
+    ssp.write_bytes(b"not a zip")
+    one_line_exit_2(formation("run", str(ssp), "--out", str(tmp_path / "o")), "a system file, not a scenario",
+                    "x.ssp")
+    # an SSD with a bad DefaultExperiment, and an empty system
+    ssd = tmp_path / "bad.ssd"
+    ns = 'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"'
+    ssd.write_text(f'<ssd:SystemStructureDescription {ns} version="1.0" name="s"><ssd:System name="s"/>'
+                   '<ssd:DefaultExperiment stopTime="soon"/></ssd:SystemStructureDescription>')
+    one_line_exit_2(formation("validate", str(ssd)), "has no ssd:Component", "bad.ssd")
+    # a zip bomb inside an .ssp: refused before extraction
+    bomb = tmp_path / "bomb.ssp"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", "<x/>")
+        with z.open("resources/big.bin", "w", force_zip64=True) as f:
+            chunk = bytes(1 << 20)
+            for _ in range(1100):
+                f.write(chunk)
+    assert bomb.stat().st_size < 5 << 20
+    one_line_exit_2(formation("validate", str(bomb)), "more than the", "bomb.ssp")
+    one_line_exit_2(formation("dbc", "paper2_covert2", "f1.ctrl", "--out", str(tmp_path / "x.dbc"), "--base-id", "zz",
+                              "--fmus", str(fmu_dir)), "expected an integer", "--base-id")
+    one_line_exit_2(formation("serve", "--zenoh", "--listen", "garbage", "--fmus", str(fmu_dir),
+                              "leader.ctrl=LeaderController"), "not an endpoint", "--listen")
+    # an FMU without binaries for this platform
+    fmu = tmp_path / "nobin.fmu"
+    with zipfile.ZipFile(fmu_dir / "RobotPlant.fmu") as zin, zipfile.ZipFile(fmu, "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/linux64"):
+                zout.writestr(item, zin.read(item.filename))
+    from orchestrator.component import LocalFMU
+    from orchestrator.errors import SystemDescriptionError
+
+    with pytest.raises(SystemDescriptionError, match="cannot be loaded on this platform"):
+        LocalFMU("p", fmu).setup(0.0, 1.0, {}, [], [])
