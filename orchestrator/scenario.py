@@ -217,7 +217,11 @@ def load_scenario(path) -> Scenario:
     if not isinstance(remote, dict):
         raise ScenarioError(f'{path}: remote must be tables [remote."<component>"], got {remote!r}')
     for comp, spec in remote.items():
-        sc.remote[comp] = checks.remote_spec(spec, f'{path}: [remote."{comp}"]')
+        spec = checks.remote_spec(spec, f'{path}: [remote."{comp}"]')
+        for key in ("config", "dbc", "replay"):  # files the run reads: relative to the scenario file
+            if key in spec and not Path(spec[key]).is_absolute():
+                spec[key] = str(path.parent / spec[key])
+        sc.remote[comp] = spec
     return sc
 
 

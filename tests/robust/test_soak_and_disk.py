@@ -54,3 +54,18 @@ def test_full_disk_one_error_earlier_results_intact(small_disk, fmu_dir):
     assert after == before  # the earlier results are untouched and readable
     assert json.loads(after["summary.json"])["status"] == "ok"
     assert not list((small_disk / "out").glob(".s.partial-*"))  # the staging folder was removed
+
+
+def test_concurrent_first_runs_share_one_fmu_build(tmp_path):
+    # two first runs at once on an empty FMU cache: one builds, the other waits for it
+    sc = tmp_path / "s.toml"
+    sc.write_text('name = "s"\n[run]\nstop = 0.5\n')
+    env = dict(os.environ, FORMATION_FMU_CACHE=str(tmp_path / "cache"))
+    procs = [subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(sc), "--out",
+                               str(tmp_path / f"o{i}")], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for i in range(3)]
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], outs
+    builds = list((tmp_path / "cache").iterdir())
+    assert len([b for b in builds if b.is_dir()]) == 1
+    assert not list((tmp_path / "cache").glob("*/*.part"))

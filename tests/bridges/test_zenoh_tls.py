@@ -1,0 +1,89 @@
+"""Zenoh with mutual TLS (certificates made here with openssl): a served controller gives the
+plain run's results bit for bit; a peer without a certificate gets nothing."""
+
+import json
+import logging
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+import zenoh
+
+from bridges.common import BridgeTimeout
+from bridges.zenoh_bridge import ZenohRemote, ZenohServer, zenoh_config
+from orchestrator.component import LocalFMU
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import load_scenario, resolve
+from orchestrator.system import ComponentSpec
+from tests.helpers import free_port
+
+
+def _openssl(*args, cwd):
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory):
+    if shutil.which("openssl") is None:
+        pytest.fail("openssl is needed to make the test certificates (Debian: openssl)")
+    d = tmp_path_factory.mktemp("certs")
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes"]
+    _openssl("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=test CA", cwd=d)
+    (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n")
+    for n in ("server", "master"):
+        _openssl("req", *ec, "-keyout", f"{n}.key", "-out", f"{n}.csr", "-subj", "/CN=localhost", cwd=d)
+        _openssl("x509", "-req", "-in", f"{n}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+                 "-out", f"{n}.pem", "-days", "2", "-extfile", "ext.cnf", cwd=d)
+    return d
+
+
+def config_file(d, name, listen, connect=(), cert=True):
+    tls = {"root_ca_certificate": str(d / "ca.pem"), "enable_mtls": True}
+    if cert:
+        for side in ("listen", "connect"):
+            tls[f"{side}_certificate"], tls[f"{side}_private_key"] = str(d / f"{name}.pem"), str(d / f"{name}.key")
+    path = d / f"{name}-{'cert' if cert else 'nocert'}.json5"
+    path.write_text(json.dumps({"mode": "peer", "listen": {"endpoints": list(listen)},
+                                "connect": {"endpoints": list(connect)}, "transport": {"link": {"tls": tls}}}))
+    return path
+
+
+def test_mutual_tls_run_equals_plain_and_a_peer_without_certificate_gets_nothing(certs, fmu_dir, tmp_path):
+    port = free_port()
+    server = ZenohServer({"leader.ctrl": LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")},
+                         system="paper2_covert1",
+                         config_file=config_file(certs, "server", [f"tls/127.0.0.1:{port}"]))
+    try:
+        sc = load_scenario(resolve("paper2_covert1"))
+        sc.run["stop"] = 5.0
+        sc.remote = {"leader.ctrl": {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 5.0,
+                                     "config": str(config_file(certs, "master", [f"tcp/127.0.0.1:{free_port()}"]))}}
+        tls_run = run_scenario(sc, tmp_path / "tls", fmu_dir, make_figures=False)
+        sc.remote = {}
+        plain = run_scenario(sc, tmp_path / "plain", fmu_dir, make_figures=False)
+        assert np.array_equal(tls_run.result.data, plain.result.data)
+        assert tls_run.result.stats["remote"]["leader.ctrl"]["received"] >= 1000
+        # without a certificate: the TLS handshake fails, no query reaches the server
+        nocert = config_file(certs, "master", [f"tcp/127.0.0.1:{free_port()}"], [f"tls/127.0.0.1:{port}"], cert=False)
+        peer = zenoh.open(zenoh.Config.from_file(str(nocert)))
+        try:
+            replies = list(peer.get("formation/paper2_covert1/leader.ctrl/rpc", timeout=2.0))
+            assert [r for r in replies if r.ok is not None] == []
+        finally:
+            peer.close()
+        spec = ComponentSpec("leader.ctrl", str(fmu_dir / "LeaderController.fmu"), {},
+                             {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 1.0})
+        with pytest.raises(BridgeTimeout, match="no answer to describe"):
+            ZenohRemote("leader.ctrl", spec, "paper2_covert1")
+        assert server.hosts["leader.ctrl"].counters.foreign == 0
+    finally:
+        server.close()
+
+
+def test_listening_beyond_loopback_without_tls_is_warned(caplog):
+    with caplog.at_level(logging.WARNING, logger="bridges.zenoh_bridge"):
+        zenoh_config(["tcp/127.0.0.1:0"])
+        assert not caplog.records
+        zenoh_config(["tcp/0.0.0.0:0"])
+    assert "without TLS" in caplog.text and "tcp/0.0.0.0:0" in caplog.text
