@@ -40,3 +40,20 @@ def stop_server(proc):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def valgrind_errors(stderr: str) -> list[str]:
+    """The reports of invalid accesses (read, write, free) in valgrind's output, one text each."""
+    blocks, cur = [], []
+    for ln in stderr.splitlines():
+        body = ln.split("== ", 1)[-1] if ln.startswith("==") else None
+        if body is None or not body.strip():
+            if cur:
+                blocks.append("\n".join(cur))
+            cur = []
+            continue
+        if cur or any(k in body for k in ("Invalid read", "Invalid write", "Invalid free", "Mismatched free")):
+            cur.append(body)
+    if cur:
+        blocks.append("\n".join(cur))
+    return blocks

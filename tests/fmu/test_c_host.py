@@ -16,6 +16,7 @@ from fmus.build import MODELS
 from fmus.native import is_patched
 from orchestrator.component import describe_fmu
 from orchestrator.safezip import extract
+from tests.helpers import valgrind_errors
 
 HERE = Path(__file__).parent / "c_host"
 # pythonfmu 0.7.0 libraries are not linked to libpython (the interop issue records that
@@ -55,23 +56,6 @@ def unpacked(fmu_dir, model, tmp_path):
     vin, vout = SIGNALS[model]
     vr_in = variables[vin].vr if vin else variables["cart.w_profile"].vr + 10_000  # no Real input: set nothing
     return so, d / "resources", md.guid, vr_in, variables[vout].vr
-
-
-def valgrind_errors(stderr: str) -> list[str]:
-    """The reports of invalid accesses (read, write, free) in valgrind's output, one text each."""
-    blocks, cur = [], []
-    for ln in stderr.splitlines():
-        body = ln.split("== ", 1)[-1] if ln.startswith("==") else None
-        if body is None or not body.strip():
-            if cur:
-                blocks.append("\n".join(cur))
-            cur = []
-            continue
-        if cur or any(k in body for k in ("Invalid read", "Invalid write", "Invalid free", "Mismatched free")):
-            cur.append(body)
-    if cur:
-        blocks.append("\n".join(cur))
-    return blocks
 
 
 def test_fmus_in_a_c_host_with_state_calls_20_runs(fmu_dir, host, tmp_path):

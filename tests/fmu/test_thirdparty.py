@@ -90,3 +90,21 @@ def test_pair_in_fmu_container_runs_in_fmpy(fmu_dir, tmp_path, fmpy_pair):
     np.testing.assert_allclose(y[:k], ours.column("plant.pose.y")[:k], atol=0.02)
     # it tracked the cart: at the end within 5 cm of the cart's position
     assert np.hypot(x[-1] - ours.column("cart.pose.x")[-1], y[-1] - ours.column("cart.pose.y")[-1]) < 0.05
+    # the same container, a third-party FMU, in this project's master: it runs (its printf-style
+    # log messages formatted, its status deciding), with fmpy's numbers
+    from orchestrator.component import LocalFMU, describe_fmu
+    from orchestrator.master import Master, run_or_raise
+    from orchestrator.system import System
+
+    _, variables = describe_fmu(container)
+    xs = next(n for n in variables if n.endswith("plant_pose.x"))
+    system = System("container", {}, [])
+    system.add("box", str(container))
+    m = Master(system, {"box": LocalFMU("box", container)}, step=0.01, stop=STOP, record=[("box", xs)])
+    m.setup()
+    try:
+        res2 = run_or_raise(m)
+    finally:
+        m.terminate()
+    k = min(len(x), len(res2.time))
+    np.testing.assert_allclose(res2.column(f"box.{xs}")[:k], x[:k], rtol=0, atol=1e-9)

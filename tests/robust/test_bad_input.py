@@ -92,3 +92,11 @@ def test_bad_files_and_cli_values(tmp_path, fmu_dir):
 
     with pytest.raises(SystemDescriptionError, match="cannot be loaded on this platform"):
         LocalFMU("p", fmu).setup(0.0, 1.0, {}, [], [])
+    # an FMU whose library is garbage
+    broken = tmp_path / "broken.fmu"
+    with zipfile.ZipFile(fmu_dir / "RobotPlant.fmu") as zin, zipfile.ZipFile(broken, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            zout.writestr(item, b"\x7fELF garbage" if item.filename.endswith(".so") else data)
+    with pytest.raises(SystemDescriptionError, match="cannot be loaded on this platform"):
+        LocalFMU("p", broken).setup(0.0, 1.0, {}, [], [])

@@ -92,3 +92,27 @@ def test_random_frames_never_kill_the_can_node(fmu_dir, frames):
         node.host.terminate()
     finally:
         bus.shutdown()
+
+
+def test_serve_process_answers_setup_terminate_step_with_an_error_and_lives(fmu_dir):
+    # SETUP, TERMINATE, then STEP used to step the freed FMU and segfault the server
+    from tests.helpers import start_server, stop_server
+
+    port = free_port()
+    proc = start_server(["--zenoh", "--listen", f"tcp/127.0.0.1:{port}", "--system", "fuzz", "--fmus", str(fmu_dir),
+                         "leader.ctrl=LeaderController"])
+    peer = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
+    try:
+        answers = []
+        for kind, seq, vals, text in ((SETUP, 1, [], SETUP_TEXT), (TERMINATE, 2, [], ""), (STEP, 3, [0.5, 0.1], ""),
+                                      (EVAL, 4, [0.5, 0.1], ""), (DESCRIBE, 5, [], "")):
+            rep = next(iter(peer.get(KEY, payload=encode(kind, 0, seq, 0, 0.0, 0.01, vals, text, session=9),
+                                     timeout=10.0)))
+            m = decode(rep.ok.payload.to_bytes())
+            answers.append((m.status, "not set up" in m.text))
+        assert answers == [(0, False), (0, False), (1, True), (1, True), (0, False)]
+        assert proc.poll() is None  # alive
+    finally:
+        peer.close()
+        stop_server(proc)
+    assert proc.returncode in (0, -15)
