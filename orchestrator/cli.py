@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from . import interrupt
-from .errors import FormationError, RunInterrupted
+from .errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
 
 logger = logging.getLogger(__name__)
 
@@ -70,6 +70,8 @@ def cmd_run(args) -> int:
             kept = f"; results up to then in {out / sc.name}" if oc is not None else ""
             lines.append(f"{sc.name}: {exc}{kept}")
             status = interrupt.exit_status(exc)
+        except (ScenarioError, SystemDescriptionError):
+            raise  # bad input: one line, exit 2
         except FormationError as exc:
             oc = getattr(exc, "outcome", None)
             kept = f" (results up to then in {out / sc.name})" if oc is not None else ""
@@ -125,19 +127,24 @@ def cmd_validate(args) -> int:
     from .ssp import read_ssp
     from .system import check
 
-    for f in args.files:
+    bad = 0
+    for f in args.files:  # every file is checked; each bad one gets its line
         p = Path(f)
-        if p.suffix == ".toml":
-            sc = load_scenario(p)
-            system, _ = scenario_system(sc, ensure_fmus(args.fmus))
-        else:
-            system, _ = read_ssp(p)
-        variables = {n: describe_fmu(s.source)[1] for n, s in system.components.items() if not s.remote}
-        local = {n for n in variables}
-        if local == set(system.components):
-            check(system, variables)
+        try:
+            if p.suffix in (".ssp", ".ssd"):
+                system, _ = read_ssp(p)
+            else:
+                sc = load_scenario(p)
+                system, _ = scenario_system(sc, ensure_fmus(args.fmus))
+            variables = {n: describe_fmu(s.source)[1] for n, s in system.components.items() if not s.remote}
+            if set(variables) == set(system.components):
+                check(system, variables)
+        except FormationError as exc:
+            print(f"formation: error: {exc}", file=sys.stderr)
+            bad += 1
+            continue
         print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections)")
-    return 0
+    return 2 if bad else 0
 
 
 def cmd_dbc(args) -> int:

@@ -27,6 +27,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError
+from .safezip import check_fmu_archive, display
 from .safezip import extract as safe_extract
 
 logger = logging.getLogger(__name__)
@@ -105,11 +106,12 @@ def describe_fmu(path) -> tuple[object, dict]:
     """(model description, name -> VarInfo) of an FMU file."""
     path = str(path)
     if not Path(path).is_file():
-        raise SystemDescriptionError(f"FMU file not found: {path}")
+        raise SystemDescriptionError(f"FMU file not found: {display(path)}")
+    check_fmu_archive(path)
     try:
         md = read_model_description(path, validate=False)
     except Exception as exc:
-        raise SystemDescriptionError(f"{path}: not a readable FMU ({exc})") from exc
+        raise SystemDescriptionError(f"{display(path)}: not a readable FMU ({exc})") from None
     deps = {}
     for unk in md.outputs:
         deps[unk.variable.name] = None if unk.dependencies is None else tuple(d.name for d in unk.dependencies)
@@ -127,7 +129,7 @@ class LocalFMU(Component):
         self.name, self.path = name, str(path)
         self.md, self.variables = describe_fmu(self.path)
         if self.md.coSimulation is None:
-            raise SystemDescriptionError(f"{self.path}: not a co-simulation FMU")
+            raise SystemDescriptionError(f"{display(self.path)}: not a co-simulation FMU")
         self.fmu = None
         self._comp, self._n_in, self._n_out = None, 0, 0
         self._raw_set = self._raw_get = self._raw_do = self._refuse

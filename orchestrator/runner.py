@@ -13,7 +13,7 @@ import numpy as np
 
 from .analysis import default_record, summarize
 from .component import LocalFMU
-from .errors import FormationError, ResultsError, RunInterrupted, ScenarioError
+from .errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from .formation import formation_system, robot_names, tree_parents
 from .master import Master, Result
 from .report import figures
@@ -181,6 +181,8 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
             try:
                 master.setup()
                 res = master.run(progress, sink=writer)
+            except (SystemDescriptionError, ScenarioError):
+                raise  # bad input (an FMU that does not load, a parameter it lacks): not a run
             except FormationError as exc:  # failed or stopped during setup: nothing computed
                 res = Result(master.columns, np.zeros((0, len(master.columns))), exc)
         finally:

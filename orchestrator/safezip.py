@@ -13,6 +13,31 @@ from .errors import SystemDescriptionError
 # ceiling on what one archive may expand to (FORMATION_MAX_EXTRACT_MB moves it)
 MAX_EXTRACT_BYTES = int(float(os.environ.get("FORMATION_MAX_EXTRACT_MB", "1024")) * 2**20)
 MAX_ENTRIES = 100_000
+MAX_MODEL_DESCRIPTION = 64 * 2**20
+_ORIGINS: dict = {}  # extraction folder -> what the user named (for messages)
+
+
+def display(path) -> str:
+    """``path`` as the user knows it: inside an extracted archive, ``archive!entry``."""
+    p = str(path)
+    for folder, label in _ORIGINS.items():
+        if p.startswith(folder + os.sep):
+            return f"{label}!{p[len(folder) + 1:]}"
+    return p
+
+
+def check_fmu_archive(path) -> None:
+    """An FMU whose modelDescription.xml can be read without expanding a bomb."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            info = z.getinfo("modelDescription.xml")
+    except KeyError:
+        raise SystemDescriptionError(f"{display(path)}: not an FMU (no modelDescription.xml)") from None
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise SystemDescriptionError(f"{display(path)}: not an FMU ({exc})") from None
+    if info.file_size > MAX_MODEL_DESCRIPTION:
+        raise SystemDescriptionError(f"{display(path)}: modelDescription.xml of {info.file_size / 2**20:.0f} MiB "
+                                     f"(at most {MAX_MODEL_DESCRIPTION / 2**20:.0f} MiB)")
 
 
 def extract(path, dest, what: str = "archive", limit: int | None = None) -> Path:
@@ -20,6 +45,7 @@ def extract(path, dest, what: str = "archive", limit: int | None = None) -> Path
     not a zip, names a file outside ``dest``, or expands beyond ``limit`` bytes."""
     limit = MAX_EXTRACT_BYTES if limit is None else limit
     dest = Path(dest)
+    _ORIGINS[str(dest)] = str(path)
     try:
         with zipfile.ZipFile(path) as z:
             infos = z.infolist()

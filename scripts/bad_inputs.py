@@ -1,0 +1,124 @@
+"""Every bad input of the reliability issue through the real CLI: prints a Markdown table of
+what happened (tracebacks, crashes, silently accepted, earlier results lost) and exits 1 if
+any of the last four columns is not 0.
+
+    python scripts/bad_inputs.py [--fmus DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.robust.bad_inputs import BAD_SCENARIOS  # noqa: E402
+
+SSD_NS = 'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"'
+
+
+def formation(*args):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def file_cases(work: Path, fmus: Path) -> dict:
+    """name -> (CLI arguments); each must be refused with one line."""
+    (work / "binary.toml").write_bytes(bytes(range(256)) * 4)
+    (work / "not_zip.ssp").write_bytes(b"not a zip")
+    (work / "empty_system.ssd").write_text(f'<ssd:SystemStructureDescription {SSD_NS} version="1.0" name="s">'
+                                           '<ssd:System name="s"/></ssd:SystemStructureDescription>')
+    with zipfile.ZipFile(fmus / "RobotPlant.fmu") as z:
+        md = z.read("modelDescription.xml")
+    comp = ('<ssd:Elements><ssd:Component name="p" source="resources/RobotPlant.fmu"/></ssd:Elements>')
+    (work / "bad_stop.ssd").write_text(f'<ssd:SystemStructureDescription {SSD_NS} version="1.0" name="s">'
+                                       f'<ssd:System name="s">{comp}</ssd:System><ssd:DefaultExperiment '
+                                       'stopTime="soon"/></ssd:SystemStructureDescription>')
+    bomb = work / "bomb.ssp"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", "<x/>")
+        with z.open("resources/big.bin", "w", force_zip64=True) as f:
+            for _ in range(2048):
+                f.write(bytes(1 << 20))
+    for name, mutate in (("nobin", lambda n, d: None if n.startswith("binaries/linux64") else d),
+                         ("broken_so", lambda n, d: b"\x7fELF garbage" if n.endswith(".so") else d)):
+        fmu = work / name / "resources" / "RobotPlant.fmu"
+        fmu.parent.mkdir(parents=True)
+        with zipfile.ZipFile(fmus / "RobotPlant.fmu") as zin, zipfile.ZipFile(fmu, "w") as zout:
+            for item in zin.infolist():
+                data = mutate(item.filename, zin.read(item.filename))
+                if data is not None:
+                    zout.writestr(item, data)
+        (work / name / "SystemStructure.ssd").write_text(
+            f'<ssd:SystemStructureDescription {SSD_NS} version="1.0" name="s"><ssd:System name="s">{comp}'
+            '</ssd:System></ssd:SystemStructureDescription>')
+        (work / f"{name}.toml").write_text(f'name = "{name}"\nsystem = "{name}/SystemStructure.ssd"\n[run]\n'
+                                           'stop = 0.1\n')
+    assert md
+    return {
+        "binary file as scenario": ["validate", str(work / "binary.toml")],
+        "run x.ssp (not a scenario)": ["run", str(work / "not_zip.ssp"), "--out", str(work / "o")],
+        "empty <System/>": ["validate", str(work / "empty_system.ssd")],
+        "DefaultExperiment stopTime=soon": ["validate", str(work / "bad_stop.ssd")],
+        "2 GiB zip bomb in an .ssp": ["validate", str(bomb)],
+        "FMU without binaries": ["run", str(work / "nobin.toml"), "--out", str(work / "o")],
+        "FMU with a broken .so": ["run", str(work / "broken_so.toml"), "--out", str(work / "o")],
+        "dbc --base-id zz": ["dbc", "paper2_covert2", "f1.ctrl", "--out", str(work / "x.dbc"), "--base-id", "zz"],
+        "serve --listen garbage": ["serve", "--zenoh", "--listen", "garbage", "leader.ctrl=LeaderController"],
+        "serve --rate -1": ["serve", "--zenoh", "--rate", "-1", "leader.ctrl=LeaderController"],
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--fmus")
+    args = ap.parse_args(argv)
+    work = Path(tempfile.mkdtemp(prefix="formation_bad_"))
+    if args.fmus:
+        fmus = Path(args.fmus)
+    else:
+        from orchestrator.runner import ensure_fmus
+
+        fmus = ensure_fmus()
+    fmu_args = ["--fmus", str(fmus)]
+    cases = {}
+    for name, (text, needle) in sorted(BAD_SCENARIOS.items()):
+        f = work / f"{name}.toml"
+        f.write_text(text)
+        line = text.strip().splitlines()[-1][:40].replace("|", "/")
+        cases[f"validate {name} (`{line}`)"] = (["validate", *fmu_args, str(f)], needle, f)
+        cases[f"run {name}"] = (["run", str(f), "--out", str(work / "out"), *fmu_args], needle, f)
+    for name, cli in file_cases(work, fmus).items():
+        cases[name] = (cli + (fmu_args if cli[0] in ("dbc", "serve") else []), "", None)
+    # earlier results that a refused run must leave alone
+    sentinel = work / "out" / "sentinel.txt"
+    sentinel.parent.mkdir(parents=True, exist_ok=True)
+    sentinel.write_text("earlier results\n")
+    rows, totals = [], [0, 0, 0, 0]
+    for name, (cli, needle, _) in cases.items():
+        p = formation(*cli)
+        err = [ln for ln in p.stderr.strip().splitlines() if ln]
+        tb = int("Traceback" in p.stderr or "Traceback" in p.stdout)
+        crash = int(p.returncode < 0 or p.returncode in (134, 139))
+        silent = int(p.returncode == 0)
+        lost = int(not sentinel.is_file() or sentinel.read_text() != "earlier results\n")
+        one_line = p.returncode == 2 and len(err) == 1 and needle in err[0]
+        totals = [a + b for a, b in zip(totals, (tb, crash, silent, lost))]
+        rows.append(f"| {name} | {p.returncode} | {'yes' if one_line else 'NO'} | {tb} | {crash} | {silent} | {lost} |")
+    print("| bad input | exit | one line | tracebacks | crashes | silently accepted | data lost |")
+    print("|---|---|---|---|---|---|---|")
+    print("\n".join(rows))
+    print(f"| **{len(cases)} inputs** | | | {totals[0]} | {totals[1]} | {totals[2]} | {totals[3]} |")
+    shutil.rmtree(work, ignore_errors=True)
+    bad_lines = sum("| NO |" in r for r in rows)
+    return 1 if any(totals) or bad_lines else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
