@@ -29,9 +29,10 @@ def run(cmd, env):
     t0 = time.monotonic()
     p = subprocess.run(["valgrind", "--leak-check=no", "--trace-children=no", *cmd], env=env, capture_output=True,
                        text=True)
+    out = p.stdout + "".join(ln + "\n" for ln in p.stderr.splitlines() if not ln.startswith("=="))
     errors = [b for b in valgrind_errors(p.stderr) if "is_dst (dl-load.c" not in b]
     uninit = p.stderr.count("uninitialised value")
-    return p.returncode, errors, uninit, time.monotonic() - t0, p.stdout
+    return p.returncode, errors, uninit, time.monotonic() - t0, out
 
 
 def main(argv=None) -> int:
@@ -62,6 +63,8 @@ def main(argv=None) -> int:
                   f"uninitialised-value reports: {uninit}")
             for e in errors[:3]:
                 print("  " + e.replace("\n", "\n  "))
+            if rc != 0:
+                print("  " + "\n  ".join(out.strip().splitlines()[-3:]))
             bad += rc != 0 or bool(errors)
     finally:
         server.send_signal(signal.SIGTERM)

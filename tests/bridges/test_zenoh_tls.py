@@ -31,21 +31,24 @@ def certs(tmp_path_factory):
     ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes"]
     _openssl("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=test CA", cwd=d)
     (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n")
-    for n in ("server", "master"):
-        _openssl("req", *ec, "-keyout", f"{n}.key", "-out", f"{n}.csr", "-subj", "/CN=localhost", cwd=d)
+    for n in ("server", "master", "intruder"):  # the common name is what access control names
+        _openssl("req", *ec, "-keyout", f"{n}.key", "-out", f"{n}.csr", "-subj", f"/CN={n}", cwd=d)
         _openssl("x509", "-req", "-in", f"{n}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
                  "-out", f"{n}.pem", "-days", "2", "-extfile", "ext.cnf", cwd=d)
     return d
 
 
-def config_file(d, name, listen, connect=(), cert=True):
+def config_file(d, name, listen, connect=(), cert=True, acl=None):
     tls = {"root_ca_certificate": str(d / "ca.pem"), "enable_mtls": True}
     if cert:
         for side in ("listen", "connect"):
             tls[f"{side}_certificate"], tls[f"{side}_private_key"] = str(d / f"{name}.pem"), str(d / f"{name}.key")
-    path = d / f"{name}-{'cert' if cert else 'nocert'}.json5"
-    path.write_text(json.dumps({"mode": "peer", "listen": {"endpoints": list(listen)},
-                                "connect": {"endpoints": list(connect)}, "transport": {"link": {"tls": tls}}}))
+    path = d / f"{name}-{'cert' if cert else 'nocert'}{'-acl' if acl else ''}.json5"
+    conf = {"mode": "peer", "listen": {"endpoints": list(listen)}, "connect": {"endpoints": list(connect)},
+            "transport": {"link": {"tls": tls}}}
+    if acl:
+        conf["access_control"] = acl
+    path.write_text(json.dumps(conf))
     return path
 
 
@@ -77,6 +80,40 @@ def test_mutual_tls_run_equals_plain_and_a_peer_without_certificate_gets_nothing
         with pytest.raises(BridgeTimeout, match="no answer to describe"):
             ZenohRemote("leader.ctrl", spec, "paper2_covert1")
         assert server.hosts["leader.ctrl"].counters.foreign == 0
+    finally:
+        server.close()
+
+
+def test_access_control_serves_only_the_named_master(certs, fmu_dir, tmp_path):
+    # both certificates are signed by the CA (TLS lets both in); Zenoh's access control in the
+    # server's configuration file lets only the common name "master" query the component
+    acl = {"enabled": True, "default_permission": "deny",
+           "rules": [{"id": "rpc", "messages": ["query", "reply", "declare_queryable"],
+                      "flows": ["ingress", "egress"], "permission": "allow", "key_exprs": ["formation/**"]}],
+           "subjects": [{"id": "master", "cert_common_names": ["master"]}],
+           "policies": [{"rules": ["rpc"], "subjects": ["master"]}]}
+    port = free_port()
+    server = ZenohServer({"leader.ctrl": LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")},
+                         system="paper2_covert1",
+                         config_file=config_file(certs, "server", [f"tls/127.0.0.1:{port}"], acl=acl))
+    try:
+        sc = load_scenario(resolve("paper2_covert1"))
+        sc.run["stop"] = 2.0
+
+        def remote(who):
+            return {"leader.ctrl": {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 2.0,
+                                    "config": str(config_file(certs, who, [f"tcp/127.0.0.1:{free_port()}"]))}}
+        sc.remote = remote("master")
+        allowed = run_scenario(sc, tmp_path / "master", fmu_dir, make_figures=False)
+        sc.remote = {}
+        plain = run_scenario(sc, tmp_path / "plain", fmu_dir, make_figures=False)
+        assert np.array_equal(allowed.result.data, plain.result.data)
+        sc.remote = remote("intruder")
+        with pytest.raises(BridgeTimeout, match="no answer to describe"):
+            run_scenario(sc, tmp_path / "intruder", fmu_dir, make_figures=False)
+        # every request the server got is the master's (its stats are taken before its terminate)
+        master_sent = allowed.result.stats["remote"]["leader.ctrl"]["sent"] + 1
+        assert server.hosts["leader.ctrl"].counters.received == master_sent
     finally:
         server.close()
 
