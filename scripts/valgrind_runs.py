@@ -49,7 +49,7 @@ def main(argv=None) -> int:
         f'name = "zenoh"\n[run]\nstop = {args.stop}\n[remote."leader.ctrl"]\ntransport = "zenoh"\n'
         f'connect = "tcp/127.0.0.1:{port}"\ntimeout = 30.0\n')
     server = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "serve", "--zenoh", "--listen",
-                               f"tcp/127.0.0.1:{port}", *fmus, "leader.ctrl=LeaderController"],
+                               f"tcp/127.0.0.1:{port}", "--system", "zenoh", *fmus, "leader.ctrl=LeaderController"],
                               stdout=subprocess.PIPE, text=True)
     for line in server.stdout:
         if line.strip() == "ready":

@@ -253,3 +253,24 @@ def test_build_is_reproducible(tmp_path, fmu_dir):
     for model, path in again.items():
         assert hashlib.sha256(path.read_bytes()).hexdigest() == \
             hashlib.sha256((fmu_dir / f"{model}.fmu").read_bytes()).hexdigest()
+
+
+def test_pythonfmu_class_lookup_reference_is_compensated_exactly(fmu_dir):
+    # pythonfmu's findClass takes one reference of the entry module's dict per fmi2Instantiate;
+    # the entry module returns exactly one (fmus/build.py): the count is unchanged by instances
+    import sys
+
+    first = LocalFMU("probe0", fmu_dir / "Attacker.fmu")
+    first.setup(0.0, 1.0, {}, [], [])
+    name = next(n for n in sys.modules if n.startswith("fmu_attacker_"))
+    globals_dict = sys.modules[name].__dict__
+    before = sys.getrefcount(globals_dict)
+    comps = []
+    for i in range(5):
+        c = LocalFMU(f"probe{i + 1}", fmu_dir / "Attacker.fmu")
+        c.setup(0.0, 1.0, {}, [], [])
+        comps.append(c)
+    assert sys.getrefcount(globals_dict) == before
+    for c in [first, *comps]:
+        c.terminate()
+    assert sys.getrefcount(globals_dict) == before
