@@ -139,9 +139,10 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
         # the server: ERROR (takeover), ERROR (foreign step), MALFORMED x2; the impostor: 2 OK
         assert sorted(answers) == [0, 0, 1, 1, 2, 2]
         client = oc.result.stats["remote"]["leader.ctrl"]
-        # garbage replies: malformed until the master bound the server (describe, setup), then
-        # refused as foreign like every impostor reply (about 2 x 600 + 300 requests after that)
-        assert client["malformed"] == 2 and client["foreign"] >= 1200
+        # garbage replies: malformed until the master bound the server (describe and setup, once
+        # the rogue's queryable is known to the master's session), then refused as foreign like
+        # every impostor reply (about 2 x 600 + 300 requests after that)
+        assert client["malformed"] <= 2 and client["foreign"] >= 1200
     finally:
         for q in impostor:
             q.undeclare()
