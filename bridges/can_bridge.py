@@ -358,6 +358,7 @@ class CanRemote(RemoteInputs, Component):
             raise BridgeError(f"component '{name}': CAN signals must be 'all' or 'used', got {self.signals!r}")
         self.counters = Counters()
         self._sent: dict = {}
+        self._answered: tuple = (-1, {})  # counter and frames of the last exchange answered
         self.where = f"{r.get('interface', 'socketcan')}:{r.get('channel', 'vcan0')}"
         if bus is not None:
             self.bus = bus
@@ -432,7 +433,7 @@ class CanRemote(RemoteInputs, Component):
             self._send(lay.base_id + IN_OFF + j, data)
         dt = self.h if command == STEP else 0.0
         self._send(lay.control_id, control_frame(command, counter, step, dt))
-        got = set()
+        got, accepted = set(), {}
         deadline = time.perf_counter() + self.timeout
         n_out = lay.out_frames()
         while True:
@@ -460,14 +461,16 @@ class CanRemote(RemoteInputs, Component):
             if off == STATUS_OFF:
                 status, c, s_step = struct.unpack("<BBIxx", data)
                 if c != counter or s_step != (step & 0xFFFFFFFF):
-                    self.counters.add("stale")
+                    self._stale(arb, data, c, t, what)
                     continue
+                self._same_answer(arb, data, accepted, counter, t, what)
                 if status != 0:
                     raise BridgeProtocolError(self.name, t, f"{what}: the node reported an error (status {status})")
                 if len(got) < n_out:
                     raise BridgeProtocolError(self.name, t, f"{what}: status before {n_out - len(got)} of "
                                                             f"{n_out} output frames (frames lost)")
                 self.counters.add("received")
+                self._answered = (counter, accepted)
                 return
             if off == FLAGS_OFF:
                 bits = int.from_bytes(data, "little")
@@ -480,12 +483,31 @@ class CanRemote(RemoteInputs, Component):
                 self.counters.add("out_of_range")
                 continue
             if c != counter:
-                self.counters.add("stale")
+                self._stale(arb, data, c, t, what)
                 continue
             if j in got:
                 self.counters.add("duplicate")
+            self._same_answer(arb, data, accepted, counter, t, what)
             got.add(j)
             self.all_out[2 * j: 2 * j + len(vals)] = vals
+
+    # CAN frames have no sender: a participant answering for the node shows as a second,
+    # different answer to one exchange (in it, or late, after the master moved on)
+    def _same_answer(self, arb, data, accepted, counter, t, what):
+        if accepted.setdefault(arb, data) != data:
+            self._conflict(arb, counter, accepted[arb], data, t, what)
+
+    def _stale(self, arb, data, c, t, what):
+        last_counter, last = self._answered
+        if c == last_counter and last.get(arb, data) != data:
+            self._conflict(arb, c, last[arb], data, t, what)
+        self.counters.add("stale")
+
+    def _conflict(self, arb, counter, first, second, t, what):
+        self.counters.add("foreign")
+        raise BridgeProtocolError(self.name, t, f"{what}: two different answers on 0x{arb:03x} to exchange {counter} "
+                                                f"([{first.hex()}] and [{second.hex()}]) on {self.where}: another "
+                                                "participant answers for the node; run stopped")
 
     def get_outputs(self):
         if self.mode == "lockstep" and self._dirty and self.feedthrough:

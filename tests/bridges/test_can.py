@@ -6,6 +6,7 @@ import json
 import math
 import os
 import shutil
+import struct
 import subprocess
 import sys
 import uuid
@@ -211,6 +212,40 @@ def test_rogue_control_frame_is_refused_and_stops_the_run(fmu_dir, tmp_path):
         again = run_scenario(covert2(1.0, can_spec(chan)), tmp_path / "again", fmu_dir, make_figures=False)
         assert again.result.error is None
     finally:
+        rogue.shutdown()
+        server.close()
+
+
+def test_rogue_answering_for_the_node_stops_the_run(fmu_dir, tmp_path):
+    # from t = 2 s a rogue answers every CONTROL frame with made-up outputs and an ok STATUS,
+    # racing the real node: the master sees two different answers to one exchange and stops
+    chan = channel()
+    server, node = serve_f1_ctrl(fmu_dir, "virtual", chan, 6.0)
+    rogue = can.Bus(interface="virtual", channel=chan)
+    n_out = layout_for(describe_fmu(fmu_dir / "FollowerController.fmu")[1], 0x100).out_frames()
+
+    def impostor(msg):
+        if msg.arbitration_id == 0x17E:
+            command, counter, step, _ = struct.unpack("<BBIH", bytes(msg.data))
+            for j in range(n_out):
+                rogue.send(can.Message(arbitration_id=0x120 + j, data=pack(1234, -1234, counter), is_extended_id=False))
+            rogue.send(can.Message(arbitration_id=0x17F, data=struct.pack("<BBIxx", 0, counter, step),
+                                   is_extended_id=False))
+
+    notifier = []
+
+    def start(k, n):
+        if k == 200 and not notifier:
+            notifier.append(can.Notifier(rogue, [impostor]))
+
+    try:
+        with pytest.raises(BridgeProtocolError, match="two different answers on 0x1[2-7][0-9a-f] to exchange"):
+            run_scenario(covert2(6.0, can_spec(chan)), tmp_path / "r", fmu_dir, progress=start, make_figures=False)
+        meta = json.loads((tmp_path / "r" / "metadata.json").read_text())
+        assert meta["status"] == "error" and "another participant answers for the node" in meta["error"]
+    finally:
+        for n in notifier:
+            n.stop()
         rogue.shutdown()
         server.close()
 

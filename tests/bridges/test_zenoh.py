@@ -184,3 +184,30 @@ def test_free_running_component_with_realtime_pacing(fmu_dir, tmp_path):
         sub.undeclare()
         watcher.close()
         server.close()
+
+
+def test_impostor_present_before_setup_stops_the_run(fmu_dir, tmp_path):
+    # a participant that answers like the server from the start: the master cannot tell which
+    # one is the server, and says so instead of running with either
+    port = free_port()
+    server = ZenohServer({"leader.ctrl": LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")},
+                         system="paper2_covert1", listen=[f"tcp/127.0.0.1:{port}"])
+    rogue = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
+
+    def echo(q):
+        m = decode(q.payload.to_bytes())
+        q.reply(q.key_expr, encode(m.kind, 0, m.seq, m.step, m.t, m.dt, [0.5] * 12, '{"variables": []}',
+                                   session=m.session))
+
+    impostor = rogue.declare_queryable("formation/paper2_covert1/leader.ctrl/rpc", echo)
+    time.sleep(0.5)
+    try:
+        from bridges.common import BridgeProtocolError
+
+        with pytest.raises(BridgeProtocolError, match="2 participants answer"):
+            run_scenario(covert1({"leader.ctrl": remote_spec(port)}, stop=1.0), tmp_path / "r", fmu_dir,
+                         make_figures=False)
+    finally:
+        impostor.undeclare()
+        rogue.close()
+        server.close()
