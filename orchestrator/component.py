@@ -15,6 +15,7 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 from fmpy import read_model_description
 from fmpy.fmi2 import (
@@ -45,6 +46,13 @@ class VarInfo:
     description: str
     vr: int
     depends: tuple | None  # outputs: names of inputs with direct feedthrough; None = all inputs
+
+
+@runtime_checkable
+class SupportsStats(Protocol):
+    """Optional: a component that reports traffic statistics (remote ones) for the summary."""
+
+    def stats(self) -> dict: ...
 
 
 class Component:

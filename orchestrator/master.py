@@ -14,22 +14,15 @@ Value references are resolved once at setup; the loop moves plain lists of float
 from __future__ import annotations
 
 import logging
-import math
 import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import interrupt
-from .component import Component
-from .errors import (
-    ComponentError,
-    DivergenceError,
-    FormationError,
-    ResultsError,
-    RunInterrupted,
-    SystemDescriptionError,
-)
+from .component import Component, SupportsStats
+from .errors import ComponentError, FormationError, ResultsError, RunInterrupted, SystemDescriptionError
+from .observers import Progress, RealTimePacer, Recorder, StopOnSignal
 from .system import System, check, evaluation_stages
 
 logger = logging.getLogger(__name__)
@@ -139,7 +132,7 @@ class Master:
                     raise RunInterrupted(f"stopped by {interrupt.describe(interrupt.pending())} during setup "
                                          f"(at component '{n}')", interrupt.pending())
 
-    def _row(self, t, outs):
+    def row(self, t, outs):
         extras = {}
         row = [t]
         for ci, kind, p in self._rec_map:
@@ -151,112 +144,96 @@ class Master:
                 row.append(extras[ci][p])
         return row
 
-    def run(self, progress=None, sink=None) -> Result:
+    def run(self, progress=None, sink=None, observers=()) -> Result:
         """Run from start to stop. Never raises for a failure during the run: the Result holds
         the rows up to the failure and the error (see :func:`run_or_raise`).
 
         ``sink``: an object with ``write(rows)`` that receives the recorded rows while the run
-        goes (every :data:`FLUSH_ROWS` rows and at the end), so they reach disk as computed.
-        SIGINT/SIGTERM stop the run at the next communication point (:mod:`.interrupt`)."""
-        with interrupt.guard():
-            return self._run(progress, sink)
-
-    def _run(self, progress, sink) -> Result:
-        comps, routes, h, t0 = self.comps, self.routes, self.h, self.t0
-        rows, error, k, flushed = [], None, 0, 0
+        goes, so they reach disk as computed; ``progress(k, n)``: called every 100 steps;
+        ``observers``: more :class:`~orchestrator.observers.Observer` objects. SIGINT/SIGTERM
+        stop the run at the next communication point (:mod:`.interrupt`)."""
+        recorder = Recorder(self.rec_every, sink)
+        obs = [StopOnSignal(), recorder]
+        if self.realtime:
+            obs.append(RealTimePacer(self.h, self.realtime))
+        if progress is not None:
+            obs.append(Progress(progress, self.n_steps))
+        obs.extend(observers)
         wall = _time.perf_counter()
-        pace = self.h / self.realtime if self.realtime else None
-        starts, overruns = [], 0
-        pending = interrupt.pending
+        with interrupt.guard():
+            k, error = self._loop(obs)
+            stats, error = self._finish(obs, error)
+        data = recorder.data(len(self.columns))
+        return Result(self.columns, data, error, _time.perf_counter() - wall, k, stats)
+
+    def _loop(self, obs) -> tuple[int, Exception | None]:
+        """The co-simulation algorithm; (last communication point, error or None)."""
+        comps, h, t0, k = self.comps, self.h, self.t0, 0
+        step = self._step_jacobi if self.ordering == "jacobi" else self._step_gauss_seidel
         try:
+            for o in obs:
+                o.started(self)
             outs = [c.get_outputs() for c in comps]
             for k in range(self.n_steps + 1):
                 t = t0 + k * h
-                if pending() is not None:
-                    raise RunInterrupted(f"run stopped by {interrupt.describe(pending())} at t={t:.6g} s",
-                                         pending())
                 if self.ordering == "jacobi":
-                    for ci in self.stages:
-                        comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
-                        outs[ci] = comps[ci].get_outputs()
-                if k % self.rec_every == 0:
-                    rows.append(self._row(t, outs))
-                    if not math.isfinite(sum(rows[-1])):
-                        bad = next(self.columns[j] for j, x in enumerate(rows[-1]) if not math.isfinite(x))
-                        raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the formation diverged")
-                    if sink is not None and len(rows) - flushed >= FLUSH_ROWS:
-                        _write(sink, rows[flushed:])
-                        flushed = len(rows)
+                    self._resolve_feedthrough(outs)
+                for o in obs:
+                    o.communication_point(k, t, outs)
                 if k == self.n_steps:
                     break
-                if self.ordering == "jacobi":
-                    for ci, c in enumerate(comps):
-                        c.set_inputs([outs[s][p] for s, p in routes[ci]])
-                    for c in comps:
-                        c.step(t, h)
-                    for ci, c in enumerate(comps):
-                        outs[ci] = c.get_outputs()
-                else:
-                    for ci in self.gs_order:
-                        comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
-                        comps[ci].step(t, h)
-                        outs[ci] = comps[ci].get_outputs()
-                if pace is not None:
-                    target = wall + (k + 1) * pace
-                    now = _time.perf_counter()
-                    if now > target:
-                        overruns += 1
-                    else:
-                        if target - now > 0.002:
-                            _time.sleep(target - now - 0.001)
-                        while _time.perf_counter() < target:
-                            pass
-                    starts.append(_time.perf_counter())
-                if progress is not None and k % 100 == 0:
-                    progress(k, self.n_steps)
+                step(outs, t, h)
+                for o in obs:
+                    o.stepped(k, t)
         except RunInterrupted as exc:
-            error = exc
+            return k, exc
         except KeyboardInterrupt:  # raised inside a component (guarded runs defer signals instead)
-            error = RunInterrupted(f"run stopped by the user at t={t0 + k * h:.6g} s")
+            return k, RunInterrupted(f"run stopped by the user at t={t0 + k * h:.6g} s")
         except FormationError as exc:
-            error = exc
+            return k, exc
         except Exception as exc:  # a component implementation's own bug: still keep the results
-            error = ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
-        if sink is not None and len(rows) > flushed:
+            return k, ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
+        return k, None
+
+    def _resolve_feedthrough(self, outs):
+        """Jacobi, at a communication point: direct-feedthrough outputs in dependency order."""
+        comps, routes = self.comps, self.routes
+        for ci in self.stages:
+            comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
+            outs[ci] = comps[ci].get_outputs()
+
+    def _step_jacobi(self, outs, t, h):
+        """Every input set from the outputs at t, then every component steps (inputs held)."""
+        comps, routes = self.comps, self.routes
+        for ci, c in enumerate(comps):
+            c.set_inputs([outs[s][p] for s, p in routes[ci]])
+        for c in comps:
+            c.step(t, h)
+        for ci, c in enumerate(comps):
+            outs[ci] = c.get_outputs()
+
+    def _step_gauss_seidel(self, outs, t, h):
+        """Components one after the other in signal-flow order, each reading its predecessors'."""
+        comps, routes = self.comps, self.routes
+        for ci in self.gs_order:
+            comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
+            comps[ci].step(t, h)
+            outs[ci] = comps[ci].get_outputs()
+
+    def _finish(self, obs, error):
+        stats = {"remote": {n: c.stats() for n, c in zip(self.names, self.comps) if isinstance(c, SupportsStats)}}
+        for o in obs:
             try:
-                _write(sink, rows[flushed:])
-            except ResultsError as exc:
+                stats.update(o.finished(error) or {})
+            except ResultsError as exc:  # the rows could not be written: that is the outcome
                 error = exc
-        if progress is not None and not isinstance(error, ResultsError):
-            try:
-                progress(self.n_steps if error is None else k, self.n_steps)
             except KeyboardInterrupt:
-                error = error or RunInterrupted(f"run stopped by the user at t={t0 + k * h:.6g} s")
-        data = np.array(rows, dtype=float) if rows else np.zeros((0, len(self.columns)))
-        stats = {"remote": {n: c.stats() for n, c in zip(self.names, comps) if hasattr(c, "stats")}}
-        if pace is not None:
-            periods = np.diff(np.array(starts)) if len(starts) > 1 else np.zeros(1)
-            jitter = np.abs(periods - pace)
-            stats["realtime"] = {"factor": self.realtime, "step_s": pace, "overruns": overruns,
-                                 "jitter_p50_s": float(np.percentile(jitter, 50)),
-                                 "jitter_p99_s": float(np.percentile(jitter, 99)),
-                                 "jitter_max_s": float(jitter.max())}
-        return Result(self.columns, data, error, _time.perf_counter() - wall, k, stats)
+                error = error or RunInterrupted("run stopped by the user")
+        return stats, error
 
     def terminate(self):
         for c in self.comps:
             c.terminate()
-
-
-FLUSH_ROWS = 100  # rows handed to the sink at a time
-
-
-def _write(sink, rows):
-    try:
-        sink.write(rows)
-    except OSError as exc:
-        raise ResultsError(f"results could not be written ({exc.strerror or exc}); "
-                           f"the run was stopped and earlier results were left as they were") from None
 
 
 def run_or_raise(master: Master, progress=None) -> Result:

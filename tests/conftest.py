@@ -1,8 +1,20 @@
 """Shared fixtures: FMUs built once per test session into a temporary folder."""
 
 import os
+from pathlib import Path
 
 import pytest
+
+TIERS = ("unit", "fmu", "cosim", "bridges", "robust")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Each test carries the marker of its tier (its folder): `pytest -m unit` runs the pure
+    math in seconds, `-m "not bridges and not robust"` skips the transports and the soak."""
+    for item in items:
+        tier = Path(str(item.fspath)).parent.name
+        if tier in TIERS:
+            item.add_marker(getattr(pytest.mark, tier))
 
 
 @pytest.fixture(scope="session")

@@ -302,6 +302,8 @@ def test_leader_with_simulated_odrive_wheels_tracks_like_all_fmu(fmu_dir):
 
 
 def _netns(name):
+    if shutil.which("ip") is None or os.geteuid() != 0:
+        pytest.skip("udp_multicast runs in a network namespace of its own: needs root and iproute2 (CI has both)")
     cmds = [["ip", "netns", "add", name], ["ip", "netns", "exec", name, "ip", "link", "set", "lo", "up"],
             ["ip", "netns", "exec", name, "ip", "link", "set", "lo", "multicast", "on"],
             ["ip", "netns", "exec", name, "ip", "route", "add", "224.0.0.0/4", "dev", "lo"]]
@@ -335,6 +337,7 @@ def _host_has_vcan():
     return Path("/sys/class/net/vcan0").exists()
 
 
+@pytest.mark.vm
 def test_covert2_over_socketcan_vcan0(fmu_dir, tmp_path):
     """Real SocketCAN: vcan0 here if the kernel has it (the full 150 s), else inside the VM of
     tests/vm (shared/docs/VCAN.md; 2 s, the guest runs ~10x slower under TCG)."""

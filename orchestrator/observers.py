@@ -1,0 +1,137 @@
+"""Step observers of the master (after libcosim's algorithm/observer split): what watches a
+run without being part of the co-simulation algorithm. The master calls, in this order:
+
+- ``started(master)`` once, before the first communication point;
+- ``communication_point(k, t, outs)`` at every communication point t_k = t0 + k h, after the
+  direct-feedthrough outputs are resolved and before the step (``outs``: per component, the
+  values of its outputs in the order of ``master.outputs``); may raise a FormationError to stop;
+- ``stepped(k, t)`` after the step from t_k;
+- ``finished(error) -> dict | None`` once; what it returns goes into ``Result.stats``.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+
+import numpy as np
+
+from . import interrupt
+from .errors import DivergenceError, ResultsError, RunInterrupted
+
+FLUSH_ROWS = 100  # rows handed to the sink at a time
+
+
+class Observer:
+    """Base class: every hook does nothing."""
+
+    def started(self, master) -> None:
+        pass
+
+    def communication_point(self, k: int, t: float, outs: list) -> None:
+        pass
+
+    def stepped(self, k: int, t: float) -> None:
+        pass
+
+    def finished(self, error) -> dict | None:
+        return None
+
+
+class StopOnSignal(Observer):
+    """SIGINT/SIGTERM recorded by :mod:`.interrupt` stop the run at the communication point."""
+
+    def communication_point(self, k, t, outs):
+        signum = interrupt.pending()
+        if signum is not None:
+            raise RunInterrupted(f"run stopped by {interrupt.describe(signum)} at t={t:.6g} s", signum)
+
+
+class Recorder(Observer):
+    """The recorded rows (every ``every`` communication points), checked for non-finite values
+    (divergence), handed to ``sink.write(rows)`` as they come (every :data:`FLUSH_ROWS`)."""
+
+    def __init__(self, every: int, sink=None):
+        self.every, self.sink = every, sink
+        self.rows: list = []
+        self.flushed = 0
+
+    def started(self, master):
+        self.row, self.columns = master.row, master.columns
+
+    def communication_point(self, k, t, outs):
+        if k % self.every:
+            return
+        row = self.row(t, outs)
+        self.rows.append(row)
+        if not math.isfinite(sum(row)):
+            bad = next(self.columns[j] for j, x in enumerate(row) if not math.isfinite(x))
+            raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the formation diverged")
+        if self.sink is not None and len(self.rows) - self.flushed >= FLUSH_ROWS:
+            self.flush()
+
+    def flush(self):
+        try:
+            self.sink.write(self.rows[self.flushed:])
+        except OSError as exc:
+            raise ResultsError(f"results could not be written ({exc.strerror or exc}); "
+                               f"the run was stopped and earlier results were left as they were") from None
+        self.flushed = len(self.rows)
+
+    def finished(self, error):
+        if self.sink is not None and len(self.rows) > self.flushed:
+            self.flush()  # a ResultsError here replaces the run's error (Master._finish)
+        return None
+
+    def data(self, n_columns: int) -> np.ndarray:
+        return np.array(self.rows, dtype=float) if self.rows else np.zeros((0, n_columns))
+
+
+class RealTimePacer(Observer):
+    """Each step paced to the wall clock times ``factor``; overruns and step jitter reported."""
+
+    def __init__(self, step: float, factor: float):
+        self.factor, self.pace = factor, step / factor
+        self.starts: list = []
+        self.overruns = 0
+
+    def started(self, master):
+        self.wall = _time.perf_counter()
+
+    def stepped(self, k, t):
+        target = self.wall + (k + 1) * self.pace
+        now = _time.perf_counter()
+        if now > target:
+            self.overruns += 1
+        else:
+            if target - now > 0.002:
+                _time.sleep(target - now - 0.001)
+            while _time.perf_counter() < target:
+                pass
+        self.starts.append(_time.perf_counter())
+
+    def finished(self, error):
+        periods = np.diff(np.array(self.starts)) if len(self.starts) > 1 else np.zeros(1)
+        jitter = np.abs(periods - self.pace)
+        return {"realtime": {"factor": self.factor, "step_s": self.pace, "overruns": self.overruns,
+                             "jitter_p50_s": float(np.percentile(jitter, 50)),
+                             "jitter_p99_s": float(np.percentile(jitter, 99)),
+                             "jitter_max_s": float(jitter.max())}}
+
+
+class Progress(Observer):
+    """Calls ``callback(k, n_steps)`` every 100 steps and once at the end."""
+
+    def __init__(self, callback, n_steps: int):
+        self.callback, self.n = callback, n_steps
+        self.k = 0
+
+    def stepped(self, k, t):
+        self.k = k
+        if k % 100 == 0:
+            self.callback(k, self.n)
+
+    def finished(self, error):
+        if not isinstance(error, ResultsError):
+            self.callback(self.n if error is None else self.k, self.n)
+        return None
