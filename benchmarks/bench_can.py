@@ -19,11 +19,11 @@ import numpy as np
 
 from bridges.can_bridge import CanNode, CanServer, layout_for, open_bus
 from bridges.common import HostedComponent
-from orchestrator.component import LocalFMU
+from orchestrator.core.component import LocalFMU
+from orchestrator.core.master import Master
+from orchestrator.core.system import ComponentSpec
 from orchestrator.formation import leader_pair_system
-from orchestrator.master import Master
 from orchestrator.runner import ensure_fmus
-from orchestrator.system import ComponentSpec
 
 
 def raw_rtt(interface, channel, n=2000):

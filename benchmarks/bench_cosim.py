@@ -18,8 +18,8 @@ import time
 
 from formation_law.direct import DirectFormation
 from formation_law.params import AttackParams
+from orchestrator.core.master import Master
 from orchestrator.formation import formation_system, tree_depth, tree_parents
-from orchestrator.master import Master
 from orchestrator.runner import ensure_fmus, make_components, run_scenario
 from orchestrator.scenario import load_scenario, resolve
 

@@ -20,11 +20,11 @@ import zenoh
 
 from bridges.common import free_port
 from bridges.zenoh_bridge import ZenohRemote, ZenohServer, zenoh_config
-from orchestrator.component import LocalFMU
+from orchestrator.core.component import LocalFMU
+from orchestrator.core.master import Master
+from orchestrator.core.system import ComponentSpec
 from orchestrator.formation import leader_pair_system
-from orchestrator.master import Master
 from orchestrator.runner import ensure_fmus
-from orchestrator.system import ComponentSpec
 
 
 def raw_rtt(n=5000):

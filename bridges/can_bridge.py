@@ -41,7 +41,7 @@ from pathlib import Path
 
 import can
 
-from orchestrator.component import Component, describe_fmu
+from orchestrator.core.component import Component, describe_fmu
 
 from .common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters, HostedComponent, RemoteInputs
 

@@ -37,8 +37,8 @@ from formation_law.robot import (
     wheel_speeds,
     wheel_torques,
 )
-from orchestrator import checks
-from orchestrator.component import Component, describe_fmu
+from orchestrator.core import checks
+from orchestrator.core.component import Component, describe_fmu
 
 from .can_bridge import open_bus
 from .common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters

@@ -37,8 +37,8 @@ from typing import NamedTuple
 
 import zenoh
 
-from orchestrator.checks import is_loopback
-from orchestrator.component import Component
+from orchestrator.core.checks import is_loopback
+from orchestrator.core.component import Component
 
 from .common import (
     BridgeError,

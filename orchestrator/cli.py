@@ -18,8 +18,8 @@ import threading
 import time
 from pathlib import Path
 
-from . import interrupt
-from .errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+from .core import interrupt
+from .core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
 
 logger = logging.getLogger(__name__)
 
@@ -109,9 +109,9 @@ def cmd_list(args) -> int:
 
 
 def cmd_export(args) -> int:
+    from .core.ssp import write_ssp
     from .runner import ensure_fmus, scenario_system
     from .scenario import load_scenario, resolve
-    from .ssp import write_ssp
 
     sc = load_scenario(resolve(args.scenario))
     system, _ = scenario_system(sc, ensure_fmus(args.fmus))
@@ -121,11 +121,11 @@ def cmd_export(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .component import describe_fmu
+    from .core.component import describe_fmu
+    from .core.ssp import read_ssp
+    from .core.system import check
     from .runner import ensure_fmus, scenario_system
     from .scenario import load_scenario
-    from .ssp import read_ssp
-    from .system import check
 
     bad = 0
     for f in args.files:  # every file is checked; each bad one gets its line
@@ -150,7 +150,7 @@ def cmd_validate(args) -> int:
 def cmd_dbc(args) -> int:
     from bridges.can_bridge import layout_for, write_dbc
 
-    from .component import describe_fmu
+    from .core.component import describe_fmu
     from .runner import component_plan, ensure_fmus, scenario_system
     from .scenario import load_scenario, resolve
 
@@ -158,11 +158,11 @@ def cmd_dbc(args) -> int:
     fmu_dir = ensure_fmus(args.fmus)
     system, _ = scenario_system(sc, fmu_dir)
     if args.component not in system.components:
-        from .errors import ScenarioError
+        from .core.errors import ScenarioError
 
         raise ScenarioError(f"dbc: no component named {args.component!r} (components: {', '.join(system.components)})")
     _, variables = describe_fmu(system.components[args.component].source)
-    from .checks import remote_spec
+    from .core.checks import remote_spec
 
     base_id = remote_spec({"transport": "can", "base_id": args.base_id}, "dbc --base-id")["base_id"]
     if args.signals == "used":
@@ -191,8 +191,8 @@ def _served_component(name: str, what: str, fmu_dir):
     ``python:module:Class`` (a Python object with the component interface)."""
     from fmus.build import MODELS
 
-    from .component import LocalFMU
-    from .errors import ScenarioError
+    from .core.component import LocalFMU
+    from .core.errors import ScenarioError
     from .runner import ensure_fmus
 
     if what.startswith("python:"):
@@ -215,7 +215,7 @@ def cmd_serve(args) -> int:
     import signal
     import threading
 
-    from .errors import ScenarioError
+    from .core.errors import ScenarioError
 
     hosts, plans = {}, {}
     sc = None
@@ -239,7 +239,7 @@ def cmd_serve(args) -> int:
         from bridges.zenoh_bridge import ZenohServer
 
         log = SampleLog(args.log) if args.log else None
-        from .checks import endpoints, number, safe_name
+        from .core.checks import endpoints, number, safe_name
 
         for ep_list, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
             if ep_list:

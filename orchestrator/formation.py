@@ -13,8 +13,8 @@ from pathlib import Path
 from formation_law.direct import InitialErrors, initial_states, topological_order
 from formation_law.params import FormationGeometry, RobotParams
 
-from .errors import SystemDescriptionError
-from .system import System
+from .core.errors import SystemDescriptionError
+from .core.system import System
 
 ACCEL_SOURCES = ("true", "estimate")
 TOPOLOGIES = ("right-wing", "chain", "star", "tree")

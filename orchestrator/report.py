@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import robot_series, robots_of
-from .results import write_text
+from .core.results import write_text
 
 logger = logging.getLogger(__name__)
 

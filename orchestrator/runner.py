@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import default_record, summarize
-from .component import LocalFMU
-from .errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
+from .core.component import LocalFMU
+from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
+from .core.master import Master, Result
+from .core.results import ResultsWriter, discard, publish, staging_dir, write_json
+from .core.ssp import read_ssp
 from .formation import formation_system, robot_names, tree_parents
-from .master import Master, Result
 from .report import figures
-from .results import ResultsWriter, discard, publish, staging_dir, write_json
 from .scenario import Scenario
-from .ssp import read_ssp
 
 logger = logging.getLogger(__name__)
 

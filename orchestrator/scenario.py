@@ -11,8 +11,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import checks
-from .errors import ScenarioError
+from .core import checks
+from .core.errors import ScenarioError
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FormationError
+from .core.errors import FormationError
 
 
 def run_libcosim(ssp_path, step: float, stop: float, record: list) -> tuple[np.ndarray, np.ndarray]:

@@ -56,7 +56,7 @@ def main():
     if args.thread:
         from bridges.can_bridge import CanNode, CanServer, layout_for, open_bus
         from bridges.common import HostedComponent
-        from orchestrator.component import LocalFMU
+        from orchestrator.core.component import LocalFMU
         from orchestrator.runner import component_plan
 
         params, ins, outs = component_plan(scenario(), fmu_dir, "f1.ctrl")

@@ -32,9 +32,9 @@ from bridges.can_bridge import (
 from bridges.common import BridgeProtocolError, BridgeTimeout, HostedComponent
 from bridges.odrive import ODriveWheels, SimulatedODrivePair
 from fmus.build import MODELS
-from orchestrator.component import LocalFMU, describe_fmu
+from orchestrator.core.component import LocalFMU, describe_fmu
+from orchestrator.core.master import Master
 from orchestrator.formation import leader_pair_system
-from orchestrator.master import Master
 from orchestrator.runner import component_plan, run_scenario
 from orchestrator.scenario import load_scenario, resolve
 from tests.helpers import load_results

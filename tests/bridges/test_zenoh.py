@@ -10,7 +10,7 @@ import zenoh
 
 from bridges.common import BridgeTimeout
 from bridges.zenoh_bridge import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
-from orchestrator.component import LocalFMU
+from orchestrator.core.component import LocalFMU
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario, resolve
 from tests.helpers import free_port, load_results, start_server, stop_server

@@ -12,10 +12,10 @@ import zenoh
 
 from bridges.common import BridgeTimeout
 from bridges.zenoh_bridge import ZenohRemote, ZenohServer, zenoh_config
-from orchestrator.component import LocalFMU
+from orchestrator.core.component import LocalFMU
+from orchestrator.core.system import ComponentSpec
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario, resolve
-from orchestrator.system import ComponentSpec
 from tests.helpers import free_port
 
 

@@ -10,20 +10,20 @@ import pytest
 from formation_law.direct import DirectFormation
 from formation_law.params import AttackParams
 from orchestrator.cli import main
-from orchestrator.component import LocalFMU
-from orchestrator.errors import (
+from orchestrator.core.component import LocalFMU
+from orchestrator.core.errors import (
     AlgebraicLoopError,
     ComponentError,
     RunInterrupted,
     ScenarioError,
     SystemDescriptionError,
 )
+from orchestrator.core.master import Master
+from orchestrator.core.ssp import read_ssp, write_ssp
+from orchestrator.core.system import System
 from orchestrator.formation import formation_system, tree_depth, tree_parents
-from orchestrator.master import Master
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario
-from orchestrator.ssp import read_ssp, write_ssp
-from orchestrator.system import System
 
 REC = [(f"{r}.plant", v) for r in ("leader", "f1", "f2") for v in ("pose.x", "pose.y", "pose.theta", "vel.v")]
 

@@ -14,8 +14,8 @@ import pytest
 
 from fmus.build import MODELS
 from fmus.native import is_patched
-from orchestrator.component import describe_fmu
-from orchestrator.safezip import extract
+from orchestrator.core.component import describe_fmu
+from orchestrator.core.safezip import extract
 from tests.helpers import valgrind_errors
 
 HERE = Path(__file__).parent / "c_host"

@@ -16,8 +16,8 @@ from formation_law.cart import cart_step, cart_velocity
 from formation_law.control import FOLLOWER, LEADER, ControllerObserver, ControllerParams
 from formation_law.params import AttackParams, AuxParams, CartProfile, DetectorParams, FLNNParams, RobotParams
 from formation_law.robot import acceleration, plant_step, separation_bearing
-from orchestrator.component import LocalFMU
-from orchestrator.errors import ComponentError
+from orchestrator.core.component import LocalFMU
+from orchestrator.core.errors import ComponentError
 
 H = 0.01
 RP = RobotParams()

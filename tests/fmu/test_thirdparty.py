@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from formation_law.control import ControllerParams, true_tracking_error
-from orchestrator.component import LocalFMU
+from orchestrator.core.component import LocalFMU
+from orchestrator.core.master import Master
+from orchestrator.core.ssp import write_ssp
 from orchestrator.formation import leader_pair_system
-from orchestrator.master import Master
-from orchestrator.ssp import write_ssp
 from orchestrator.thirdparty import build_container, run_libcosim
 
 INIT_PLANT = {"init.x": -0.3, "init.y": 0.2, "init.theta": 0.05}
@@ -92,9 +92,9 @@ def test_pair_in_fmu_container_runs_in_fmpy(fmu_dir, tmp_path, fmpy_pair):
     assert np.hypot(x[-1] - ours.column("cart.pose.x")[-1], y[-1] - ours.column("cart.pose.y")[-1]) < 0.05
     # the same container, a third-party FMU, in this project's master: it runs (its printf-style
     # log messages formatted, its status deciding), with fmpy's numbers
-    from orchestrator.component import LocalFMU, describe_fmu
-    from orchestrator.master import Master, run_or_raise
-    from orchestrator.system import System
+    from orchestrator.core.component import LocalFMU, describe_fmu
+    from orchestrator.core.master import Master, run_or_raise
+    from orchestrator.core.system import System
 
     _, variables = describe_fmu(container)
     xs = next(n for n in variables if n.endswith("plant_pose.x"))

@@ -24,7 +24,7 @@ from bridges.zenoh_bridge import (
     encode,
     zenoh_config,
 )
-from orchestrator.component import LocalFMU
+from orchestrator.core.component import LocalFMU
 from tests.helpers import free_port
 
 KEY = "formation/fuzz/leader.ctrl/rpc"

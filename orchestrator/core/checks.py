@@ -1,7 +1,7 @@
 """Checks of the values users give (scenarios, SSP annotations, CLI): types, bounds, names.
 
 Every check names where the value came from (file and element) and what was expected, and
-raises the given error class (a :class:`~orchestrator.errors.FormationError`); values from SSP
+raises the given error class (a :class:`~orchestrator.core.errors.FormationError`); values from SSP
 annotations arrive as strings and are converted here.
 """
 

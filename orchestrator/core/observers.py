@@ -66,7 +66,7 @@ class Recorder(Observer):
         self.rows.append(row)
         if not math.isfinite(sum(row)):
             bad = next(self.columns[j] for j, x in enumerate(row) if not math.isfinite(x))
-            raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the formation diverged")
+            raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the co-simulation diverged")
         if self.sink is not None and len(self.rows) - self.flushed >= FLUSH_ROWS:
             self.flush()
 

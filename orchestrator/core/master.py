@@ -150,7 +150,7 @@ class Master:
 
         ``sink``: an object with ``write(rows)`` that receives the recorded rows while the run
         goes, so they reach disk as computed; ``progress(k, n)``: called every 100 steps;
-        ``observers``: more :class:`~orchestrator.observers.Observer` objects. SIGINT/SIGTERM
+        ``observers``: more :class:`~orchestrator.core.observers.Observer` objects. SIGINT/SIGTERM
         stop the run at the next communication point (:mod:`.interrupt`)."""
         recorder = Recorder(self.rec_every, sink)
         obs = [StopOnSignal(), recorder]
