@@ -30,6 +30,7 @@ block that it did not send: another participant is driving its node.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import re
@@ -41,7 +42,9 @@ from pathlib import Path
 
 import can
 
+from orchestrator.core import checks
 from orchestrator.core.component import Component, describe_fmu
+from orchestrator.core.transports import Transport, parse_options
 
 from .common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters, HostedComponent, RemoteInputs
 
@@ -333,29 +336,17 @@ class RecordingBus:
 
 
 class CanRemote(RemoteInputs, Component):
-    """A component on a CAN bus, behind the same protocol as a local FMU.
+    """A component on a CAN bus, behind the same protocol as a local FMU (options:
+    :class:`CanOptions`, from ``spec.remote`` unless given). The interface (variables) is the
+    FMU's (``spec.source``)."""
 
-    ``spec.remote``: ``transport = "can"``, ``interface`` (python-can name, default socketcan),
-    ``channel`` (default vcan0), ``base_id`` (default 0x100), ``mode`` (lockstep or
-    free-running), ``timeout`` [s] (deadline of one exchange, default 0.5), ``dbc`` (a DBC
-    file to use instead of the generated layout), ``record`` (python-can log of the run's
-    frames: .log, .asc), ``replay`` (a recorded log: the node is not needed).
-    The interface (variables) is the FMU's (``spec.source``).
-    """
-
-    def __init__(self, name: str, spec, system_name: str = "formation", bus=None):
-        r = dict(spec.remote or {})
-        self.name = name
-        self.mode = r.get("mode", "lockstep")
-        if self.mode not in ("lockstep", "free-running"):
-            raise BridgeError(f"component '{name}': CAN mode must be 'lockstep' or 'free-running', got {self.mode!r}")
-        self.timeout = float(r.get("timeout", 0.5))
-        self.base_id = int(str(r.get("base_id", "0x100")), 0)
+    def __init__(self, name: str, spec, system_name: str = "formation", bus=None, options=None):
+        o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
+        self.name, self.mode, self.timeout = name, o.mode, o.timeout
+        self.base_id = default_base_id(0) if o.base_id is None else o.base_id
         self.md, self.variables = describe_fmu(spec.source)
-        self.dbc = r.get("dbc")
-        self.signals = r.get("signals", "all")
-        if self.signals not in ("all", "used"):
-            raise BridgeError(f"component '{name}': CAN signals must be 'all' or 'used', got {self.signals!r}")
+        self.dbc, self.signals = o.dbc, o.signals
+        r = {"interface": o.interface, "channel": o.channel, "replay": o.replay, "record": o.record}
         self.counters = Counters()
         self._sent: dict = {}
         self._answered: tuple = (-1, {})  # counter and frames of the last exchange answered
@@ -770,7 +761,7 @@ def serve_can(hosts: dict, args, plans: dict | None = None) -> CanServer:
     nodes = []
     plans = plans or {}
     for i, (name, comp) in enumerate(hosts.items()):
-        base = 0x100 + BLOCK * i
+        base = default_base_id(i)
         params, ins, outs = plans.get(name, ({}, None, None))
         if args.dbc:
             layout = layout_from_dbc(args.dbc, comp.variables)
@@ -787,11 +778,38 @@ def serve_can(hosts: dict, args, plans: dict | None = None) -> CanServer:
     return CanServer(nodes, bus)
 
 
-def can_component(name: str, spec, system_name: str = "formation"):
-    """The CAN remote for a system element: ODrive wheel drivers (``device = "odrive"``) for a
-    robot plant, else a component node (:class:`CanRemote`)."""
-    if (spec.remote or {}).get("device") == "odrive":
-        from .odrive import ODriveWheels
+def default_base_id(index: int) -> int:
+    """The id block of the ``index``-th CAN component of a system (0x100, 0x180, ...): the
+    master's default and `formation serve --can`'s, in the order given."""
+    return 0x100 + BLOCK * index
 
-        return ODriveWheels(name, spec, system_name)
-    return CanRemote(name, spec, system_name)
+
+@dataclass(frozen=True)
+class CanOptions:
+    """``[remote."<component>"]`` with ``transport = "can"``."""
+
+    interface: str = checks.opt("socketcan", checks.text_value)  # python-can interface name
+    channel: str = checks.opt("vcan0", checks.text_value)
+    base_id: int | None = checks.opt(None, checks.can_base_id)  # default: 0x100 + 0x80 per CAN component
+    mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
+    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] deadline of one exchange
+    dbc: str | None = checks.opt(None, checks.text_value)  # a DBC to use instead of the generated layout
+    signals: str = checks.opt("all", checks.one_of("all", "used"))
+    record: str | None = checks.opt(None, checks.text_value)  # python-can log of the run's frames
+    replay: str | None = checks.opt(None, checks.text_value)  # a recorded log: no node needed
+
+
+def _remote(name, spec, system_name, options, index):
+    if options.base_id is None:  # several CAN components get disjoint id blocks
+        options = dataclasses.replace(options, base_id=default_base_id(index))
+    return CanRemote(name, spec, system_name, options=options)
+
+
+def add_arguments(group) -> None:
+    group.add_argument("--interface", default="socketcan", help="python-can interface (CAN)")
+    group.add_argument("--channel", default="vcan0", help="python-can channel (CAN)")
+    group.add_argument("--dbc", help="DBC file of the served component (CAN; default: generated)")
+
+
+TRANSPORT = Transport("can", CanOptions, _remote, serve_can, add_arguments,
+                      "a component as a CAN node (formation serve --can, an ECU, any python-can bus)")

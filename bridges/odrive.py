@@ -23,6 +23,7 @@ import math
 import struct
 import threading
 import time
+from dataclasses import dataclass
 
 import can
 
@@ -39,6 +40,7 @@ from formation_law.robot import (
 )
 from orchestrator.core import checks
 from orchestrator.core.component import Component, describe_fmu
+from orchestrator.core.transports import Transport, parse_options
 
 from .can_bridge import open_bus
 from .common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters
@@ -64,24 +66,17 @@ def _robot_params(params: dict) -> RobotParams:
 
 
 class ODriveWheels(Component):
-    """A robot plant whose wheel motors are ODrives on a CAN bus.
+    """A robot plant whose wheel motors are ODrives on a CAN bus (options:
+    :class:`ODriveOptions`, from ``spec.remote`` unless given)."""
 
-    ``spec.remote``: ``transport = "can"``, ``device = "odrive"``, ``interface``, ``channel``,
-    ``node_ids`` (right, left; default "0,1"), ``timeout`` [s] (default 0.5).
-    """
-
-    def __init__(self, name: str, spec, system_name: str = "formation", bus=None):
-        r = dict(spec.remote or {})
+    def __init__(self, name: str, spec, system_name: str = "formation", bus=None, options=None):
+        o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
         self.name = name
         self.md, self.variables = describe_fmu(spec.source)
-        ids = checks.remote_spec({"transport": "can", "node_ids": r.get("node_ids", [0, 1])}, f"component '{name}'",
-                                 BridgeError)["node_ids"]
-        if len(ids) != 2:
-            raise BridgeError(f"component '{name}': node_ids must name two ODrives (right, left), got {ids}")
-        self.node_r, self.node_l = ids
-        self.timeout = float(r.get("timeout", 0.5))
-        self.where = f"{r.get('interface', 'socketcan')}:{r.get('channel', 'vcan0')}"
-        self.bus = bus or open_bus(r.get("interface", "socketcan"), r.get("channel", "vcan0"))
+        self.node_r, self.node_l = o.node_ids
+        self.timeout = o.timeout
+        self.where = f"{o.interface}:{o.channel}"
+        self.bus = bus or open_bus(o.interface, o.channel)
         self.counters = Counters()
         self.heartbeats = {self.node_r: 0, self.node_l: 0}
 
@@ -188,7 +183,7 @@ class ODriveWheels(Component):
             logger.debug("bus shutdown failed", exc_info=True)
 
     def stats(self) -> dict:
-        return {"transport": "can", "device": "odrive", "bus": self.where, "heartbeats": dict(self.heartbeats),
+        return {"transport": "odrive", "bus": self.where, "heartbeats": dict(self.heartbeats),
                 **self.counters.as_dict()}
 
 
@@ -269,3 +264,20 @@ class SimulatedODrivePair:
         self._stop.set()
         self._thread.join(timeout=2.0)
         self.bus.shutdown()
+
+
+@dataclass(frozen=True)
+class ODriveOptions:
+    """``[remote."<robot>.plant"]`` with ``transport = "odrive"``: the plant's wheels are two
+    ODrives speaking CANSimple."""
+
+    interface: str = checks.opt("socketcan", checks.text_value)
+    channel: str = checks.opt("vcan0", checks.text_value)
+    node_ids: tuple = checks.opt((0, 1), checks.node_ids)  # right, left
+    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s]
+
+
+TRANSPORT = Transport("odrive", ODriveOptions,
+                      lambda name, spec, system_name, options, index: ODriveWheels(name, spec, system_name,
+                                                                                   options=options),
+                      description="a robot plant whose wheel motors are ODrives on CAN (CANSimple)")

@@ -33,12 +33,15 @@ import secrets
 import struct
 import threading
 import time
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import zenoh
 
+from orchestrator.core import checks
 from orchestrator.core.checks import is_loopback
 from orchestrator.core.component import Component
+from orchestrator.core.transports import Transport, parse_options
 
 from .common import (
     BridgeError,
@@ -404,32 +407,20 @@ class ZenohServer:
 
 
 class ZenohRemote(RemoteInputs, Component):
-    """A component served over Zenoh, behind the same protocol as a local FMU.
+    """A component served over Zenoh, behind the same protocol as a local FMU
+    (options: :class:`ZenohOptions`, from ``spec.remote`` unless given)."""
 
-    ``spec.remote``: ``transport = "zenoh"``, ``connect`` (endpoints of the server), optional
-    ``listen`` (default ``tcp/127.0.0.1:0``), ``key`` (default
-    ``formation/<system>/<instance>``), ``system``, ``mode`` (``lockstep`` or
-    ``free-running``), ``timeout`` [s] (default 1), ``max_age`` [s] (free-running, default
-    2 steps), ``log`` (CSV of every exchanged sample).
-    """
-
-    def __init__(self, name: str, spec, system_name: str = "formation", session: zenoh.Session | None = None):
-        r = dict(spec.remote or {})
-        self.name = name
-        self.mode = r.get("mode", "lockstep")
-        if self.mode not in ("lockstep", "free-running"):
-            raise BridgeError(f"component '{name}': remote mode must be 'lockstep' or 'free-running', "
-                              f"got {self.mode!r}")
-        self.timeout = float(r.get("timeout", 1.0))
-        self.max_age = float(r["max_age"]) if "max_age" in r else None
-        self.key = r.get("key") or f"formation/{r.get('system', system_name)}/{name}"
-        self.connect = _as_list(r.get("connect"))
+    def __init__(self, name: str, spec, system_name: str = "formation", session: zenoh.Session | None = None,
+                 options: ZenohOptions | None = None):
+        o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
+        self.name, self.mode, self.timeout, self.max_age = name, o.mode, o.timeout, o.max_age
+        self.key = o.key or f"formation/{o.system or system_name}/{name}"
+        self.connect = list(o.connect)
         self._own_session = session is None
-        self.config_file = r.get("config")
-        self.session = session or acquire_session(_as_list(r.get("listen")) or ([] if self.config_file else
-                                                                                [DEFAULT_LISTEN]),
-                                                  self.connect, self.config_file)
-        self.log = SampleLog(r["log"]) if r.get("log") else None
+        self.config_file = o.config
+        self.session = session or acquire_session(list(o.listen) or ([] if o.config else [DEFAULT_LISTEN]),
+                                                  self.connect, o.config)
+        self.log = SampleLog(o.log) if o.log else None
         self.counters = Counters()
         self.seq = 0
         self.t = 0.0
@@ -611,3 +602,59 @@ class ZenohRemote(RemoteInputs, Component):
 
     def stats(self) -> dict:
         return {"transport": "zenoh", "mode": self.mode, "key": self.key, **self.counters.as_dict()}
+
+
+# --- the transport ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """``[remote."<component>"]`` with ``transport = "zenoh"``."""
+
+    connect: tuple = checks.opt((), checks.endpoint_list)  # endpoints of the server
+    listen: tuple = checks.opt((), checks.endpoint_list)  # default tcp/127.0.0.1:0
+    key: str | None = checks.opt(None, checks.text_value)  # default formation/<system>/<instance>
+    system: str | None = checks.opt(None, checks.name_value)  # default: the system's name
+    mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
+    timeout: float = checks.opt(1.0, checks.positive(3600.0))  # [s] no valid answer: the run stops
+    max_age: float | None = checks.opt(None, checks.positive(3600.0))  # [s] free-running: older samples count
+    log: str | None = checks.opt(None, checks.text_value)  # CSV of every exchanged sample
+    config: str | None = checks.opt(None, checks.text_value)  # Zenoh configuration file (TLS, ACL)
+
+
+def _remote(name, spec, system_name, options, index):
+    return ZenohRemote(name, spec, system_name, options=options)
+
+
+def add_arguments(group) -> None:
+    group.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    group.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
+    group.add_argument("--system", default="formation", help="system name in the key expressions")
+    group.add_argument("--zenoh-config", help="Zenoh configuration file (JSON5): TLS, mutual TLS, access control")
+    group.add_argument("--lease", type=float, default=10.0,
+                       help="seconds a silent master keeps its session before another may set the component up")
+    group.add_argument("--publish-variables", action="store_true", help="also publish every output on its own key")
+    group.add_argument("--log", help="CSV log of every exchanged sample")
+
+
+def serve(hosts: dict, args, plans: dict) -> ZenohServer:
+    """``formation serve --zenoh``: the instances behind queryables of one Zenoh peer."""
+    for ep_list, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
+        if ep_list:
+            checks.endpoints(ep_list, f"serve {opt}", BridgeError)
+    checks.safe_name(args.system, "serve --system", BridgeError)
+    checks.number(args.lease, "serve --lease", 0.0, 86400.0, lo_open=True, err=BridgeError)
+    default_listen = [] if args.zenoh_config else ["tcp/127.0.0.1:7447"]
+    server = ZenohServer(hosts, system=args.system, listen=args.listen or default_listen, connect=args.connect,
+                         config_file=args.zenoh_config, lease=args.lease, free_running=args.free_running,
+                         rate=args.rate, publish_variables=args.publish_variables,
+                         log=SampleLog(args.log) if args.log else None)
+    where = ", ".join(args.listen or default_listen) or f"the endpoints of {args.zenoh_config}"
+    for n in hosts:
+        print(f"serving {n} on {server.prefix(n)}/rpc at {where}"
+              f"{' (free-running at %g Hz)' % args.rate if args.free_running else ''}", flush=True)
+    return server
+
+
+TRANSPORT = Transport("zenoh", ZenohOptions, _remote, serve, add_arguments,
+                      "a component served by another process or machine over Zenoh (formation serve --zenoh)")

@@ -158,13 +158,11 @@ def cmd_dbc(args) -> int:
     fmu_dir = ensure_fmus(args.fmus)
     system, _ = scenario_system(sc, fmu_dir)
     if args.component not in system.components:
-        from .core.errors import ScenarioError
-
         raise ScenarioError(f"dbc: no component named {args.component!r} (components: {', '.join(system.components)})")
     _, variables = describe_fmu(system.components[args.component].source)
-    from .core.checks import remote_spec
+    from .core.checks import can_base_id
 
-    base_id = remote_spec({"transport": "can", "base_id": args.base_id}, "dbc --base-id")["base_id"]
+    base_id = can_base_id(args.base_id, "dbc --base-id", ScenarioError)
     if args.signals == "used":
         _, ins, outs = component_plan(sc, fmu_dir, args.component)
         layout = layout_for(variables, base_id, ins, outs)
@@ -213,9 +211,6 @@ def _served_component(name: str, what: str, fmu_dir):
 
 def cmd_serve(args) -> int:
     import signal
-    import threading
-
-    from .core.errors import ScenarioError
 
     hosts, plans = {}, {}
     sc = None
@@ -232,34 +227,16 @@ def cmd_serve(args) -> int:
             from .runner import component_plan
 
             plans[name] = component_plan(sc, args.fmus, name)
+    from .core.checks import number
+    from .core.transports import get
+
+    number(args.rate, "serve --rate", 0.0, 1e5, lo_open=True)
+    transport = get(args.transport, "serve")
+    if transport.serve is None:
+        raise ScenarioError(f"serve: transport {transport.name!r} has no serving side")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *a: stop.set())
-    if args.zenoh:
-        from bridges.common import SampleLog
-        from bridges.zenoh_bridge import ZenohServer
-
-        log = SampleLog(args.log) if args.log else None
-        from .core.checks import endpoints, number, safe_name
-
-        for ep_list, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
-            if ep_list:
-                endpoints(ep_list, f"serve {opt}")
-        safe_name(args.system, "serve --system")
-        number(args.lease, "serve --lease", 0.0, 86400.0, lo_open=True)
-        number(args.rate, "serve --rate", 0.0, 1e5, lo_open=True)
-        default_listen = [] if args.zenoh_config else ["tcp/127.0.0.1:7447"]
-        server = ZenohServer(hosts, system=args.system, listen=args.listen or default_listen,
-                             connect=args.connect, config_file=args.zenoh_config, lease=args.lease,
-                             free_running=args.free_running, rate=args.rate,
-                             publish_variables=args.publish_variables, log=log)
-        where = ", ".join(args.listen or default_listen) or f"the endpoints of {args.zenoh_config}"
-        for n in hosts:
-            print(f"serving {n} on {server.prefix(n)}/rpc at {where}"
-                  f"{' (free-running at %g Hz)' % args.rate if args.free_running else ''}", flush=True)
-    else:
-        from bridges.can_bridge import serve_can
-
-        server = serve_can(hosts, args, plans)
+    server = transport.serve(hosts, args, plans)
     print("ready", flush=True)
     try:
         while not stop.wait(0.2):
@@ -303,30 +280,25 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--base-id", default="0x100")
     d.add_argument("--fmus")
     d.set_defaults(func=cmd_dbc)
-    sv = sub.add_parser("serve", help="serve components to a remote master over Zenoh or CAN")
+    sv = sub.add_parser("serve", help="serve components to a remote master (a transport's serving side)")
+    from .core.transports import available
+
+    servable = {n: t for n, t in available().items() if t.serve is not None}
     tr = sv.add_mutually_exclusive_group(required=True)
-    tr.add_argument("--zenoh", action="store_true", help="serve over Zenoh")
-    tr.add_argument("--can", action="store_true", help="serve as CAN nodes")
+    for n in servable:
+        tr.add_argument(f"--{n}", dest="transport", action="store_const", const=n, help=f"serve over {n}")
     sv.add_argument("instances", nargs="+", metavar="INSTANCE=MODEL_OR_FMU",
                     help="e.g. leader.ctrl=LeaderController, f1.aux=path/AuxDetector.fmu, x=python:mod:Class")
-    sv.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
-    sv.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
-    sv.add_argument("--system", default="formation", help="system name in the key expressions")
-    sv.add_argument("--zenoh-config", help="Zenoh configuration file (JSON5): TLS, mutual TLS, access control")
-    sv.add_argument("--lease", type=float, default=10.0,
-                    help="seconds a silent master keeps its session before another may set the component up")
     sv.add_argument("--free-running", action="store_true", help="run on the server's clock instead of lockstep")
     sv.add_argument("--rate", type=float, default=100.0, help="free-running rate [Hz]")
-    sv.add_argument("--publish-variables", action="store_true", help="also publish every output on its own key")
-    sv.add_argument("--log", help="CSV log of every exchanged sample")
     sv.add_argument("--fmus", help="folder of built FMUs")
-    sv.add_argument("--interface", default="socketcan", help="python-can interface (CAN)")
-    sv.add_argument("--channel", default="vcan0", help="python-can channel (CAN)")
-    sv.add_argument("--dbc", help="DBC file of the served component (CAN; default: generated)")
     sv.add_argument("--scenario", help="take the served components' parameters (and, with --signals used, "
-                                       "their CAN signals) from this scenario")
+                                       "their signals) from this scenario")
     sv.add_argument("--signals", choices=["all", "used"], default="all",
-                    help="CAN: every Real input/output of the FMU, or those the scenario's system uses")
+                    help="every Real input/output of the FMU, or those the scenario's system uses")
+    for n, t in servable.items():
+        if t.add_arguments is not None:
+            t.add_arguments(sv.add_argument_group(f"{n} options"))
     sv.set_defaults(func=cmd_serve)
     return ap
 

@@ -17,15 +17,12 @@ from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioE
 from .core.master import Master, Result
 from .core.results import ResultsWriter, discard, publish, staging_dir, write_json
 from .core.ssp import read_ssp
+from .core.transports import parse_options
 from .formation import formation_system, robot_names, tree_parents
 from .report import figures
 from .scenario import Scenario
 
 logger = logging.getLogger(__name__)
-
-# transport name -> (module, class) of its remote component, imported on first use
-TRANSPORTS: dict = {"zenoh": ("bridges.zenoh_bridge", "ZenohRemote"), "can": ("bridges.can_bridge", "can_component")}
-
 
 def fmu_cache_dir() -> Path:
     from fmus.build import core_hash
@@ -100,24 +97,15 @@ def component_plan(sc: Scenario, fmu_dir, name: str):
 
 
 def make_components(system) -> dict:
-    """A component per system element: a local FMU, or the remote named by its ``remote`` spec."""
-    import importlib
-
-    comps = {}
-    can_index = 0
+    """A component per system element: a local FMU, or the remote of the transport its
+    ``remote`` table names (:mod:`.core.transports`)."""
+    comps, used = {}, {}
     try:
         for name, spec in system.components.items():
-            if spec.remote and spec.remote.get("transport") == "can" and spec.remote.get("device") != "odrive":
-                # several CAN components get non-overlapping id blocks unless told otherwise
-                spec.remote.setdefault("base_id", hex(0x100 + 0x80 * can_index))
-                can_index += 1
             if spec.remote:
-                transport = spec.remote.get("transport")
-                if transport not in TRANSPORTS:
-                    raise ScenarioError(f"component '{name}': unknown remote transport {transport!r} "
-                                        f"(available: {', '.join(TRANSPORTS)})")
-                module, cls = TRANSPORTS[transport]
-                comps[name] = getattr(importlib.import_module(module), cls)(name, spec, system.name)
+                transport, options = parse_options(spec.remote, f"component '{name}' remote")
+                index = used[transport.name] = used.get(transport.name, -1) + 1
+                comps[name] = transport.remote(name, spec, system.name, options, index)
             else:
                 comps[name] = LocalFMU(name, spec.source)
     except BaseException:
@@ -223,5 +211,5 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     return outcome
 
 
-__all__ = ["run_scenario", "scenario_system", "ensure_fmus", "make_components", "TRANSPORTS", "FormationError",
+__all__ = ["run_scenario", "scenario_system", "ensure_fmus", "make_components", "FormationError",
            "robot_names"]

@@ -13,13 +13,13 @@ from pathlib import Path
 
 from .core import checks
 from .core.errors import ScenarioError
+from .core.transports import parse_options
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
 
 _TOP = {"name", "title", "description", "formation", "system", "run", "detector", "aux_detector", "mitigation",
         "attack", "compare", "remote"}
-REMOTE_TRANSPORTS = ("zenoh", "can")
 _SECTIONS = {
     "formation": {"robots": int, "topology": str, "branching": int, "accel_source": str},
     "run": {"step": float, "start": float, "stop": float, "ordering": str, "record_interval": float,
@@ -217,9 +217,10 @@ def load_scenario(path) -> Scenario:
     if not isinstance(remote, dict):
         raise ScenarioError(f'{path}: remote must be tables [remote."<component>"], got {remote!r}')
     for comp, spec in remote.items():
-        spec = checks.remote_spec(spec, f'{path}: [remote."{comp}"]')
+        parse_options(spec, f'{path}: [remote."{comp}"]')  # every key checked now; used at run time
+        spec = dict(spec)
         for key in ("config", "dbc", "replay"):  # files the run reads: relative to the scenario file
-            if key in spec and not Path(spec[key]).is_absolute():
+            if isinstance(spec.get(key), str) and not Path(spec[key]).is_absolute():
                 spec[key] = str(path.parent / spec[key])
         sc.remote[comp] = spec
     return sc

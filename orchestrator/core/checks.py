@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import field
 
 from .errors import ScenarioError
 
@@ -98,49 +99,43 @@ def is_loopback(endpoint: str) -> bool:
     return host in ("localhost", "::1") or host.startswith("127.")
 
 
-_COMMON = {"transport": None, "mode": ("lockstep", "free-running"), "timeout": "pos"}
-_REMOTE = {
-    "zenoh": {"connect": "endpoints", "listen": "endpoints", "key": "text", "system": "name", "max_age": "pos",
-              "log": "text", "config": "text"},
-    "can": {"interface": "text", "channel": "text", "base_id": "base_id", "dbc": "text", "signals": ("all", "used"),
-            "record": "text", "replay": "text", "device": ("odrive",), "node_ids": "node_ids"},
-}
+# -- option fields of the transports' typed options (orchestrator.core.transports) ---------------
+def opt(default, check):
+    """A field of a frozen options dataclass, checked by ``check(value, where, err)`` on load."""
+    return field(default=default, metadata={"check": check})
 
 
-def remote_spec(spec, where, err=ScenarioError) -> dict:
-    """A ``[remote."<component>"]`` table (or SSP remote annotation) checked and typed."""
-    if not isinstance(spec, dict):
-        raise err(f"{where}: must be a table, got {type(spec).__name__} {spec!r}")
-    transport = spec.get("transport")
-    if transport not in _REMOTE:
-        raise err(f"{where}: transport must be one of {', '.join(map(repr, _REMOTE))}, got {transport!r}")
-    schema = {**_COMMON, **_REMOTE[transport]}
-    out = {"transport": transport}
-    for key, value in spec.items():
-        if key == "transport":
-            continue
-        kind = schema.get(key)
-        if key not in schema:
-            raise err(f"{where}: unknown key '{key}' for transport {transport!r} (known: {', '.join(schema)})")
-        w = f"{where} {key}"
-        if isinstance(kind, tuple):
-            out[key] = choice(value, w, kind, err)
-        elif kind == "pos":
-            out[key] = number(value, w, 0.0, 3600.0, lo_open=True, err=err)
-        elif kind == "endpoints":
-            out[key] = endpoints(value, w, err)
-        elif kind == "text":
-            out[key] = text(value, w, err)
-        elif kind == "name":
-            out[key] = safe_name(value, w, err)
-        elif kind == "base_id":
-            v = integer(value, w, 0, 0x780, err)
-            if v % 0x80:
-                raise err(f"{w}: 0x{v:x} is not a multiple of 0x80")
-            out[key] = v
-        elif kind == "node_ids":
-            items = value.split(",") if isinstance(value, str) else value
-            if not isinstance(items, list) or len(items) != 2:
-                raise err(f"{w}: expected two ODrive node ids (right, left), got {value!r}")
-            out[key] = [integer(x, w, 0, 63, err) for x in items]
-    return out
+def positive(hi: float):
+    return lambda v, where, err: number(v, where, 0.0, hi, lo_open=True, err=err)
+
+
+def one_of(*options):
+    return lambda v, where, err: choice(v, where, options, err)
+
+
+def text_value(v, where, err):
+    return text(v, where, err)
+
+
+def name_value(v, where, err):
+    return safe_name(v, where, err)
+
+
+def endpoint_list(v, where, err):
+    return tuple(endpoints(v, where, err))
+
+
+def can_base_id(v, where, err):
+    """A CAN id block start: a multiple of 0x80 in 0x000..0x780 (int or "0x100")."""
+    value = integer(v, where, 0, 0x780, err)
+    if value % 0x80:
+        raise err(f"{where}: 0x{value:x} is not a multiple of 0x80")
+    return value
+
+
+def node_ids(v, where, err):
+    """Two ODrive node ids (right, left), each 0..63: a list or "0,1"."""
+    items = v.split(",") if isinstance(v, str) else v
+    if not isinstance(items, list | tuple) or len(items) != 2:
+        raise err(f"{where}: expected two ODrive node ids (right, left), got {v!r}")
+    return tuple(integer(x, where, 0, 63, err) for x in items)

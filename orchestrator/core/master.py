@@ -169,6 +169,7 @@ class Master:
     def _loop(self, obs) -> tuple[int, Exception | None]:
         """The co-simulation algorithm; (last communication point, error or None)."""
         comps, h, t0, k = self.comps, self.h, self.t0, 0
+        self.k = 0
         step = self._step_jacobi if self.ordering == "jacobi" else self._step_gauss_seidel
         try:
             for o in obs:
@@ -176,6 +177,7 @@ class Master:
             outs = [c.get_outputs() for c in comps]
             for k in range(self.n_steps + 1):
                 t = t0 + k * h
+                self.k = k  # the communication point reached (observers read it)
                 if self.ordering == "jacobi":
                     self._resolve_feedthrough(outs)
                 for o in obs:

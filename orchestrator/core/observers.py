@@ -124,14 +124,15 @@ class Progress(Observer):
 
     def __init__(self, callback, n_steps: int):
         self.callback, self.n = callback, n_steps
-        self.k = 0
+
+    def started(self, master):
+        self.master = master
 
     def stepped(self, k, t):
-        self.k = k
         if k % 100 == 0:
             self.callback(k, self.n)
 
     def finished(self, error):
-        if not isinstance(error, ResultsError):
-            self.callback(self.n if error is None else self.k, self.n)
+        if not isinstance(error, ResultsError):  # where the run ended (a failure: its communication point)
+            self.callback(self.n if error is None else self.master.k, self.n)
         return None

@@ -19,6 +19,7 @@ from .component import describe_fmu
 from .errors import SystemDescriptionError
 from .safezip import extract as safe_extract
 from .system import ComponentSpec, Connection, System
+from .transports import parse_options
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -171,8 +172,8 @@ def read_ssd(path, base_dir=None, label=None) -> tuple[System, dict]:
         remote = None
         for ann in comp.iter(_q(SSC, "Annotation")):
             if ann.get("type") == REMOTE and ann.find("remote") is not None:
-                remote = checks.remote_spec(dict(ann.find("remote").attrib),
-                                            f"{where}: component '{name}' remote annotation", SystemDescriptionError)
+                remote = dict(ann.find("remote").attrib)
+                parse_options(remote, f"{where}: component '{name}' remote annotation", SystemDescriptionError)
         src_path = (base / source).resolve()
         system.components[name] = ComponentSpec(name, str(src_path), params, remote)
     for c in sysel.iterfind(f"{_q(SSD, 'Connections')}/{_q(SSD, 'Connection')}"):

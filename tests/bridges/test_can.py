@@ -114,7 +114,7 @@ def test_several_can_components_get_disjoint_ids(fmu_dir):
     for comp in ("f1.ctrl", "f2.ctrl"):
         system.components[comp].remote = {"transport": "can", "interface": "virtual", "channel": channel()}
     comps = make_components(system)
-    bases = [int(system.components[c].remote["base_id"], 16) for c in ("f1.ctrl", "f2.ctrl")]
+    bases = [comps[c].base_id for c in ("f1.ctrl", "f2.ctrl")]  # the system description is not changed
     assert bases == [0x100, 0x180]
     for c in comps.values():
         c.terminate()
@@ -278,7 +278,7 @@ def test_leader_with_simulated_odrive_wheels_tracks_like_all_fmu(fmu_dir):
         if odrive:
             chan = channel()
             sim = SimulatedODrivePair(can.Bus(interface="virtual", channel=chan), x0=(-0.3, 0.2, 0.05, 0.0, 0.0))
-            s.components["plant"].remote = {"transport": "can", "device": "odrive", "interface": "virtual",
+            s.components["plant"].remote = {"transport": "odrive", "interface": "virtual",
                                             "channel": chan}
             comps["plant"] = ODriveWheels("plant", s.components["plant"])
         m = Master(s, comps, 0.01, 0.0, 60.0, record=rec)

@@ -11,7 +11,7 @@ BAD_SCENARIOS = {
     "timeout_abc": ('[remote."leader.ctrl"]\ntransport = "zenoh"\ntimeout = "abc"\n', "timeout: expected a number"),
     "timout_typo": ('[remote."leader.ctrl"]\ntransport = "zenoh"\ntimout = 1.0\n', "unknown key 'timout'"),
     "base_id_zz": ('[remote."f1.ctrl"]\ntransport = "can"\nbase_id = "zz"\n', "base_id: expected an integer"),
-    "node_ids_ab": ('[remote."leader.plant"]\ntransport = "can"\ndevice = "odrive"\nnode_ids = "a,b"\n',
+    "node_ids_ab": ('[remote."leader.plant"]\ntransport = "odrive"\nnode_ids = "a,b"\n',
                     "node_ids: expected an integer"),
     "threshold_nan": ("[detector]\nthreshold = nan\n", "[detector] threshold"),
     "threshold_zero": ("[detector]\nthreshold = 0.0\n", "[detector] threshold"),

@@ -1,0 +1,99 @@
+"""Transports: how a component of a system is reached when it runs elsewhere (a Zenoh peer, a
+CAN node, ODrive motor drivers, ...). The core knows them only through this registry.
+
+A transport is a :class:`Transport` registered under the entry-point group
+``formation_cosim.transports`` (python-can registers its interfaces the same way): the
+project's own are declared in its ``pyproject.toml``, and an installed package adds one by
+declaring its own entry point, e.g. ``[project.entry-points."formation_cosim.transports"]
+toy = "toy_transport:TRANSPORT"``. A scenario then names it in ``[remote."<component>"]
+transport = "toy"``.
+
+Each transport brings a typed, frozen options class (built from the ``[remote.*]`` table or the
+SSP annotation by :func:`parse_options`: unknown keys are rejected with the closest valid key
+suggested), the factory of its remote component (the master side), and optionally the serving
+side of ``formation serve --<name>`` with its command-line options.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import logging
+from dataclasses import dataclass
+from importlib import metadata
+from typing import Callable
+
+from .errors import ScenarioError
+
+logger = logging.getLogger(__name__)
+
+ENTRY_POINT_GROUP = "formation_cosim.transports"
+
+
+@dataclass(frozen=True)
+class Transport:
+    name: str
+    options: type  # a frozen dataclass; field metadata "check": (value, where, err) -> value
+    remote: Callable  # (name, spec, system_name, options, index) -> Component; index: n-th of this transport
+    serve: Callable | None = None  # (hosts, args, plans) -> object with close()
+    add_arguments: Callable | None = None  # (argparse argument group) -> None
+    description: str = ""
+
+
+_REGISTRY: dict | None = None
+
+
+def available() -> dict[str, Transport]:
+    """Every registered transport by name (entry points, loaded once)."""
+    global _REGISTRY
+    if _REGISTRY is None:
+        found = {}
+        for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+            try:
+                t = ep.load()
+            except Exception as exc:  # a broken plugin must not take the others down
+                logger.warning("transport %r (%s) could not be loaded: %s: %s", ep.name, ep.value,
+                               type(exc).__name__, exc)
+                continue
+            if not isinstance(t, Transport) or t.name != ep.name:
+                logger.warning("entry point %r (%s) is not a Transport named %r", ep.name, ep.value, ep.name)
+                continue
+            found[ep.name] = t
+        _REGISTRY = found
+    return _REGISTRY
+
+
+def reset() -> None:
+    """Forget the loaded registry (the next :func:`available` reads the entry points again)."""
+    global _REGISTRY
+    _REGISTRY = None
+
+
+def get(name, where: str, err=ScenarioError) -> Transport:
+    transports = available()
+    if not isinstance(name, str) or name not in transports:
+        raise err(f"{where}: transport must be one of {', '.join(map(repr, transports)) or '(none installed)'}, "
+                  f"got {name!r}")
+    return transports[name]
+
+
+def parse_options(table, where: str, err=ScenarioError):
+    """(Transport, its options) from a ``[remote.*]`` table; every key checked."""
+    if not isinstance(table, dict):
+        raise err(f"{where}: must be a table, got {type(table).__name__} {table!r}")
+    transport = get(table.get("transport"), where, err)
+    fields = {f.name: f for f in dataclasses.fields(transport.options)}
+    values = {}
+    for key, value in table.items():
+        if key == "transport":
+            continue
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else f" (known: {', '.join(fields)})"
+            raise err(f"{where}: unknown key '{key}' for transport {transport.name!r}{hint}")
+        check = fields[key].metadata.get("check")
+        values[key] = check(value, f"{where} {key}", err) if check else value
+    try:
+        return transport, transport.options(**values)
+    except (TypeError, ValueError) as exc:
+        raise err(f"{where}: {exc}") from None
