@@ -1,0 +1,48 @@
+"""A third transport arrives as an installed plugin: a distribution on sys.path (here the test
+package tests/cosim/toy_plugin, with its dist-info) declares an entry point in the group
+formation_cosim.transports, and a scenario uses it by name, with numbers unchanged."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.core import transports
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import load_scenario, resolve
+
+PLUGIN = Path(__file__).parent / "toy_plugin"
+
+
+@pytest.fixture()
+def toy_installed():
+    sys.path.insert(0, str(PLUGIN))
+    transports.reset()
+    yield
+    sys.path.remove(str(PLUGIN))
+    sys.modules.pop("toy_transport", None)
+    transports.reset()
+
+
+def test_plugin_transport_runs_a_scenario_bit_for_bit(toy_installed, fmu_dir, tmp_path):
+    assert {"zenoh", "can", "odrive", "toy"} <= set(transports.available())
+    sc = load_scenario(resolve("paper2_covert1"))
+    sc.run["stop"] = 3.0
+    local = run_scenario(sc, tmp_path / "local", fmu_dir, make_figures=False)
+    sc.remote = {"leader.ctrl": {"transport": "toy"}, "f1.aux": {"transport": "toy", "delay_steps": 0}}
+    toy = run_scenario(sc, tmp_path / "toy", fmu_dir, make_figures=False)
+    assert np.array_equal(toy.result.data, local.result.data)
+    assert toy.result.stats["remote"]["leader.ctrl"]["calls"] > 600
+
+
+def test_unknown_transport_and_option_named_with_suggestion(toy_installed, tmp_path):
+    from orchestrator.core.errors import ScenarioError
+
+    f = tmp_path / "s.toml"
+    f.write_text('[remote."leader.ctrl"]\ntransport = "toy"\ndelay_step = 0\n')
+    with pytest.raises(ScenarioError, match=r"unknown key 'delay_step' for transport 'toy' \(did you mean 'delay_st"):
+        load_scenario(f)
+    f.write_text('[remote."leader.ctrl"]\ntransport = "pigeon"\n')
+    with pytest.raises(ScenarioError, match="transport must be one of 'can', 'odrive', 'toy', 'zenoh', got 'pigeon'"):
+        load_scenario(f)

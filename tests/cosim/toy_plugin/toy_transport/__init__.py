@@ -1,0 +1,76 @@
+"""A toy transport, installed as a plugin by tests/cosim/test_plugins.py: the component runs in a
+thread of this process and every value crosses a queue, as if it were remote."""
+
+from __future__ import annotations
+
+import queue
+import threading
+from dataclasses import dataclass
+
+from orchestrator.core import checks
+from orchestrator.core.component import Component, LocalFMU
+from orchestrator.core.transports import Transport
+
+
+@dataclass(frozen=True)
+class ToyOptions:
+    delay_steps: int = checks.opt(0, lambda v, where, err: checks.integer(v, where, 0, 0, err))
+
+
+class ToyRemote(Component):
+    """The component (a local FMU) in a worker thread; calls go through queues."""
+
+    def __init__(self, name, spec, options):
+        self.name, self.options = name, options
+        self._fmu = LocalFMU(name, spec.source)
+        self.variables = self._fmu.variables
+        self.calls = 0
+        self._rq, self._aq = queue.Queue(), queue.Queue()
+        self._worker = threading.Thread(target=self._serve, daemon=True)
+        self._worker.start()
+
+    def _serve(self):
+        while True:
+            method, args = self._rq.get()
+            if method is None:
+                return
+            try:
+                self._aq.put((True, getattr(self._fmu, method)(*args)))
+            except BaseException as exc:
+                self._aq.put((False, exc))
+
+    def _call(self, method, *args):
+        self.calls += 1
+        self._rq.put((method, args))
+        ok, value = self._aq.get()
+        if not ok:
+            raise value
+        return value
+
+    def setup(self, start_time, stop_time, parameters, inputs, outputs):
+        self._call("setup", start_time, stop_time, parameters, inputs, outputs)
+
+    def set_inputs(self, values, which=None):
+        self._call("set_inputs", list(values), which)
+
+    def step(self, t, h):
+        self._call("step", t, h)
+
+    def get_outputs(self):
+        return list(self._call("get_outputs"))
+
+    def get_extra(self, names):
+        return self._call("get_extra", names)
+
+    def terminate(self):
+        if self._worker.is_alive():
+            self._call("terminate")
+            self._rq.put((None, ()))
+            self._worker.join()
+
+    def stats(self):
+        return {"transport": "toy", "calls": self.calls}
+
+
+TRANSPORT = Transport("toy", ToyOptions, lambda name, spec, system_name, options, index: ToyRemote(name, spec, options),
+                      description="a component behind queues in a thread (a test plugin)")
