@@ -17,7 +17,7 @@ import time
 import can
 import numpy as np
 
-from bridges.can_bridge import CanNode, CanServer, layout_for, open_bus
+from bridges.can import CanNode, CanServer, layout_for, open_bus
 from bridges.common import HostedComponent
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.master import Master
@@ -57,7 +57,7 @@ def raw_rtt(interface, channel, n=2000):
 
 
 def pair(fmu_dir, interface, channel, remote):
-    from bridges.can_bridge import CanRemote
+    from bridges.can import CanRemote
 
     s = leader_pair_system(fmu_dir, {"init.x": -0.3, "init.y": 0.2})
     comps = {n: LocalFMU(n, c.source) for n, c in s.components.items()}

@@ -42,7 +42,7 @@ from orchestrator.core import checks
 from orchestrator.core.component import Component, describe_fmu
 from orchestrator.core.transports import Transport, parse_options
 
-from .can_bridge import open_bus
+from .can import open_bus
 from .common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters
 
 logger = logging.getLogger(__name__)

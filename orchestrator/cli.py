@@ -148,7 +148,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_dbc(args) -> int:
-    from bridges.can_bridge import layout_for, write_dbc
+    from bridges.can import layout_for, write_dbc
 
     from .core.component import describe_fmu
     from .runner import component_plan, ensure_fmus, scenario_system

@@ -54,7 +54,7 @@ def main():
     wall_local = time.perf_counter() - t0
     server = proc = None
     if args.thread:
-        from bridges.can_bridge import CanNode, CanServer, layout_for, open_bus
+        from bridges.can import CanNode, CanServer, layout_for, open_bus
         from bridges.common import HostedComponent
         from orchestrator.core.component import LocalFMU
         from orchestrator.runner import component_plan

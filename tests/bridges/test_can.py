@@ -17,7 +17,7 @@ import cantools
 import numpy as np
 import pytest
 
-from bridges.can_bridge import (
+from bridges.can import (
     BLOCK,
     OUT_OFF,
     CanNode,

@@ -10,7 +10,7 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bridges.can_bridge import CanNode, layout_for
+from bridges.can import CanNode, layout_for
 from bridges.common import HostedComponent
 from bridges.zenoh_bridge import (
     DESCRIBE,

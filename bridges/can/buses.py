@@ -1,0 +1,75 @@
+"""Buses: python-can by interface name and channel, a replay of a recorded run, a recording wrapper."""
+
+from __future__ import annotations
+
+import time
+
+import can
+
+from ..common import BridgeError
+
+# --- buses -----------------------------------------------------------------------------------
+
+
+def open_bus(interface: str, channel, **kw) -> can.BusABC:
+    """A python-can bus by interface name and channel (socketcan, udp_multicast, virtual, ...)."""
+    try:
+        return can.Bus(interface=interface, channel=channel, **kw)
+    except Exception as exc:
+        raise BridgeError(f"CAN bus {interface}:{channel} could not be opened: {exc}") from None
+
+
+class ReplayBus(can.BusABC):
+    """Plays back the frames a recorded run received (python-can log: .log, .asc, ...); what is
+    sent is compared with what was sent then."""
+
+    def __init__(self, path, **kw):
+        self.channel_info = f"replay of {path}"
+        msgs = list(can.LogReader(str(path)))
+        self._rx = [m for m in msgs if m.is_rx]
+        self._tx = [m for m in msgs if not m.is_rx]
+        self._i = self._j = 0
+        self.mismatched_tx = 0
+        super().__init__(channel=None, **kw)
+
+    def send(self, msg, timeout=None):
+        if self._j < len(self._tx):
+            rec = self._tx[self._j]
+            if rec.arbitration_id != msg.arbitration_id or bytes(rec.data) != bytes(msg.data):
+                self.mismatched_tx += 1
+        self._j += 1
+
+    def _recv_internal(self, timeout):
+        if self._i >= len(self._rx):
+            return None, False
+        m = self._rx[self._i]
+        self._i += 1
+        return m, False
+
+    def shutdown(self):
+        super().shutdown()
+
+
+class RecordingBus:
+    """Wraps a bus: every frame sent and received goes to a python-can log writer."""
+
+    def __init__(self, bus, path):
+        self.bus = bus
+        self.writer = can.Logger(str(path))
+
+    def send(self, msg, timeout=None):
+        self.bus.send(msg, timeout)
+        rec = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id, data=msg.data,
+                          is_extended_id=msg.is_extended_id, is_rx=False, channel=msg.channel)
+        self.writer.on_message_received(rec)
+
+    def recv(self, timeout=None):
+        msg = self.bus.recv(timeout)
+        if msg is not None:
+            msg.is_rx = True
+            self.writer.on_message_received(msg)
+        return msg
+
+    def shutdown(self):
+        self.writer.stop()
+        self.bus.shutdown()

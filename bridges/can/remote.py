@@ -1,0 +1,283 @@
+"""The master side: a component on a CAN bus behind the component protocol."""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import time
+
+import can
+
+from orchestrator.core.component import Component, describe_fmu
+from orchestrator.core.transports import parse_options
+
+from ..common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters, RemoteInputs
+from .buses import RecordingBus, ReplayBus, open_bus
+from .dbc import layout_from_dbc
+from .frames import (
+    BLOCK,
+    CONTROL_OFF,
+    EVAL,
+    FLAGS_OFF,
+    IN_OFF,
+    OUT_OFF,
+    RESET,
+    STATUS_OFF,
+    STEP,
+    TERMINATE,
+    control_frame,
+    decode_frame,
+    default_base_id,
+    encode_values,
+    layout_for,
+)
+
+logger = logging.getLogger(__name__)
+
+
+# --- master side -------------------------------------------------------------------------------
+
+
+class CanRemote(RemoteInputs, Component):
+    """A component on a CAN bus, behind the same protocol as a local FMU (options:
+    :class:`CanOptions`, from ``spec.remote`` unless given). The interface (variables) is the
+    FMU's (``spec.source``)."""
+
+    def __init__(self, name: str, spec, system_name: str = "formation", bus=None, options=None):
+        o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
+        self.name, self.mode, self.timeout = name, o.mode, o.timeout
+        self.base_id = default_base_id(0) if o.base_id is None else o.base_id
+        self.md, self.variables = describe_fmu(spec.source)
+        self.dbc, self.signals = o.dbc, o.signals
+        r = {"interface": o.interface, "channel": o.channel, "replay": o.replay, "record": o.record}
+        self.counters = Counters()
+        self._sent: dict = {}
+        self._answered: tuple = (-1, {})  # counter and frames of the last exchange answered
+        self.where = f"{r.get('interface', 'socketcan')}:{r.get('channel', 'vcan0')}"
+        if bus is not None:
+            self.bus = bus
+        elif r.get("replay"):
+            self.bus = ReplayBus(r["replay"])
+            self.where = f"replay {r['replay']}"
+        else:
+            self.bus = open_bus(r.get("interface", "socketcan"), r.get("channel", "vcan0"))
+        if r.get("record"):
+            self.bus = RecordingBus(self.bus, r["record"])
+        self.t, self.k = 0.0, 0
+
+    def setup(self, start_time, stop_time, parameters, inputs, outputs):
+        if self.dbc:
+            layout = layout_from_dbc(self.dbc, self.variables)
+        elif self.signals == "used":
+            layout = layout_for(self.variables, self.base_id, inputs, outputs)
+        else:
+            layout = layout_for(self.variables, self.base_id)
+        self.layout = layout
+        names_in = [s.variable for s in layout.inputs]
+        names_out = [s.variable for s in layout.outputs]
+        missing = [n for n in inputs if n not in names_in] + [n for n in outputs if n not in names_out]
+        if missing:
+            raise BridgeError(f"component '{self.name}': {missing[0]!r} is not in its CAN layout")
+        self.in_pos = [names_in.index(n) for n in inputs]
+        self.out_pos = [names_out.index(n) for n in outputs]
+        self.frame_values = [0.0] * len(layout.inputs)
+        self.all_out = [0.0] * len(layout.outputs)
+        self.flag_values = [0.0] * len(layout.flags)
+        self.in_values = [0.0] * len(inputs)
+        self.t, self.k, self.h = start_time, 0, 0.0
+        self.feedthrough = self.has_feedthrough(self.variables, list(inputs), list(outputs))
+        self._dirty = False
+        self.start_time = start_time
+        self.xseq = -1
+        if self.mode == "lockstep":
+            self._exchange(RESET, 0, start_time, "reset")
+        else:
+            self._latest = {}
+            self._last_rx = time.perf_counter()
+        return None
+
+    def _send(self, arb, data):
+        self.bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+        self._sent[arb] = data
+        self.counters.add("sent")
+
+    def _foreign(self, msg, t, what):
+        """A master -> node frame we did not send (an echo of ours is identical and ignored)."""
+        if self._sent.get(msg.arbitration_id) == bytes(msg.data):
+            return
+        if msg.dlc != 8 or len(msg.data) != 8:
+            self.counters.add("malformed")  # a node rejects these too: harmless
+            return
+        self.counters.add("foreign")
+        raise BridgeProtocolError(self.name, t, f"{what}: frame 0x{msg.arbitration_id:03x} "
+                                                f"[{bytes(msg.data).hex()}] on {self.where} was not sent by this "
+                                                "master: another participant is driving the node; run stopped")
+
+    def _exchange(self, command, step, t, what):
+        lay = self.layout
+        self.xseq += 1
+        counter = self.xseq & 0xFF
+        for i, v in zip(self.in_pos, self.in_values):
+            self.frame_values[i] = v
+        try:
+            frames = encode_values(lay.inputs, self.frame_values, counter)
+        except ValueError as exc:
+            raise BridgeProtocolError(self.name, t, f"{what}: input out of the DBC range: {exc}") from None
+        for j, data in enumerate(frames):
+            self._send(lay.base_id + IN_OFF + j, data)
+        dt = self.h if command == STEP else 0.0
+        self._send(lay.control_id, control_frame(command, counter, step, dt))
+        got, accepted = set(), {}
+        deadline = time.perf_counter() + self.timeout
+        n_out = lay.out_frames()
+        while True:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                raise BridgeTimeout(self.name, t, f"no answer to {what} (step {step}) on {self.where} within "
+                                                  f"{self.timeout:g} s ({len(got)}/{n_out} output frames)")
+            msg = self.bus.recv(timeout=left)
+            if msg is None:
+                continue
+            arb = msg.arbitration_id
+            if msg.is_extended_id or not (lay.base_id <= arb < lay.base_id + BLOCK):
+                continue  # someone else's traffic
+            off = arb - lay.base_id
+            if off < OUT_OFF or off == CONTROL_OFF:
+                self._foreign(msg, t, what)  # master -> node direction: only ours (echoed) may appear
+                continue
+            if off >= OUT_OFF + n_out and off not in (FLAGS_OFF, STATUS_OFF):
+                self.counters.add("unexpected_key")
+                continue
+            if msg.dlc != 8 or len(msg.data) != 8:
+                self.counters.add("malformed")
+                continue
+            data = bytes(msg.data)
+            if off == STATUS_OFF:
+                status, c, s_step = struct.unpack("<BBIxx", data)
+                if c != counter or s_step != (step & 0xFFFFFFFF):
+                    self._stale(arb, data, c, t, what)
+                    continue
+                self._same_answer(arb, data, accepted, counter, t, what)
+                if status != 0:
+                    raise BridgeProtocolError(self.name, t, f"{what}: the node reported an error (status {status})")
+                if len(got) < n_out:
+                    raise BridgeProtocolError(self.name, t, f"{what}: status before {n_out - len(got)} of "
+                                                            f"{n_out} output frames (frames lost)")
+                self.counters.add("received")
+                self._answered = (counter, accepted)
+                return
+            if off == FLAGS_OFF:
+                bits = int.from_bytes(data, "little")
+                self.flag_values = [float((bits >> i) & 1) for i in range(len(lay.flags))]
+                continue
+            j = off - OUT_OFF
+            try:
+                vals, c = decode_frame(lay.outputs, j, data)
+            except ValueError:
+                self.counters.add("out_of_range")
+                continue
+            if c != counter:
+                self._stale(arb, data, c, t, what)
+                continue
+            if j in got:
+                self.counters.add("duplicate")
+            self._same_answer(arb, data, accepted, counter, t, what)
+            got.add(j)
+            self.all_out[2 * j: 2 * j + len(vals)] = vals
+
+    # CAN frames have no sender: a participant answering for the node shows as a second,
+    # different answer to one exchange (in it, or late, after the master moved on)
+    def _same_answer(self, arb, data, accepted, counter, t, what):
+        if accepted.setdefault(arb, data) != data:
+            self._conflict(arb, counter, accepted[arb], data, t, what)
+
+    def _stale(self, arb, data, c, t, what):
+        last_counter, last = self._answered
+        if c == last_counter and last.get(arb, data) != data:
+            self._conflict(arb, c, last[arb], data, t, what)
+        self.counters.add("stale")
+
+    def _conflict(self, arb, counter, first, second, t, what):
+        self.counters.add("foreign")
+        raise BridgeProtocolError(self.name, t, f"{what}: two different answers on 0x{arb:03x} to exchange {counter} "
+                                                f"([{first.hex()}] and [{second.hex()}]) on {self.where}: another "
+                                                "participant answers for the node; run stopped")
+
+    def get_outputs(self):
+        if self.mode == "lockstep" and self._dirty and self.feedthrough:
+            self._exchange(EVAL, self.k, self.t, "evaluate")
+            self._dirty = False
+        return [self.all_out[p] for p in self.out_pos]
+
+    def step(self, t, h):
+        self.t, self.h = t, h
+        if self.mode == "lockstep":
+            self._exchange(STEP, self.k, t, "step")
+            self._dirty = False
+        else:
+            self._free_step(t)
+        self.k += 1
+
+    def _free_step(self, t):
+        lay = self.layout
+        for i, v in zip(self.in_pos, self.in_values):
+            self.frame_values[i] = v
+        try:
+            frames = encode_values(lay.inputs, self.frame_values, self.k)
+        except ValueError as exc:
+            raise BridgeProtocolError(self.name, t, f"input out of the DBC range: {exc}") from None
+        for j, data in enumerate(frames):
+            self._send(lay.base_id + IN_OFF + j, data)
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                break
+            off = msg.arbitration_id - lay.base_id
+            if not (OUT_OFF <= off < OUT_OFF + lay.out_frames()):
+                continue
+            if msg.dlc != 8:
+                self.counters.add("malformed")
+                continue
+            try:
+                vals, c = decode_frame(lay.outputs, off - OUT_OFF, bytes(msg.data))
+            except ValueError:
+                self.counters.add("out_of_range")
+                continue
+            j = off - OUT_OFF
+            last = self._latest.get(j)
+            if last is not None and ((c - last[0]) & 0xFF) == 0:
+                self.counters.add("duplicate")
+                continue
+            self._latest[j] = (c, time.perf_counter())
+            self.all_out[2 * j: 2 * j + len(vals)] = vals
+            self.counters.add("received")
+        now = time.perf_counter()
+        if len(self._latest) < lay.out_frames() or min(v[1] for v in self._latest.values()) < now - self.timeout:
+            oldest = min((v[1] for v in self._latest.values()), default=self._last_rx)
+            if now - oldest > self.timeout:
+                raise BridgeTimeout(self.name, t, f"no output frames on {self.where} for {now - oldest:.3g} s")
+
+    def get_extra(self, names):
+        flags = [s.variable for s in self.layout.flags]
+        return [self.flag_values[flags.index(n)] if n in flags else math.nan for n in names]
+
+    def terminate(self):
+        bus, self.bus = getattr(self, "bus", None), None
+        if bus is not None and self.mode == "lockstep" and getattr(self, "layout", None) is not None:
+            try:  # the node may take a RESET from the next run at once
+                bus.send(can.Message(arbitration_id=self.layout.control_id, is_extended_id=False,
+                                     data=control_frame(TERMINATE, self.xseq + 1, self.k, 0.0)))
+            except Exception:
+                logger.debug("terminate frame not sent", exc_info=True)
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception:
+                logger.debug("bus shutdown failed", exc_info=True)
+
+    def stats(self) -> dict:
+        d = {"transport": "can", "mode": self.mode, "bus": self.where, **self.counters.as_dict()}
+        if isinstance(getattr(self, "bus", None), ReplayBus):
+            d["mismatched_tx"] = self.bus.mismatched_tx
+        return d
