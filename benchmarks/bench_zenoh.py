@@ -19,7 +19,7 @@ import numpy as np
 import zenoh
 
 from bridges.common import free_port
-from bridges.zenoh_bridge import ZenohRemote, ZenohServer, zenoh_config
+from bridges.zenoh import ZenohRemote, ZenohServer, zenoh_config
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.master import Master
 from orchestrator.core.system import ComponentSpec

@@ -9,7 +9,7 @@ import pytest
 import zenoh
 
 from bridges.common import BridgeTimeout
-from bridges.zenoh_bridge import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
+from bridges.zenoh import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
 from orchestrator.core.component import LocalFMU
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario, resolve

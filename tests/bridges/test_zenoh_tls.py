@@ -11,7 +11,7 @@ import pytest
 import zenoh
 
 from bridges.common import BridgeTimeout
-from bridges.zenoh_bridge import ZenohRemote, ZenohServer, zenoh_config
+from bridges.zenoh import ZenohRemote, ZenohServer, zenoh_config
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.system import ComponentSpec
 from orchestrator.runner import run_scenario
@@ -119,7 +119,7 @@ def test_access_control_serves_only_the_named_master(certs, fmu_dir, tmp_path):
 
 
 def test_listening_beyond_loopback_without_tls_is_warned(caplog):
-    with caplog.at_level(logging.WARNING, logger="bridges.zenoh_bridge"):
+    with caplog.at_level(logging.WARNING, logger="bridges.zenoh"):
         zenoh_config(["tcp/127.0.0.1:0"])
         assert not caplog.records
         zenoh_config(["tcp/0.0.0.0:0"])

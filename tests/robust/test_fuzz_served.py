@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from bridges.can import CanNode, layout_for
 from bridges.common import HostedComponent
-from bridges.zenoh_bridge import (
+from bridges.zenoh import (
     DESCRIBE,
     EVAL,
     EXTRA,

@@ -1,0 +1,142 @@
+"""The lockstep protocol's messages and the Zenoh sessions (see :mod:`bridges.zenoh`)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import struct
+import threading
+from typing import NamedTuple
+
+import zenoh
+
+from orchestrator.core.checks import is_loopback
+
+from ..common import BridgeError
+
+logger = logging.getLogger(__name__)
+
+HDR = struct.Struct("<2sBBBIQQddH")
+MAGIC, VERSION = b"FC", 2
+DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA = 1, 2, 3, 4, 5, 6, 7
+OK, ERROR, MALFORMED, STALE = 0, 1, 2, 3
+KINDS = {DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA}
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+
+
+class Malformed(ValueError):
+    pass
+
+
+class Message(NamedTuple):
+    kind: int
+    status: int
+    seq: int
+    step: int
+    t: float
+    dt: float
+    values: list
+    text: str
+    session: int
+
+
+def encode(kind, status, seq, step, t, dt, values=(), text: str = "", session: int = 0) -> bytes:
+    n = len(values)
+    return (HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, session & 0xFFFFFFFFFFFFFFFF,
+                     step & 0xFFFFFFFFFFFFFFFF, t, dt, n)
+            + struct.pack(f"<{n}d", *values) + text.encode())
+
+
+def decode(buf: bytes) -> Message:
+    """The message in ``buf``; raises :class:`Malformed`."""
+    if len(buf) < HDR.size:
+        raise Malformed(f"{len(buf)} bytes, shorter than the {HDR.size}-byte header")
+    magic, version, kind, status, seq, session, step, t, dt, n = HDR.unpack_from(buf)
+    if magic != MAGIC or version != VERSION:
+        raise Malformed(f"magic/version {magic!r}/{version}, expected {MAGIC!r}/{VERSION}")
+    if kind not in KINDS:
+        raise Malformed(f"unknown kind {kind}")
+    end = HDR.size + 8 * n
+    if len(buf) < end:
+        raise Malformed(f"{len(buf)} bytes for {n} values (need {end})")
+    values = list(struct.unpack_from(f"<{n}d", buf, HDR.size))
+    text = buf[end:].decode("utf-8", "replace")
+    return Message(kind, status, seq, step, t, dt, values, text, session)
+
+
+def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
+    """A peer on explicit endpoints with multicast scouting off.
+
+    ``config_file``: a Zenoh configuration file (JSON5) for what this project does not set
+    itself, TLS (``transport/link/tls``: certificates, ``enable_mtls``) and access control
+    (``access_control``) above all; ``listen``/``connect`` given here replace the file's."""
+    if config_file is not None:
+        try:
+            c = zenoh.Config.from_file(str(config_file))
+        except Exception as exc:
+            raise BridgeError(f"{config_file}: not a usable Zenoh configuration ({exc})") from None
+    else:
+        c = zenoh.Config()
+        c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    if listen or config_file is None:
+        c.insert_json5("listen/endpoints", json.dumps(list(listen) if listen else [DEFAULT_LISTEN]))
+    if connect or config_file is None:
+        c.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    exposed = [ep for ep in _config_list(c, "listen/endpoints") if not ep.startswith("tls/") and not is_loopback(ep)]
+    if exposed:
+        logger.warning("Zenoh listens on %s without TLS: anyone who reaches it can join the session (give a Zenoh "
+                       "configuration with TLS, see README 'Securing a Zenoh link')", ", ".join(exposed))
+    return c
+
+
+def _config_list(c: zenoh.Config, key: str) -> list:
+    try:
+        v = json.loads(c.get_json(key))
+    except Exception:
+        return []
+    if isinstance(v, dict):  # per-mode endpoints {"peer": [...], ...}
+        v = [e for eps in v.values() for e in (eps or [])]
+    return [str(e) for e in v or []]
+
+
+def _as_list(v):
+    if v is None or v == "":
+        return []
+    if isinstance(v, str):
+        return [s.strip() for s in v.split(",") if s.strip()]
+    return list(v)
+
+
+_SESSIONS: dict = {}  # (listen, connect) -> [session, users]
+_SESSIONS_LOCK = threading.Lock()
+
+
+def acquire_session(listen, connect, config_file=None) -> zenoh.Session:
+    """A session per (listen, connect, config), shared by the remote components of a run and
+    closed with the last of them: a participant restarted between runs is reached afresh."""
+    key = (tuple(listen), tuple(connect), config_file)
+    with _SESSIONS_LOCK:
+        entry = _SESSIONS.get(key)
+        if entry is None:
+            try:
+                session = zenoh.open(zenoh_config(listen, connect, config_file))
+            except BridgeError:
+                raise
+            except Exception as exc:
+                raise BridgeError(f"Zenoh session on {', '.join(listen) or 'the configured endpoints'} could not be "
+                                  f"opened ({exc})") from None
+            entry = _SESSIONS[key] = [session, 0]
+        entry[1] += 1
+        return entry[0]
+
+
+def release_session(session) -> None:
+    with _SESSIONS_LOCK:
+        for key, entry in list(_SESSIONS.items()):
+            if entry[0] is session:
+                entry[1] -= 1
+                if entry[1] <= 0:
+                    del _SESSIONS[key]
+                    session.close()
+                return

@@ -1,0 +1,248 @@
+"""The master side: a component served over Zenoh behind the component protocol."""
+
+from __future__ import annotations
+
+import json
+import logging
+import secrets
+import threading
+import time
+from typing import TYPE_CHECKING
+
+import zenoh
+
+from orchestrator.core.component import Component
+from orchestrator.core.transports import parse_options
+
+from ..common import (
+    BridgeError,
+    BridgeProtocolError,
+    BridgeTimeout,
+    Counters,
+    RemoteInputs,
+    SampleLog,
+    variables_from_description,
+)
+from .protocol import (
+    DEFAULT_LISTEN,
+    DESCRIBE,
+    EVAL,
+    EXTRA,
+    MALFORMED,
+    OK,
+    SAMPLE,
+    SETUP,
+    STEP,
+    TERMINATE,
+    Malformed,
+    acquire_session,
+    decode,
+    encode,
+    release_session,
+)
+
+if TYPE_CHECKING:
+    from . import ZenohOptions
+
+logger = logging.getLogger(__name__)
+
+
+# --- master side ---------------------------------------------------------------------------
+
+
+class ZenohRemote(RemoteInputs, Component):
+    """A component served over Zenoh, behind the same protocol as a local FMU
+    (options: :class:`ZenohOptions`, from ``spec.remote`` unless given)."""
+
+    def __init__(self, name: str, spec, system_name: str = "formation", session: zenoh.Session | None = None,
+                 options: ZenohOptions | None = None):
+        o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
+        self.name, self.mode, self.timeout, self.max_age = name, o.mode, o.timeout, o.max_age
+        self.key = o.key or f"formation/{o.system or system_name}/{name}"
+        self.connect = list(o.connect)
+        self._own_session = session is None
+        self.config_file = o.config
+        self.session = session or acquire_session(list(o.listen) or ([] if o.config else [DEFAULT_LISTEN]),
+                                                  self.connect, o.config)
+        self.log = SampleLog(o.log) if o.log else None
+        self.counters = Counters()
+        self.seq = 0
+        self.t = 0.0
+        self.k = 0
+        self.session_id = 0  # drawn at setup
+        self.server_id = None  # Zenoh id of the server bound at setup
+        # every queryable on the key answers (a rogue one cannot hide the server); we pick the
+        # valid reply
+        self._querier = self.session.declare_querier(f"{self.key}/rpc", timeout=self.timeout,
+                                                     target=zenoh.QueryTarget.ALL,
+                                                     consolidation=zenoh.ConsolidationMode.NONE)
+        # first contact: the link to the server may still be coming up; retry until the timeout
+        deadline = time.monotonic() + max(self.timeout, 2.0)
+        while True:
+            try:
+                info = self._call(DESCRIBE, 0, 0.0, 0.0, [], "", what="describe", timeout_hint=True)
+                break
+            except BridgeTimeout:
+                if time.monotonic() > deadline:
+                    self._close()
+                    raise
+                time.sleep(0.05)
+        self.variables = variables_from_description(json.loads(info[1])["variables"])
+        self._pub = None
+        self._sub = None
+        self._latest = None
+        self._latest_lock = threading.Lock()
+
+    def where(self) -> str:
+        return f"{self.key}/rpc via {', '.join(self.connect) or 'scouting'}"
+
+    def _call(self, kind, step, t, dt, values, text="", what="", timeout_hint=False):
+        self.seq += 1
+        seq = self.seq
+        msg = encode(kind, OK, seq, step, t, dt, values, text, session=self.session_id)
+        self.counters.add("sent")
+        if self.log is not None:
+            self.log.write("tx", self.name, what or str(kind), seq, step, t, values)
+        got, repliers, refused = None, set(), None
+        for reply in self._querier.get(payload=msg):
+            if reply.ok is None:
+                continue
+            replier = str(reply.replier_id) if reply.replier_id is not None else "?"
+            if self.server_id is not None and replier != self.server_id:
+                self.counters.add("foreign")  # another participant answering on our key
+                continue
+            try:
+                m = decode(reply.ok.payload.to_bytes())
+            except Malformed:
+                self.counters.add("malformed")
+                continue
+            if m.seq != seq or m.kind != kind or m.session != self.session_id:
+                self.counters.add("stale" if m.seq < seq else "foreign")
+                continue
+            if m.status == MALFORMED:
+                self.counters.add("malformed")
+                refused = refused or f"{what}: the server rejected the request: {m.text}"
+                continue
+            if m.status != OK:
+                refused = refused or f"{what} failed on the server: {m.text}"
+                continue
+            repliers.add(replier)
+            got = (m.values, m.text, replier)
+        if got is None and refused is not None:
+            raise BridgeProtocolError(self.name, t, refused)
+        if got is None:
+            hint = " (is `formation serve` running there?)" if timeout_hint else ""
+            raise BridgeTimeout(self.name, t,
+                                f"no answer to {what} from {self.where()} within {self.timeout:g} s{hint}")
+        if len(repliers) > 1:
+            raise BridgeProtocolError(self.name, t, f"{what}: {len(repliers)} participants answer on {self.key}/rpc "
+                                                    f"(Zenoh ids {', '.join(sorted(repliers))}); refusing to guess "
+                                                    "which one is the server")
+        self.counters.add("received")
+        if self.log is not None:
+            self.log.write("rx", self.name, what or str(kind), seq, step, t, got[0])
+        return got
+
+    def setup(self, start_time, stop_time, parameters, inputs, outputs):
+        self.t, self.k = start_time, 0
+        self.inputs, self.outputs = list(inputs), list(outputs)
+        self.in_values = [0.0] * len(inputs)
+        req = {"start": start_time, "stop": stop_time, "parameters": parameters, "inputs": inputs, "outputs": outputs}
+        self.session_id = secrets.randbits(64) | 1
+        self.server_id = None
+        self.out_values, _, self.server_id = self._call(SETUP, 0, start_time, 0.0, [], json.dumps(req), what="setup")
+        if len(self.out_values) != len(outputs):
+            raise BridgeProtocolError(self.name, start_time, f"setup: {len(self.out_values)} outputs answered, "
+                                                             f"expected {len(outputs)}")
+        self.feedthrough = self.has_feedthrough(self.variables, list(inputs), list(outputs))
+        self._dirty = False
+        if self.mode == "free-running":
+            self._pub = self.session.declare_publisher(f"{self.key}/in")
+            self._sub = self.session.declare_subscriber(f"{self.key}/out", self._on_sample)
+            self._in_seq = 0
+            self._last_rx = time.perf_counter()
+            self.max_age = self.max_age if self.max_age is not None else 0.05
+
+    def _on_sample(self, sample):
+        try:
+            kind, status, seq, step, t, dt, values, _, session = decode(sample.payload.to_bytes())
+        except Malformed:
+            self.counters.add("malformed")
+            return
+        if session != self.session_id:
+            self.counters.add("foreign")
+            return
+        with self._latest_lock:
+            if kind != SAMPLE or len(values) != len(self.outputs):
+                self.counters.add("malformed")
+            elif self._latest is not None and seq <= self._latest[0]:
+                self.counters.add("duplicate" if seq == self._latest[0] else "stale")
+            else:
+                self.counters.add("received")
+                self._latest = (seq, time.perf_counter(), t, values)
+                if self.log is not None:
+                    self.log.write("rx", self.name, "sample", seq, step, t, values)
+
+    def get_outputs(self):
+        if self.mode == "lockstep" and self._dirty and self.feedthrough:
+            self.out_values = self._call(EVAL, self.k, self.t, 0.0, self.in_values, what="eval")[0]
+            self._dirty = False
+        return self.out_values
+
+    def step(self, t, h):
+        self.t = t
+        if self.mode == "lockstep":
+            self.out_values = self._call(STEP, self.k, t, h, self.in_values, what="step")[0]
+            self._dirty = False
+        else:
+            self._in_seq += 1
+            self._pub.put(encode(SAMPLE, OK, self._in_seq, self.k, t, h, self.in_values, session=self.session_id))
+            if self.log is not None:
+                self.log.write("tx", self.name, "sample", self._in_seq, self.k, t, self.in_values)
+            now = time.perf_counter()
+            with self._latest_lock:
+                latest = self._latest
+            if latest is None or now - latest[1] > self.timeout:
+                since = now - (latest[1] if latest else self._last_rx)
+                raise BridgeTimeout(self.name, t, f"no sample on {self.key}/out for {since:.3g} s "
+                                                  f"(timeout {self.timeout:g} s)")
+            age = now - latest[1]
+            if age > self.max_age:
+                self.counters.add("stale_samples")
+            with self.counters.lock:
+                self.counters.max_age_s = max(self.counters.max_age_s, age)
+            self.out_values = latest[3]
+        self.k += 1
+
+    def get_extra(self, names):
+        """Non-Real outputs (alarms, flags), read at recording instants only."""
+        if self.mode == "free-running":
+            return [float("nan")] * len(names)
+        return self._call(EXTRA, self.k, self.t, 0.0, [], json.dumps(list(names)), what="get_extra")[0]
+
+    def terminate(self):
+        if self.session is None:
+            return
+        try:
+            self._call(TERMINATE, self.k, self.t, 0.0, [], what="terminate")
+        except Exception:  # the server may be gone: nothing to save
+            logger.debug("%s: terminate not answered", self.name)
+        self._close()
+
+    def _close(self):
+        for d in (getattr(self, "_sub", None), getattr(self, "_pub", None), self._querier):
+            if d is not None:
+                try:
+                    d.undeclare()
+                except Exception:
+                    logger.debug("undeclare failed", exc_info=True)
+        self._sub = self._pub = self._querier = None
+        if self.log is not None:
+            self.log.close()
+            self.log = None
+        if self._own_session and self.session is not None:
+            release_session(self.session)
+        self.session = None
+
+    def stats(self) -> dict:
+        return {"transport": "zenoh", "mode": self.mode, "key": self.key, **self.counters.as_dict()}

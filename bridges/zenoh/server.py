@@ -1,0 +1,255 @@
+"""The serving side: components behind queryables (lockstep) or on their own clock (free-running)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import struct
+import threading
+import time
+
+import zenoh
+
+from ..common import BridgeError, BridgeStateError, HostedComponent, SampleLog
+from .protocol import (
+    DEFAULT_LISTEN,
+    DESCRIBE,
+    ERROR,
+    EVAL,
+    EXTRA,
+    MALFORMED,
+    OK,
+    SAMPLE,
+    SETUP,
+    STALE,
+    STEP,
+    TERMINATE,
+    Malformed,
+    Message,
+    _as_list,
+    decode,
+    encode,
+    zenoh_config,
+)
+
+logger = logging.getLogger(__name__)
+
+
+# --- serving side --------------------------------------------------------------------------
+
+
+class ZenohServer:
+    """Serves components over Zenoh: lockstep (queryable) or free-running (own clock)."""
+
+    def __init__(self, hosts: dict, system: str = "formation", listen=None, connect=None,
+                 free_running: bool = False, rate: float = 100.0, publish_variables: bool = False,
+                 log: SampleLog | None = None, session: zenoh.Session | None = None, config_file=None,
+                 lease: float = 10.0):
+        self.hosts = {n: (h if isinstance(h, HostedComponent) else HostedComponent(n, h, log, lease))
+                      for n, h in hosts.items()}
+        self.system, self.free_running, self.rate = system, free_running, rate
+        self.publish_variables = publish_variables
+        self._own = session is None
+        if session is None:
+            try:
+                session = zenoh.open(zenoh_config(_as_list(listen) or ([] if config_file else [DEFAULT_LISTEN]),
+                                                  _as_list(connect), config_file))
+            except BridgeError:
+                raise
+            except Exception as exc:
+                raise BridgeError(f"Zenoh session could not be opened on {listen or 'the configured endpoints'} "
+                                  f"({exc})") from None
+        self.session = session
+        self._decl = []
+        self._threads = []
+        self._stop = threading.Event()
+        self._latest_in: dict = {}
+        for name, host in self.hosts.items():
+            prefix = f"formation/{system}/{name}"
+            self._decl.append(self.session.declare_queryable(f"{prefix}/**", self._on_query(name, host, prefix)))
+            if free_running:
+                self._decl.append(self.session.declare_subscriber(f"{prefix}/in", self._on_input(name, host)))
+
+    def prefix(self, name) -> str:
+        return f"formation/{self.system}/{name}"
+
+    def _reply(self, query, *args, **kw):
+        query.reply(query.key_expr, encode(*args, **kw))
+
+    def _on_query(self, name, host: HostedComponent, prefix):
+        rpc = f"{prefix}/rpc"
+
+        def handler(query):
+            try:
+                if str(query.key_expr) != rpc:
+                    host.counters.add("unexpected_key")
+                    self._reply(query, DESCRIBE, MALFORMED, 0, 0, 0.0, 0.0, text=f"unexpected key {query.key_expr}")
+                    return
+                buf = query.payload.to_bytes() if query.payload is not None else b""
+                try:
+                    m = decode(buf)
+                except Malformed as exc:
+                    host.counters.add("malformed")
+                    self._reply(query, DESCRIBE, MALFORMED, 0, 0, 0.0, 0.0, text=str(exc))
+                    return
+                host.counters.add("received")
+                self._dispatch(query, name, host, m)
+            except BaseException as exc:  # never let a request kill the server
+                logger.error("%s: request failed: %s: %s", name, type(exc).__name__, exc)
+                try:
+                    self._reply(query, DESCRIBE, ERROR, 0, 0, 0.0, 0.0, text=f"{type(exc).__name__}: {exc}")
+                except BaseException:
+                    logger.debug("reply failed", exc_info=True)
+
+        return handler
+
+    def _dispatch(self, query, name, host, m: Message):
+        kind, seq, step, t, dt, session = m.kind, m.seq, m.step, m.t, m.dt, m.session
+
+        def reply(status, values=(), text="", k=kind):
+            self._reply(query, k, status, seq, step, t, dt, values, text=text, session=session)
+
+        if kind == DESCRIBE:
+            reply(OK, text=json.dumps({"variables": host.describe(), "free_running": self.free_running,
+                                       "rate": self.rate}))
+            return
+        if kind == SETUP:
+            try:
+                req = json.loads(m.text)
+                args = [req[k] for k in ("start", "stop", "parameters", "inputs", "outputs")]
+                if not (isinstance(args[2], dict) and isinstance(args[3], list) and isinstance(args[4], list)):
+                    raise ValueError("parameters must be an object, inputs and outputs lists")
+            except (ValueError, KeyError, TypeError) as exc:
+                host.counters.add("malformed")
+                reply(MALFORMED, text=f"setup request unreadable ({type(exc).__name__}: {exc})")
+                return
+            if session == 0:
+                host.counters.add("malformed")
+                reply(MALFORMED, text="setup without a session id")
+                return
+            try:
+                out = host.setup(*args, session=session)
+            except Exception as exc:
+                reply(ERROR, text=str(exc))
+                return
+            reply(OK, out)
+            if self.free_running:
+                self._start_clock(name, host, args[0])
+            return
+        if kind == EXTRA:
+            try:
+                names = json.loads(m.text)
+                out = host.extra(names if isinstance(names, list) else [], session)
+            except Exception as exc:
+                reply(ERROR, text=str(exc))
+                return
+            reply(OK, out)
+            return
+        if kind == TERMINATE:
+            try:
+                host.terminate(session)
+            except BridgeStateError as exc:
+                reply(ERROR, text=str(exc))
+                return
+            reply(OK)
+            return
+        if kind in (EVAL, STEP):
+            if host.state != "ready" or session != host.session:
+                try:
+                    host._require(session, "step" if kind == STEP else "evaluate")  # counts and explains
+                except BridgeStateError as exc:
+                    reply(ERROR, text=str(exc))
+                return
+            cached = host.check_seq(seq)
+            if cached is False:
+                reply(STALE, text=f"sequence {seq} <= {host.last_seq}")
+                return
+            if cached is not None:
+                query.reply(query.key_expr, cached)
+                return
+            if len(m.values) != len(host.inputs):
+                host.counters.add("malformed")
+                reply(MALFORMED, text=f"{len(m.values)} inputs, expected {len(host.inputs)}")
+                return
+            try:
+                out = (host.evaluate(seq, step, t, m.values, session) if kind == EVAL
+                       else host.step(seq, step, t, dt, m.values, session))
+            except Exception as exc:
+                reply(ERROR, text=str(exc))
+                return
+            rep = encode(kind, OK, seq, step, t, dt, out, session=session)
+            host.last_seq, host.last_reply = seq, rep
+            host.counters.add("sent")
+            query.reply(query.key_expr, rep)
+            return
+        host.counters.add("malformed")
+        reply(MALFORMED, text=f"kind {kind} not served")
+
+    # free-running: the component runs on the server's wall clock
+    def _on_input(self, name, host):
+        def handler(sample):
+            try:
+                kind, _, seq, step, t, dt, values, _, session = decode(sample.payload.to_bytes())
+            except Malformed:
+                host.counters.add("malformed")
+                return
+            if session != host.session:
+                host.counters.add("foreign")
+                return
+            last = self._latest_in.get(name)
+            if kind != SAMPLE or len(values) != len(host.inputs):
+                host.counters.add("malformed")
+            elif last is not None and seq <= last[0]:
+                host.counters.add("duplicate" if seq == last[0] else "stale")
+            else:
+                host.counters.add("received")
+                self._latest_in[name] = (seq, values)
+        return handler
+
+    def _start_clock(self, name, host, t0):
+        pub = self.session.declare_publisher(f"{self.prefix(name)}/out")
+        var_pubs = ([self.session.declare_publisher(f"{self.prefix(name)}/var/{v}") for v in host.outputs]
+                    if self.publish_variables else [])
+
+        def loop():
+            dt, k, t = 1.0 / self.rate, 0, t0
+            wall0 = time.perf_counter()
+            while not self._stop.is_set() and host.ready:
+                latest = self._latest_in.get(name)
+                inputs = latest[1] if latest else None
+                try:
+                    if inputs is not None:
+                        out = host.step(k, k, t, dt, inputs, host.session)
+                    else:
+                        out = host.evaluate(k, k, t, [0.0] * len(host.inputs), host.session) if host.inputs else \
+                            host.step(k, k, t, dt, [], host.session)
+                except Exception:
+                    logger.exception("%s: free-running step failed", name)
+                    break
+                pub.put(encode(SAMPLE, OK, k, k, t, dt, out, session=host.session))
+                for p, v in zip(var_pubs, out):
+                    p.put(struct.pack("<d", v))
+                host.counters.add("sent")
+                k += 1
+                t = t0 + k * dt
+                delay = wall0 + k * dt - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+
+        th = threading.Thread(target=loop, name=f"free-running {name}", daemon=True)
+        th.start()
+        self._threads.append(th)
+
+    def close(self):
+        self._stop.set()
+        for th in self._threads:
+            th.join(timeout=2.0)
+        for d in self._decl:
+            try:
+                d.undeclare()
+            except Exception:
+                logger.debug("undeclare failed", exc_info=True)
+        for h in self.hosts.values():
+            h.terminate()
+        if self._own:
+            self.session.close()
