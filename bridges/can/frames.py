@@ -133,12 +133,29 @@ def decode_frame(specs, j, data):
     return out, counter
 
 
+# CONTROL: command, exchange counter, step number, dt [0.1 ms]; STATUS: status, counter, step
+CONTROL = struct.Struct("<BBIH")
+STATUS = struct.Struct("<BBIxx")
+DT_SCALE = 1e-4  # [s] per unit of CONTROL's dt
+
+
 def control_frame(command: int, counter: int, step: int, dt: float) -> bytes:
-    return struct.pack("<BBIH", command, counter & 0xFF, step & 0xFFFFFFFF, int(round(dt * 1e4)))
+    return CONTROL.pack(command, counter & 0xFF, step & 0xFFFFFFFF, int(round(dt / DT_SCALE)))
+
+
+def read_control(data: bytes) -> tuple[int, int, int, float]:
+    """(command, counter, step, dt [s]) of a CONTROL frame."""
+    command, counter, step, dt_raw = CONTROL.unpack(data)
+    return command, counter, step, dt_raw * DT_SCALE
 
 
 def status_frame(status: int, counter: int, step: int) -> bytes:
-    return struct.pack("<BBIxx", status, counter & 0xFF, step & 0xFFFFFFFF)
+    return STATUS.pack(status, counter & 0xFF, step & 0xFFFFFFFF)
+
+
+def read_status(data: bytes) -> tuple[int, int, int]:
+    """(status, counter, step) of a STATUS frame."""
+    return STATUS.unpack(data)
 
 
 def default_base_id(index: int) -> int:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import struct
 import threading
 import time
 
@@ -28,6 +27,7 @@ from .frames import (
     default_base_id,
     encode_values,
     layout_for,
+    read_control,
     status_frame,
 )
 
@@ -37,7 +37,7 @@ logger = logging.getLogger(__name__)
 # --- serving side ------------------------------------------------------------------------------
 
 
-class CanNode:
+class CanNode(can.Listener):
     """Serves one component as a CAN node (lockstep, or free-running at ``rate``)."""
 
     def __init__(self, host: HostedComponent, layout: CanLayout, bus, parameters=None, start_time=0.0,
@@ -75,6 +75,13 @@ class CanNode:
             self.bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
             self.counters.add("sent")
 
+    def on_message_received(self, msg) -> None:
+        """python-can Listener: every frame of the bus (a bad one never raises)."""
+        try:
+            self.handle(msg)
+        except Exception:  # a bad frame never kills the node
+            logger.exception("CAN node %s: frame %s", self.host.name, msg)
+
     def handle(self, msg) -> None:
         lay = self.layout
         arb = msg.arbitration_id
@@ -88,69 +95,79 @@ class CanNode:
         if msg.dlc != 8 or len(msg.data) != 8:
             self.counters.add("malformed")
             return
-        data = bytes(msg.data)
         if off < OUT_OFF:
-            j = off - IN_OFF
-            if j >= lay.in_frames():
-                self.counters.add("unexpected_key")
+            self._input(off - IN_OFF, bytes(msg.data))
+        else:
+            self._control(*read_control(bytes(msg.data)))
+
+    def _input(self, j, data):
+        lay = self.layout
+        if j >= lay.in_frames():
+            self.counters.add("unexpected_key")
+            return
+        try:
+            vals, c = decode_frame(lay.inputs, j, data)
+        except ValueError:
+            self.counters.add("out_of_range")
+            return
+        self.inputs[2 * j: 2 * j + len(vals)] = vals
+        self.in_counters[j] = c
+        self.counters.add("received")
+
+    def _control(self, command, counter, step, dt):
+        in_run = self.host.ready and time.monotonic() - self._last_seen < self.lease
+        if command == TERMINATE:
+            if in_run and self.last is not None and counter == (self.last[0] + 1) & 0xFF:
+                self.host.terminate()
+                self.last = None
+            else:
+                self.counters.add("out_of_order")
+            return
+        if command == RESET:
+            if in_run:  # a run is going on: only its own master's next exchange is honoured
+                self.counters.add("foreign")
                 return
             try:
-                vals, c = decode_frame(lay.inputs, j, data)
-            except ValueError:
-                self.counters.add("out_of_range")
-                return
-            self.inputs[2 * j: 2 * j + len(vals)] = vals
-            self.in_counters[j] = c
-            self.counters.add("received")
-            return
-        command, counter, step, dt_raw = struct.unpack("<BBIH", data)
-        dt = dt_raw / 1e4
-        in_run = self.host.ready and time.monotonic() - self._last_seen < self.lease
-        try:
-            if command == TERMINATE:
-                if in_run and self.last is not None and counter == (self.last[0] + 1) & 0xFF:
-                    self.host.terminate()
-                    self.last = None
-                else:
-                    self.counters.add("out_of_order")
-                return
-            if command == RESET:
-                if in_run:  # a run is going on: only its own master's next exchange is honoured
-                    self.counters.add("foreign")
-                    return
                 out = self._setup()
-                self._last_seen = time.monotonic()
-                self.last = (counter, step, command, self._frames(out, counter, step))
-                self._send_all(self.last[3])
-                return
-            if command not in (EVAL, STEP):
-                self.counters.add("malformed")
-                return
-            if self.last is not None and self.last[:3] == (counter, step, command):
-                self.counters.add("duplicate")
-                self._send_all(self.last[3])
-                return
-            if not self.host.ready or self.last is None or counter != (self.last[0] + 1) & 0xFF:
-                self.counters.add("out_of_order")  # not the next exchange of the run: ignored
-                return
+                frames = self._frames(out, counter, step)
+            except Exception:
+                logger.exception("CAN node %s: reset failed", self.host.name)
+                frames = [(self.layout.status_id, status_frame(1, counter, step))]
             self._last_seen = time.monotonic()
-            if any(c != counter for c in self.in_counters):
-                self.counters.add("stale")  # an input frame of this step is missing: answer an error
-                self._send_all([(lay.status_id, status_frame(1, counter, step))])
-                return
-            t = self._t0 + step * (dt if command == STEP else self._dt)
-            if command == STEP:
-                self._dt = dt
-                out = self.host.step(step, step, t, dt, list(self.inputs))
-            else:
-                t = self._t0 + step * getattr(self, "_dt", 0.0)
-                out = self.host.evaluate(step, step, t, list(self.inputs))
-            frames = self._frames(out, counter, step)
-        except Exception:
-            logger.exception("CAN node %s failed", self.host.name)
-            frames = [(lay.status_id, status_frame(1, counter, step))]
+            self.last = (counter, step, command, frames)
+            self._send_all(frames)
+            return
+        if command not in (EVAL, STEP):
+            self.counters.add("malformed")
+            return
+        if self.last is not None and self.last[:3] == (counter, step, command):
+            self.counters.add("duplicate")
+            self._send_all(self.last[3])
+            return
+        if not self.host.ready or self.last is None or counter != (self.last[0] + 1) & 0xFF:
+            self.counters.add("out_of_order")  # not the next exchange of the run: ignored
+            return
+        self._last_seen = time.monotonic()
+        frames = self._exchange(command, counter, step, dt)
         self.last = (counter, step, command, frames)
         self._send_all(frames)
+
+    def _exchange(self, command, counter, step, dt):
+        """The node's answer to an EVALUATE or STEP: output frames and STATUS (or an error)."""
+        status_error = [(self.layout.status_id, status_frame(1, counter, step))]
+        if any(c != counter for c in self.in_counters):
+            self.counters.add("stale")  # an input frame of this exchange is missing: answer an error
+            return status_error
+        try:
+            if command == STEP:
+                self._dt = dt
+                out = self.host.step(step, step, self._t0 + step * dt, dt, list(self.inputs))
+            else:
+                out = self.host.evaluate(step, step, self._t0 + step * self._dt, list(self.inputs))
+            return self._frames(out, counter, step)
+        except Exception:
+            logger.exception("CAN node %s failed", self.host.name)
+            return status_error
 
     def run_free(self):
         """Free-running: step at ``rate`` on the wall clock, send outputs cyclically."""
@@ -169,39 +186,21 @@ class CanNode:
 
 
 class CanServer:
-    """Hosts CanNodes on one bus; one receive thread dispatches frames by id."""
+    """Hosts CanNodes on one bus: python-can's Notifier hands every frame to each node (a
+    :class:`can.Listener`); free-running nodes step in threads of their own."""
 
     def __init__(self, nodes: list, bus):
         self.nodes, self.bus = nodes, bus
-        self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._rx, daemon=True, name="can rx")]
-        for n in nodes:
-            if n.free_running:
-                self._threads.append(threading.Thread(target=n.run_free, daemon=True, name="can free-running"))
+        self._threads = [threading.Thread(target=n.run_free, daemon=True, name="can free-running")
+                         for n in nodes if n.free_running]
         for th in self._threads:
             th.start()
-
-    def _rx(self):
-        while not self._stop.is_set():
-            try:
-                msg = self.bus.recv(timeout=0.1)
-            except Exception:
-                if self._stop.is_set():
-                    return
-                logger.exception("CAN receive failed")
-                continue
-            if msg is None:
-                continue
-            for n in self.nodes:
-                try:
-                    n.handle(msg)
-                except Exception:  # a bad frame never kills the node
-                    logger.exception("CAN node %s: frame %s", n.host.name, msg)
+        self.notifier = can.Notifier(bus, list(nodes), timeout=0.1)
 
     def close(self):
-        self._stop.set()
         for n in self.nodes:
             n._stop.set()
+        self.notifier.stop()
         for th in self._threads:
             th.join(timeout=2.0)
         for n in self.nodes:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 import math
-import struct
 import time
 
 import can
@@ -31,6 +30,7 @@ from .frames import (
     default_base_id,
     encode_values,
     layout_for,
+    read_status,
 )
 
 logger = logging.getLogger(__name__)
@@ -130,61 +130,65 @@ class CanRemote(RemoteInputs, Component):
         self._send(lay.control_id, control_frame(command, counter, step, dt))
         got, accepted = set(), {}
         deadline = time.perf_counter() + self.timeout
-        n_out = lay.out_frames()
         while True:
             left = deadline - time.perf_counter()
             if left <= 0:
                 raise BridgeTimeout(self.name, t, f"no answer to {what} (step {step}) on {self.where} within "
-                                                  f"{self.timeout:g} s ({len(got)}/{n_out} output frames)")
+                                                  f"{self.timeout:g} s ({len(got)}/{lay.out_frames()} output frames)")
             msg = self.bus.recv(timeout=left)
-            if msg is None:
-                continue
-            arb = msg.arbitration_id
-            if msg.is_extended_id or not (lay.base_id <= arb < lay.base_id + BLOCK):
-                continue  # someone else's traffic
-            off = arb - lay.base_id
-            if off < OUT_OFF or off == CONTROL_OFF:
-                self._foreign(msg, t, what)  # master -> node direction: only ours (echoed) may appear
-                continue
-            if off >= OUT_OFF + n_out and off not in (FLAGS_OFF, STATUS_OFF):
-                self.counters.add("unexpected_key")
-                continue
-            if msg.dlc != 8 or len(msg.data) != 8:
-                self.counters.add("malformed")
-                continue
-            data = bytes(msg.data)
-            if off == STATUS_OFF:
-                status, c, s_step = struct.unpack("<BBIxx", data)
-                if c != counter or s_step != (step & 0xFFFFFFFF):
-                    self._stale(arb, data, c, t, what)
-                    continue
-                self._same_answer(arb, data, accepted, counter, t, what)
-                if status != 0:
-                    raise BridgeProtocolError(self.name, t, f"{what}: the node reported an error (status {status})")
-                if len(got) < n_out:
-                    raise BridgeProtocolError(self.name, t, f"{what}: status before {n_out - len(got)} of "
-                                                            f"{n_out} output frames (frames lost)")
+            if msg is not None and self._take(msg, counter, step, t, what, got, accepted):
                 self.counters.add("received")
                 self._answered = (counter, accepted)
                 return
-            if off == FLAGS_OFF:
-                bits = int.from_bytes(data, "little")
-                self.flag_values = [float((bits >> i) & 1) for i in range(len(lay.flags))]
-                continue
-            j = off - OUT_OFF
-            try:
-                vals, c = decode_frame(lay.outputs, j, data)
-            except ValueError:
-                self.counters.add("out_of_range")
-                continue
-            if c != counter:
+
+    def _take(self, msg, counter, step, t, what, got, accepted) -> bool:
+        """One received frame of exchange ``counter``; True once its STATUS completes it."""
+        lay = self.layout
+        arb, n_out = msg.arbitration_id, lay.out_frames()
+        if msg.is_extended_id or not (lay.base_id <= arb < lay.base_id + BLOCK):
+            return False  # someone else's traffic
+        off = arb - lay.base_id
+        if off < OUT_OFF or off == CONTROL_OFF:
+            self._foreign(msg, t, what)  # master -> node direction: only ours (echoed) may appear
+            return False
+        if off >= OUT_OFF + n_out and off not in (FLAGS_OFF, STATUS_OFF):
+            self.counters.add("unexpected_key")
+            return False
+        if msg.dlc != 8 or len(msg.data) != 8:
+            self.counters.add("malformed")
+            return False
+        data = bytes(msg.data)
+        if off == STATUS_OFF:
+            status, c, s_step = read_status(data)
+            if c != counter or s_step != (step & 0xFFFFFFFF):
                 self._stale(arb, data, c, t, what)
-                continue
-            if j in got:
-                self.counters.add("duplicate")
+                return False
             self._same_answer(arb, data, accepted, counter, t, what)
-            got.add(j)
-            self.all_out[2 * j: 2 * j + len(vals)] = vals
+            if status != 0:
+                raise BridgeProtocolError(self.name, t, f"{what}: the node reported an error (status {status})")
+            if len(got) < n_out:
+                raise BridgeProtocolError(self.name, t, f"{what}: status before {n_out - len(got)} of "
+                                                        f"{n_out} output frames (frames lost)")
+            return True
+        if off == FLAGS_OFF:
+            bits = int.from_bytes(data, "little")
+            self.flag_values = [float((bits >> i) & 1) for i in range(len(lay.flags))]
+            return False
+        j = off - OUT_OFF
+        try:
+            vals, c = decode_frame(lay.outputs, j, data)
+        except ValueError:
+            self.counters.add("out_of_range")
+            return False
+        if c != counter:
+            self._stale(arb, data, c, t, what)
+            return False
+        if j in got:
+            self.counters.add("duplicate")
+        self._same_answer(arb, data, accepted, counter, t, what)
+        got.add(j)
+        self.all_out[2 * j: 2 * j + len(vals)] = vals
+        return False
 
     # CAN frames have no sender: a participant answering for the node shows as a second,
     # different answer to one exchange (in it, or late, after the master moved on)
