@@ -104,86 +104,85 @@ class ZenohServer:
         return handler
 
     def _dispatch(self, query, name, host, m: Message):
-        kind, seq, step, t, dt, session = m.kind, m.seq, m.step, m.t, m.dt, m.session
+        def reply(status, values=(), text=""):
+            self._reply(query, m.kind, status, m.seq, m.step, m.t, m.dt, values, text=text, session=m.session)
 
-        def reply(status, values=(), text="", k=kind):
-            self._reply(query, k, status, seq, step, t, dt, values, text=text, session=session)
+        handler = {DESCRIBE: self._describe, SETUP: self._setup, EXTRA: self._extra, TERMINATE: self._terminate,
+                   EVAL: self._exchange, STEP: self._exchange}.get(m.kind)
+        if handler is None:
+            host.counters.add("malformed")
+            reply(MALFORMED, text=f"kind {m.kind} not served")
+            return
+        try:
+            handler(query, name, host, m, reply)
+        except BridgeStateError as exc:  # the request does not fit the component's state
+            reply(ERROR, text=str(exc))
 
-        if kind == DESCRIBE:
-            reply(OK, text=json.dumps({"variables": host.describe(), "free_running": self.free_running,
-                                       "rate": self.rate}))
+    def _describe(self, query, name, host, m, reply):
+        reply(OK, text=json.dumps({"variables": host.describe(), "free_running": self.free_running,
+                                   "rate": self.rate}))
+
+    def _setup(self, query, name, host, m, reply):
+        try:
+            req = json.loads(m.text)
+            args = [req[k] for k in ("start", "stop", "parameters", "inputs", "outputs")]
+            if not (isinstance(args[2], dict) and isinstance(args[3], list) and isinstance(args[4], list)):
+                raise ValueError("parameters must be an object, inputs and outputs lists")
+        except (ValueError, KeyError, TypeError) as exc:
+            host.counters.add("malformed")
+            reply(MALFORMED, text=f"setup request unreadable ({type(exc).__name__}: {exc})")
             return
-        if kind == SETUP:
-            try:
-                req = json.loads(m.text)
-                args = [req[k] for k in ("start", "stop", "parameters", "inputs", "outputs")]
-                if not (isinstance(args[2], dict) and isinstance(args[3], list) and isinstance(args[4], list)):
-                    raise ValueError("parameters must be an object, inputs and outputs lists")
-            except (ValueError, KeyError, TypeError) as exc:
-                host.counters.add("malformed")
-                reply(MALFORMED, text=f"setup request unreadable ({type(exc).__name__}: {exc})")
-                return
-            if session == 0:
-                host.counters.add("malformed")
-                reply(MALFORMED, text="setup without a session id")
-                return
-            try:
-                out = host.setup(*args, session=session)
-            except Exception as exc:
-                reply(ERROR, text=str(exc))
-                return
-            reply(OK, out)
-            if self.free_running:
-                self._start_clock(name, host, args[0])
+        if m.session == 0:
+            host.counters.add("malformed")
+            reply(MALFORMED, text="setup without a session id")
             return
-        if kind == EXTRA:
-            try:
-                names = json.loads(m.text)
-                out = host.extra(names if isinstance(names, list) else [], session)
-            except Exception as exc:
-                reply(ERROR, text=str(exc))
-                return
-            reply(OK, out)
+        try:
+            out = host.setup(*args, session=m.session)
+        except Exception as exc:
+            reply(ERROR, text=str(exc))
             return
-        if kind == TERMINATE:
-            try:
-                host.terminate(session)
-            except BridgeStateError as exc:
-                reply(ERROR, text=str(exc))
-                return
-            reply(OK)
+        reply(OK, out)
+        if self.free_running:
+            self._start_clock(name, host, args[0])
+
+    def _extra(self, query, name, host, m, reply):
+        try:
+            names = json.loads(m.text)
+            out = host.extra(names if isinstance(names, list) else [], m.session)
+        except Exception as exc:
+            reply(ERROR, text=str(exc))
             return
-        if kind in (EVAL, STEP):
-            if host.state != "ready" or session != host.session:
-                try:
-                    host._require(session, "step" if kind == STEP else "evaluate")  # counts and explains
-                except BridgeStateError as exc:
-                    reply(ERROR, text=str(exc))
-                return
-            cached = host.check_seq(seq)
-            if cached is False:
-                reply(STALE, text=f"sequence {seq} <= {host.last_seq}")
-                return
-            if cached is not None:
-                query.reply(query.key_expr, cached)
-                return
-            if len(m.values) != len(host.inputs):
-                host.counters.add("malformed")
-                reply(MALFORMED, text=f"{len(m.values)} inputs, expected {len(host.inputs)}")
-                return
-            try:
-                out = (host.evaluate(seq, step, t, m.values, session) if kind == EVAL
-                       else host.step(seq, step, t, dt, m.values, session))
-            except Exception as exc:
-                reply(ERROR, text=str(exc))
-                return
-            rep = encode(kind, OK, seq, step, t, dt, out, session=session)
-            host.last_seq, host.last_reply = seq, rep
-            host.counters.add("sent")
-            query.reply(query.key_expr, rep)
+        reply(OK, out)
+
+    def _terminate(self, query, name, host, m, reply):
+        host.terminate(m.session)
+        reply(OK)
+
+    def _exchange(self, query, name, host, m, reply):
+        """EVAL or STEP: answered once per sequence number (a repeat from the cache)."""
+        if host.state != "ready" or m.session != host.session:
+            host._require(m.session, "step" if m.kind == STEP else "evaluate")  # counts and explains
+        cached = host.check_seq(m.seq)
+        if cached is False:
+            reply(STALE, text=f"sequence {m.seq} <= {host.last_seq}")
             return
-        host.counters.add("malformed")
-        reply(MALFORMED, text=f"kind {kind} not served")
+        if cached is not None:
+            query.reply(query.key_expr, cached)
+            return
+        if len(m.values) != len(host.inputs):
+            host.counters.add("malformed")
+            reply(MALFORMED, text=f"{len(m.values)} inputs, expected {len(host.inputs)}")
+            return
+        try:
+            out = (host.evaluate(m.seq, m.step, m.t, m.values, m.session) if m.kind == EVAL
+                   else host.step(m.seq, m.step, m.t, m.dt, m.values, m.session))
+        except Exception as exc:
+            reply(ERROR, text=str(exc))
+            return
+        rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, session=m.session)
+        host.last_seq, host.last_reply = m.seq, rep
+        host.counters.add("sent")
+        query.reply(query.key_expr, rep)
 
     # free-running: the component runs on the server's wall clock
     def _on_input(self, name, host):
