@@ -6,6 +6,7 @@ See README.md ("Scenario files") for the schema; the shipped scenarios are in
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -117,6 +118,39 @@ _CHOICES = {("formation", "topology"): ("right-wing", "chain", "star", "tree"),
 def load_scenario(path) -> Scenario:
     """Parse and check a scenario file; every error names the file and the key."""
     path = Path(path)
+    text, data = _read(path)
+    unknown = set(data) - _TOP
+    if unknown:
+        raise ScenarioError(f"{path}: unknown key '{sorted(unknown)[0]}'{_suggest(sorted(unknown)[0], _TOP)}")
+    sc = Scenario(name=checks.safe_name(data.get("name", path.stem), f"{path}: name"), path=path, text=text)
+    sc.title = _typed(data.get("title", ""), str, f"{path}: title")
+    sc.description = _typed(data.get("description", ""), str, f"{path}: description")
+    for section, schema in _SECTIONS.items():
+        if section in data:
+            _section(path, section, schema, data[section], getattr(sc, section))
+    if "system" in data:
+        sysfile = Path(_typed(data["system"], str, f"{path}: system"))
+        sc.system = sysfile if sysfile.is_absolute() else (path.parent / sysfile)
+    _check_run(path, sc.run)
+    sc.attacks = _attacks(path, data.get("attack", []))
+    if "compare" in data:
+        cmp = data["compare"]
+        if not isinstance(cmp, dict) or set(cmp) - {"baseline"}:
+            raise ScenarioError(f"{path}: [compare] must be a table with the key 'baseline' (a scenario name), "
+                                f"got {cmp!r}")
+        if "baseline" in cmp:
+            checks.safe_name(cmp["baseline"], f"{path}: [compare] baseline")
+        sc.compare = dict(cmp)
+    sc.remote = _remote_tables(path, data.get("remote", {}))
+    return sc
+
+
+def _suggest(key, known) -> str:
+    close = difflib.get_close_matches(key, list(known), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else f" (known: {', '.join(sorted(known))})"
+
+
+def _read(path: Path) -> tuple[str, dict]:
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
         raise ScenarioError(f"scenario file not found: {path} (shipped scenarios: {known})")
@@ -128,42 +162,33 @@ def load_scenario(path) -> Scenario:
         if len(raw) > 1 << 20:
             raise ScenarioError(f"{path}: {len(raw)} bytes; a scenario file is at most 1 MiB")
         text = raw.decode("utf-8")
-        data = tomllib.loads(text)
+        return text, tomllib.loads(text)
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{path}: not a text file (not UTF-8 at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    unknown = set(data) - _TOP
-    if unknown:
-        raise ScenarioError(f"{path}: unknown key '{sorted(unknown)[0]}' (known: {', '.join(sorted(_TOP))})")
-    sc = Scenario(name=checks.safe_name(data.get("name", path.stem), f"{path}: name"), path=path, text=text)
-    sc.title = _typed(data.get("title", ""), str, f"{path}: title")
-    sc.description = _typed(data.get("description", ""), str, f"{path}: description")
-    for section, schema in _SECTIONS.items():
-        if section not in data:
-            continue
-        table = data[section]
-        if not isinstance(table, dict):
-            raise ScenarioError(f"{path}: [{section}] must be a table")
-        target = getattr(sc, section)
-        for key, value in table.items():
-            if key not in schema:
-                raise ScenarioError(f"{path}: [{section}] unknown key '{key}' (known: {', '.join(schema)})")
-            where = f"{path}: [{section}] {key}"
-            value = _typed(value, schema[key], where)
-            if (section, key) in _BOUNDS:
-                lo, hi, lo_open = _BOUNDS[section, key]
-                value = (checks.integer(value, where, lo, hi) if schema[key] is int
-                         else checks.number(value, where, lo, hi, lo_open=lo_open))
-            if (section, key) in _CHOICES:
-                value = checks.choice(value, where, _CHOICES[section, key])
-            target[key] = value
-    if "system" in data:
-        sysfile = Path(_typed(data["system"], str, f"{path}: system"))
-        sc.system = sysfile if sysfile.is_absolute() else (path.parent / sysfile)
-    run = sc.run
+
+
+def _section(path, section, schema, table, target) -> None:
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{path}: [{section}] must be a table")
+    for key, value in table.items():
+        if key not in schema:
+            raise ScenarioError(f"{path}: [{section}] unknown key '{key}'{_suggest(key, schema)}")
+        where = f"{path}: [{section}] {key}"
+        value = _typed(value, schema[key], where)
+        if (section, key) in _BOUNDS:
+            lo, hi, lo_open = _BOUNDS[section, key]
+            value = (checks.integer(value, where, lo, hi) if schema[key] is int
+                     else checks.number(value, where, lo, hi, lo_open=lo_open))
+        if (section, key) in _CHOICES:
+            value = checks.choice(value, where, _CHOICES[section, key])
+        target[key] = value
+
+
+def _check_run(path, run) -> None:
     if run["step"] <= 0 or run["stop"] <= run["start"]:
         raise ScenarioError(f"{path}: [run] needs step > 0 and stop > start (step={run['step']}, "
                             f"start={run['start']}, stop={run['stop']})")
@@ -175,55 +200,52 @@ def load_scenario(path) -> Scenario:
         raise ScenarioError(f"{path}: [run] ordering must be 'jacobi' or 'gauss-seidel', got {run['ordering']!r}")
     if run["record"] not in ("default", "all"):
         raise ScenarioError(f"{path}: [run] record must be 'default' or 'all', got {run['record']!r}")
-    attacks = data.get("attack", [])
-    if not isinstance(attacks, list):
+
+
+def _attacks(path, tables) -> list:
+    if not isinstance(tables, list):
         raise ScenarioError(f"{path}: 'attack' must be an array of tables ([[attack]])")
-    for i, a in enumerate(attacks):
-        where = f"{path}: [[attack]] #{i + 1}"
-        if not isinstance(a, dict):
-            raise ScenarioError(f"{where}: must be a table")
-        for key in a:
-            if key not in _ATTACK:
-                raise ScenarioError(f"{where}: unknown key '{key}' (known: {', '.join(_ATTACK)})")
-        for key in ("robot", "type", "onset"):
-            if key not in a:
-                raise ScenarioError(f"{where}: missing '{key}'")
-        if not isinstance(a["type"], str) or a["type"] not in ATTACK_TYPES:
-            raise ScenarioError(f"{where}: type must be one of {sorted(ATTACK_TYPES)}, got {a['type']!r}")
-        at = Attack(robot=checks.safe_name(a["robot"], f"{where} robot"), type=a["type"],
-                    onset=checks.number(a["onset"], f"{where} onset", 0.0, 1e9))
-        for key, forever in (("duration", True), ("sensor_onset", False), ("sensor_duration", True)):
-            if key in a:
-                setattr(at, key, checks.number(a[key], f"{where} {key}", 0.0, 1e9, lo_open=forever,
-                                               allow_inf=forever))
-        for key in ("offset", "amplitude", "frequency", "phase"):
-            if key in a:
-                setattr(at, key, _pair(a[key], f"{where} {key}"))
-        if at.duration <= 0:
-            raise ScenarioError(f"{where}: duration must be > 0, got {at.duration}")
-        sc.attacks.append(at)
-    robots = [a.robot for a in sc.attacks]
+    attacks = [_attack(a, f"{path}: [[attack]] #{i + 1}") for i, a in enumerate(tables)]
+    robots = [a.robot for a in attacks]
     if len(set(robots)) != len(robots):
         raise ScenarioError(f"{path}: more than one [[attack]] on one robot")
-    if "compare" in data:
-        cmp = data["compare"]
-        if not isinstance(cmp, dict) or set(cmp) - {"baseline"}:
-            raise ScenarioError(f"{path}: [compare] must be a table with the key 'baseline' (a scenario name), "
-                                f"got {cmp!r}")
-        if "baseline" in cmp:
-            checks.safe_name(cmp["baseline"], f"{path}: [compare] baseline")
-        sc.compare = dict(cmp)
-    remote = data.get("remote", {})
+    return attacks
+
+
+def _attack(a, where) -> Attack:
+    if not isinstance(a, dict):
+        raise ScenarioError(f"{where}: must be a table")
+    for key in a:
+        if key not in _ATTACK:
+            raise ScenarioError(f"{where}: unknown key '{key}'{_suggest(key, _ATTACK)}")
+    for key in ("robot", "type", "onset"):
+        if key not in a:
+            raise ScenarioError(f"{where}: missing '{key}'")
+    if not isinstance(a["type"], str) or a["type"] not in ATTACK_TYPES:
+        raise ScenarioError(f"{where}: type must be one of {sorted(ATTACK_TYPES)}, got {a['type']!r}")
+    at = Attack(robot=checks.safe_name(a["robot"], f"{where} robot"), type=a["type"],
+                onset=checks.number(a["onset"], f"{where} onset", 0.0, 1e9))
+    for key, forever in (("duration", True), ("sensor_onset", False), ("sensor_duration", True)):
+        if key in a:
+            setattr(at, key, checks.number(a[key], f"{where} {key}", 0.0, 1e9, lo_open=forever, allow_inf=forever))
+    for key in ("offset", "amplitude", "frequency", "phase"):
+        if key in a:
+            setattr(at, key, _pair(a[key], f"{where} {key}"))
+    return at
+
+
+def _remote_tables(path, remote) -> dict:
     if not isinstance(remote, dict):
         raise ScenarioError(f'{path}: remote must be tables [remote."<component>"], got {remote!r}')
+    out = {}
     for comp, spec in remote.items():
         parse_options(spec, f'{path}: [remote."{comp}"]')  # every key checked now; used at run time
         spec = dict(spec)
         for key in ("config", "dbc", "replay"):  # files the run reads: relative to the scenario file
             if isinstance(spec.get(key), str) and not Path(spec[key]).is_absolute():
                 spec[key] = str(path.parent / spec[key])
-        sc.remote[comp] = spec
-    return sc
+        out[comp] = spec
+    return out
 
 
 def shipped_scenarios() -> list[Path]:
