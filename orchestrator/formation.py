@@ -85,40 +85,58 @@ def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source:
         sysm.add(ctrl, fmu["LeaderController" if leader else "FollowerController"], **cparams)
         sysm.add(aux, fmu["AuxDetector"], **robot_p)
         sysm.add(att, fmu["Attacker"], **robot_p, **{"leader.d": rp.d})
-        # actuator channel: controller -> attacker -> plant
-        for c in ("tau_v", "tau_w"):
-            sysm.connect((ctrl, f"torque.{c}"), (att, f"tau_in.{c}"))
-            sysm.connect((att, f"tau_out.{c}"), (plant, f"torque.{c}"))
-        # sensor channel: plant -> attacker -> controller
-        for s in ("x", "y", "theta", "v", "w", "L", "psi"):
-            src = f"pose.{s}" if s in ("x", "y", "theta") else f"vel.{s}" if s in ("v", "w") else f"sep.{s}"
-            sysm.connect((plant, src), (att, f"sensor_in.{s}"))
-        ys = ("x", "y", "theta", "v", "w") if leader else ("L", "psi", "theta", "v", "w")
-        for s in ys:
-            sysm.connect((att, f"sensor_out.{s}"), (ctrl, f"y.{s}"))
+        _wire_channels(sysm, r, leader)
         if leader:
-            for src, dst in (("pose.x", "x"), ("pose.y", "y"), ("pose.theta", "theta"), ("vel.v", "v"),
-                             ("vel.w", "w"), ("acc.v_dot", "v_dot"), ("acc.w_dot", "w_dot")):
-                sysm.connect(("cart", src), (ctrl, f"cart.{dst}"))
+            _wire_cart(sysm, ctrl)
         else:
-            lr = names[par]
-            for s in ("x", "y", "theta"):
-                sysm.connect((f"{lr}.plant", f"pose.{s}"), (plant, f"leader_pose.{s}"))
-                sysm.connect((f"{lr}.plant", f"pose.{s}"), (att, f"leader_pose.{s}"))
-            sysm.connect((f"{lr}.plant", "pose.theta"), (ctrl, "leader.theta"))
-            sysm.connect((f"{lr}.plant", "vel.v"), (ctrl, "leader.v"))
-            sysm.connect((f"{lr}.plant", "vel.w"), (ctrl, "leader.w"))
-            acc_src = (f"{lr}.plant", "acc") if accel_source == "true" else (f"{lr}.ctrl", "acc_hat")
-            for c in ("v_dot", "w_dot"):
-                sysm.connect((acc_src[0], f"{acc_src[1]}.{c}"), (ctrl, f"leader.{c}"))
-        # auxiliary detector: true acceleration, commanded torque, estimated velocity
-        for c in ("v_dot", "w_dot"):
-            sysm.connect((plant, f"acc.{c}"), (aux, f"acc.{c}"))
-        sysm.connect((ctrl, "torque.tau_v"), (aux, "tau_hat.v"))
-        sysm.connect((ctrl, "torque.tau_w"), (aux, "tau_hat.w"))
-        sysm.connect((ctrl, "vel_hat.v"), (aux, "vel_hat.v"))
-        sysm.connect((ctrl, "vel_hat.w"), (aux, "vel_hat.w"))
+            _wire_leader(sysm, r, names[par], accel_source)
+        _wire_aux(sysm, r)
     return sysm
+
+
+def _wire_channels(sysm, r, leader):
+    plant, ctrl, att = f"{r}.plant", f"{r}.ctrl", f"{r}.attacker"
+    # actuator channel: controller -> attacker -> plant
+    for c in ("tau_v", "tau_w"):
+        sysm.connect((ctrl, f"torque.{c}"), (att, f"tau_in.{c}"))
+        sysm.connect((att, f"tau_out.{c}"), (plant, f"torque.{c}"))
+    # sensor channel: plant -> attacker -> controller
+    for s in ("x", "y", "theta", "v", "w", "L", "psi"):
+        src = f"pose.{s}" if s in ("x", "y", "theta") else f"vel.{s}" if s in ("v", "w") else f"sep.{s}"
+        sysm.connect((plant, src), (att, f"sensor_in.{s}"))
+    ys = ("x", "y", "theta", "v", "w") if leader else ("L", "psi", "theta", "v", "w")
+    for s in ys:
+        sysm.connect((att, f"sensor_out.{s}"), (ctrl, f"y.{s}"))
+
+
+def _wire_cart(sysm, ctrl):
+    for src, dst in (("pose.x", "x"), ("pose.y", "y"), ("pose.theta", "theta"), ("vel.v", "v"),
+                     ("vel.w", "w"), ("acc.v_dot", "v_dot"), ("acc.w_dot", "w_dot")):
+        sysm.connect(("cart", src), (ctrl, f"cart.{dst}"))
+
+
+def _wire_leader(sysm, r, lr, accel_source):
+    plant, ctrl, att = f"{r}.plant", f"{r}.ctrl", f"{r}.attacker"
+    for s in ("x", "y", "theta"):
+        sysm.connect((f"{lr}.plant", f"pose.{s}"), (plant, f"leader_pose.{s}"))
+        sysm.connect((f"{lr}.plant", f"pose.{s}"), (att, f"leader_pose.{s}"))
+    sysm.connect((f"{lr}.plant", "pose.theta"), (ctrl, "leader.theta"))
+    sysm.connect((f"{lr}.plant", "vel.v"), (ctrl, "leader.v"))
+    sysm.connect((f"{lr}.plant", "vel.w"), (ctrl, "leader.w"))
+    acc_src = (f"{lr}.plant", "acc") if accel_source == "true" else (f"{lr}.ctrl", "acc_hat")
+    for c in ("v_dot", "w_dot"):
+        sysm.connect((acc_src[0], f"{acc_src[1]}.{c}"), (ctrl, f"leader.{c}"))
+
+
+def _wire_aux(sysm, r):
+    """Auxiliary detector: true acceleration, commanded torque, estimated velocity."""
+    plant, ctrl, aux = f"{r}.plant", f"{r}.ctrl", f"{r}.aux"
+    for c in ("v_dot", "w_dot"):
+        sysm.connect((plant, f"acc.{c}"), (aux, f"acc.{c}"))
+    sysm.connect((ctrl, "torque.tau_v"), (aux, "tau_hat.v"))
+    sysm.connect((ctrl, "torque.tau_w"), (aux, "tau_hat.w"))
+    sysm.connect((ctrl, "vel_hat.v"), (aux, "vel_hat.v"))
+    sysm.connect((ctrl, "vel_hat.w"), (aux, "vel_hat.w"))
 
 
 _POSE_VEL = (("pose.x", "x"), ("pose.y", "y"), ("pose.theta", "theta"), ("vel.v", "v"), ("vel.w", "w"))

@@ -30,7 +30,6 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     t = res.time
     robots = robots_of(system)
     series = {r: robot_series(res, system, r) for r in robots}
-    onset = scenario.onset
     paths = []
 
     def save(fig, name):
@@ -44,21 +43,7 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
         for a in scenario.attacks:
             ax.axvline(a.onset, color="k", ls=":", lw=0.8)
 
-    fig, ax = plt.subplots(figsize=(7, 5))
-    ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=1, label="reference cart")
-    for r in robots:
-        x, y = res.column(f"{r}.plant.pose.x"), res.column(f"{r}.plant.pose.y")
-        ax.plot(x, y, lw=1.2, label=r)
-        if onset is not None:
-            k = np.searchsorted(t, onset)
-            if k < len(t):
-                ax.plot(x[k], y[k], "kx")
-    ax.set_xlabel("X [m]")
-    ax.set_ylabel("Y [m]")
-    ax.set_title(f"{scenario.name}: trajectories")
-    ax.axis("equal")
-    ax.legend(fontsize=8)
-    save(fig, "trajectories")
+    _trajectories(plt, res, robots, scenario, save)
 
     def per_robot(key_fn, name, ylabel, log=False):
         fig, ax = plt.subplots(figsize=(7, 3.6))
@@ -77,19 +62,44 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     per_robot(lambda r: res.column(f"{r}.aux.residual.norm"), "aux_residual_norms", "||Z_hat - Z||", log=True)
     per_robot(lambda r: res.column(f"{r}.ctrl.nn.w_norm"), "nn_weight_norms", "||W_hat||_F")
     if any(a.type == "covert" for a in scenario.attacks):
-        fig, ax = plt.subplots(figsize=(7, 3.6))
-        for a in scenario.attacks:
-            r = a.robot
-            ax.semilogy(t, np.maximum(res.column(f"{r}.ctrl.residual.norm"), 1e-16), lw=1,
-                        label=f"{r}: residual the robot sees")
-            ax.semilogy(t, np.maximum(series[r]["true_estimation_error"], 1e-16), lw=1,
-                        label=f"{r}: true estimation error")
-        mark(ax)
-        ax.set_xlabel("t [s]")
-        ax.set_title(f"{scenario.name}: falsified vs true estimation error")
-        ax.legend(fontsize=8)
-        save(fig, "covert_estimation_error")
+        _covert(plt, res, series, scenario, save, mark)
     return paths
+
+
+def _trajectories(plt, res, robots, scenario, save):
+    t, onset = res.time, scenario.onset
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=1, label="reference cart")
+    for r in robots:
+        x, y = res.column(f"{r}.plant.pose.x"), res.column(f"{r}.plant.pose.y")
+        ax.plot(x, y, lw=1.2, label=r)
+        if onset is not None:
+            k = np.searchsorted(t, onset)
+            if k < len(t):
+                ax.plot(x[k], y[k], "kx")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.set_title(f"{scenario.name}: trajectories")
+    ax.axis("equal")
+    ax.legend(fontsize=8)
+    save(fig, "trajectories")
+
+
+def _covert(plt, res, series, scenario, save, mark):
+    """For covert attacks: the residual the robot sees against its true estimation error."""
+    t = res.time
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for a in scenario.attacks:
+        r = a.robot
+        ax.semilogy(t, np.maximum(res.column(f"{r}.ctrl.residual.norm"), 1e-16), lw=1,
+                    label=f"{r}: residual the robot sees")
+        ax.semilogy(t, np.maximum(series[r]["true_estimation_error"], 1e-16), lw=1,
+                    label=f"{r}: true estimation error")
+    mark(ax)
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"{scenario.name}: falsified vs true estimation error")
+    ax.legend(fontsize=8)
+    save(fig, "covert_estimation_error")
 
 
 def _fmt(v, digits=3):

@@ -137,6 +137,41 @@ class Outcome:
     out_dir: Path
 
 
+def _metadata(sc: Scenario, system, experiment) -> dict:
+    run = sc.run
+    return {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
+            "scenario_text": sc.text, "versions": _versions(),
+            "step": run["step"], "start": run["start"], "stop": run["stop"], "ordering": run["ordering"],
+            "record_interval": run["record_interval"], "seed": "nn.seed parameter of each controller (default 1)",
+            "parameters": {n: s.parameters for n, s in system.components.items()},
+            "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
+
+
+def _outputs(res, system, sc, meta, stage, make_figures):
+    """metadata.json, summary.json and the figures of a run, into the staging folder."""
+    meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
+        res.error, RunInterrupted) else "error"
+    meta["error"] = None if res.error is None else str(res.error)
+    meta["wall_time_s"] = res.wall_time
+    meta["stats"] = res.stats
+    write_json(stage / "metadata.json", meta)
+    summary, figs = None, []
+    if len(res.time) > 1:
+        summary = summarize(res, system, sc)
+        summary["status"] = meta["status"]
+        summary["compare"] = sc.compare
+        summary["stats"] = res.stats
+        write_json(stage / "summary.json", summary)
+        if make_figures:
+            try:
+                figs = figures(res, system, sc, stage / "figures")
+            except ResultsError:
+                raise
+            except Exception as exc:  # results and summary are kept; the figures are not essential
+                logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
+    return summary, figs
+
+
 def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
                  components=None) -> Outcome:
     """Run one scenario. What was computed is on disk before any error is raised (the error
@@ -156,12 +191,7 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
         for c in comps.values():
             c.terminate()
         raise
-    meta = {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
-            "scenario_text": sc.text, "versions": _versions(),
-            "step": run["step"], "start": run["start"], "stop": run["stop"], "ordering": run["ordering"],
-            "record_interval": run["record_interval"], "seed": "nn.seed parameter of each controller (default 1)",
-            "parameters": {n: s.parameters for n, s in system.components.items()},
-            "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
+    meta = _metadata(sc, system, experiment)
     stage = staging_dir(out_dir)
     try:
         writer = ResultsWriter(stage / "results.csv", master.columns)
@@ -178,27 +208,7 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
             writer.close()
         if isinstance(res.error, ResultsError):
             raise res.error
-        meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
-            res.error, RunInterrupted) else "error"
-        meta["error"] = None if res.error is None else str(res.error)
-        meta["wall_time_s"] = res.wall_time
-        meta["stats"] = res.stats
-        write_json(stage / "metadata.json", meta)
-        summary, figs = None, []
-        if len(res.time) > 1:
-            summary = summarize(res, system, sc)
-            summary["status"] = meta["status"]
-            summary["compare"] = sc.compare
-            summary["stats"] = res.stats
-            write_json(stage / "summary.json", summary)
-            if make_figures:
-                try:
-                    figs = figures(res, system, sc, stage / "figures")
-                except ResultsError:
-                    raise
-                except Exception as exc:  # results and summary are kept; the figures are not essential
-                    logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
-                    figs = []
+        summary, figs = _outputs(res, system, sc, meta, stage, make_figures)
         publish(stage, out_dir)
     except BaseException:
         discard(stage)
