@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import ControlGains, DetectorParams, FLNNParams, FormationGeometry, RobotParams
-from .robot import follower_kinematics, friction, kinematics, wrap_angle
+from .robot import follower_kinematics, friction, kinematics, rk4, wrap_angle
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -296,20 +296,10 @@ class ControllerObserver:
             err = (xt[3] + out["ec"][0], xt[4] + out["ec"][1])  # V_tilde + e_c, eq. (48)
             self.W = self.nn.weight_step(self.W, out["phi"], err, h, p.robot)
         tau = out["terms"].tau
-        self.z = rk4_z(self.z, h, self.role, tau, out["inj"], ref, extra, p)
+        self.z = rk4(observer_derivative, self.z, h, self.role, tau, out["inj"], ref, extra, p)
         if (p.flnn.enable and not self.mitigating and self.alarm_time >= 0.0
                 and t + h >= self.alarm_time + p.flnn.delay - 1e-9):
             self.mitigating = True
-
-
-def rk4_z(z, h, role, tau, inj, ref, extra, p):
-    """RK4 step of the observer state with everything but z held."""
-    f = observer_derivative
-    k1 = f(z, role, tau, inj, ref, extra, p)
-    k2 = f(tuple(a + 0.5 * h * b for a, b in zip(z, k1)), role, tau, inj, ref, extra, p)
-    k3 = f(tuple(a + 0.5 * h * b for a, b in zip(z, k2)), role, tau, inj, ref, extra, p)
-    k4 = f(tuple(a + h * b for a, b in zip(z, k3)), role, tau, inj, ref, extra, p)
-    return tuple(a + h / 6.0 * (b + 2.0 * c + 2.0 * e + g) for a, b, c, e, g in zip(z, k1, k2, k3, k4))
 
 
 def full_state_control(role: str, x, thR: float, ref, p: ControllerParams) -> ControlTerms:
