@@ -103,8 +103,8 @@ def summarize(res, system, scenario) -> dict:
     """summary.json content (keys documented in README.md)."""
     t = res.time
     onset = scenario.onset
-    arm = scenario.detector["arm_time"]
-    aux_arm = scenario.aux_detector["arm_time"]
+    arm = scenario.detector.arm_time
+    aux_arm = scenario.aux_detector.arm_time
     attacks = {a.robot: a for a in scenario.attacks}
     out = {"scenario": scenario.name, "title": scenario.title, "onset": onset,
            "status": "ok" if res.error is None else "error",

@@ -115,7 +115,7 @@ def cmd_export(args) -> int:
 
     sc = load_scenario(resolve(args.scenario))
     system, _ = scenario_system(sc, ensure_fmus(args.fmus))
-    path = write_ssp(system, args.out, {"start": sc.run["start"], "stop": sc.run["stop"], "step": sc.run["step"]})
+    path = write_ssp(system, args.out, {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step})
     print(f"wrote {path} ({len(system.components)} components, {len(system.connections)} connections)")
     return 0
 

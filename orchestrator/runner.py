@@ -56,8 +56,8 @@ def scenario_system(sc: Scenario, fmu_dir):
         system, experiment = read_ssp(sc.system)
     else:
         f = sc.formation
-        parents = tree_parents(f["robots"], f["topology"], f.get("branching", 2))
-        system = formation_system(parents, fmu_dir, name=sc.name, accel_source=f.get("accel_source", "true"))
+        parents = tree_parents(f.robots, f.topology, f.branching)
+        system = formation_system(parents, fmu_dir, name=sc.name, accel_source=f.accel_source)
         experiment = {}
     robots = system.annotations.get("robots") or [n[:-6] for n in system.components if n.endswith(".plant")]
     for a in sc.attacks:
@@ -74,11 +74,11 @@ def scenario_system(sc: Scenario, fmu_dir):
         ctrl, aux = f"{r}.ctrl", f"{r}.aux"
         if ctrl in system.components:
             system.components[ctrl].parameters.update({
-                "detector.threshold": sc.detector["threshold"], "detector.arm_time": sc.detector["arm_time"],
-                "mitigation.enable": sc.mitigation["enable"], "mitigation.delay": sc.mitigation["delay"]})
+                "detector.threshold": sc.detector.threshold, "detector.arm_time": sc.detector.arm_time,
+                "mitigation.enable": sc.mitigation.enable, "mitigation.delay": sc.mitigation.delay})
         if aux in system.components:
             system.components[aux].parameters.update({
-                "aux.threshold": sc.aux_detector["threshold"], "aux.arm_time": sc.aux_detector["arm_time"]})
+                "aux.threshold": sc.aux_detector.threshold, "aux.arm_time": sc.aux_detector.arm_time})
     return system, experiment
 
 
@@ -90,9 +90,10 @@ def component_plan(sc: Scenario, fmu_dir, name: str):
     if name not in system.components:
         raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
     comps = {n: LocalFMU(n, s.source) for n, s in system.components.items()}
-    record = "all" if sc.run["record"] == "all" else default_record(system)
-    plan = Master(system, comps, step=sc.run["step"], start=sc.run["start"], stop=sc.run["stop"],
-                  ordering=sc.run["ordering"], record=record, record_interval=sc.run["record_interval"])
+    run = sc.run
+    record = "all" if run.record == "all" else default_record(system)
+    plan = Master(system, comps, step=run.step, start=run.start, stop=run.stop, ordering=run.ordering,
+                  record=record, record_interval=run.record_interval)
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
 
 
@@ -141,8 +142,8 @@ def _metadata(sc: Scenario, system, experiment) -> dict:
     run = sc.run
     return {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
             "scenario_text": sc.text, "versions": _versions(),
-            "step": run["step"], "start": run["start"], "stop": run["stop"], "ordering": run["ordering"],
-            "record_interval": run["record_interval"], "seed": "nn.seed parameter of each controller (default 1)",
+            "step": run.step, "start": run.start, "stop": run.stop, "ordering": run.ordering,
+            "record_interval": run.record_interval, "seed": "nn.seed parameter of each controller (default 1)",
             "parameters": {n: s.parameters for n, s in system.components.items()},
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
 
@@ -183,10 +184,10 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     comps = components or make_components(system)
     out_dir = Path(out_dir)
     try:
-        record = "all" if run["record"] == "all" else default_record(system)
-        master = Master(system, comps, step=run["step"], start=run["start"], stop=run["stop"],
-                        ordering=run["ordering"], record=record, record_interval=run["record_interval"],
-                        realtime=run.get("realtime"))
+        record = "all" if run.record == "all" else default_record(system)
+        master = Master(system, comps, step=run.step, start=run.start, stop=run.stop,
+                        ordering=run.ordering, record=record, record_interval=run.record_interval,
+                        realtime=run.realtime)
     except BaseException:
         for c in comps.values():
             c.terminate()

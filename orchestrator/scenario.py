@@ -6,6 +6,7 @@ See README.md ("Scenario files") for the schema; the shipped scenarios are in
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import tomllib
@@ -21,20 +22,56 @@ FOREVER = 1e9  # the attacker FMU's "for ever" duration
 
 _TOP = {"name", "title", "description", "formation", "system", "run", "detector", "aux_detector", "mitigation",
         "attack", "compare", "remote"}
-_SECTIONS = {
-    "formation": {"robots": int, "topology": str, "branching": int, "accel_source": str},
-    "run": {"step": float, "start": float, "stop": float, "ordering": str, "record_interval": float,
-            "record": str, "realtime": float},
-    "detector": {"threshold": float, "arm_time": float},
-    "aux_detector": {"threshold": float, "arm_time": float},
-    "mitigation": {"enable": bool, "delay": float},
-}
 _ATTACK = {"robot": str, "type": str, "onset": float, "duration": float, "offset": list, "amplitude": list,
            "frequency": list, "phase": list, "sensor_onset": float, "sensor_duration": float}
 ATTACK_TYPES = {"fdi": 1, "covert": 2}
+opt, real = checks.opt, checks.real
 
 
-@dataclass
+@dataclass(frozen=True)
+class FormationConfig:
+    """``[formation]``: the generated system (when the scenario names no ``system`` file)."""
+
+    robots: int = opt(3, checks.whole(1, checks.MAX_ROBOTS))
+    topology: str = opt("right-wing", checks.one_of("right-wing", "chain", "star", "tree"))
+    branching: int = opt(2, checks.whole(1, 20))
+    accel_source: str = opt("true", checks.one_of("true", "estimated"))  # what a leader forwards
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """``[run]``: the communication step size [s], the interval, ordering and recording."""
+
+    step: float = opt(0.01, real(checks.MIN_STEP, 10.0))
+    start: float = opt(0.0, real(-1e9, 1e9))
+    stop: float = opt(150.0, real(-1e9, 1e9))
+    ordering: str = opt("jacobi", checks.one_of("jacobi", "gauss-seidel"))
+    record_interval: float = opt(0.05, real(0.0, 1e9, lo_open=True))
+    record: str = opt("default", checks.one_of("default", "all"))
+    realtime: float | None = opt(None, real(0.0, 1e3, lo_open=True))  # None: as fast as possible
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """``[detector]`` and ``[aux_detector]``: norm threshold and the time it is armed from [s]."""
+
+    threshold: float = opt(0.01, real(0.0, 1e9, lo_open=True))
+    arm_time: float = opt(10.0, real(0.0, 1e9))
+
+
+@dataclass(frozen=True)
+class MitigationConfig:
+    """``[mitigation]``: the FLNN switched on ``delay`` seconds after a robot's own alarm."""
+
+    enable: bool = opt(False, checks.flag)
+    delay: float = opt(5.0, real(0.0, 1e9))
+
+
+_SECTIONS = {"formation": FormationConfig, "run": RunConfig, "detector": DetectorConfig,
+             "aux_detector": DetectorConfig, "mitigation": MitigationConfig}
+
+
+@dataclass(frozen=True)
 class Attack:
     robot: str
     type: str
@@ -62,28 +99,40 @@ class Attack:
         return p
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scenario:
+    """A scenario, loaded once and checked (:func:`load_scenario`); change it with
+    :meth:`replace`."""
+
     name: str
     path: Path | None
     title: str = ""
     description: str = ""
-    formation: dict = field(default_factory=lambda: {"robots": 3, "topology": "right-wing", "branching": 2,
-                                                     "accel_source": "true"})
+    formation: FormationConfig = FormationConfig()
     system: Path | None = None
-    run: dict = field(default_factory=lambda: {"step": 0.01, "start": 0.0, "stop": 150.0, "ordering": "jacobi",
-                                               "record_interval": 0.05, "record": "default"})
-    detector: dict = field(default_factory=lambda: {"threshold": 0.01, "arm_time": 10.0})
-    aux_detector: dict = field(default_factory=lambda: {"threshold": 0.005, "arm_time": 10.0})
-    mitigation: dict = field(default_factory=lambda: {"enable": False, "delay": 5.0})
-    attacks: list = field(default_factory=list)
+    run: RunConfig = RunConfig()
+    detector: DetectorConfig = DetectorConfig()
+    aux_detector: DetectorConfig = DetectorConfig(threshold=0.005)
+    mitigation: MitigationConfig = MitigationConfig()
+    attacks: tuple = ()
     compare: dict = field(default_factory=dict)
-    remote: dict = field(default_factory=dict)  # component -> how to reach it (bridges)
+    remote: dict = field(default_factory=dict)  # component -> its checked [remote.*] table
     text: str | None = None  # the file as read (kept in the run's metadata)
 
     @property
     def onset(self) -> float | None:
         return min((a.onset for a in self.attacks), default=None)
+
+    def replace(self, run: dict | None = None, **changes) -> Scenario:
+        """A copy with ``changes`` (fields of the scenario) and ``run`` (fields of [run]); the
+        remote tables given are checked as on load."""
+        if "remote" in changes:
+            changes["remote"] = _remote_tables(self.path or Path("."), changes["remote"])
+        if run:
+            checked = checks.typed_table(RunConfig, run, f"{self.path}: [run]")
+            changes["run"] = dataclasses.replace(self.run, **{k: getattr(checked, k) for k in run})
+            _check_run(self.path, changes["run"])
+        return dataclasses.replace(self, **changes)
 
 
 def _typed(value, want, where):
@@ -102,19 +151,6 @@ def _pair(value, where):
     return (checks.number(value[0], where, -1e6, 1e6), checks.number(value[1], where, -1e6, 1e6))
 
 
-_BOUNDS = {  # (section, key): (lo, hi, lo excluded); inf is allowed only where a duration means "for ever"
-    ("run", "step"): (checks.MIN_STEP, 10.0, False), ("run", "start"): (-1e9, 1e9, False),
-    ("run", "stop"): (-1e9, 1e9, False), ("run", "record_interval"): (0.0, 1e9, True),
-    ("run", "realtime"): (0.0, 1e3, True),
-    ("detector", "threshold"): (0.0, 1e9, True), ("detector", "arm_time"): (0.0, 1e9, False),
-    ("aux_detector", "threshold"): (0.0, 1e9, True), ("aux_detector", "arm_time"): (0.0, 1e9, False),
-    ("mitigation", "delay"): (0.0, 1e9, False),
-    ("formation", "robots"): (1, checks.MAX_ROBOTS, False), ("formation", "branching"): (1, 20, False),
-}
-_CHOICES = {("formation", "topology"): ("right-wing", "chain", "star", "tree"),
-            ("formation", "accel_source"): ("true", "estimated")}
-
-
 def load_scenario(path) -> Scenario:
     """Parse and check a scenario file; every error names the file and the key."""
     path = Path(path)
@@ -122,17 +158,19 @@ def load_scenario(path) -> Scenario:
     unknown = set(data) - _TOP
     if unknown:
         raise ScenarioError(f"{path}: unknown key '{sorted(unknown)[0]}'{_suggest(sorted(unknown)[0], _TOP)}")
-    sc = Scenario(name=checks.safe_name(data.get("name", path.stem), f"{path}: name"), path=path, text=text)
-    sc.title = _typed(data.get("title", ""), str, f"{path}: title")
-    sc.description = _typed(data.get("description", ""), str, f"{path}: description")
-    for section, schema in _SECTIONS.items():
+    kw = {"name": checks.safe_name(data.get("name", path.stem), f"{path}: name"), "path": path, "text": text,
+          "title": _typed(data.get("title", ""), str, f"{path}: title"),
+          "description": _typed(data.get("description", ""), str, f"{path}: description")}
+    for section, cls in _SECTIONS.items():
         if section in data:
-            _section(path, section, schema, data[section], getattr(sc, section))
+            base = dataclasses.asdict(getattr(Scenario, section)) if section == "aux_detector" else {}
+            table = data[section] if not isinstance(data[section], dict) else {**base, **data[section]}
+            kw[section] = checks.typed_table(cls, table, f"{path}: [{section}]")
     if "system" in data:
         sysfile = Path(_typed(data["system"], str, f"{path}: system"))
-        sc.system = sysfile if sysfile.is_absolute() else (path.parent / sysfile)
-    _check_run(path, sc.run)
-    sc.attacks = _attacks(path, data.get("attack", []))
+        kw["system"] = sysfile if sysfile.is_absolute() else (path.parent / sysfile)
+    _check_run(path, kw.get("run", RunConfig()))
+    kw["attacks"] = tuple(_attacks(path, data.get("attack", [])))
     if "compare" in data:
         cmp = data["compare"]
         if not isinstance(cmp, dict) or set(cmp) - {"baseline"}:
@@ -140,9 +178,9 @@ def load_scenario(path) -> Scenario:
                                 f"got {cmp!r}")
         if "baseline" in cmp:
             checks.safe_name(cmp["baseline"], f"{path}: [compare] baseline")
-        sc.compare = dict(cmp)
-    sc.remote = _remote_tables(path, data.get("remote", {}))
-    return sc
+        kw["compare"] = dict(cmp)
+    kw["remote"] = _remote_tables(path, data.get("remote", {}))
+    return Scenario(**kw)
 
 
 def _suggest(key, known) -> str:
@@ -171,35 +209,13 @@ def _read(path: Path) -> tuple[str, dict]:
         raise ScenarioError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
 
-def _section(path, section, schema, table, target) -> None:
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{path}: [{section}] must be a table")
-    for key, value in table.items():
-        if key not in schema:
-            raise ScenarioError(f"{path}: [{section}] unknown key '{key}'{_suggest(key, schema)}")
-        where = f"{path}: [{section}] {key}"
-        value = _typed(value, schema[key], where)
-        if (section, key) in _BOUNDS:
-            lo, hi, lo_open = _BOUNDS[section, key]
-            value = (checks.integer(value, where, lo, hi) if schema[key] is int
-                     else checks.number(value, where, lo, hi, lo_open=lo_open))
-        if (section, key) in _CHOICES:
-            value = checks.choice(value, where, _CHOICES[section, key])
-        target[key] = value
-
-
-def _check_run(path, run) -> None:
-    if run["step"] <= 0 or run["stop"] <= run["start"]:
-        raise ScenarioError(f"{path}: [run] needs step > 0 and stop > start (step={run['step']}, "
-                            f"start={run['start']}, stop={run['stop']})")
-    n_steps = (run["stop"] - run["start"]) / run["step"]
+def _check_run(path, run: RunConfig) -> None:
+    if run.stop <= run.start:
+        raise ScenarioError(f"{path}: [run] needs stop > start (start={run.start}, stop={run.stop})")
+    n_steps = (run.stop - run.start) / run.step
     if n_steps > checks.MAX_STEPS:
         raise ScenarioError(f"{path}: [run] {n_steps:.3g} communication steps (stop - start) / step; at most "
                             f"{checks.MAX_STEPS}")
-    if run["ordering"] not in ("jacobi", "gauss-seidel"):
-        raise ScenarioError(f"{path}: [run] ordering must be 'jacobi' or 'gauss-seidel', got {run['ordering']!r}")
-    if run["record"] not in ("default", "all"):
-        raise ScenarioError(f"{path}: [run] record must be 'default' or 'all', got {run['record']!r}")
 
 
 def _attacks(path, tables) -> list:
@@ -223,15 +239,15 @@ def _attack(a, where) -> Attack:
             raise ScenarioError(f"{where}: missing '{key}'")
     if not isinstance(a["type"], str) or a["type"] not in ATTACK_TYPES:
         raise ScenarioError(f"{where}: type must be one of {sorted(ATTACK_TYPES)}, got {a['type']!r}")
-    at = Attack(robot=checks.safe_name(a["robot"], f"{where} robot"), type=a["type"],
-                onset=checks.number(a["onset"], f"{where} onset", 0.0, 1e9))
+    kw = {"robot": checks.safe_name(a["robot"], f"{where} robot"), "type": a["type"],
+          "onset": checks.number(a["onset"], f"{where} onset", 0.0, 1e9)}
     for key, forever in (("duration", True), ("sensor_onset", False), ("sensor_duration", True)):
         if key in a:
-            setattr(at, key, checks.number(a[key], f"{where} {key}", 0.0, 1e9, lo_open=forever, allow_inf=forever))
+            kw[key] = checks.number(a[key], f"{where} {key}", 0.0, 1e9, lo_open=forever, allow_inf=forever)
     for key in ("offset", "amplitude", "frequency", "phase"):
         if key in a:
-            setattr(at, key, _pair(a[key], f"{where} {key}"))
-    return at
+            kw[key] = _pair(a[key], f"{where} {key}")
+    return Attack(**kw)
 
 
 def _remote_tables(path, remote) -> dict:

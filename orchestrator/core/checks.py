@@ -139,3 +139,50 @@ def node_ids(v, where, err):
     if not isinstance(items, list | tuple) or len(items) != 2:
         raise err(f"{where}: expected two ODrive node ids (right, left), got {v!r}")
     return tuple(integer(x, where, 0, 63, err) for x in items)
+
+
+def typed_table(cls, table, where: str, err=ScenarioError, what: str = ""):
+    """An instance of the frozen dataclass ``cls`` from a table: every key a field (else the
+    closest field is suggested), every value through its field's ``check``."""
+    import dataclasses
+    import difflib
+
+    if not isinstance(table, dict):
+        raise err(f"{where}: must be a table, got {type(table).__name__} {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in table.items():
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else f" (known: {', '.join(fields)})"
+            raise err(f"{where} unknown key '{key}'{what}{hint}")
+        check = fields[key].metadata.get("check")
+        values[key] = check(value, f"{where} {key}", err) if check else value
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise err(f"{where}: {exc}") from None
+
+
+def real(lo: float, hi: float, lo_open: bool = False):
+    """A field check: a number (not a string) in [lo, hi]."""
+    def check(v, where, err):
+        if isinstance(v, str):
+            raise err(f"{where}: expected a number, got str {v!r}")
+        return number(v, where, lo, hi, lo_open=lo_open, err=err)
+    return check
+
+
+def whole(lo: int, hi: int):
+    """A field check: an integer (not a string, not a bool) in [lo, hi]."""
+    def check(v, where, err):
+        if isinstance(v, str):
+            raise err(f"{where}: expected an integer, got str {v!r}")
+        return integer(v, where, lo, hi, err)
+    return check
+
+
+def flag(v, where, err):
+    if not isinstance(v, bool):
+        raise err(f"{where}: expected true or false, got {type(v).__name__} {v!r}")
+    return v

@@ -16,13 +16,12 @@ side of ``formation serve --<name>`` with its command-line options.
 
 from __future__ import annotations
 
-import dataclasses
-import difflib
 import logging
 from dataclasses import dataclass
 from importlib import metadata
 from typing import Callable
 
+from .checks import typed_table
 from .errors import ScenarioError
 
 logger = logging.getLogger(__name__)
@@ -82,18 +81,5 @@ def parse_options(table, where: str, err=ScenarioError):
     if not isinstance(table, dict):
         raise err(f"{where}: must be a table, got {type(table).__name__} {table!r}")
     transport = get(table.get("transport"), where, err)
-    fields = {f.name: f for f in dataclasses.fields(transport.options)}
-    values = {}
-    for key, value in table.items():
-        if key == "transport":
-            continue
-        if key not in fields:
-            close = difflib.get_close_matches(key, list(fields), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else f" (known: {', '.join(fields)})"
-            raise err(f"{where}: unknown key '{key}' for transport {transport.name!r}{hint}")
-        check = fields[key].metadata.get("check")
-        values[key] = check(value, f"{where} {key}", err) if check else value
-    try:
-        return transport, transport.options(**values)
-    except (TypeError, ValueError) as exc:
-        raise err(f"{where}: {exc}") from None
+    rest = {k: v for k, v in table.items() if k != "transport"}
+    return transport, typed_table(transport.options, rest, where, err, f" for transport {transport.name!r}")

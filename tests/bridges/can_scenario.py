@@ -46,8 +46,7 @@ def main():
 
     def scenario():
         sc = load_scenario(resolve("paper2_covert2"))
-        sc.run["stop"] = args.stop
-        return sc
+        return sc.replace(run={"stop": args.stop})
 
     t0 = time.perf_counter()
     local = run_scenario(scenario(), out / "local", fmu_dir, make_figures=False)
@@ -75,9 +74,9 @@ def main():
         else:
             raise SystemExit("node did not start")
     try:
-        sc = scenario()
-        sc.remote = {"f1.ctrl": {"transport": "can", "interface": args.interface, "channel": args.channel,
-                                 "signals": "used", "timeout": args.timeout}}
+        sc = scenario().replace(remote={"f1.ctrl": {"transport": "can", "interface": args.interface,
+                                                    "channel": args.channel, "signals": "used",
+                                                    "timeout": args.timeout}})
         t0 = time.perf_counter()
         remote = run_scenario(sc, out / "can", fmu_dir, make_figures=False)
         wall_can = time.perf_counter() - t0

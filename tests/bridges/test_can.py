@@ -49,9 +49,7 @@ def channel():
 
 def covert2(stop, remote=None):
     sc = load_scenario(resolve("paper2_covert2"))
-    sc.run["stop"] = stop
-    sc.remote = remote or {}
-    return sc
+    return sc.replace(run={"stop": stop}, remote=remote or {})
 
 
 def serve_f1_ctrl(fmu_dir, interface, chan, stop):

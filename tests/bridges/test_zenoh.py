@@ -18,10 +18,7 @@ from tests.helpers import free_port, load_results, start_server, stop_server
 
 def covert1(remote, stop=None):
     sc = load_scenario(resolve("paper2_covert1"))
-    if stop is not None:
-        sc.run["stop"] = stop
-    sc.remote = remote
-    return sc
+    return sc.replace(run={"stop": stop} if stop is not None else None, remote=remote)
 
 
 def remote_spec(port, **kw):
@@ -165,7 +162,7 @@ def test_free_running_component_with_realtime_pacing(fmu_dir, tmp_path):
     try:
         sc = covert1({"cart": remote_spec(port, mode="free-running", timeout=0.5, max_age=0.05,
                                           log=str(tmp_path / "samples.csv"))}, stop=3.0)
-        sc.run["realtime"] = 1.0
+        sc = sc.replace(run={"realtime": 1.0})
         t0 = time.monotonic()
         oc = run_scenario(sc, tmp_path / "fr", fmu_dir, make_figures=False)
         assert time.monotonic() - t0 >= 3.0  # paced: not faster than the wall clock

@@ -59,11 +59,12 @@ def test_mutual_tls_run_equals_plain_and_a_peer_without_certificate_gets_nothing
                          config_file=config_file(certs, "server", [f"tls/127.0.0.1:{port}"]))
     try:
         sc = load_scenario(resolve("paper2_covert1"))
-        sc.run["stop"] = 5.0
-        sc.remote = {"leader.ctrl": {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 5.0,
-                                     "config": str(config_file(certs, "master", [f"tcp/127.0.0.1:{free_port()}"]))}}
+        sc = sc.replace(run={"stop": 5.0})
+        master_conf = str(config_file(certs, "master", [f"tcp/127.0.0.1:{free_port()}"]))
+        sc = sc.replace(remote={"leader.ctrl": {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"],
+                                                "timeout": 5.0, "config": master_conf}})
         tls_run = run_scenario(sc, tmp_path / "tls", fmu_dir, make_figures=False)
-        sc.remote = {}
+        sc = sc.replace(remote={})
         plain = run_scenario(sc, tmp_path / "plain", fmu_dir, make_figures=False)
         assert np.array_equal(tls_run.result.data, plain.result.data)
         assert tls_run.result.stats["remote"]["leader.ctrl"]["received"] >= 1000
@@ -98,17 +99,17 @@ def test_access_control_serves_only_the_named_master(certs, fmu_dir, tmp_path):
                          config_file=config_file(certs, "server", [f"tls/127.0.0.1:{port}"], acl=acl))
     try:
         sc = load_scenario(resolve("paper2_covert1"))
-        sc.run["stop"] = 2.0
+        sc = sc.replace(run={"stop": 2.0})
 
         def remote(who):
             return {"leader.ctrl": {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 2.0,
                                     "config": str(config_file(certs, who, [f"tcp/127.0.0.1:{free_port()}"]))}}
-        sc.remote = remote("master")
+        sc = sc.replace(remote=remote("master"))
         allowed = run_scenario(sc, tmp_path / "master", fmu_dir, make_figures=False)
-        sc.remote = {}
+        sc = sc.replace(remote={})
         plain = run_scenario(sc, tmp_path / "plain", fmu_dir, make_figures=False)
         assert np.array_equal(allowed.result.data, plain.result.data)
-        sc.remote = remote("intruder")
+        sc = sc.replace(remote=remote("intruder"))
         with pytest.raises(BridgeTimeout, match="no answer to describe"):
             run_scenario(sc, tmp_path / "intruder", fmu_dir, make_figures=False)
         # every request the server got is the master's (its stats are taken before its terminate)

@@ -158,7 +158,7 @@ def test_divergent_chain_fails_clearly_and_keeps_results(tmp_path, fmu_dir, caps
 def test_interrupted_run_keeps_results(tmp_path, fmu_dir):
     sc = load_scenario(tmp_path.joinpath("s.toml") if False else __import__("orchestrator.scenario", fromlist=["x"])
                        .resolve("paper2_covert2"))
-    sc.run["stop"] = 20.0
+    sc = sc.replace(run={"stop": 20.0})
 
     def progress(k, n):
         if k >= 500:

@@ -28,9 +28,9 @@ def toy_installed():
 def test_plugin_transport_runs_a_scenario_bit_for_bit(toy_installed, fmu_dir, tmp_path):
     assert {"zenoh", "can", "odrive", "toy"} <= set(transports.available())
     sc = load_scenario(resolve("paper2_covert1"))
-    sc.run["stop"] = 3.0
+    sc = sc.replace(run={"stop": 3.0})
     local = run_scenario(sc, tmp_path / "local", fmu_dir, make_figures=False)
-    sc.remote = {"leader.ctrl": {"transport": "toy"}, "f1.aux": {"transport": "toy", "delay_steps": 0}}
+    sc = sc.replace(remote={"leader.ctrl": {"transport": "toy"}, "f1.aux": {"transport": "toy", "delay_steps": 0}})
     toy = run_scenario(sc, tmp_path / "toy", fmu_dir, make_figures=False)
     assert np.array_equal(toy.result.data, local.result.data)
     assert toy.result.stats["remote"]["leader.ctrl"]["calls"] > 600
