@@ -29,14 +29,15 @@ import can
 
 from formation_law.params import RobotParams
 from formation_law.robot import (
-    acceleration,
     kinematics,
     plant_step,
+    rk4,
     robot_force,
     robot_velocity,
     separation_bearing,
     wheel_speeds,
     wheel_torques,
+    wheeled_derivative,
 )
 from orchestrator.core import checks
 from orchestrator.core.component import Component, describe_fmu
@@ -211,26 +212,12 @@ class SimulatedODrivePair:
         for node in (self.node_r, self.node_l):
             self._send(node, HEARTBEAT, struct.pack("<IBBBx", 0, AXIS_STATE_CLOSED_LOOP, 0, 0))
 
-    def _body_derivative(self, x, t_r, t_l):
-        p = self.robot
-        wr, wl = wheel_speeds(x[3], x[4], p)
-        fv, fw = robot_force(t_r - self.b_w * wr, t_l - self.b_w * wl, p)
-        # wheel inertia reflected into the body's mass and inertia
-        m_eff = p.m + 2.0 * self.J_w / p.r ** 2
-        i_eff = p.I + 2.0 * self.J_w * p.R ** 2 / p.r ** 2
-        dv, dw = acceleration(x[3], x[4], fv, fw, p)
-        dv, dw = dv * p.m / m_eff, dw * p.I / i_eff
-        kx, ky, kth = kinematics(x[2], x[3], x[4], p.d)
-        return (kx, ky, kth, dv, dw)
-
     def _step(self):
         t_r, t_l = self.torque.pop(self.node_r), self.torque.pop(self.node_l)
         if self.J_w == 0.0 and self.b_w == 0.0:
             self.x = plant_step(self.x, robot_force(t_r, t_l, self.robot), self.dt, self.robot)
         else:
-            from formation_law.robot import rk4
-
-            self.x = rk4(self._body_derivative, self.x, self.dt, t_r, t_l)
+            self.x = rk4(wheeled_derivative, self.x, self.dt, t_r, t_l, self.robot, self.J_w, self.b_w)
         wr, wl = wheel_speeds(self.x[3], self.x[4], self.robot)
         for i, (node, w) in enumerate(((self.node_r, wr), (self.node_l, wl))):
             self.angles[i] += w * self.dt

@@ -110,11 +110,12 @@ def follower_terms(z, inj, ref, p: ControllerParams) -> ControlTerms:
     e1, e2, e3 = _follower_errors(xh, thR, ref, geo)
     thlj = thl - th
     ca, sa = math.cos(psid + thlj), math.sin(psid + thlj)
-    # eq. (22)
-    thR_dot = (wl * Ld * ca + vl * math.sin(thl - thR) + g.k2 * e2) / d
+    # eq. (22); the same numerator, plus k3 e3, gives w_c of eq. (27)
+    num = wl * Ld * ca + vl * math.sin(thl - thR) + g.k2 * e2
+    thR_dot = num / d
     # eq. (27)
     vc = vl * math.cos(thlj) + g.k1 * e1 - wl * Ld * sa
-    wc = (wl * Ld * ca + vl * math.sin(thl - thR) + g.k2 * e2 + g.k3 * e3) / d
+    wc = (num + g.k3 * e3) / d
     # observer rate, eqs. (4), (18)
     kL, kpsi, kth = follower_kinematics(L, psi, th, v, w, thl, vl, wl, d)
     Ld_, psid_, thd = kL - inj[0], kpsi - inj[1], kth - inj[2]

@@ -59,6 +59,21 @@ def rk4(f, x, h: float, *args):
     return tuple(a + h / 6.0 * (b + 2.0 * c + 2.0 * e + g) for a, b, c, e, g in zip(x, k1, k2, k3, k4))
 
 
+def wheeled_derivative(x, t_r: float, t_l: float, p: RobotParams, wheel_inertia: float = 0.0,
+                       wheel_friction: float = 0.0):
+    """dx/dt of the robot driven by its wheel torques [N m] (right, left), with each wheel's
+    inertia J_w [kg m2] reflected into the body's mass (m + 2 J_w / r^2) and inertia
+    (I + 2 J_w R^2 / r^2) and a viscous wheel friction b_w [N m s/rad]; eq. (1) when both are 0."""
+    wr, wl = wheel_speeds(x[3], x[4], p)
+    fv, fw = robot_force(t_r - wheel_friction * wr, t_l - wheel_friction * wl, p)
+    m_eff = p.m + 2.0 * wheel_inertia / p.r ** 2
+    i_eff = p.I + 2.0 * wheel_inertia * p.R ** 2 / p.r ** 2
+    dv, dw = acceleration(x[3], x[4], fv, fw, p)
+    dv, dw = dv * p.m / m_eff, dw * p.I / i_eff
+    kx, ky, kth = kinematics(x[2], x[3], x[4], p.d)
+    return (kx, ky, kth, dv, dw)
+
+
 def plant_step(x, tau, h: float, p: RobotParams):
     """Advance the robot over h with the torque held (zero-order hold), RK4."""
     return rk4(plant_derivative, x, h, tau, p)
