@@ -16,6 +16,7 @@ from pathlib import Path
 from .core import checks
 from .core.errors import ScenarioError
 from .core.transports import parse_options
+from .formation import ACCEL_SOURCES, TOPOLOGIES
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
@@ -33,9 +34,9 @@ class FormationConfig:
     """``[formation]``: the generated system (when the scenario names no ``system`` file)."""
 
     robots: int = opt(3, checks.whole(1, checks.MAX_ROBOTS))
-    topology: str = opt("right-wing", checks.one_of("right-wing", "chain", "star", "tree"))
+    topology: str = opt("right-wing", checks.one_of(*TOPOLOGIES))
     branching: int = opt(2, checks.whole(1, 20))
-    accel_source: str = opt("true", checks.one_of("true", "estimated"))  # what a leader forwards
+    accel_source: str = opt("true", checks.one_of(*ACCEL_SOURCES))  # what a leader forwards
 
 
 @dataclass(frozen=True)
