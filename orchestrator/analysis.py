@@ -11,21 +11,42 @@ import math
 
 import numpy as np
 
+from fmus.names import (
+    ACC,
+    ALARM,
+    ALARM_TIME,
+    ATTACK_SIGNALS,
+    ATTACKER,
+    AUX,
+    CART,
+    CTRL,
+    LEADER_POSE,
+    MITIGATION,
+    NN_NORM,
+    PLANT,
+    POSE,
+    RESIDUAL_NORM,
+    SEP,
+    STATE,
+    TORQUE,
+    VEL,
+    component,
+    robot_of,
+)
 from formation_law.control import FOLLOWER, LEADER, ControllerParams, true_tracking_error
 from formation_law.robot import wrap_angle
 
 
 def default_record(system) -> list:
     """Variables recorded by default: what the summary, figures and report need."""
-    rec = [("cart", v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w")]
+    rec = [(CART, v) for v in STATE]
     for r in robots_of(system):
-        rec += [(f"{r}.plant", v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w", "sep.L",
-                                             "sep.psi", "acc.v_dot", "acc.w_dot")]
-        rec += [(f"{r}.ctrl", v) for v in (*(f"x_hat[{i}]" for i in range(1, 6)), "theta_R_hat", "vc.v", "vc.w",
-                                            "torque.tau_v", "torque.tau_w", "residual.norm", "alarm",
-                                            "alarm_time", "mitigation.active", "nn.w_norm", "track.e_norm")]
-        rec += [(f"{r}.aux", v) for v in ("residual.norm", "alarm", "alarm_time")]
-        rec += [(f"{r}.attacker", v) for v in ("attack.w_v", "attack.w_w", "attack.sensor_active")]
+        rec += [(component(r, PLANT), v) for v in (*STATE, *SEP, *ACC)]
+        rec += [(component(r, CTRL), v) for v in (*(f"x_hat[{i}]" for i in range(1, 6)), "theta_R_hat", "vc.v",
+                                                   "vc.w", *TORQUE, RESIDUAL_NORM, ALARM, ALARM_TIME, MITIGATION,
+                                                   NN_NORM, "track.e_norm")]
+        rec += [(component(r, AUX), v) for v in (RESIDUAL_NORM, ALARM, ALARM_TIME)]
+        rec += [(component(r, ATTACKER), v) for v in ATTACK_SIGNALS]
     return [(c, v) for c, v in rec if c in system.components]
 
 
@@ -33,14 +54,14 @@ def robots_of(system) -> list:
     robots = system.annotations.get("robots")
     if robots:
         return list(robots)
-    return [n[: -len(".plant")] for n in system.components if n.endswith(".plant")]
+    return [robot_of(n) for n in system.components if robot_of(n)]
 
 
 def leader_of(system, robot) -> str | None:
     """The robot whose plant drives this robot's plant's leader_pose (None for the leader)."""
     for c in system.connections:
-        if c.dst == (f"{robot}.plant", "leader_pose.x"):
-            return c.src[0][: -len(".plant")]
+        if c.dst == (component(robot, PLANT), LEADER_POSE[0]):
+            return robot_of(c.src[0])
     return None
 
 
@@ -55,17 +76,17 @@ def robot_series(res, system, robot) -> dict:
     """True and estimated series of one robot, aligned with res.time."""
     leader = leader_of(system, robot)
     role = LEADER if leader is None else FOLLOWER
-    p = f"{robot}.plant."
-    c = f"{robot}.ctrl."
+    p = f"{component(robot, PLANT)}."
+    c = f"{component(robot, CTRL)}."
     n = len(res.time)
     if role == LEADER:
-        truth = [res.column(p + v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w")]
-        ref = [res.column("cart." + v) for v in ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w")]
+        truth = [res.column(p + v) for v in STATE]
+        ref = [res.column(f"{CART}.{v}") for v in STATE]
         ref += [np.zeros(n), np.zeros(n)]
     else:
-        truth = [res.column(p + v) for v in ("sep.L", "sep.psi", "pose.theta", "vel.v", "vel.w")]
-        lp = f"{leader}.plant."
-        ref = [res.column(lp + v) for v in ("pose.theta", "vel.v", "vel.w", "acc.v_dot", "acc.w_dot")]
+        truth = [res.column(p + v) for v in (*SEP, POSE[2], *VEL)]
+        lp = f"{component(leader, PLANT)}."
+        ref = [res.column(lp + v) for v in (POSE[2], *VEL, *ACC)]
     xhat = [res.column(f"{c}x_hat[{i}]") for i in range(1, 6)]
     thR, vcv, vcw = res.column(c + "theta_R_hat"), res.column(c + "vc.v"), res.column(c + "vc.w")
     cp = ControllerParams()

@@ -10,6 +10,33 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fmus.names import (
+    ACC,
+    ACC_HAT,
+    ATTACKER,
+    AUX,
+    AUX_ACC,
+    AUX_VEL_HAT,
+    CART,
+    CART_REF,
+    CTRL,
+    LEADER_POSE,
+    LEADER_REF,
+    PLANT,
+    POSE,
+    SENSOR_IN,
+    SEP,
+    STATE,
+    TAU_HAT,
+    TAU_IN,
+    TAU_OUT,
+    TORQUE,
+    VEL,
+    VEL_HAT,
+    Y_FOLLOWER,
+    Y_LEADER,
+    component,
+)
 from formation_law.direct import InitialErrors, initial_states, topological_order
 from formation_law.params import FormationGeometry, RobotParams
 
@@ -95,48 +122,46 @@ def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source:
 
 
 def _wire_channels(sysm, r, leader):
-    plant, ctrl, att = f"{r}.plant", f"{r}.ctrl", f"{r}.attacker"
+    plant, ctrl, att = (component(r, role) for role in (PLANT, CTRL, ATTACKER))
     # actuator channel: controller -> attacker -> plant
-    for c in ("tau_v", "tau_w"):
-        sysm.connect((ctrl, f"torque.{c}"), (att, f"tau_in.{c}"))
-        sysm.connect((att, f"tau_out.{c}"), (plant, f"torque.{c}"))
+    for tau, tin, tout in zip(TORQUE, TAU_IN, TAU_OUT):
+        sysm.connect((ctrl, tau), (att, tin))
+        sysm.connect((att, tout), (plant, tau))
     # sensor channel: plant -> attacker -> controller
-    for s in ("x", "y", "theta", "v", "w", "L", "psi"):
-        src = f"pose.{s}" if s in ("x", "y", "theta") else f"vel.{s}" if s in ("v", "w") else f"sep.{s}"
-        sysm.connect((plant, src), (att, f"sensor_in.{s}"))
-    ys = ("x", "y", "theta", "v", "w") if leader else ("L", "psi", "theta", "v", "w")
-    for s in ys:
-        sysm.connect((att, f"sensor_out.{s}"), (ctrl, f"y.{s}"))
+    for src, sin in zip(STATE + SEP, SENSOR_IN):
+        sysm.connect((plant, src), (att, sin))
+    for y in Y_LEADER if leader else Y_FOLLOWER:
+        sysm.connect((att, f"sensor_out.{y[2:]}"), (ctrl, y))
 
 
 def _wire_cart(sysm, ctrl):
-    for src, dst in (("pose.x", "x"), ("pose.y", "y"), ("pose.theta", "theta"), ("vel.v", "v"),
-                     ("vel.w", "w"), ("acc.v_dot", "v_dot"), ("acc.w_dot", "w_dot")):
-        sysm.connect(("cart", src), (ctrl, f"cart.{dst}"))
+    for src, dst in zip(STATE + ACC, CART_REF):
+        sysm.connect((CART, src), (ctrl, dst))
 
 
 def _wire_leader(sysm, r, lr, accel_source):
-    plant, ctrl, att = f"{r}.plant", f"{r}.ctrl", f"{r}.attacker"
-    for s in ("x", "y", "theta"):
-        sysm.connect((f"{lr}.plant", f"pose.{s}"), (plant, f"leader_pose.{s}"))
-        sysm.connect((f"{lr}.plant", f"pose.{s}"), (att, f"leader_pose.{s}"))
-    sysm.connect((f"{lr}.plant", "pose.theta"), (ctrl, "leader.theta"))
-    sysm.connect((f"{lr}.plant", "vel.v"), (ctrl, "leader.v"))
-    sysm.connect((f"{lr}.plant", "vel.w"), (ctrl, "leader.w"))
-    acc_src = (f"{lr}.plant", "acc") if accel_source == "true" else (f"{lr}.ctrl", "acc_hat")
-    for c in ("v_dot", "w_dot"):
-        sysm.connect((acc_src[0], f"{acc_src[1]}.{c}"), (ctrl, f"leader.{c}"))
+    plant, ctrl, att = (component(r, role) for role in (PLANT, CTRL, ATTACKER))
+    lplant = component(lr, PLANT)
+    for src, dst in zip(POSE, LEADER_POSE):
+        sysm.connect((lplant, src), (plant, dst))
+        sysm.connect((lplant, src), (att, dst))
+    for src, dst in zip(("pose.theta", *VEL), LEADER_REF[:3]):
+        sysm.connect((lplant, src), (ctrl, dst))
+    acc = ACC if accel_source == "true" else ACC_HAT
+    src = lplant if accel_source == "true" else component(lr, CTRL)
+    for a, dst in zip(acc, LEADER_REF[3:]):
+        sysm.connect((src, a), (ctrl, dst))
 
 
 def _wire_aux(sysm, r):
     """Auxiliary detector: true acceleration, commanded torque, estimated velocity."""
-    plant, ctrl, aux = f"{r}.plant", f"{r}.ctrl", f"{r}.aux"
-    for c in ("v_dot", "w_dot"):
-        sysm.connect((plant, f"acc.{c}"), (aux, f"acc.{c}"))
-    sysm.connect((ctrl, "torque.tau_v"), (aux, "tau_hat.v"))
-    sysm.connect((ctrl, "torque.tau_w"), (aux, "tau_hat.w"))
-    sysm.connect((ctrl, "vel_hat.v"), (aux, "vel_hat.v"))
-    sysm.connect((ctrl, "vel_hat.w"), (aux, "vel_hat.w"))
+    plant, ctrl, aux = (component(r, role) for role in (PLANT, CTRL, AUX))
+    for a, dst in zip(ACC, AUX_ACC):
+        sysm.connect((plant, a), (aux, dst))
+    for tau, dst in zip(TORQUE, TAU_HAT):
+        sysm.connect((ctrl, tau), (aux, dst))
+    for v, dst in zip(VEL_HAT, AUX_VEL_HAT):
+        sysm.connect((ctrl, v), (aux, dst))
 
 
 _POSE_VEL = (("pose.x", "x"), ("pose.y", "y"), ("pose.theta", "theta"), ("vel.v", "v"), ("vel.w", "w"))

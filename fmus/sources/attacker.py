@@ -1,17 +1,15 @@
 """Attacker FMU on one robot's actuator channel (controller -> plant) and sensor channel
 (plant -> controller): off, FDI (Paper I eq. 17) or covert (Paper II eqs. 8-14)."""
 
+from fmus import names
 from fmus.slave import In, LawSlave, Out, P, from_values
 from fmus.sources.common import robot_params
 from formation_law.attack import Attacker as AttackModel
 from formation_law.attack import actuator_attack, sensor_attack_active
 from formation_law.params import AttackParams, RobotParams
 
-TAU_IN = ("tau_in.tau_v", "tau_in.tau_w")
-SENS = ("x", "y", "theta", "v", "w", "L", "psi")
-S_IN = tuple(f"sensor_in.{n}" for n in SENS)
-S_OUT = tuple(f"sensor_out.{n}" for n in SENS)
-LP = ("leader_pose.x", "leader_pose.y", "leader_pose.theta")
+TAU_IN, SENS, LP = names.TAU_IN, names.SENSOR_CHANNELS, names.LEADER_POSE
+S_IN, S_OUT = names.SENSOR_IN, names.SENSOR_OUT
 _U = {"x": "m", "y": "m", "theta": "rad", "v": "m/s", "w": "rad/s", "L": "m", "psi": "rad"}
 FOREVER = 1e9
 _ATT_DOC = {

@@ -1,15 +1,14 @@
 """Auxiliary covert-attack detector FMU (Paper II eqs. 15-28), over
 :class:`formation_law.aux.AuxDetector`."""
 
+from fmus import names
 from fmus.slave import In, LawSlave, Out, P, array, from_values
 from fmus.sources.common import robot_params
 from formation_law.aux import AuxDetector as AuxModel
 from formation_law.aux import aux_residual, aux_tracking_error
 from formation_law.params import AuxParams, RobotParams
 
-ACC = ("acc.v_dot", "acc.w_dot")
-TAU = ("tau_hat.v", "tau_hat.w")
-VH = ("vel_hat.v", "vel_hat.w")
+ACC, TAU, VH = names.AUX_ACC, names.TAU_HAT, names.AUX_VEL_HAT
 _NAMES = ["z_lsmd", "z_tsmd", "z_lsmd rate", "z_tsmd rate"]
 _AUX_DOC = {
     "m_lsmd": ("kg", "LSMD mass"), "b_lsmd": ("N.s/m", "LSMD damping"), "k_lsmd": ("N/m", "LSMD spring"),

@@ -2,13 +2,13 @@
 
 from dataclasses import replace
 
+from fmus import names
 from fmus.slave import P
 from fmus.sources.controller import _Controller, _shared_vars
 from formation_law.control import FOLLOWER
 from formation_law.params import FormationGeometry
 
-Y = ("y.L", "y.psi", "y.theta", "y.v", "y.w")
-REF = ("leader.theta", "leader.v", "leader.w", "leader.v_dot", "leader.w_dot")
+Y, REF = names.Y_FOLLOWER, names.LEADER_REF
 _G = FormationGeometry()
 _START = {"init.x_hat[1]": _G.L_d, "init.x_hat[2]": _G.psi_d, "y.L": _G.L_d, "y.psi": _G.psi_d}
 

@@ -1,10 +1,10 @@
 """Leader controller-observer FMU (tracks the reference cart)."""
 
+from fmus import names
 from fmus.sources.controller import _Controller, _shared_vars
 from formation_law.control import LEADER
 
-Y = ("y.x", "y.y", "y.theta", "y.v", "y.w")
-REF = ("cart.x", "cart.y", "cart.theta", "cart.v", "cart.w", "cart.v_dot", "cart.w_dot")
+Y, REF = names.Y_LEADER, names.CART_REF
 
 
 class LeaderController(_Controller):

@@ -4,14 +4,13 @@ A follower's plant also outputs the separation and bearing to its leader (eq. 3)
 from the leader's pose (input) as NOTES reads eq. (4).
 """
 
+from fmus import names
 from fmus.slave import In, LawSlave, Out, P, finite, from_values
 from fmus.sources.common import robot_params
 from formation_law.params import RobotParams
 from formation_law.robot import acceleration, plant_step, separation_bearing, wheel_speeds
 
-TAU = ("torque.tau_v", "torque.tau_w")
-LEADER_POSE = ("leader_pose.x", "leader_pose.y", "leader_pose.theta")
-STATE = ("pose.x", "pose.y", "pose.theta", "vel.v", "vel.w")
+TAU, LEADER_POSE, STATE = names.TORQUE, names.LEADER_POSE, names.STATE
 
 
 class RobotPlant(LawSlave):

@@ -274,3 +274,18 @@ def test_pythonfmu_class_lookup_reference_is_compensated_exactly(fmu_dir):
     for c in [first, *comps]:
         c.terminate()
     assert sys.getrefcount(globals_dict) == before
+
+
+def test_every_signal_name_is_a_variable_of_the_fmus():
+    # fmus/names.py is the one vocabulary: each of its variable names is defined by an FMU table
+    from fmus import names
+
+    defined = set()
+    for model, module in MODELS.items():
+        cls = getattr(__import__(f"fmus.sources.{module}", fromlist=[model]), model)
+        defined |= {v.name for v in cls.VARS}
+    groups = [v for k, v in vars(names).items() if k.isupper() and isinstance(v, tuple) and k != "ROLES"]
+    singles = [v for k, v in vars(names).items() if k.isupper() and isinstance(v, str)
+               and k not in ("PLANT", "CTRL", "AUX", "ATTACKER", "CART")]
+    used = {n for g in groups for n in g if "." in n} | set(singles)
+    assert used and used <= defined, sorted(used - defined)
