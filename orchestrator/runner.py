@@ -92,7 +92,7 @@ def component_plan(sc: Scenario, fmu_dir, name: str):
     comps = {n: LocalFMU(n, s.source) for n, s in system.components.items()}
     run = sc.run
     record = "all" if run.record == "all" else default_record(system)
-    plan = Master(system, comps, step=run.step, start=run.start, stop=run.stop, ordering=run.ordering,
+    plan = Master(system, comps, step_size=run.step, start=run.start, stop=run.stop, ordering=run.ordering,
                   record=record, record_interval=run.record_interval)
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
 
@@ -185,7 +185,7 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     out_dir = Path(out_dir)
     try:
         record = "all" if run.record == "all" else default_record(system)
-        master = Master(system, comps, step=run.step, start=run.start, stop=run.stop,
+        master = Master(system, comps, step_size=run.step, start=run.start, stop=run.stop,
                         ordering=run.ordering, record=record, record_interval=run.record_interval,
                         realtime=run.realtime)
     except BaseException:

@@ -51,15 +51,15 @@ class Result:
 
 
 class Master:
-    def __init__(self, system: System, components: dict, step: float, start: float = 0.0, stop: float = 150.0,
+    def __init__(self, system: System, components: dict, step_size: float, start: float = 0.0, stop: float = 150.0,
                  ordering: str = "jacobi", record="all", record_interval: float | None = None,
                  realtime: float | None = None):
         if ordering not in ORDERINGS:
             raise SystemDescriptionError(f"ordering: expected one of {ORDERINGS}, got {ordering!r}")
-        if not (step > 0 and stop > start):
-            raise SystemDescriptionError(f"step/time: need step > 0 and stop > start, got step={step}, "
-                                         f"start={start}, stop={stop}")
-        self.system, self.h, self.t0, self.t1, self.ordering = system, step, start, stop, ordering
+        if not (step_size > 0 and stop > start):
+            raise SystemDescriptionError(f"step size/time: need step_size > 0 and stop > start, got "
+                                         f"step_size={step_size}, start={start}, stop={stop}")
+        self.system, self.h, self.t0, self.t1, self.ordering = system, step_size, start, stop, ordering
         if realtime is not None and not realtime > 0:
             raise SystemDescriptionError(f"realtime: expected a factor > 0, got {realtime!r}")
         self.realtime = realtime  # None: as fast as possible; 1.0: each step paced to the wall clock
@@ -70,8 +70,8 @@ class Master:
         self.comps: list[Component] = [components[n] for n in self.names]
         self.variables = {n: components[n].variables for n in self.names}
         check(system, self.variables)
-        self.n_steps = int(round((stop - start) / step))
-        rec_every = 1 if record_interval is None else max(1, int(round(record_interval / step)))
+        self.n_steps = int(round((stop - start) / step_size))
+        rec_every = 1 if record_interval is None else max(1, int(round(record_interval / step_size)))
         self.rec_every = rec_every
         self._plan(record)
 

@@ -100,7 +100,7 @@ def test_pair_in_fmu_container_runs_in_fmpy(fmu_dir, tmp_path, fmpy_pair):
     xs = next(n for n in variables if n.endswith("plant_pose.x"))
     system = System("container", {}, [])
     system.add("box", str(container))
-    m = Master(system, {"box": LocalFMU("box", container)}, step=0.01, stop=STOP, record=[("box", xs)])
+    m = Master(system, {"box": LocalFMU("box", container)}, step_size=0.01, stop=STOP, record=[("box", xs)])
     m.setup()
     try:
         res2 = run_or_raise(m)

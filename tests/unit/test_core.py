@@ -80,7 +80,7 @@ def chain(*comps):
 
 
 def run(system, comps, ordering="jacobi", stop=0.05, **kw):
-    m = Master(system, comps, step=0.01, stop=stop, ordering=ordering, record="all", **kw)
+    m = Master(system, comps, step_size=0.01, stop=stop, ordering=ordering, record="all", **kw)
     m.setup()
     res = m.run()
     m.terminate()
@@ -104,14 +104,14 @@ def test_algebraic_loop_is_named():
     s, comps = chain(a, b)
     s.connect(("b", "y"), ("a", "u"))
     with pytest.raises(AlgebraicLoopError, match="a.*b|b.*a"):
-        Master(s, comps, step=0.01, stop=0.1)
+        Master(s, comps, step_size=0.01, stop=0.1)
 
 
 def test_bad_connection_names_component_and_variable():
     s, comps = chain(Source("src"), Gain("a"))
     s.connect(("src", "nope"), ("a", "u"))
     with pytest.raises(SystemDescriptionError, match="nope"):
-        Master(s, comps, step=0.01, stop=0.1)
+        Master(s, comps, step_size=0.01, stop=0.1)
 
 
 def test_failure_keeps_the_rows_and_names_the_component():
@@ -150,7 +150,7 @@ def test_observers_see_every_communication_point_and_can_stop_the_run():
             return {"count": {"points": len(self.points), "error": str(error)}}
 
     s, comps = chain(Source("src"), Gain("a"))
-    m = Master(s, comps, step=0.01, stop=1.0, record="all")
+    m = Master(s, comps, step_size=0.01, stop=1.0, record="all")
     m.setup()
     obs = Count()
     res = m.run(observers=[obs])
