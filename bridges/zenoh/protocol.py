@@ -140,3 +140,24 @@ def release_session(session) -> None:
                     del _SESSIONS[key]
                     session.close()
                 return
+
+
+def accept_sample(payload: bytes, session: int, n_values: int, last_seq, counters) -> Message | None:
+    """A free-running SAMPLE of ``session`` with ``n_values`` values newer than ``last_seq``
+    (None: the first), else None with the reason counted (malformed, foreign, duplicate, stale)."""
+    try:
+        m = decode(payload)
+    except Malformed:
+        counters.add("malformed")
+        return None
+    if m.session != session:
+        counters.add("foreign")
+        return None
+    if m.kind != SAMPLE or len(m.values) != n_values:
+        counters.add("malformed")
+        return None
+    if last_seq is not None and m.seq <= last_seq:
+        counters.add("duplicate" if m.seq == last_seq else "stale")
+        return None
+    counters.add("received")
+    return m

@@ -35,6 +35,7 @@ from .protocol import (
     STEP,
     TERMINATE,
     Malformed,
+    accept_sample,
     acquire_session,
     decode,
     encode,
@@ -164,24 +165,13 @@ class ZenohRemote(RemoteInputs, Component):
             self.max_age = self.max_age if self.max_age is not None else 0.05
 
     def _on_sample(self, sample):
-        try:
-            kind, status, seq, step, t, dt, values, _, session = decode(sample.payload.to_bytes())
-        except Malformed:
-            self.counters.add("malformed")
-            return
-        if session != self.session_id:
-            self.counters.add("foreign")
-            return
         with self._latest_lock:
-            if kind != SAMPLE or len(values) != len(self.outputs):
-                self.counters.add("malformed")
-            elif self._latest is not None and seq <= self._latest[0]:
-                self.counters.add("duplicate" if seq == self._latest[0] else "stale")
-            else:
-                self.counters.add("received")
-                self._latest = (seq, time.perf_counter(), t, values)
+            m = accept_sample(sample.payload.to_bytes(), self.session_id, len(self.outputs),
+                              None if self._latest is None else self._latest[0], self.counters)
+            if m is not None:
+                self._latest = (m.seq, time.perf_counter(), m.t, m.values)
                 if self.log is not None:
-                    self.log.write("rx", self.name, "sample", seq, step, t, values)
+                    self.log.write("rx", self.name, "sample", m.seq, m.step, m.t, m.values)
 
     def get_outputs(self):
         if self.mode == "lockstep" and self._dirty and self.feedthrough:

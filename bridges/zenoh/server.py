@@ -27,6 +27,7 @@ from .protocol import (
     Malformed,
     Message,
     _as_list,
+    accept_sample,
     decode,
     encode,
     zenoh_config,
@@ -187,22 +188,11 @@ class ZenohServer:
     # free-running: the component runs on the server's wall clock
     def _on_input(self, name, host):
         def handler(sample):
-            try:
-                kind, _, seq, step, t, dt, values, _, session = decode(sample.payload.to_bytes())
-            except Malformed:
-                host.counters.add("malformed")
-                return
-            if session != host.session:
-                host.counters.add("foreign")
-                return
             last = self._latest_in.get(name)
-            if kind != SAMPLE or len(values) != len(host.inputs):
-                host.counters.add("malformed")
-            elif last is not None and seq <= last[0]:
-                host.counters.add("duplicate" if seq == last[0] else "stale")
-            else:
-                host.counters.add("received")
-                self._latest_in[name] = (seq, values)
+            m = accept_sample(sample.payload.to_bytes(), host.session, len(host.inputs),
+                              None if last is None else last[0], host.counters)
+            if m is not None:
+                self._latest_in[name] = (m.seq, m.values)
         return handler
 
     def _start_clock(self, name, host, t0):
