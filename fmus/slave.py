@@ -220,10 +220,14 @@ class LawSlave(Fmi2Slave):
         self._failed = True
         try:
             tb = "".join(traceback.format_exception(exc))
-            self.log(f"{self.__class__.__name__} instance '{self.instance_name}' failed in {where} at t={t:.6g}: "
-                     f"{type(exc).__name__}: {exc}\n{tb}", Fmi2Status.error, "logStatusError")
+            text = (f"{self.__class__.__name__} instance '{self.instance_name}' failed in {where} at t={t:.6g}: "
+                    f"{type(exc).__name__}: {exc}\n{tb}")
         except BaseException:  # even formatting failed: log the bare minimum, never raise
-            self.log(f"instance failed in {where}", Fmi2Status.error, "logStatusError")
+            text = f"instance failed in {where}"
+        # pythonfmu hands the text to fmi2CallbackLogger as its printf format (FMI 2.0 says the
+        # message is one); a host that formats it (fmpy's logger proxy, any C host) would read
+        # varargs for a '%' in an error message or a traceback: crash. Escaped, it reads as is.
+        self.log(text.replace("%", "%%"), Fmi2Status.error, "logStatusError")
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         try:

@@ -289,3 +289,12 @@ def test_every_signal_name_is_a_variable_of_the_fmus():
                and k not in ("PLANT", "CTRL", "AUX", "ATTACKER", "CART")]
     used = {n for g in groups for n in g if "." in n} | set(singles)
     assert used and used <= defined, sorted(used - defined)
+
+
+def test_percent_signs_in_an_fmu_error_reach_the_host_as_text(fmu_dir):
+    # the slave's log text is the printf format of fmi2CallbackLogger: a '%' in an error message
+    # used to be read as a conversion by the formatting logger (segfault); it arrives literally
+    c = LocalFMU("cart", fmu_dir / "ReferenceCart.fmu")
+    with pytest.raises(ComponentError) as info:
+        c.setup(0.0, 1.0, {"cart.w_profile": "bad %s%s%n%s profile"}, [], ["pose.x"])
+    assert "segment 'bad %s%s%n%s profile'" in str(info.value)
