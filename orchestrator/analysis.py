@@ -50,6 +50,41 @@ def default_record(system) -> list:
     return [(c, v) for c, v in rec if c in system.components]
 
 
+def is_formation(system) -> bool:
+    """A formation of this project's FMUs: the cart and, per robot, plant, controller, aux
+    detector and attacker (what the formation summary and figures read)."""
+    robots = robots_of(system)
+    return CART in system.components and bool(robots) and all(
+        component(r, role) in system.components for r in robots for role in (PLANT, CTRL, AUX, ATTACKER))
+
+
+def generic_summary(res, system, scenario) -> dict:
+    """summary.json of any system: per recorded output its unit, final, minimum and maximum
+    (text outputs: the final value)."""
+    t = res.time
+    out = {"scenario": scenario.name, "title": scenario.title, "kind": "system",
+           "status": "ok" if res.error is None else "error",
+           "error": None if res.error is None else str(res.error),
+           "simulated_until": float(t[-1]) if len(t) else None, "wall_time_s": round(res.wall_time, 3),
+           "steps": res.steps, "ended_by": res.stats.get("ended_by"), "outputs": {}}
+    types = res.types or ["Real"] * len(res.columns)
+    for j, name in enumerate(res.columns[1:], start=1):
+        info = {"type": types[j], "unit": (res.units[j] if res.units else "") or None}
+        col = res.data[:, j]
+        if types[j] == "String":
+            info["final"] = str(col[-1]) if len(col) else None
+        elif len(col):
+            col = col.astype(float)
+            info.update(final=_num(col[-1], types[j]), min=_num(col.min(), types[j]), max=_num(col.max(), types[j]))
+        out["outputs"][name] = info
+    return out
+
+
+def _num(x, vtype):
+    x = float(x)
+    return bool(x) if vtype == "Boolean" else int(x) if vtype in ("Integer", "Enumeration") else x
+
+
 def robots_of(system) -> list:
     robots = system.annotations.get("robots")
     if robots:

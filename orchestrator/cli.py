@@ -1,6 +1,6 @@
 """``formation``: the project's command line.
 
-    formation run SCENARIO... --out DIR     co-simulate scenarios (names or .toml files, or 'all')
+    formation run SCENARIO... --out DIR     co-simulate scenarios (names, .toml, .ssp/.ssd, or 'all')
     formation list                          the shipped scenarios
     formation export SCENARIO --out F.ssp   the scenario's system as SSP (.ssp or .ssd)
     formation validate FILE...              check scenario (.toml) or system (.ssp/.ssd) files
@@ -59,7 +59,8 @@ def cmd_run(args) -> int:
 
     scenarios = [load_scenario(p) for p in _scenario_paths(args.scenarios)]
     out = Path(args.out)
-    fmu_dir = ensure_fmus(args.fmus)
+    # this project's FMUs are built only for what uses them (a system file brings its own)
+    fmu_dir = ensure_fmus(args.fmus) if any(sc.system is None for sc in scenarios) else args.fmus
     summaries, figs, lines, status = [], {}, [], 0
     show = args.progress or sys.stderr.isatty()
     for sc in scenarios:
@@ -78,7 +79,7 @@ def cmd_run(args) -> int:
             lines.append(f"{sc.name}: FAILED: {exc}{kept}")
             status = status or 1
         else:
-            lines.append(f"{sc.name}: ok in {oc.result.wall_time:.1f} s; {_alarms(oc.summary)}")
+            lines.append(f"{sc.name}: ok in {oc.result.wall_time:.1f} s; {_outcome(oc)}")
         if oc is not None and oc.summary is not None:
             summaries.append(oc.summary)
             figs[sc.name] = oc.figures
@@ -90,6 +91,15 @@ def cmd_run(args) -> int:
         lines.append(f"report: {report}")
     print("\n".join(lines))
     return status
+
+
+def _outcome(oc) -> str:
+    s = oc.summary or {}
+    text = _alarms(s) if "robots" in s else f"{len(oc.result.columns) - 1} outputs recorded"
+    ended = oc.result.stats.get("ended_by")
+    if ended:
+        text += f"; ended at t={ended['time']:.6g} s at the request of '{ended['component']}'"
+    return text
 
 
 def _alarms(summary) -> str:
@@ -125,17 +135,17 @@ def cmd_validate(args) -> int:
     from .core.ssp import read_ssp
     from .core.system import check
     from .runner import ensure_fmus, scenario_system
-    from .scenario import load_scenario
+    from .scenario import load_scenario, resolve
 
     bad = 0
     for f in args.files:  # every file is checked; each bad one gets its line
-        p = Path(f)
         try:
+            p = resolve(f)
             if p.suffix in (".ssp", ".ssd"):
                 system, _ = read_ssp(p)
             else:
                 sc = load_scenario(p)
-                system, _ = scenario_system(sc, ensure_fmus(args.fmus))
+                system, _ = scenario_system(sc, ensure_fmus(args.fmus) if sc.system is None else None)
             variables = {n: describe_fmu(s.source)[1] for n, s in system.components.items() if not s.remote}
             if set(variables) == set(system.components):
                 check(system, variables)
@@ -143,7 +153,9 @@ def cmd_validate(args) -> int:
             print(f"formation: error: {exc}", file=sys.stderr)
             bad += 1
             continue
-        print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections)")
+        ignored = system.annotations.get("ignored_parameters")
+        note = f"; parameter values for no variable, ignored as SSP says: {', '.join(ignored)}" if ignored else ""
+        print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections){note}")
     return 2 if bad else 0
 
 
@@ -253,7 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="co-simulate scenarios and write results, figures and a report")
-    r.add_argument("scenarios", nargs="+", help="scenario names or .toml files, or 'all'")
+    r.add_argument("scenarios", nargs="+",
+                   help="scenario names, .toml scenario files, .ssp/.ssd system files, or 'all'")
     r.add_argument("--out", default="out", help="output folder (default: out)")
     r.add_argument("--fmus", help="folder of built FMUs (default: a cache built on first use)")
     r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")

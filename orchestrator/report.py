@@ -66,6 +66,52 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     return paths
 
 
+MAX_GENERIC_FIGURES = 40  # components drawn for a system that is not a formation
+
+
+def system_figures(res, system, scenario, out_dir) -> list[Path]:
+    """Any system: per component, its recorded numeric outputs over time (Integer and Boolean
+    outputs as steps), one axis per unit."""
+    plt = _plt()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t = res.time.astype(float)
+    by_comp = {}
+    for j, col in enumerate(res.columns[1:], start=1):
+        if res.types and res.types[j] == "String":
+            continue
+        comp = max((n for n in system.components if col.startswith(n + ".")), key=len, default=col)
+        by_comp.setdefault(comp, []).append(j)
+    paths = []
+    for i, (comp, cols) in enumerate(by_comp.items()):
+        if i == MAX_GENERIC_FIGURES:
+            logger.warning("%s: figures for the first %d components only (results.csv has all)", scenario.name, i)
+            break
+        units = list(dict.fromkeys((res.units[j] if res.units else "") for j in cols))
+        fig, axes = plt.subplots(len(units), 1, figsize=(7, 1.2 + 2.2 * len(units)), sharex=True, squeeze=False)
+        for ax, unit in zip(axes[:, 0], units):
+            for j in cols:
+                if (res.units[j] if res.units else "") != unit:
+                    continue
+                discrete = res.types and res.types[j] in ("Integer", "Boolean", "Enumeration")
+                ax.plot(t, res.data[:, j].astype(float), lw=1, drawstyle="steps-post" if discrete else "default",
+                        label=res.columns[j][len(comp) + 1:])
+            ax.set_ylabel(f"[{unit}]" if unit else "value")
+            ax.legend(fontsize=8)
+        axes[-1, 0].set_xlabel("t [s]")
+        axes[0, 0].set_title(f"{scenario.name}: {comp}")
+        fig.tight_layout()
+        p = out_dir / f"{_file_name(comp)}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def _file_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "._-" else "_" for c in name) or "component"
+
+
 def _trajectories(plt, res, robots, scenario, save):
     t, onset = res.time, scenario.onset
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -113,12 +159,16 @@ def _fmt(v, digits=3):
 def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
     """report.md: detection table, mitigation comparison and every scenario's figures."""
     out_dir = Path(out_dir)
-    lines = ["# Attack detection and mitigation in mobile robot formations: co-simulation report", ""]
-    lines += ["## Detection", "",
-              "| scenario | robot | attacked | onset [s] | alarm [s] | aux alarm [s] | residual peak before / after "
-              "onset | aux residual peak | mean norm(e) last 20 s |",
-              "|---|---|---|---|---|---|---|---|---|"]
-    for s in summaries:
+    formations = [s for s in summaries if "robots" in s]
+    title = "Attack detection and mitigation in mobile robot formations: co-simulation report" if formations \
+        else "Co-simulation report"
+    lines = [f"# {title}", ""]
+    if formations:
+        lines += ["## Detection", "",
+                  "| scenario | robot | attacked | onset [s] | alarm [s] | aux alarm [s] | residual peak before / "
+                  "after onset | aux residual peak | mean norm(e) last 20 s |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+    for s in formations:
         for r, i in s["robots"].items():
             lines.append(f"| {s['scenario']} | {r} | {i['attack_type'] or 'no'} | {_fmt(i['attack_onset'])} | "
                          f"{_fmt(i['alarm_time'], 5)} | {_fmt(i['aux_alarm_time'], 5)} | "
@@ -126,7 +176,7 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
                          f"{_fmt(i['aux_residual_peak'])} | {_fmt(i['mean_tracking_error_last_20s'])} |")
     by_name = {s["scenario"]: s for s in summaries}
     comps = [(s, by_name.get(s.get("compare", {}).get("baseline"))) for s in summaries if s.get("compare")]
-    comps = [(a, b) for a, b in comps if b is not None]
+    comps = [(a, b) for a, b in comps if b is not None and "robots" in a and "robots" in b]
     if comps:
         lines += ["", "## Mitigation", "",
                   "| scenario | baseline | robot | mean norm(e) last 20 s | baseline | reduction |",
@@ -139,6 +189,18 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
     for s in summaries:
         lines += ["", f"## {s['scenario']}: {s.get('title', '')}", "",
                   f"status: {s['status']}" + (f" ({s['error']})" if s["error"] else ""), ""]
+        if s.get("ended_by"):
+            e = s["ended_by"]
+            lines += [f"ended at t = {e['time']:.6g} s at the request of component '{e['component']}'", ""]
+        if "outputs" in s:
+            lines += ["| output | unit | final | min | max |", "|---|---|---|---|---|"]
+            listed = list(s["outputs"].items())
+            if len(listed) > 200:
+                lines.insert(-2, f"(the first 200 of {len(listed)} outputs; summary.json has all)\n")
+            for name, o in listed[:200]:
+                lines.append(f"| {name} | {o.get('unit') or ''} | {_fmt(o.get('final'), 6)} | "
+                             f"{_fmt(o.get('min'), 6)} | {_fmt(o.get('max'), 6)} |")
+            lines.append("")
         for p in figure_dirs.get(s["scenario"], []):
             lines.append(f"![{p.stem}]({p.relative_to(out_dir).as_posix()})")
     path = out_dir / "report.md"

@@ -11,15 +11,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import default_record, summarize
-from .core.component import LocalFMU
+from .analysis import default_record, generic_summary, is_formation, summarize
+from .core import checks
+from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from .core.master import Master, Result
 from .core.results import ResultsWriter, discard, publish, staging_dir, write_json
 from .core.ssp import read_ssp
 from .core.transports import parse_options
 from .formation import formation_system, robot_names, tree_parents
-from .report import figures
+from .report import figures, system_figures
 from .scenario import Scenario
 
 logger = logging.getLogger(__name__)
@@ -70,7 +71,7 @@ def scenario_system(sc: Scenario, fmu_dir):
         if comp not in system.components:
             raise ScenarioError(f'{sc.path}: [remote."{comp}"]: no component named {comp!r} in the system')
         system.components[comp].remote = {**(system.components[comp].remote or {}), **spec}
-    for r in robots:
+    for r in robots if is_formation(system) else ():
         ctrl, aux = f"{r}.ctrl", f"{r}.aux"
         if ctrl in system.components:
             system.components[ctrl].parameters.update({
@@ -82,18 +83,55 @@ def scenario_system(sc: Scenario, fmu_dir):
     return system, experiment
 
 
+def run_window(sc: Scenario, system, experiment: dict) -> dict:
+    """start, stop and step of a run: the scenario's [run] where it sets them, else the
+    system's DefaultExperiment, else (step) the smallest default step of its FMUs, else the
+    [run] defaults."""
+    window = {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step,
+              # a formation: its figures' interval; any other system: every communication point
+              "record_interval": sc.run.record_interval
+              if is_formation(system) or "record_interval" in sc.run_given else None}
+    if sc.system is None:
+        return window
+    given = sc.run_given
+    steps = []
+    for spec in system.components.values():
+        try:
+            de = describe_fmu(spec.source)[0].defaultExperiment
+        except FormationError:
+            continue
+        if de is not None and de.stepSize:
+            steps.append(float(de.stepSize))
+    found = {**({"step": min(steps)} if steps else {}), **experiment}
+    for key in ("start", "stop", "step"):
+        if key not in given and key in found:
+            window[key] = found[key]
+    where = f"{sc.path}: run window"
+    if not window["stop"] > window["start"]:
+        raise ScenarioError(f"{where}: needs stop > start (start={window['start']}, stop={window['stop']})")
+    checks.number(window["step"], f"{where} step", checks.MIN_STEP, 10.0)
+    if (window["stop"] - window["start"]) / window["step"] > checks.MAX_STEPS:
+        raise ScenarioError(f"{where}: more than {checks.MAX_STEPS:g} communication steps")
+    return window
+
+
+def _record(sc: Scenario, system):
+    """What the master records: the formation's figures of merit, or for any other system
+    (or ``[run] record = "all"``) every output."""
+    return default_record(system) if sc.run.record == "default" and is_formation(system) else "all"
+
+
 def component_plan(sc: Scenario, fmu_dir, name: str):
     """(parameters, inputs, outputs) of one component as the master will run it: what a
     server needs to host it with the same configuration and signal layout."""
-    fmu_dir = ensure_fmus(fmu_dir)
+    fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
     system, _ = scenario_system(sc, fmu_dir)
     if name not in system.components:
         raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
     comps = {n: LocalFMU(n, s.source) for n, s in system.components.items()}
-    run = sc.run
-    record = "all" if run.record == "all" else default_record(system)
-    plan = Master(system, comps, step_size=run.step, start=run.start, stop=run.stop, ordering=run.ordering,
-                  record=record, record_interval=run.record_interval)
+    run, win = sc.run, run_window(sc, system, _)
+    plan = Master(system, comps, step_size=win["step"], start=win["start"], stop=win["stop"], ordering=run.ordering,
+                  record=_record(sc, system), record_interval=win["record_interval"])
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
 
 
@@ -138,12 +176,12 @@ class Outcome:
     out_dir: Path
 
 
-def _metadata(sc: Scenario, system, experiment) -> dict:
+def _metadata(sc: Scenario, system, experiment, window) -> dict:
     run = sc.run
     return {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
             "scenario_text": sc.text, "versions": _versions(),
-            "step": run.step, "start": run.start, "stop": run.stop, "ordering": run.ordering,
-            "record_interval": run.record_interval, "seed": "nn.seed parameter of each controller (default 1)",
+            "step": window["step"], "start": window["start"], "stop": window["stop"], "ordering": run.ordering,
+            "record_interval": window["record_interval"], "seed": "nn.seed parameter of each controller (default 1)",
             "parameters": {n: s.parameters for n, s in system.components.items()},
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
 
@@ -157,15 +195,21 @@ def _outputs(res, system, sc, meta, stage, make_figures):
     meta["stats"] = res.stats
     write_json(stage / "metadata.json", meta)
     summary, figs = None, []
-    if len(res.time) > 1:
-        summary = summarize(res, system, sc)
+    formation = is_formation(system)
+    if len(res.time) <= 1:  # nothing to summarize but the outcome (the report still lists it)
+        summary = {"scenario": sc.name, "title": sc.title, "status": meta["status"], "error": meta["error"],
+                   "simulated_until": float(res.time[-1]) if len(res.time) else None}
+        write_json(stage / "summary.json", summary)
+    else:
+        summary = summarize(res, system, sc) if formation else generic_summary(res, system, sc)
         summary["status"] = meta["status"]
         summary["compare"] = sc.compare
         summary["stats"] = res.stats
         write_json(stage / "summary.json", summary)
         if make_figures:
             try:
-                figs = figures(res, system, sc, stage / "figures")
+                draw = figures if formation else system_figures
+                figs = draw(res, system, sc, stage / "figures")
             except ResultsError:
                 raise
             except Exception as exc:  # results and summary are kept; the figures are not essential
@@ -178,24 +222,24 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     """Run one scenario. What was computed is on disk before any error is raised (the error
     carries the :class:`Outcome` as ``outcome``); the folder is replaced whole (see
     :mod:`.results`)."""
-    fmu_dir = ensure_fmus(fmu_dir)
+    fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
     system, experiment = scenario_system(sc, fmu_dir)
-    run = sc.run
+    run, window = sc.run, run_window(sc, system, experiment)
     comps = components or make_components(system)
     out_dir = Path(out_dir)
     try:
-        record = "all" if run.record == "all" else default_record(system)
-        master = Master(system, comps, step_size=run.step, start=run.start, stop=run.stop,
-                        ordering=run.ordering, record=record, record_interval=run.record_interval,
+        master = Master(system, comps, step_size=window["step"], start=window["start"], stop=window["stop"],
+                        ordering=run.ordering, record=_record(sc, system),
+                        record_interval=window["record_interval"],
                         realtime=run.realtime)
     except BaseException:
         for c in comps.values():
             c.terminate()
         raise
-    meta = _metadata(sc, system, experiment)
+    meta = _metadata(sc, system, experiment, window)
     stage = staging_dir(out_dir)
     try:
-        writer = ResultsWriter(stage / "results.csv", master.columns)
+        writer = ResultsWriter(stage / "results.csv", master.columns, master.column_types)
         try:
             try:
                 master.setup()

@@ -119,6 +119,7 @@ class Scenario:
     compare: dict = field(default_factory=dict)
     remote: dict = field(default_factory=dict)  # component -> its checked [remote.*] table
     text: str | None = None  # the file as read (kept in the run's metadata)
+    run_given: frozenset = frozenset()  # [run] keys the file sets (the others: the system's DefaultExperiment)
 
     @property
     def onset(self) -> float | None:
@@ -132,6 +133,7 @@ class Scenario:
         if run:
             checked = checks.typed_table(RunConfig, run, f"{self.path}: [run]")
             changes["run"] = dataclasses.replace(self.run, **{k: getattr(checked, k) for k in run})
+            changes["run_given"] = self.run_given | set(run)
             _check_run(self.path, changes["run"])
         return dataclasses.replace(self, **changes)
 
@@ -152,9 +154,22 @@ def _pair(value, where):
     return (checks.number(value[0], where, -1e6, 1e6), checks.number(value[1], where, -1e6, 1e6))
 
 
-def load_scenario(path) -> Scenario:
-    """Parse and check a scenario file; every error names the file and the key."""
+def system_scenario(path) -> Scenario:
+    """A system file (.ssp, .ssd) run as it is: its DefaultExperiment, every output recorded."""
     path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"system file not found: {path}")
+    stem = "".join(c if c.isalnum() or c in "._-" else "_" for c in path.stem) or "system"
+    return Scenario(name=checks.safe_name(stem, f"{path}: name"), path=path, title=f"system {path.name}",
+                    system=path)
+
+
+def load_scenario(path) -> Scenario:
+    """Parse and check a scenario file (or take a system file as one, :func:`system_scenario`);
+    every error names the file and the key."""
+    path = Path(path)
+    if path.suffix.lower() in (".ssp", ".ssd"):
+        return system_scenario(path)
     text, data = _read(path)
     unknown = set(data) - _TOP
     if unknown:
@@ -171,6 +186,7 @@ def load_scenario(path) -> Scenario:
         sysfile = Path(_typed(data["system"], str, f"{path}: system"))
         kw["system"] = sysfile if sysfile.is_absolute() else (path.parent / sysfile)
     _check_run(path, kw.get("run", RunConfig()))
+    kw["run_given"] = frozenset(data["run"]) if isinstance(data.get("run"), dict) else frozenset()
     kw["attacks"] = tuple(_attacks(path, data.get("attack", [])))
     if "compare" in data:
         cmp = data["compare"]
@@ -193,9 +209,6 @@ def _read(path: Path) -> tuple[str, dict]:
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
         raise ScenarioError(f"scenario file not found: {path} (shipped scenarios: {known})")
-    if path.suffix.lower() in (".ssp", ".ssd"):
-        raise ScenarioError(f"{path}: a system file, not a scenario; a scenario names it with "
-                            f"system = \"{path.name}\" (see README, Scenario files)")
     try:
         raw = path.read_bytes()
         if len(raw) > 1 << 20:
@@ -272,7 +285,7 @@ def shipped_scenarios() -> list[Path]:
 def resolve(name_or_path: str) -> Path:
     """A scenario path from a file path or the name of a shipped scenario."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix.lower() in (".toml", ".ssp", ".ssd") or p.exists():
         return p
     shipped = SCENARIO_DIR / f"{name_or_path}.toml"
     if shipped.is_file():

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-TIERS = ("unit", "fmu", "cosim", "bridges", "robust")
+TIERS = ("unit", "fmu", "cosim", "generic", "bridges", "robust")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -13,11 +13,9 @@ import ctypes
 import logging
 import shutil
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
-from fmpy import read_model_description
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -27,25 +25,12 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from .errors import ComponentError, SystemDescriptionError
-from .safezip import check_fmu_archive, display
+from .errors import ComponentError, SystemDescriptionError, TerminationRequested
+from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
+from .safezip import display
 from .safezip import extract as safe_extract
 
 logger = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class VarInfo:
-    """What the master needs to know of one variable of a component."""
-
-    name: str
-    type: str  # Real, Integer, Boolean, String
-    causality: str  # input, output, parameter, local, ...
-    variability: str
-    unit: str
-    description: str
-    vr: int
-    depends: tuple | None  # outputs: names of inputs with direct feedthrough; None = all inputs
 
 
 @runtime_checkable
@@ -60,6 +45,7 @@ class Component:
 
     name: str
     variables: dict  # name -> VarInfo
+    typed = False  # True: set_inputs/get_outputs carry every FMI type, not only Real
 
     def setup(self, start_time: float, stop_time: float, parameters: dict, inputs: list, outputs: list) -> None:
         """Instantiate, apply parameters, enter/exit initialisation. ``inputs``/``outputs`` fix
@@ -110,28 +96,33 @@ def _cleanup():
         shutil.rmtree(d, ignore_errors=True)
 
 
-def describe_fmu(path) -> tuple[object, dict]:
-    """(model description, name -> VarInfo) of an FMU file."""
-    path = str(path)
-    if not Path(path).is_file():
-        raise SystemDescriptionError(f"FMU file not found: {display(path)}")
-    check_fmu_archive(path)
-    try:
-        md = read_model_description(path, validate=False)
-    except Exception as exc:
-        raise SystemDescriptionError(f"{display(path)}: not a readable FMU ({exc})") from None
-    deps = {}
-    for unk in md.outputs:
-        deps[unk.variable.name] = None if unk.dependencies is None else tuple(d.name for d in unk.dependencies)
-    variables = {}
-    for v in md.modelVariables:
-        variables[v.name] = VarInfo(v.name, v.type, v.causality, v.variability, v.unit or "",
-                                    v.description or "", v.valueReference, deps.get(v.name))
-    return md, variables
+_CTYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
+_FROM_C = {"Real": float, "Integer": int, "Boolean": bool,
+           "String": lambda b: b.decode("utf-8", "replace") if b is not None else ""}
+_TO_C = {"Real": float, "Integer": int, "Boolean": lambda v: 1 if v else 0,
+         "String": lambda v: str(v).encode("utf-8")}
+
+
+class _Group:
+    """Variables of one FMI type exchanged in one fmi2Get/fmi2Set call: value references and
+    a value array allocated once, and the positions of the variables in the exchanged list."""
+
+    def __init__(self, dll, comp, kind, direction, vrs, positions):
+        self.kind, self.positions, self.n = kind, positions, len(vrs)
+        self.vr = (ctypes.c_uint * self.n)(*vrs)
+        self.val = (_CTYPES[kind] * self.n)()
+        self.fn = getattr(dll, f"fmi2{direction}{kind}")
+        self.fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                            ctypes.POINTER(_CTYPES[kind])]
+        self.fn.restype = ctypes.c_int
+        self.comp = comp
+        self.to_c, self.from_c = _TO_C[kind], _FROM_C[kind]
 
 
 class LocalFMU(Component):
     """A co-simulation FMU run in this process through fmpy's FMU2Slave."""
+
+    typed = True  # every FMI type crosses set_inputs/get_outputs (remote components: Real only)
 
     def __init__(self, name: str, path):
         self.name, self.path = name, str(path)
@@ -219,8 +210,10 @@ class LocalFMU(Component):
             self._fail("initialisation", exc)
         self.in_vrs = [self.variables[n].vr for n in inputs]
         self.out_vrs = [self.variables[n].vr for n in outputs]
+        self.in_kinds = [fmi_type(self.variables[n].type) for n in inputs]
+        self.out_kinds = [fmi_type(self.variables[n].type) for n in outputs]
         # the hot loop calls the FMI functions directly on arrays allocated once (fmpy's wrappers
-        # allocate and check per call)
+        # allocate and check per call); all-Real lists (this project's FMUs) take one call each
         dll, c = self.fmu.dll, self.fmu.component
         self._comp = c
         self._raw_set, self._raw_get, self._raw_do = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
@@ -234,15 +227,29 @@ class LocalFMU(Component):
         self._in_val = (ctypes.c_double * max(1, self._n_in))()
         self._out_vr = (ctypes.c_uint * max(1, self._n_out))(*self.out_vrs)
         self._out_val = (ctypes.c_double * max(1, self._n_out))()
+        self._real_in = all(k == "Real" for k in self.in_kinds)
+        self._real_out = all(k == "Real" for k in self.out_kinds)
+        self._in_groups = self._groups(dll, c, "Set", self.in_vrs, self.in_kinds)
+        self._out_groups = self._groups(dll, c, "Get", self.out_vrs, self.out_kinds)
+
+    @staticmethod
+    def _groups(dll, comp, direction, vrs, kinds) -> list:
+        out = []
+        for kind in TYPES:
+            pos = [i for i, k in enumerate(kinds) if k == kind]
+            if pos:
+                out.append(_Group(dll, comp, kind, direction, [vrs[i] for i in pos], pos))
+        return out
 
     def _apply(self, values: dict):
         for name, value in values.items():
             v = self.variables[name]
-            if v.type == "Real":
+            kind = fmi_type(v.type)
+            if kind == "Real":
                 self.fmu.setReal([v.vr], [float(value)])
-            elif v.type == "Integer" or v.type == "Enumeration":
+            elif kind == "Integer":
                 self.fmu.setInteger([v.vr], [int(value)])
-            elif v.type == "Boolean":
+            elif kind == "Boolean":
                 self.fmu.setBoolean([v.vr], [bool(value)])
             else:
                 self.fmu.setString([v.vr], [str(value)])
@@ -264,25 +271,71 @@ class LocalFMU(Component):
             raise ComponentError(self.name, self.t, f"{what} returned status {status}")
 
     def set_inputs(self, values, which=None):
-        if which is None:
+        if which is None and self._real_in:
             if self._n_in:
                 self._in_val[: self._n_in] = values
                 self._status("setReal", self._raw_set(self._comp, self._in_vr, self._n_in, self._in_val))
-        else:
-            n = len(which)
-            vr = (ctypes.c_uint * n)(*(self.in_vrs[i] for i in which))
-            val = (ctypes.c_double * n)(*(values[i] for i in which))
-            self._status("setReal", self._raw_set(self._comp, vr, n, val))
+            return
+        if which is None:
+            for g in self._in_groups:
+                for j, p in enumerate(g.positions):
+                    g.val[j] = g.to_c(values[p])
+                self._status(f"set{g.kind}", g.fn(self._comp, g.vr, g.n, g.val))
+            return
+        for kind in TYPES:
+            sel = [i for i in which if self.in_kinds[i] == kind]
+            if sel:
+                n = len(sel)
+                vr = (ctypes.c_uint * n)(*(self.in_vrs[i] for i in sel))
+                val = (_CTYPES[kind] * n)(*(_TO_C[kind](values[i]) for i in sel))
+                fn = getattr(self.fmu.dll, f"fmi2Set{kind}")
+                fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                               ctypes.POINTER(_CTYPES[kind])]
+                self._status(f"set{kind}", fn(self._comp, vr, n, val))
 
     def step(self, t, h):
         self.t = t
-        self._status("doStep", self._raw_do(self._comp, t, h, 1))
+        status = self._raw_do(self._comp, t, h, 1)
+        if status == 2:  # fmi2Discard: a request to terminate, or a step the FMU rejects
+            self._discarded(t, h)
+        self._status("doStep", status)
+
+    def _discarded(self, t, h):
+        # pythonfmu answers every do_step that returns False with fmi2Discard and fmi2Terminated;
+        # this project's slaves return False only after logging their failure: a failure
+        if self.errors and self._slave_failed():
+            self._check("doStep")
+        try:
+            terminated = bool(self.fmu.getBooleanStatus(3))  # fmi2Terminated
+        except Exception:  # fmi2GetBooleanStatus not answered: a rejected step
+            terminated = False
+        if terminated:
+            try:
+                when = float(self.fmu.getRealStatus(2))  # fmi2LastSuccessfulTime
+            except Exception:
+                when = t + h
+            if not t <= when <= t + h:
+                when = t + h
+            self.errors.clear()
+            self.t = when
+            raise TerminationRequested(self.name, when)
+        self._check("doStep")
+        raise ComponentError(self.name, t, f"doStep returned fmi2Discard: the FMU rejected the step of {h:g} s "
+                                           f"(this master does not repeat a step with a smaller size)")
 
     def get_outputs(self):
-        if not self._n_out:
-            return []
-        self._status("output evaluation", self._raw_get(self._comp, self._out_vr, self._n_out, self._out_val))
-        return self._out_val[: self._n_out]
+        if self._real_out:
+            if not self._n_out:
+                return []
+            self._status("output evaluation", self._raw_get(self._comp, self._out_vr, self._n_out, self._out_val))
+            return self._out_val[: self._n_out]
+        out = [None] * self._n_out
+        for g in self._out_groups:
+            self._status(f"get{g.kind}", g.fn(self._comp, g.vr, g.n, g.val))
+            conv, val = g.from_c, g.val
+            for j, p in enumerate(g.positions):
+                out[p] = conv(val[j])
+        return out
 
     def _live(self):
         if self.fmu is None:
@@ -295,10 +348,13 @@ class LocalFMU(Component):
         try:
             for n in names:
                 v = self.variables[n]
-                if v.type == "Boolean":
-                    out.append(float(self.fmu.getBoolean([v.vr])[0]))
-                elif v.type in ("Integer", "Enumeration"):
-                    out.append(float(self.fmu.getInteger([v.vr])[0]))
+                kind = fmi_type(v.type)
+                if kind == "Boolean":
+                    out.append(bool(self.fmu.getBoolean([v.vr])[0]))
+                elif kind == "Integer":
+                    out.append(int(self.fmu.getInteger([v.vr])[0]))
+                elif kind == "String":
+                    out.append(_FROM_C["String"](self.fmu.getString([v.vr])[0]))
                 else:
                     out.append(self.fmu.getReal([v.vr])[0])
         except Exception as exc:

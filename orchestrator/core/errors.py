@@ -39,3 +39,13 @@ class RunInterrupted(FormationError, KeyboardInterrupt):
 
 class ResultsError(FormationError, OSError):
     """Results could not be written (disk full, no permission); earlier results stay intact."""
+
+
+class TerminationRequested(FormationError):
+    """A component asked to end the simulation (FMI 2.0: doStep returned fmi2Discard and
+    fmi2GetBooleanStatus(fmi2Terminated) is true). Not a failure: the master ends the run
+    there, status ok, with the last sample at ``time`` (the FMU's last successful time)."""
+
+    def __init__(self, component: str, time: float):
+        super().__init__(f"component '{component}' asked to end the simulation at t={time:.6g} s")
+        self.component, self.time = component, time

@@ -5,8 +5,13 @@ Orderings:
   direct-feedthrough outputs are then resolved in dependency order (set inputs, read outputs),
   every input is set and all components step from t_k to t_k + h. Every component sees its
   inputs at t_k: the sample-and-hold semantics of :mod:`formation_law.direct`.
-- ``gauss-seidel``: components step one after the other (feedthrough order first); each reads
-  the outputs its predecessors produced in the same macro step.
+- ``gauss-seidel``: components step one after the other in signal-flow order
+  (:func:`~.system.signal_flow_order`: a component after those that drive it; a loop opened
+  at a state); each reads the outputs its predecessors produced in the same macro step.
+
+Every FMI 2.0 variable type moves through its own fmi2Get/fmi2Set call. A component that asks
+to end the simulation (fmi2Discard with fmi2Terminated) ends the run there: status ok, its
+last sample recorded at its last successful time.
 
 Value references are resolved once at setup; the loop moves plain lists of floats.
 """
@@ -21,9 +26,16 @@ import numpy as np
 
 from . import interrupt
 from .component import Component, SupportsStats
-from .errors import ComponentError, FormationError, ResultsError, RunInterrupted, SystemDescriptionError
+from .errors import (
+    ComponentError,
+    FormationError,
+    ResultsError,
+    RunInterrupted,
+    SystemDescriptionError,
+    TerminationRequested,
+)
 from .observers import Progress, RealTimePacer, Recorder, StopOnSignal
-from .system import System, check, evaluation_stages
+from .system import System, check, evaluation_stages, signal_flow_order
 
 logger = logging.getLogger(__name__)
 
@@ -38,6 +50,8 @@ class Result:
     wall_time: float = 0.0
     steps: int = 0
     stats: dict = field(default_factory=dict)
+    types: list = field(default_factory=list)  # FMI type per column ("Real" for time)
+    units: list = field(default_factory=list)  # unit per column ("" when the FMU gives none)
 
     def column(self, name: str) -> np.ndarray:
         try:
@@ -73,6 +87,7 @@ class Master:
         self.n_steps = int(round((stop - start) / step_size))
         rec_every = 1 if record_interval is None else max(1, int(round(record_interval / step_size)))
         self.rec_every = rec_every
+        self.ended = None  # {"component", "time"} when a component ended the run
         self._plan(record)
 
     def _plan(self, record):
@@ -83,6 +98,12 @@ class Master:
             inputs[c.dst[0]].append(c.dst[1])
             if c.src[1] not in outputs[c.src[0]]:
                 outputs[c.src[0]].append(c.src[1])
+            for end, (comp, var) in (("from", c.src), ("to", c.dst)):
+                vtype = self.variables[comp][var].type
+                if vtype != "Real" and not getattr(self.comps[idx[comp]], "typed", False):
+                    raise SystemDescriptionError(
+                        f'connection "{c.src[0]}"."{c.src[1]}" -> "{c.dst[0]}"."{c.dst[1]}": {vtype} signal {end} '
+                        f"'{comp}', which is served remotely: only Real signals cross a transport")
         extra = {n: [] for n in self.names}
         if record == "all":
             record = [(n, v) for n in self.names for v, info in self.variables[n].items() if info.causality == "output"]
@@ -93,24 +114,24 @@ class Master:
             if info.type == "Real":
                 if var not in outputs[comp]:
                     outputs[comp].append(var)
-            else:
+            elif var not in outputs[comp]:  # read at recording instants only
                 extra[comp].append(var)
         self.inputs, self.outputs, self.extra = inputs, outputs, extra
         self.record = [(n, v) for n, v in record]
-        # routes: per component, (source component index, source output position) per input
-        self.routes = []
+        # routes: per component, (source component index, source output position) per input;
+        # transforms: per component, (input position, function) for the connections that have one
+        self.routes, self.transforms = [], []
         for n in self.names:
-            r = []
-            for inp in inputs[n]:
+            r, x = [], []
+            for j, inp in enumerate(inputs[n]):
                 c = next(c for c in self.system.connections if c.dst == (n, inp))
                 r.append((idx[c.src[0]], outputs[c.src[0]].index(c.src[1])))
+                if c.transform is not None:
+                    x.append((j, c.transform))
             self.routes.append(r)
+            self.transforms.append(x)
         self.stages = [idx[n] for n in evaluation_stages(self.system, self.variables, self.names)]
-        staged = set(self.stages)
-        # Gauss-Seidel: components in the order of their last feedthrough stage (the signal flow:
-        # controller, attacker, plant), then those without feedthrough
-        last = list(dict.fromkeys(reversed(self.stages)))[::-1]
-        self.gs_order = last + [i for i in range(len(self.names)) if i not in staged]
+        self.gs_order = [idx[n] for n in signal_flow_order(self.system, self.variables, self.names)]
         self._rec_map = []  # (component index, kind, position)
         for comp, var in self.record:
             ci = idx[comp]
@@ -119,6 +140,8 @@ class Master:
             else:
                 self._rec_map.append((ci, 0, self.outputs[comp].index(var)))
         self.columns = ["time"] + [f"{c}.{v}" for c, v in self.record]
+        self.column_types = ["Real"] + [self.variables[c][v].type for c, v in self.record]
+        self.column_units = ["s"] + [self.variables[c][v].unit for c, v in self.record]
 
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
@@ -152,7 +175,7 @@ class Master:
         goes, so they reach disk as computed; ``progress(k, n)``: called every 100 steps;
         ``observers``: more :class:`~orchestrator.core.observers.Observer` objects. SIGINT/SIGTERM
         stop the run at the next communication point (:mod:`.interrupt`)."""
-        recorder = Recorder(self.rec_every, sink)
+        recorder = Recorder(self.rec_every, sink, self.column_types)
         obs = [StopOnSignal(), recorder]
         if self.realtime:
             obs.append(RealTimePacer(self.h, self.realtime))
@@ -164,12 +187,13 @@ class Master:
             k, error = self._loop(obs)
             stats, error = self._finish(obs, error)
         data = recorder.data(len(self.columns))
-        return Result(self.columns, data, error, _time.perf_counter() - wall, k, stats)
+        return Result(self.columns, data, error, _time.perf_counter() - wall, k, stats, self.column_types,
+                      self.column_units)
 
     def _loop(self, obs) -> tuple[int, Exception | None]:
         """The co-simulation algorithm; (last communication point, error or None)."""
         comps, h, t0, k = self.comps, self.h, self.t0, 0
-        self.k = 0
+        self.k, self.ended = 0, None
         step = self._step_jacobi if self.ordering == "jacobi" else self._step_gauss_seidel
         try:
             for o in obs:
@@ -178,13 +202,17 @@ class Master:
             for k in range(self.n_steps + 1):
                 t = t0 + k * h
                 self.k = k  # the communication point reached (observers read it)
-                if self.ordering == "jacobi":
+                if k == 0 or self.ordering == "jacobi":
                     self._resolve_feedthrough(outs)
                 for o in obs:
                     o.communication_point(k, t, outs)
                 if k == self.n_steps:
                     break
-                step(outs, t, h)
+                try:
+                    step(outs, t, h)
+                except TerminationRequested as exc:
+                    self._terminated(exc, k, outs, obs)
+                    return k + 1, None
                 for o in obs:
                     o.stepped(k, t)
         except RunInterrupted as exc:
@@ -197,33 +225,66 @@ class Master:
             return k, ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
         return k, None
 
+    def _inputs(self, ci, outs):
+        values = [outs[s][p] for s, p in self.routes[ci]]
+        for j, fn in self.transforms[ci]:
+            values[j] = fn(values[j])
+        return values
+
     def _resolve_feedthrough(self, outs):
-        """Jacobi, at a communication point: direct-feedthrough outputs in dependency order."""
-        comps, routes = self.comps, self.routes
+        """At a communication point: direct-feedthrough outputs in dependency order."""
+        comps, inputs = self.comps, self._inputs
         for ci in self.stages:
-            comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
+            comps[ci].set_inputs(inputs(ci, outs))
             outs[ci] = comps[ci].get_outputs()
 
     def _step_jacobi(self, outs, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
-        comps, routes = self.comps, self.routes
+        comps, inputs = self.comps, self._inputs
         for ci, c in enumerate(comps):
-            c.set_inputs([outs[s][p] for s, p in routes[ci]])
+            c.set_inputs(inputs(ci, outs))
+        ended = None
         for c in comps:
-            c.step(t, h)
+            try:
+                c.step(t, h)
+            except TerminationRequested as exc:  # the others still reach t + h
+                ended = ended or exc
         for ci, c in enumerate(comps):
             outs[ci] = c.get_outputs()
+        if ended is not None:
+            raise ended
 
     def _step_gauss_seidel(self, outs, t, h):
         """Components one after the other in signal-flow order, each reading its predecessors'."""
-        comps, routes = self.comps, self.routes
+        comps, inputs = self.comps, self._inputs
+        ended = None
         for ci in self.gs_order:
-            comps[ci].set_inputs([outs[s][p] for s, p in routes[ci]])
-            comps[ci].step(t, h)
+            comps[ci].set_inputs(inputs(ci, outs))
+            try:
+                comps[ci].step(t, h)
+            except TerminationRequested as exc:
+                ended = ended or exc
             outs[ci] = comps[ci].get_outputs()
+        if ended is not None:
+            raise ended
+
+    def _terminated(self, exc, k, outs, obs):
+        """A component asked to end the run in the step from t_k: the last sample (at its last
+        successful time, on the recording grid or not) is recorded, the run ends ok."""
+        self.k = k + 1
+        self.ended = {"component": exc.component, "time": exc.time}
+        if self.ordering == "jacobi":
+            self._resolve_feedthrough(outs)
+        for o in obs:
+            if isinstance(o, Recorder):
+                o.sample(exc.time, outs)
+            o.stepped(k, self.t0 + k * self.h)
+        logger.info("%s", exc)
 
     def _finish(self, obs, error):
         stats = {"remote": {n: c.stats() for n, c in zip(self.names, self.comps) if isinstance(c, SupportsStats)}}
+        if self.ended is not None:
+            stats["ended_by"] = self.ended
         for o in obs:
             try:
                 stats.update(o.finished(error) or {})

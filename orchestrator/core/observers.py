@@ -51,10 +51,14 @@ class Recorder(Observer):
     """The recorded rows (every ``every`` communication points), checked for non-finite values
     (divergence), handed to ``sink.write(rows)`` as they come (every :data:`FLUSH_ROWS`)."""
 
-    def __init__(self, every: int, sink=None):
+    def __init__(self, every: int, sink=None, types=None):
         self.every, self.sink = every, sink
         self.rows: list = []
         self.flushed = 0
+        self.types = types
+        # String columns hold text: the finiteness check reads the others
+        self.text = [j for j, ty in enumerate(types or ()) if ty == "String"]
+        self.numeric = [j for j, ty in enumerate(types or ()) if ty != "String"]
 
     def started(self, master):
         self.row, self.columns = master.row, master.columns
@@ -62,10 +66,15 @@ class Recorder(Observer):
     def communication_point(self, k, t, outs):
         if k % self.every:
             return
+        self.sample(t, outs)
+
+    def sample(self, t, outs):
+        """Record the row at ``t`` (also off the recording grid: a run's last sample)."""
         row = self.row(t, outs)
         self.rows.append(row)
-        if not math.isfinite(sum(row)):
-            bad = next(self.columns[j] for j, x in enumerate(row) if not math.isfinite(x))
+        total = sum(row) if not self.text else sum(row[j] for j in self.numeric)
+        if not math.isfinite(total):
+            bad = next(self.columns[j] for j, x in enumerate(row) if j not in self.text and not math.isfinite(x))
             raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the co-simulation diverged")
         if self.sink is not None and len(self.rows) - self.flushed >= FLUSH_ROWS:
             self.flush()
@@ -84,7 +93,9 @@ class Recorder(Observer):
         return None
 
     def data(self, n_columns: int) -> np.ndarray:
-        return np.array(self.rows, dtype=float) if self.rows else np.zeros((0, n_columns))
+        """The rows as an array: float, or object when a String column is recorded."""
+        dtype = object if self.text else float
+        return np.array(self.rows, dtype=dtype) if self.rows else np.zeros((0, n_columns), dtype=dtype)
 
 
 class RealTimePacer(Observer):

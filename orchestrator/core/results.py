@@ -24,13 +24,15 @@ def _oserror(what, path, exc: OSError) -> ResultsError:
 
 
 class ResultsWriter:
-    """``results.csv`` (header ``time,<component>.<variable>...``; values ``%.17g``: exact, a
-    run and its replay compare bit for bit from disk), written as rows arrive."""
+    """``results.csv`` (header ``time,<component>.<variable>...``; numbers ``%.17g``: exact, a
+    run and its replay compare bit for bit from disk; Booleans 1/0; String values quoted),
+    written as rows arrive."""
 
-    def __init__(self, path, columns):
+    def __init__(self, path, columns, types=None):
         self.path = Path(path)
         self.columns = list(columns)
-        self._fmt = ",".join(["%.17g"] * len(self.columns)) + "\n"
+        self.text = [j for j, ty in enumerate(types or ()) if ty == "String"]
+        self._fmt = ",".join("%s" if j in self.text else "%.17g" for j in range(len(self.columns))) + "\n"
         try:
             self._f = open(self.path, "w")
             self._f.write(",".join(self.columns) + "\n")
@@ -39,6 +41,8 @@ class ResultsWriter:
 
     def write(self, rows) -> None:
         fmt = self._fmt
+        if self.text:  # text quoted as CSV does ("" for a quote)
+            rows = [[_quote(x) if j in self.text else x for j, x in enumerate(r)] for r in rows]
         self._f.write("".join(fmt % tuple(r) for r in rows))
         self._f.flush()
 
@@ -49,6 +53,10 @@ class ResultsWriter:
                 f.close()
             except OSError as exc:
                 raise _oserror("writing", self.path, exc) from None
+
+
+def _quote(text) -> str:
+    return '"' + str(text).replace('"', '""') + '"'
 
 
 def _clean(value):

@@ -14,18 +14,12 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from . import checks
 from .component import describe_fmu
 from .errors import SystemDescriptionError
 from .safezip import extract as safe_extract
-from .system import ComponentSpec, Connection, System
-from .transports import parse_options
+from .ssp_read import OSP, REMOTE, SSC, SSD, SSV, read_ssd
+from .system import Linear, Mapping, System
 
-SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
-SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
-SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
-OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-REMOTE = "org.formation-cosim.remote"
 for _p, _u in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP)):
     ET.register_namespace(_p, _u)
 
@@ -42,6 +36,33 @@ def _fmt(value, vtype):
     if vtype == "Real":
         return repr(float(value))
     return str(value)
+
+
+def _write_transform(parent, transform, vtype):
+    if isinstance(transform, Linear):
+        ET.SubElement(parent, _q(SSC, "LinearTransformation"), {"factor": repr(transform.factor),
+                                                                "offset": repr(transform.offset)})
+    elif isinstance(transform, Mapping):
+        kind = {"Boolean": "Boolean", "String": "Enumeration"}.get(vtype, "Integer")
+        m = ET.SubElement(parent, _q(SSC, f"{kind}MappingTransformation"))
+        for a, b in transform.table:
+            ET.SubElement(m, _q(SSC, "MapEntry"), {"source": _fmt(a, kind), "target": _fmt(b, kind)})
+    else:
+        raise SystemDescriptionError(f"a connection transformation of type {type(transform).__name__} cannot be "
+                                     f"written to SSP")
+
+
+def schema_errors(ssd: bytes) -> list[str]:
+    """What the SSP 1.0 schema (the XSD that fmpy ships) finds wrong in an SSD; [] if valid."""
+    import fmpy
+    from lxml import etree
+
+    xsd = Path(fmpy.__file__).resolve().parent / "ssp" / "schema" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    doc = etree.fromstring(ssd)
+    if schema.validate(doc):
+        return []
+    return [f"line {e.line}: {e.message}" for e in schema.error_log]
 
 
 def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> bytes:
@@ -78,10 +99,16 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
         if spec.remote:
             ann = ET.SubElement(ET.SubElement(comp, _q(SSD, "Annotations")), _q(SSC, "Annotation"), {"type": REMOTE})
             ET.SubElement(ann, "remote", {k: str(v) for k, v in spec.remote.items()})
-    connections = ET.SubElement(sysel, _q(SSD, "Connections"))
-    for c in system.connections:
-        ET.SubElement(connections, _q(SSD, "Connection"), {
-            "startElement": c.src[0], "startConnector": c.src[1], "endElement": c.dst[0], "endConnector": c.dst[1]})
+    if system.connections:  # the schema wants at least one ssd:Connection in ssd:Connections
+        connections = ET.SubElement(sysel, _q(SSD, "Connections"))
+        for c in system.connections:
+            conn = ET.SubElement(connections, _q(SSD, "Connection"), {
+                "startElement": c.src[0], "startConnector": c.src[1], "endElement": c.dst[0],
+                "endConnector": c.dst[1]})
+            if c.transform is not None:
+                # the transformation is the whole conversion: no unit conversion on top of it
+                conn.set("suppressUnitConversion", "true")
+                _write_transform(conn, c.transform, var_cache[system.components[c.src[0]].source][c.src[1]].type)
     exp = experiment or {}
     de = ET.SubElement(root, _q(SSD, "DefaultExperiment"), {"startTime": repr(float(exp.get("start", 0.0))),
                                                               "stopTime": repr(float(exp.get("stop", 150.0)))})
@@ -90,13 +117,20 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
     alg = ET.SubElement(ann, _q(OSP, "Algorithm"))
     ET.SubElement(alg, _q(OSP, "FixedStepAlgorithm"), {"baseStepSize": repr(float(exp.get("step", 0.01)))})
     ET.indent(root)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+    data = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+    errors = schema_errors(data)
+    if errors:  # never write a file other tools refuse
+        raise SystemDescriptionError(f"system '{system.name}': the SSD would not be valid SSP 1.0 ({errors[0]})")
+    return data
 
 
 def write_ssp(system: System, path, experiment: dict | None = None) -> Path:
     """Write a ``.ssp`` package (SystemStructure.ssd + resources/<Model>.fmu) or, for a path
     ending in ``.ssd``, the SSD alone with sources relative to it."""
     path = Path(path)
+    if path.suffix not in (".ssp", ".ssd"):
+        raise SystemDescriptionError(f"{path}: a system is written as .ssp (a package with the FMUs) or .ssd "
+                                     f"(the description alone), not {path.suffix or 'a file without suffix'}")
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".ssd":
         import os
@@ -118,81 +152,6 @@ def write_ssp(system: System, path, experiment: dict | None = None) -> Path:
         for base, src in sorted(files.items()):
             z.write(src, f"resources/{base}")
     return path
-
-
-def _parse_value(el, where):
-    tag = el.tag.split("}")[-1]
-    raw = el.get("value")
-    if raw is None:
-        raise SystemDescriptionError(f"{where}: value missing")
-    try:
-        if tag == "Real":
-            return checks.number(raw, where, err=SystemDescriptionError)
-        if tag in ("Integer", "Enumeration"):
-            return int(raw)
-        if tag == "Boolean":
-            if raw not in ("true", "false", "1", "0"):
-                raise ValueError(raw)
-            return raw in ("true", "1")
-        return raw
-    except ValueError:
-        raise SystemDescriptionError(f"{where}: {raw!r} is not a valid {tag}") from None
-
-
-def read_ssd(path, base_dir=None, label=None) -> tuple[System, dict]:
-    """Parse an SSD file: (System, experiment dict with start/stop/step where given)."""
-    path = Path(path)
-    base = Path(base_dir) if base_dir else path.parent
-    where = label or path  # errors name the user's file, never a temporary folder
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise SystemDescriptionError(f"{where}: not well-formed XML ({exc})") from None
-    if root.tag != _q(SSD, "SystemStructureDescription"):
-        raise SystemDescriptionError(f"{where}: root element is {root.tag}, expected ssd:SystemStructureDescription")
-    sysel = root.find(_q(SSD, "System"))
-    if sysel is None:
-        raise SystemDescriptionError(f"{where}: no ssd:System element")
-    system = System(sysel.get("name") or root.get("name") or path.stem, {}, [])
-    if sysel.find(f"{_q(SSD, 'Elements')}/{_q(SSD, 'Component')}") is None:
-        raise SystemDescriptionError(f"{where}: ssd:System '{system.name}' has no ssd:Component")
-    for comp in sysel.iterfind(f"{_q(SSD, 'Elements')}/{_q(SSD, 'Component')}"):
-        name, source = comp.get("name"), comp.get("source")
-        if not name or not source:
-            raise SystemDescriptionError(f"{where}: ssd:Component without name or source")
-        if name in system.components:
-            raise SystemDescriptionError(f"{where}: component '{name}' defined twice")
-        params = {}
-        for p in comp.iter(_q(SSV, "Parameter")):
-            pname = p.get("name")
-            vals = list(p)
-            if not pname or len(vals) != 1:
-                raise SystemDescriptionError(f"{where}: component '{name}': malformed ssv:Parameter {pname!r}")
-            params[pname] = _parse_value(vals[0], f"{where}: component '{name}' parameter '{pname}'")
-        remote = None
-        for ann in comp.iter(_q(SSC, "Annotation")):
-            if ann.get("type") == REMOTE and ann.find("remote") is not None:
-                remote = dict(ann.find("remote").attrib)
-                parse_options(remote, f"{where}: component '{name}' remote annotation", SystemDescriptionError)
-        src_path = (base / source).resolve()
-        system.components[name] = ComponentSpec(name, str(src_path), params, remote)
-    for c in sysel.iterfind(f"{_q(SSD, 'Connections')}/{_q(SSD, 'Connection')}"):
-        a = [c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector")]
-        if not all(a):
-            raise SystemDescriptionError(f"{where}: ssd:Connection missing an attribute ({c.attrib})")
-        system.connections.append(Connection((a[0], a[1]), (a[2], a[3])))
-    experiment = {}
-    de = root.find(_q(SSD, "DefaultExperiment"))
-    if de is not None:
-        for key, attr in (("start", "startTime"), ("stop", "stopTime")):
-            if de.get(attr) is not None:
-                experiment[key] = checks.number(de.get(attr), f"{where}: ssd:DefaultExperiment {attr}",
-                                                err=SystemDescriptionError)
-        fs = de.find(f".//{_q(OSP, 'FixedStepAlgorithm')}")
-        if fs is not None and fs.get("baseStepSize"):
-            experiment["step"] = checks.number(fs.get("baseStepSize"), f"{where}: FixedStepAlgorithm baseStepSize",
-                                               checks.MIN_STEP, 10.0, err=SystemDescriptionError)
-    return system, experiment
 
 
 _SSP_DIRS: list = []

@@ -21,9 +21,35 @@ class ComponentSpec:
 
 
 @dataclass(frozen=True)
+class Linear:
+    """``target = factor * source + offset`` (an SSP LinearTransformation, or a unit conversion)."""
+
+    factor: float = 1.0
+    offset: float = 0.0
+
+    def __call__(self, value):
+        return self.factor * value + self.offset
+
+
+@dataclass(frozen=True)
+class Mapping:
+    """An SSP Boolean/Integer/EnumerationMappingTransformation: a table of source -> target
+    values; a value the table does not list passes unchanged."""
+
+    table: tuple  # ((source, target), ...)
+
+    def __call__(self, value):
+        for a, b in self.table:
+            if a == value:
+                return b
+        return value
+
+
+@dataclass(frozen=True)
 class Connection:
     src: tuple  # (component, output variable)
     dst: tuple  # (component, input variable)
+    transform: object = None  # None, Linear or Mapping: applied to the value on its way
 
 
 @dataclass
@@ -39,8 +65,12 @@ class System:
         self.components[name] = ComponentSpec(name, source, dict(parameters))
         return name
 
-    def connect(self, src: tuple, dst: tuple):
-        self.connections.append(Connection(tuple(src), tuple(dst)))
+    def connect(self, src: tuple, dst: tuple, transform=None):
+        self.connections.append(Connection(tuple(src), tuple(dst), transform))
+
+
+def _family(vtype):
+    return "Integer" if vtype == "Enumeration" else vtype
 
 
 def _names(variables, causality):
@@ -65,10 +95,12 @@ def check(system: System, variables: dict) -> None:
         if dst is None or dst.causality != "input":
             raise SystemDescriptionError(f"{where}: no input named '{dv}' in {dc} (inputs: "
                                          f"{_names(variables[dc], 'input')})")
-        if src.type != dst.type:
-            raise SystemDescriptionError(f"{where}: type mismatch, {src.type} output to {dst.type} input")
-        if src.type != "Real":
-            raise SystemDescriptionError(f"{where}: only Real connections are supported, got {src.type}")
+        if _family(src.type) != _family(dst.type):
+            raise SystemDescriptionError(f"{where}: type mismatch, {src.type} output to {dst.type} input (a "
+                                         f"connection joins connectors of one type; an Enumeration is an Integer)")
+        if isinstance(c.transform, Linear) and _family(src.type) != "Real":
+            raise SystemDescriptionError(f"{where}: a linear transformation applies to Real connections only, "
+                                         f"not {src.type}")
         if c.dst in seen_dst:
             raise SystemDescriptionError(f"{where}: input already driven by "
                                          f'"{seen_dst[c.dst][0]}"."{seen_dst[c.dst][1]}"')
@@ -76,8 +108,10 @@ def check(system: System, variables: dict) -> None:
     for name, spec in system.components.items():
         for p in spec.parameters:
             v = variables[name].get(p)
-            if v is None or v.causality != "parameter":
-                raise SystemDescriptionError(f"component '{name}': no parameter named '{p}' (parameters: "
+            if v is None or not v.settable:
+                what = "no parameter named" if v is None else f"'{p}' is a {v.causality} {v.variability} variable " \
+                    f"that takes no value before initialisation; no parameter named"
+                raise SystemDescriptionError(f"component '{name}': {what} '{p}' (parameters: "
                                              f"{_names(variables[name], 'parameter')})")
     find_algebraic_loop(system, variables)
 
@@ -179,3 +213,43 @@ def evaluation_stages(system: System, variables: dict, names: list) -> list:
             if indeg[nx] == 0:
                 ready.append(nx)
     return stages
+
+
+def _direct_into(system, variables, n, left) -> int:
+    """How many of n's connections into the components ``left`` carry an output that depends
+    directly on an input driven from ``left`` (0: n's outputs into the loop are its state)."""
+    driven = {c.dst[1] for c in system.connections if c.dst[0] == n and c.src[0] in left}
+    count = 0
+    for c in system.connections:
+        if c.src[0] == n and c.dst[0] in left and c.dst[0] != n:
+            deps = variables[n][c.src[1]].depends
+            if deps is None or driven.intersection(deps):
+                count += 1
+    return count
+
+
+def signal_flow_order(system: System, variables: dict, names: list) -> list:
+    """Component order for Gauss-Seidel: every component after the components that drive it,
+    wherever the connections allow it. A feedback loop is opened at the component with the
+    fewest outputs into the loop that depend directly on inputs from the loop (0: a state, such
+    as a plant or an integrator), which then steps first on its inputs of the previous
+    communication point; a component that feeds none of the loop waits for it; the declaration
+    order decides among equals."""
+    drivers = {n: set() for n in names}  # component -> components driving it
+    for c in system.connections:
+        if c.src[0] != c.dst[0]:
+            drivers[c.dst[0]].add(c.src[0])
+    order, done = [], set()
+    left = list(names)
+    while left:
+        ready = [n for n in left if drivers[n] <= done]
+        if not ready:  # every component left waits for another: open a loop
+            def feeds(n):
+                return any(c.src[0] == n and c.dst[0] in left and c.dst[0] != n for c in system.connections)
+            ready = [min(left, key=lambda n: (not feeds(n), _direct_into(system, variables, n, left),
+                                              names.index(n)))]
+        n = ready[0]
+        order.append(n)
+        done.add(n)
+        left.remove(n)
+    return order

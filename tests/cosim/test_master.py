@@ -78,9 +78,10 @@ def test_gauss_seidel_close_to_jacobi(fmu_dir):
     pos = [j for j, (c, v) in enumerate(REC, start=1) if v in ("pose.x", "pose.y")]
     late = a.time >= 3.0
     diff = np.abs(a.data - b.data)
-    # a sequential master feeds some components inputs from t_k+1: the initial transient differs,
-    # the formation does not
-    assert diff[:, pos].max() < 0.1, diff[:, pos].max()
+    # a sequential master feeds some components inputs from t_k+1 (the signal-flow order opens
+    # each robot's loop at its plant: observer and controller read the sensors of t_k+1): the
+    # initial transient differs by up to 0.3 m (f2), the formation does not
+    assert diff[:, pos].max() < 0.5, diff[:, pos].max()
     assert diff[late, 1:].max() < 0.1, diff[late, 1:].max()
 
 

@@ -39,8 +39,8 @@ def test_bad_files_and_cli_values(tmp_path, fmu_dir):
     one_line_exit_2(formation("validate", str(binary)), "not a text file", "bin.toml")
     ssp = tmp_path / "x.ssp"
     ssp.write_bytes(b"not a zip")
-    one_line_exit_2(formation("run", str(ssp), "--out", str(tmp_path / "o")), "a system file, not a scenario",
-                    "x.ssp")
+    one_line_exit_2(formation("run", str(ssp), "--out", str(tmp_path / "o")),
+                    "not an SSP package (zip) nor an .ssd file", "x.ssp")
     # an SSD with a bad DefaultExperiment, and an empty system
     ssd = tmp_path / "bad.ssd"
     ns = 'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"'

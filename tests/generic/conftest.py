@@ -1,0 +1,9 @@
+import pytest
+
+
+@pytest.fixture(scope="session")
+def c_fmus(tmp_path_factory):
+    """The C FMUs of tests/generic/c_fmus, compiled once per session."""
+    from tests.generic.cfmus import build_all
+
+    return build_all(tmp_path_factory.mktemp("c_fmus"))
