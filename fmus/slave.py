@@ -68,10 +68,19 @@ def array(prefix, n, factory, names=None, **kw):
 class LawSlave(Fmi2Slave):
     """Base of the project's FMUs. Subclasses set VARS, DESCRIPTION and implement
     ``setup()`` (build the model from parameters), ``compute(t)`` (all outputs from state and
-    inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``."""
+    inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``.
+
+    Each communication step computes what it needs once: ``compute`` when an output that
+    depends on inputs is read after an input changed (setting the values an input already has
+    changes nothing); with ``SPLIT``, ``compute_state(t)`` alone when a call reads only outputs
+    that depend on the state (after doStep, before the master resolves feedthrough); doStep
+    calls ``compute`` first only if ``COMPUTE_BEFORE_ADVANCE`` (``advance`` reads its results)
+    and the outputs are stale."""
 
     VARS: list = []
     DESCRIPTION = ""
+    SPLIT = False  # compute_state(t) computes the state-only outputs (exactly as compute does)
+    COMPUTE_BEFORE_ADVANCE = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -81,9 +90,14 @@ class LawSlave(Fmi2Slave):
         self.v: dict = {}
         self.t = 0.0
         self._t_ref, self._h_ref, self._n, self._t_end = 0.0, None, 0, None
+        # what is stale: every output (an input or the state changed), or the outputs that depend
+        # on the state only (the state changed: after doStep, a state restored, initialisation)
         self._dirty = True
+        self._dirty_state = True
         self._ready = False
         self._failed = False
+        self._get_plans: dict = {}
+        self._set_plans: dict = {}
         for var in self.VARS:
             self._register(var)
         self._index()
@@ -112,18 +126,35 @@ class LawSlave(Fmi2Slave):
         return lambda: self.v[name]
 
     def _out_getter(self, name):
+        state_only = name in self._state_outputs()
+
         def get():
-            if self._dirty and self._ready and not self._failed:
-                self._refresh()
+            self._fresh(state_only)
             return self.v[name]
         return get
+
+    def _state_outputs(self) -> set:
+        return {var.name for var in self.VARS if var.causality == "output" and var.depends is None}
+
+    def _fresh(self, state_only: bool) -> None:
+        """Bring the outputs asked for up to date: only those of the state when that is all a
+        call reads and the model computes them apart (``compute_state``)."""
+        if not self._ready or self._failed:
+            return
+        if state_only and self.SPLIT:
+            if self._dirty_state:
+                self._refresh_state()
+        elif self._dirty:
+            self._refresh()
 
     def _setter(self, name, vtype):
         cast = _CAST[vtype]
 
         def set_(value):
-            self.v[name] = cast(value)
-            self._dirty = True
+            value = cast(value)
+            if self.v[name] != value:
+                self.v[name] = value
+                self._dirty = True
         return set_
 
     # -- the FMI boundary -----------------------------------------------------------------------
@@ -136,39 +167,53 @@ class LawSlave(Fmi2Slave):
     # (the host sees it on the same call), and returns a value of the shape the C++ side reads
     # (a list of nvr items for getters). The master re-raises an interrupt it finds in that log.
     def _index(self):
+        self._state_only = self._state_outputs() | {var.name for var in self.VARS if var.causality != "output"}
         self._real_name = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
         self._settable = {vr for vr, var in self.vars.items()
                           if isinstance(var, Real) and var.causality != Fmi2Causality.output}
 
+    # the value references of a call are looked up once per distinct list (a master asks for
+    # the same lists every step): names, and whether the call reads state-only outputs
+    def _get_plan(self, vrs):
+        bad = [vr for vr in vrs if vr not in self._real_name]
+        if bad:
+            raise TypeError(f"value references {bad} are not Real variables")
+        names = tuple(self._real_name[vr] for vr in vrs)
+        plan = self._get_plans[tuple(vrs)] = (names, self.SPLIT and all(n in self._state_only for n in names))
+        return plan
+
     def get_real(self, vrs):
-        try:
-            if self._dirty and self._ready and not self._failed:
-                self._refresh()
-            names, v = self._real_name, self.v
-            try:
-                return [float(v[names[vr]]) for vr in vrs]
-            except KeyError:
-                bad = [vr for vr in vrs if vr not in names]
-                raise TypeError(f"value references {bad} are not Real variables") from None
+        try:  # the hot path of every step: _fresh inlined
+            names, state_only = self._get_plans.get(tuple(vrs)) or self._get_plan(vrs)
+            if self._ready and not self._failed:
+                if state_only:
+                    if self._dirty_state:
+                        self._refresh_state()
+                elif self._dirty:
+                    self._refresh()
+            return list(map(self.v.__getitem__, names))
         except BaseException as exc:
             self._fail("getReal", self.t, exc)
             return [math.nan] * len(vrs)
 
     def set_real(self, vrs, values):
         try:
-            names, v = self._real_name, self.v
-            for vr, x in zip(vrs, values):
-                if vr not in self._settable:
-                    raise TypeError(f"value reference {vr} is not a Real input or parameter")
-                v[names[vr]] = float(x)
-            self._dirty = True
+            key = tuple(vrs)
+            names = self._set_plans.get(key)
+            if names is None:
+                bad = [vr for vr in vrs if vr not in self._settable]
+                if bad:
+                    raise TypeError(f"value references {bad} are not Real inputs or parameters")
+                names = self._set_plans[key] = tuple(self._real_name[vr] for vr in vrs)
+            v = self.v
+            if list(map(v.__getitem__, names)) != values:  # the same values change nothing
+                v.update(zip(names, values))
+                self._dirty = True
         except BaseException as exc:
             self._fail("setReal", self.t, exc)
 
     def _typed_get(self, where, cls, cast, default, vrs):
         try:
-            if self._dirty and self._ready and not self._failed:
-                self._refresh()
             out = []
             for vr in vrs:
                 var = self.vars.get(vr)
@@ -208,8 +253,7 @@ class LawSlave(Fmi2Slave):
     def set_string(self, vrs, values):
         self._typed_set("setString", String, vrs, values)
 
-    # -- helpers for subclasses -----------------------------------------------------------
-    def vals(self, *names):
+    def vals(self, *names):  # helpers for subclasses
         return tuple(map(self.v.__getitem__, names))
 
     def put(self, names, values) -> None:
@@ -235,7 +279,7 @@ class LawSlave(Fmi2Slave):
         except BaseException as exc:
             self._fail("setupExperiment", 0.0, exc)
 
-    def enter_initialization_mode(self):
+    def enter_initialization_mode(self):  # parameters are read at exit (setup)
         pass
 
     def exit_initialization_mode(self):
@@ -254,15 +298,26 @@ class LawSlave(Fmi2Slave):
             for var in self.VARS:
                 if var.causality == "output" and var.type == "Real":
                     self.v[var.name] = math.nan
-        self._dirty = False
+        self._dirty = self._dirty_state = False
+
+    def _refresh_state(self) -> None:
+        try:
+            self.compute_state(self.t)
+        except BaseException as exc:
+            self._fail("output evaluation", self.t, exc)
+            for var in self.VARS:
+                if var.causality == "output" and var.type == "Real" and var.depends is None:
+                    self.v[var.name] = math.nan
+        self._dirty_state = False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
             if self._failed:
                 return False
             self.t = current_time
-            if self._dirty:
+            if self._dirty and self.COMPUTE_BEFORE_ADVANCE:
                 self.compute(current_time)
+                self._dirty = self._dirty_state = False
             self.advance(current_time, step_size)
             # time after the step as a master computes it (t0 + n h), not by accumulating h
             if step_size == self._h_ref and current_time == self._t_end:
@@ -270,7 +325,7 @@ class LawSlave(Fmi2Slave):
             else:
                 self._t_ref, self._h_ref, self._n = current_time, step_size, 1
             self.t = self._t_end = self._t_ref + self._n * self._h_ref
-            self._dirty = True
+            self._dirty = self._dirty_state = True
             return True
         except BaseException as exc:
             self._fail("doStep", current_time, exc)
@@ -305,7 +360,7 @@ class LawSlave(Fmi2Slave):
             self._ready = state["ready"]
             if state["model"] is not None:
                 self.restore_model_state(copy.deepcopy(state["model"]))
-            self._dirty = True
+            self._dirty = self._dirty_state = True
             self._failed = False
         except BaseException as exc:
             self._fail("setFMUstate", self.t, exc)
@@ -332,6 +387,9 @@ class LawSlave(Fmi2Slave):
     def compute(self, t: float) -> None:
         raise NotImplementedError
 
+    def compute_state(self, t: float) -> None:
+        self.compute(t)
+
     def advance(self, t: float, h: float) -> None:
         raise NotImplementedError
 
@@ -340,23 +398,3 @@ class LawSlave(Fmi2Slave):
 
     def restore_model_state(self, s) -> None:
         raise NotImplementedError
-
-
-def finite(x: float, what: str) -> float:
-    """x if finite, else a ValueError naming the quantity (divergence is reported, not hidden)."""
-    if not math.isfinite(x):
-        raise ValueError(f"{what} is not finite ({x}): the formation diverged")
-    return x
-
-
-def from_values(cls, v: dict, prefix: str, **overrides):
-    """Instance of the params dataclass ``cls`` from FMU values named ``prefix.<field>``."""
-    from dataclasses import fields
-
-    kw = {}
-    for f in fields(cls):
-        key = f"{prefix}.{f.name}"
-        if key in v:
-            kw[f.name] = v[key]
-    kw.update(overrides)
-    return cls(**kw)

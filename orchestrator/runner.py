@@ -11,11 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import default_record, generic_summary, is_formation, summarize
+from fmus.names import CART, ROLES
+
+from .analysis import default_record, generic_summary, is_formation, leader_of, robots_of, summarize
 from .core import checks
 from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from .core.master import Master, Result
+from .core.partition import PartitionedMaster
 from .core.results import ResultsWriter, discard, publish, staging_dir, write_json
 from .core.ssp import read_ssp
 from .core.transports import parse_options
@@ -115,6 +118,41 @@ def run_window(sc: Scenario, system, experiment: dict) -> dict:
     return window
 
 
+def partitions(system, n: int) -> list:
+    """``n`` groups of components for worker processes: whole robots in depth-first order of
+    the formation tree (a subtree stays together: only its root waits for another process),
+    the cart with the leader, other components one by one, cut into contiguous runs of about
+    the same number of components."""
+    units, seen = [], set()
+    robots = robots_of(system)
+    children = {}
+    for r in robots:
+        children.setdefault(leader_of(system, r), []).append(r)
+    order, todo = [], list(reversed(children.get(None, [])))
+    while todo:
+        r = todo.pop()
+        order.append(r)
+        todo.extend(reversed(children.get(r, [])))
+    order += [r for r in robots if r not in order]
+    for r in order:
+        unit = [c for c in system.components if c.startswith(f"{r}.") and c[len(r) + 1:] in ROLES]
+        units.append(unit)
+        seen.update(unit)
+    if units and CART in system.components:
+        units[0].insert(0, CART)
+        seen.add(CART)
+    units += [[c] for c in system.components if c not in seen]
+    if n > len(units):
+        raise ScenarioError(f"[run] processes = {n}: more than the {len(units)} robots or components to share")
+    total, groups, acc = sum(len(u) for u in units), [[]], 0
+    for u in units:
+        if len(groups) < n and acc >= total * len(groups) / n and groups[-1]:
+            groups.append([])
+        groups[-1].extend(u)
+        acc += len(u)
+    return groups
+
+
 def _record(sc: Scenario, system):
     """What the master records: the formation's figures of merit, or for any other system
     (or ``[run] record = "all"``) every output."""
@@ -181,7 +219,8 @@ def _metadata(sc: Scenario, system, experiment, window) -> dict:
     return {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
             "scenario_text": sc.text, "versions": _versions(),
             "step": window["step"], "start": window["start"], "stop": window["stop"], "ordering": run.ordering,
-            "record_interval": window["record_interval"], "seed": "nn.seed parameter of each controller (default 1)",
+            "processes": run.processes, "record_interval": window["record_interval"],
+            "seed": "nn.seed parameter of each controller (default 1)",
             "parameters": {n: s.parameters for n, s in system.components.items()},
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
 
@@ -225,17 +264,19 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
     system, experiment = scenario_system(sc, fmu_dir)
     run, window = sc.run, run_window(sc, system, experiment)
-    comps = components or make_components(system)
     out_dir = Path(out_dir)
-    try:
-        master = Master(system, comps, step_size=window["step"], start=window["start"], stop=window["stop"],
-                        ordering=run.ordering, record=_record(sc, system),
-                        record_interval=window["record_interval"],
-                        realtime=run.realtime)
-    except BaseException:
-        for c in comps.values():
-            c.terminate()
-        raise
+    kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,
+              record=_record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
+    if run.processes > 1 and components is None:
+        master = PartitionedMaster(system, partitions(system, run.processes), **kw)
+    else:
+        comps = components or make_components(system)
+        try:
+            master = Master(system, comps, **kw)
+        except BaseException:
+            for c in comps.values():
+                c.terminate()
+            raise
     meta = _metadata(sc, system, experiment, window)
     stage = staging_dir(out_dir)
     try:

@@ -2,8 +2,8 @@
 (plant -> controller): off, FDI (Paper I eq. 17) or covert (Paper II eqs. 8-14)."""
 
 from fmus import names
-from fmus.slave import In, LawSlave, Out, P, from_values
-from fmus.sources.common import robot_params
+from fmus.slave import In, LawSlave, Out, P
+from fmus.sources.common import from_values, robot_params
 from formation_law.attack import Attacker as AttackModel
 from formation_law.attack import actuator_attack, sensor_attack_active
 from formation_law.params import AttackParams, RobotParams
@@ -24,6 +24,7 @@ _ATT_DOC = {
 
 
 class Attacker(LawSlave):
+    SPLIT, COMPUTE_BEFORE_ADVANCE = True, False
     DESCRIPTION = "Actuator FDI / covert attacker on one robot's actuator and sensor channels"
     VARS = [
         *robot_params(),
@@ -51,7 +52,11 @@ class Attacker(LawSlave):
         m, put = self.m, self.put
         put(("tau_out.tau_v", "tau_out.tau_w"), m.torque(t, self.vals(*TAU_IN)))
         put(S_OUT, m.sensors(t, self.vals(*S_IN), self.vals(*LP)))
-        put(("attack.w_v", "attack.w_w"), actuator_attack(t, m.p))
+        self.compute_state(t)
+
+    def compute_state(self, t):
+        m = self.m
+        self.put(("attack.w_v", "attack.w_w"), actuator_attack(t, m.p))
         self.v["attack.sensor_active"] = sensor_attack_active(t, m.p)
 
     def advance(self, t, h):

@@ -2,8 +2,8 @@
 :class:`formation_law.aux.AuxDetector`."""
 
 from fmus import names
-from fmus.slave import In, LawSlave, Out, P, array, from_values
-from fmus.sources.common import robot_params
+from fmus.slave import In, LawSlave, Out, P, array
+from fmus.sources.common import from_values, robot_params
 from formation_law.aux import AuxDetector as AuxModel
 from formation_law.aux import aux_residual, aux_tracking_error
 from formation_law.params import AuxParams, RobotParams
@@ -22,6 +22,7 @@ _AUX_DOC = {
 
 
 class AuxDetector(LawSlave):
+    SPLIT, COMPUTE_BEFORE_ADVANCE = True, False  # every output depends on the state only
     DESCRIPTION = "Auxiliary LSMD/TSMD system, tracking controller, observer and covert-attack detector (Paper II)"
     VARS = [
         *robot_params(),
@@ -55,6 +56,8 @@ class AuxDetector(LawSlave):
         put(("r_aux[1]", "r_aux[2]"), aux_tracking_error(s, self.m.p))
         self.v["alarm"] = self.m.alarm_time >= 0.0
         self.v["alarm_time"] = self.m.alarm_time
+
+    compute_state = compute
 
     def advance(self, t, h):
         self.m.step(t, h, self.vals(*ACC), self.vals(*TAU), self.vals(*VH))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields
 
 from fmus.slave import P
@@ -40,3 +41,21 @@ def robot_params():
 
 def gain_params():
     return dataclass_params(ControlGains, "gain", _GAIN_DOC)
+
+
+def finite(x: float, what: str) -> float:
+    """x if finite, else a ValueError naming the quantity (divergence is reported, not hidden)."""
+    if not math.isfinite(x):
+        raise ValueError(f"{what} is not finite ({x}): the formation diverged")
+    return x
+
+
+def from_values(cls, v: dict, prefix: str, **overrides):
+    """Instance of the params dataclass ``cls`` from FMU values named ``prefix.<field>``."""
+    kw = {}
+    for f in fields(cls):
+        key = f"{prefix}.{f.name}"
+        if key in v:
+            kw[f.name] = v[key]
+    kw.update(overrides)
+    return cls(**kw)

@@ -5,8 +5,8 @@
 
 import math
 
-from fmus.slave import In, LawSlave, Out, P, array, finite, from_values
-from fmus.sources.common import gain_params, robot_params
+from fmus.slave import In, LawSlave, Out, P, array
+from fmus.sources.common import finite, from_values, gain_params, robot_params
 from formation_law.control import LEADER, ControllerObserver, ControllerParams
 from formation_law.params import ControlGains, DetectorParams, FLNNParams, FormationGeometry, RobotParams
 
@@ -55,7 +55,8 @@ def _shared_vars(y_names, ref_names, state_doc):
         Out("nn.w_norm", 0.0, "", "Frobenius norm of the FLNN weights W_hat"),
         Out("nn.tau_mit_v", 0.0, "N", "mitigation tau_mit (eq. 39)", depends=deps),
         Out("nn.tau_mit_w", 0.0, "N.m", "mitigation tau_mit (eq. 39)", depends=deps),
-        *array("track.e", 3, Out, start=0.0, description="observer position tracking error (eq. 20)"),
+        *array("track.e", 3, Out, start=0.0, description="observer position tracking error (eq. 20)",
+               depends=deps),
         Out("track.e_norm", 0.0, "", "norm of the tracking error (e1..e3 of eq. 20, e4, e5 of eq. 28)",
             depends=y_names),
         Out("vc.v", 0.0, "m/s", "control velocity v_c_hat (eq. 26/27)", depends=ref_names),
@@ -85,6 +86,7 @@ ref_names_doc = y_names_doc
 
 
 class _Controller(LawSlave):
+    SPLIT = True  # advance reads compute's evaluation: COMPUTE_BEFORE_ADVANCE stays True
     ROLE = LEADER
     Y: tuple = ()
     REF: tuple = ()
@@ -101,6 +103,7 @@ class _Controller(LawSlave):
         self.co = ControllerObserver(self.ROLE, p, (*self.vals(*(f"init.x_hat[{i}]" for i in range(1, 6))),
                                                     v["init.theta_R"]))
         self.out = None
+        self._w_seen = None
 
     def compute(self, t):
         co = self.co
@@ -110,22 +113,27 @@ class _Controller(LawSlave):
         put, terms = self.put, o["terms"]
         put(("torque.tau_v", "torque.tau_w"), o["tau_cmd"])
         put(("tau_hat.v", "tau_hat.w"), terms.tau)
-        put(XH, co.z[:5])
-        self.v["theta_R_hat"] = co.z[5]
-        put(("vel_hat.v", "vel_hat.w"), co.z[3:5])
+        self.compute_state(t)
         put(("acc_hat.v_dot", "acc_hat.w_dot"), o["acc_hat"])
         put(RES, o["residual"])
         self.v["residual.norm"] = o["residual_norm"]
-        self.v["alarm"] = co.alarm_time >= 0.0
-        self.v["alarm_time"] = co.alarm_time
-        self.v["mitigation.active"] = co.mitigating
-        self.v["nn.w_norm"] = float((co.W ** 2).sum() ** 0.5)
         put(("nn.tau_mit_v", "nn.tau_mit_w"), o["tau_mit"])
         put(TRK, terms.e)
         e = (*terms.e, *o["ec"])
         self.v["track.e_norm"] = math.sqrt(sum(a * a for a in e))
         put(("vc.v", "vc.w"), terms.vc)
         finite(o["tau_cmd"][0] + o["tau_cmd"][1], f"controller '{self.instance_name}' torque")
+
+    def compute_state(self, t):
+        co, v = self.co, self.v
+        self.put(XH, co.z[:5])
+        v["theta_R_hat"] = co.z[5]
+        self.put(("vel_hat.v", "vel_hat.w"), co.z[3:5])
+        v["alarm"] = co.alarm_time >= 0.0
+        v["alarm_time"] = co.alarm_time
+        v["mitigation.active"] = co.mitigating
+        if co.W is not self._w_seen:  # the weights change only while mitigating
+            self._w_seen, v["nn.w_norm"] = co.W, float((co.W ** 2).sum() ** 0.5)
 
     def advance(self, t, h):
         y, ref, o = self.out

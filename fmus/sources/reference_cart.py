@@ -22,6 +22,7 @@ def parse_profile(text: str) -> tuple:
 
 
 class ReferenceCart(LawSlave):
+    SPLIT, COMPUTE_BEFORE_ADVANCE = True, False  # every output depends on the state only
     DESCRIPTION = "Reference cart (Paper I eq. 2) with a piecewise-constant v_r, w_r profile"
     VARS = [
         P("cart.v_r", 0.8, "m/s", "linear velocity v_r"),
@@ -46,6 +47,8 @@ class ReferenceCart(LawSlave):
     def compute(self, t):
         self.put(POSE, self.s)
         self.put(("vel.v", "vel.w"), cart_velocity(t, self.p))
+
+    compute_state = compute
 
     def advance(self, t, h):
         self.s = cart_step(self.s, t, h, self.p)

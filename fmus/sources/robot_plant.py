@@ -5,8 +5,8 @@ from the leader's pose (input) as NOTES reads eq. (4).
 """
 
 from fmus import names
-from fmus.slave import In, LawSlave, Out, P, finite, from_values
-from fmus.sources.common import robot_params
+from fmus.slave import In, LawSlave, Out, P
+from fmus.sources.common import finite, from_values, robot_params
 from formation_law.params import RobotParams
 from formation_law.robot import acceleration, plant_step, separation_bearing, wheel_speeds
 
@@ -14,6 +14,7 @@ TAU, LEADER_POSE, STATE = names.TORQUE, names.LEADER_POSE, names.STATE
 
 
 class RobotPlant(LawSlave):
+    SPLIT, COMPUTE_BEFORE_ADVANCE = True, False
     DESCRIPTION = "Nonholonomic dynamic robot (Paper I eq. 1) with separation-bearing sensing (eq. 3)"
     VARS = [
         *robot_params(),
@@ -47,11 +48,15 @@ class RobotPlant(LawSlave):
         self.x = self.vals("init.x", "init.y", "init.theta", "init.v", "init.w")
 
     def compute(self, t):
-        x, v = self.x, self.v
-        self.put(STATE, x)
+        x = self.x
+        self.compute_state(t)
         tau = self.vals(*TAU)
         self.put(("acc.v_dot", "acc.w_dot"), acceleration(x[3], x[4], tau[0], tau[1], self.p))
         self.put(("sep.L", "sep.psi"), separation_bearing(self.vals(*LEADER_POSE), x, self.leader_p))
+
+    def compute_state(self, t):
+        x, v = self.x, self.v
+        self.put(STATE, x)
         self.put(("wheel.omega_r", "wheel.omega_l"), wheel_speeds(x[3], x[4], self.p))
         finite(v["pose.x"] + v["pose.y"] + v["vel.v"] + v["vel.w"], f"plant '{self.instance_name}' state")
 

@@ -8,11 +8,8 @@ add remote ones without any change to the master.
 
 from __future__ import annotations
 
-import atexit
 import ctypes
 import logging
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -26,9 +23,9 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
+from .fmi_io import CTYPES, FROM_C, TO_C, groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
-from .safezip import display
-from .safezip import extract as safe_extract
+from .safezip import display, extracted_once
 
 logger = logging.getLogger(__name__)
 
@@ -38,6 +35,11 @@ class SupportsStats(Protocol):
     """Optional: a component that reports traffic statistics (remote ones) for the summary."""
 
     def stats(self) -> dict: ...
+
+
+# FMI callback structures handed to FMU instances: kept for the life of the process, since an
+# instance (or the library it lives in) may call its logger after the Python side let go of it
+_CALLBACKS: list = []
 
 
 class Component:
@@ -68,55 +70,6 @@ class Component:
 
     def terminate(self) -> None:
         raise NotImplementedError
-
-
-_EXTRACTED: dict[str, str] = {}
-# FMI callback structures handed to FMU instances: kept for the life of the process, since an
-# instance (or the library it lives in) may call its logger after the Python side let go of it
-_CALLBACKS: list = []
-
-
-def _extracted(path: str) -> str:
-    """Extract an FMU once per process (shared by all its instances)."""
-    key = str(Path(path).resolve())
-    if key not in _EXTRACTED:
-        d = tempfile.mkdtemp(prefix="formation_fmu_")
-        try:
-            safe_extract(key, d, what="FMU")
-        except BaseException:
-            shutil.rmtree(d, ignore_errors=True)
-            raise
-        _EXTRACTED[key] = d
-    return _EXTRACTED[key]
-
-
-@atexit.register
-def _cleanup():
-    for d in _EXTRACTED.values():
-        shutil.rmtree(d, ignore_errors=True)
-
-
-_CTYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
-_FROM_C = {"Real": float, "Integer": int, "Boolean": bool,
-           "String": lambda b: b.decode("utf-8", "replace") if b is not None else ""}
-_TO_C = {"Real": float, "Integer": int, "Boolean": lambda v: 1 if v else 0,
-         "String": lambda v: str(v).encode("utf-8")}
-
-
-class _Group:
-    """Variables of one FMI type exchanged in one fmi2Get/fmi2Set call: value references and
-    a value array allocated once, and the positions of the variables in the exchanged list."""
-
-    def __init__(self, dll, comp, kind, direction, vrs, positions):
-        self.kind, self.positions, self.n = kind, positions, len(vrs)
-        self.vr = (ctypes.c_uint * self.n)(*vrs)
-        self.val = (_CTYPES[kind] * self.n)()
-        self.fn = getattr(dll, f"fmi2{direction}{kind}")
-        self.fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
-                            ctypes.POINTER(_CTYPES[kind])]
-        self.fn.restype = ctypes.c_int
-        self.comp = comp
-        self.to_c, self.from_c = _TO_C[kind], _FROM_C[kind]
 
 
 class LocalFMU(Component):
@@ -189,7 +142,7 @@ class LocalFMU(Component):
         addLoggerProxy(ctypes.byref(self.callbacks))  # formats the printf-style messages in C
         _CALLBACKS.append(self.callbacks)
         try:
-            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=_extracted(self.path),
+            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extracted_once(self.path),
                                  modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
         except Exception as exc:  # no binary for this platform, a library that does not load
             raise SystemDescriptionError(f"component '{self.name}': {Path(self.path).name} cannot be loaded on this "
@@ -208,6 +161,9 @@ class LocalFMU(Component):
         except Exception as exc:
             self._free()
             self._fail("initialisation", exc)
+        self._prepare_io(inputs, outputs)
+
+    def _prepare_io(self, inputs, outputs):
         self.in_vrs = [self.variables[n].vr for n in inputs]
         self.out_vrs = [self.variables[n].vr for n in outputs]
         self.in_kinds = [fmi_type(self.variables[n].type) for n in inputs]
@@ -227,19 +183,20 @@ class LocalFMU(Component):
         self._in_val = (ctypes.c_double * max(1, self._n_in))()
         self._out_vr = (ctypes.c_uint * max(1, self._n_out))(*self.out_vrs)
         self._out_val = (ctypes.c_double * max(1, self._n_out))()
+        # outputs that depend on the state only come first when the master asks so (it reads
+        # them alone after a step, the others alone when it resolves feedthrough)
+        n_state = 0
+        while n_state < len(outputs) and self.variables[outputs[n_state]].depends == ():
+            n_state += 1
+        self._n_state = n_state
+        self._st_val = (ctypes.c_double * max(1, n_state))()
+        self._ft_vr = (ctypes.c_uint * max(1, self._n_out - n_state))(*self.out_vrs[n_state:])
+        self._ft_val = (ctypes.c_double * max(1, self._n_out - n_state))()
+        self._last_in = None  # the input values last set: setting them again is skipped
         self._real_in = all(k == "Real" for k in self.in_kinds)
         self._real_out = all(k == "Real" for k in self.out_kinds)
-        self._in_groups = self._groups(dll, c, "Set", self.in_vrs, self.in_kinds)
-        self._out_groups = self._groups(dll, c, "Get", self.out_vrs, self.out_kinds)
-
-    @staticmethod
-    def _groups(dll, comp, direction, vrs, kinds) -> list:
-        out = []
-        for kind in TYPES:
-            pos = [i for i, k in enumerate(kinds) if k == kind]
-            if pos:
-                out.append(_Group(dll, comp, kind, direction, [vrs[i] for i in pos], pos))
-        return out
+        self._in_groups = groups(dll, c, "Set", self.in_vrs, self.in_kinds)
+        self._out_groups = groups(dll, c, "Get", self.out_vrs, self.out_kinds)
 
     def _apply(self, values: dict):
         for name, value in values.items():
@@ -271,34 +228,44 @@ class LocalFMU(Component):
             raise ComponentError(self.name, self.t, f"{what} returned status {status}")
 
     def set_inputs(self, values, which=None):
+        # FMI 2.0: an input keeps its value until it is set again, so setting the values it
+        # has is a call that changes nothing; it is not made
+        if which is None and values == self._last_in:
+            return
         if which is None and self._real_in:
             if self._n_in:
                 self._in_val[: self._n_in] = values
-                self._status("setReal", self._raw_set(self._comp, self._in_vr, self._n_in, self._in_val))
+                status = self._raw_set(self._comp, self._in_vr, self._n_in, self._in_val)
+                if status or self.errors:
+                    self._status("setReal", status)
+            self._last_in = values
             return
         if which is None:
             for g in self._in_groups:
                 for j, p in enumerate(g.positions):
                     g.val[j] = g.to_c(values[p])
                 self._status(f"set{g.kind}", g.fn(self._comp, g.vr, g.n, g.val))
+            self._last_in = values
             return
+        self._last_in = None
         for kind in TYPES:
             sel = [i for i in which if self.in_kinds[i] == kind]
             if sel:
                 n = len(sel)
                 vr = (ctypes.c_uint * n)(*(self.in_vrs[i] for i in sel))
-                val = (_CTYPES[kind] * n)(*(_TO_C[kind](values[i]) for i in sel))
+                val = (CTYPES[kind] * n)(*(TO_C[kind](values[i]) for i in sel))
                 fn = getattr(self.fmu.dll, f"fmi2Set{kind}")
                 fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
-                               ctypes.POINTER(_CTYPES[kind])]
+                               ctypes.POINTER(CTYPES[kind])]
                 self._status(f"set{kind}", fn(self._comp, vr, n, val))
 
     def step(self, t, h):
         self.t = t
         status = self._raw_do(self._comp, t, h, 1)
-        if status == 2:  # fmi2Discard: a request to terminate, or a step the FMU rejects
-            self._discarded(t, h)
-        self._status("doStep", status)
+        if status or self.errors:
+            if status == 2:  # fmi2Discard: a request to terminate, or a step the FMU rejects
+                self._discarded(t, h)
+            self._status("doStep", status)
 
     def _discarded(self, t, h):
         # pythonfmu answers every do_step that returns False with fmi2Discard and fmi2Terminated;
@@ -323,11 +290,34 @@ class LocalFMU(Component):
         raise ComponentError(self.name, t, f"doStep returned fmi2Discard: the FMU rejected the step of {h:g} s "
                                            f"(this master does not repeat a step with a smaller size)")
 
+    @property
+    def parts(self) -> tuple[int, int] | None:
+        """(state-only outputs, the others) when the two can be read apart (all Real)."""
+        return (self._n_state, self._n_out - self._n_state) if self._real_out else None
+
+    def get_state_outputs(self):
+        """The leading outputs that depend on the state only."""
+        n = self._n_state
+        status = self._raw_get(self._comp, self._out_vr, n, self._st_val)
+        if status or self.errors:
+            self._status("output evaluation", status)
+        return self._st_val[:n]
+
+    def get_feedthrough_outputs(self):
+        """The outputs after the state-only ones."""
+        n = self._n_out - self._n_state
+        status = self._raw_get(self._comp, self._ft_vr, n, self._ft_val)
+        if status or self.errors:
+            self._status("output evaluation", status)
+        return self._ft_val[:n]
+
     def get_outputs(self):
         if self._real_out:
             if not self._n_out:
                 return []
-            self._status("output evaluation", self._raw_get(self._comp, self._out_vr, self._n_out, self._out_val))
+            status = self._raw_get(self._comp, self._out_vr, self._n_out, self._out_val)
+            if status or self.errors:
+                self._status("output evaluation", status)
             return self._out_val[: self._n_out]
         out = [None] * self._n_out
         for g in self._out_groups:
@@ -354,7 +344,7 @@ class LocalFMU(Component):
                 elif kind == "Integer":
                     out.append(int(self.fmu.getInteger([v.vr])[0]))
                 elif kind == "String":
-                    out.append(_FROM_C["String"](self.fmu.getString([v.vr])[0]))
+                    out.append(FROM_C["String"](self.fmu.getString([v.vr])[0]))
                 else:
                     out.append(self.fmu.getReal([v.vr])[0])
         except Exception as exc:

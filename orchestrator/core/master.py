@@ -116,6 +116,8 @@ class Master:
                     outputs[comp].append(var)
             elif var not in outputs[comp]:  # read at recording instants only
                 extra[comp].append(var)
+        for n in self.names:  # state-only outputs first (read apart from the others, see _split)
+            outputs[n].sort(key=lambda v, n=n: self.variables[n][v].depends != ())
         self.inputs, self.outputs, self.extra = inputs, outputs, extra
         self.record = [(n, v) for n, v in record]
         # routes: per component, (source component index, source output position) per input;
@@ -130,8 +132,10 @@ class Master:
                     x.append((j, c.transform))
             self.routes.append(r)
             self.transforms.append(x)
+        self._compile_gather()
         self.stages = [idx[n] for n in evaluation_stages(self.system, self.variables, self.names)]
         self.gs_order = [idx[n] for n in signal_flow_order(self.system, self.variables, self.names)]
+        self._plan_reads(outputs)
         self._rec_map = []  # (component index, kind, position)
         for comp, var in self.record:
             ci = idx[comp]
@@ -142,6 +146,18 @@ class Master:
         self.columns = ["time"] + [f"{c}.{v}" for c, v in self.record]
         self.column_types = ["Real"] + [self.variables[c][v].type for c, v in self.record]
         self.column_units = ["s"] + [self.variables[c][v].unit for c, v in self.record]
+
+    def _plan_reads(self, outputs):
+        """Jacobi reads a staged component's state-only outputs after the step and the others
+        when it resolves feedthrough (each read once per step): per component (n_state,
+        n_other), or None (every output in one read)."""
+        staged = set(self.stages)
+        self._split = [None] * len(self.names)
+        for ci, n in enumerate(self.names):
+            n_state = sum(1 for v in outputs[n] if self.variables[n][v].depends == ())
+            if ci in staged and hasattr(self.comps[ci], "get_state_outputs") and \
+                    all(self.variables[n][v].type == "Real" for v in outputs[n]):
+                self._split[ci] = (n_state, len(outputs[n]) - n_state)
 
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
@@ -192,13 +208,13 @@ class Master:
 
     def _loop(self, obs) -> tuple[int, Exception | None]:
         """The co-simulation algorithm; (last communication point, error or None)."""
-        comps, h, t0, k = self.comps, self.h, self.t0, 0
+        _comps, h, t0, k = self.comps, self.h, self.t0, 0
         self.k, self.ended = 0, None
         step = self._step_jacobi if self.ordering == "jacobi" else self._step_gauss_seidel
         try:
             for o in obs:
                 o.started(self)
-            outs = [c.get_outputs() for c in comps]
+            outs = self._initial_outputs()
             for k in range(self.n_steps + 1):
                 t = t0 + k * h
                 self.k = k  # the communication point reached (observers read it)
@@ -225,32 +241,53 @@ class Master:
             return k, ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
         return k, None
 
+    def _initial_outputs(self) -> list:
+        return [c.get_outputs() for c in self.comps]
+
     def _inputs(self, ci, outs):
-        values = [outs[s][p] for s, p in self.routes[ci]]
-        for j, fn in self.transforms[ci]:
-            values[j] = fn(values[j])
-        return values
+        return self._gather[ci](outs)
+
+    def _compile_gather(self):
+        """Per component, a function outs -> its input values: a list display over constant
+        indices (with the transformations around their values), compiled once: no loop and no
+        unpacking per value in the hot path."""
+        self._gather = []
+        for ci, route in enumerate(self.routes):
+            fns = dict(self.transforms[ci])
+            items = [f"x{j}(outs[{s}][{p}])" if j in fns else f"outs[{s}][{p}]" for j, (s, p) in enumerate(route)]
+            args = "".join(f", x{j}=x{j}" for j in fns)
+            code = f"lambda outs{args}: [{', '.join(items)}]"
+            self._gather.append(eval(code, {}, {f"x{j}": fn for j, fn in fns.items()}))  # noqa: S307 (ints only)
 
     def _resolve_feedthrough(self, outs):
         """At a communication point: direct-feedthrough outputs in dependency order."""
-        comps, inputs = self.comps, self._inputs
+        comps, gather, split = self.comps, self._gather, self._split
         for ci in self.stages:
-            comps[ci].set_inputs(inputs(ci, outs))
-            outs[ci] = comps[ci].get_outputs()
+            comps[ci].set_inputs(gather[ci](outs))
+            sp = split[ci]
+            if sp is None:
+                outs[ci] = comps[ci].get_outputs()
+            elif sp[1]:
+                outs[ci][sp[0]:] = comps[ci].get_feedthrough_outputs()
 
     def _step_jacobi(self, outs, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
-        comps, inputs = self.comps, self._inputs
+        comps, gather = self.comps, self._gather
         for ci, c in enumerate(comps):
-            c.set_inputs(inputs(ci, outs))
+            c.set_inputs(gather[ci](outs))
         ended = None
         for c in comps:
             try:
                 c.step(t, h)
             except TerminationRequested as exc:  # the others still reach t + h
                 ended = ended or exc
+        split = self._split
         for ci, c in enumerate(comps):
-            outs[ci] = c.get_outputs()
+            sp = split[ci]
+            if sp is None:
+                outs[ci] = c.get_outputs()
+            elif sp[0]:  # the others follow in the resolution at t + h
+                outs[ci][:sp[0]] = c.get_state_outputs()
         if ended is not None:
             raise ended
 

@@ -62,6 +62,8 @@ class Recorder(Observer):
 
     def started(self, master):
         self.row, self.columns = master.row, master.columns
+        record = getattr(master, "record", None) or []
+        self.owner = ["time"] + [c for c, _ in record] if len(record) + 1 == len(self.columns) else None
 
     def communication_point(self, k, t, outs):
         if k % self.every:
@@ -74,8 +76,10 @@ class Recorder(Observer):
         self.rows.append(row)
         total = sum(row) if not self.text else sum(row[j] for j in self.numeric)
         if not math.isfinite(total):
-            bad = next(self.columns[j] for j, x in enumerate(row) if j not in self.text and not math.isfinite(x))
-            raise DivergenceError(bad.split(".")[0], t, f"{bad} is not finite: the co-simulation diverged")
+            j = next(j for j, x in enumerate(row) if j not in self.text and not math.isfinite(x))
+            bad = self.columns[j]
+            owner = self.owner[j] if self.owner else bad.split(".")[0]
+            raise DivergenceError(owner, t, f"{bad} is not finite: the co-simulation diverged")
         if self.sink is not None and len(self.rows) - self.flushed >= FLUSH_ROWS:
             self.flush()
 

@@ -3,8 +3,10 @@ the target folder, and a ceiling on the total size, checked before anything is w
 
 from __future__ import annotations
 
+import atexit
 import os
 import shutil
+import tempfile
 import zipfile
 from pathlib import Path, PurePosixPath
 
@@ -71,3 +73,26 @@ def extract(path, dest, what: str = "archive", limit: int | None = None) -> Path
     except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError) as exc:
         raise SystemDescriptionError(f"{path}: not a readable {what} ({exc})") from None
     return dest
+
+
+_EXTRACTED: dict[str, str] = {}
+
+
+def extracted_once(path: str) -> str:
+    """Extract an FMU once per process (shared by all its instances)."""
+    key = str(Path(path).resolve())
+    if key not in _EXTRACTED:
+        d = tempfile.mkdtemp(prefix="formation_fmu_")
+        try:
+            extract(key, d, what="FMU")
+        except BaseException:
+            shutil.rmtree(d, ignore_errors=True)
+            raise
+        _EXTRACTED[key] = d
+    return _EXTRACTED[key]
+
+
+@atexit.register
+def _cleanup():
+    for d in _EXTRACTED.values():
+        shutil.rmtree(d, ignore_errors=True)

@@ -71,7 +71,7 @@ def test_fmus_in_a_c_host_with_state_calls_20_runs(fmu_dir, host, tmp_path):
     for model, rc, out, err in runs:
         if model == "ReferenceCart":  # setReal on a vr it does not have: logged as an error, the
             # next doStep fails (pythonfmu returns fmi2OK from setReal itself); no crash
-            assert rc == 4 and "not a Real input" in err and "fmi2DoStep" in err
+            assert rc == 4 and "not Real inputs or parameters" in err and "fmi2DoStep" in err
             continue
         y, at_save, replay, size = out.split()
         assert float(at_save) == float(replay) and int(size) > 100  # the restored state is the saved one

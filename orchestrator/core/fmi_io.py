@@ -1,0 +1,42 @@
+"""Moving FMI values between Python and an FMU's C interface: per FMI type, the ctypes type
+and the conversions, and groups of variables of one type exchanged in one call on arrays
+allocated once."""
+
+from __future__ import annotations
+
+import ctypes
+
+from .model import TYPES
+
+CTYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
+FROM_C = {"Real": float, "Integer": int, "Boolean": bool,
+           "String": lambda b: b.decode("utf-8", "replace") if b is not None else ""}
+TO_C = {"Real": float, "Integer": int, "Boolean": lambda v: 1 if v else 0,
+         "String": lambda v: str(v).encode("utf-8")}
+
+
+class Group:
+    """Variables of one FMI type exchanged in one fmi2Get/fmi2Set call: value references and
+    a value array allocated once, and the positions of the variables in the exchanged list."""
+
+    def __init__(self, dll, comp, kind, direction, vrs, positions):
+        self.kind, self.positions, self.n = kind, positions, len(vrs)
+        self.vr = (ctypes.c_uint * self.n)(*vrs)
+        self.val = (CTYPES[kind] * self.n)()
+        self.fn = getattr(dll, f"fmi2{direction}{kind}")
+        self.fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                            ctypes.POINTER(CTYPES[kind])]
+        self.fn.restype = ctypes.c_int
+        self.comp = comp
+        self.to_c, self.from_c = TO_C[kind], FROM_C[kind]
+
+
+
+def groups(dll, comp, direction, vrs, kinds) -> list:
+    """A :class:`Group` per FMI type present in ``kinds``."""
+    out = []
+    for kind in TYPES:
+        pos = [i for i, k in enumerate(kinds) if k == kind]
+        if pos:
+            out.append(Group(dll, comp, kind, direction, [vrs[i] for i in pos], pos))
+    return out

@@ -1,0 +1,381 @@
+"""A system run as partitions in several processes, with the results of the single-process
+Jacobi run, bit for bit.
+
+Each worker process runs the whole schedule of :class:`~.master.Master` (the same stages, in
+the same order) but instantiates only its own components; every other component is a
+:class:`_Proxy` whose outputs the owner publishes in shared memory. Workers meet at barriers:
+once after the step (the state-only outputs of the new communication point are published) and
+once after each *wave* of the feedthrough resolution, a wave being the stages that need no
+value another worker computes later in the same resolution (:func:`waves`). Every value a
+worker reads from another one was published before a barrier both passed, so reads never
+race with writes; values of communication point k live in buffer k mod 2 (a worker is at most
+one barrier ahead of another). A stage's outputs depend only on the final values of the inputs
+they depend on, which the waves order exactly as the single process does: the results are
+identical, and tests check it.
+
+The parent process only plans, merges the rows the workers record (each records its own
+components' columns and streams them in blocks) and hands them to the sink as they complete.
+A worker that fails or is interrupted breaks the barrier; the others stop at their next one;
+the rows all workers computed are kept and the first error is the run's error. SIGINT and
+SIGTERM go to the parent, which asks the workers to stop at their next communication point.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import threading
+import time as _time
+import traceback
+
+import numpy as np
+
+from . import interrupt
+from .component import LocalFMU, describe_fmu
+from .errors import ComponentError, FormationError, RunInterrupted, SystemDescriptionError
+from .master import Master, Result
+from .observers import Observer
+from .shm import Shared, SpinBarrier
+
+
+class _Broken(FormationError):
+    """Another worker stopped: this one stops at the barrier."""
+
+
+def waves(master: Master, part_of: list) -> list:
+    """The resolution stages of ``master`` (component indices, global order) grouped into
+    waves. A stage depends on the latest earlier stage of its own component and of every
+    component that drives it; a dependency on another partition's stage puts it at least one
+    wave later. Each stage goes into the latest wave its dependents allow (as late as
+    possible): what no other partition waits for is resolved while the others resolve too."""
+    drives = {}
+    for c in master.system.connections:
+        drives.setdefault(master.names.index(c.dst[0]), set()).add(master.names.index(c.src[0]))
+    stages = master.stages
+    latest, deps = {}, []
+    for j, cj in enumerate(stages):
+        d = []
+        for src in {cj} | drives.get(cj, set()):
+            if src in latest:
+                i = latest[src]
+                d.append((i, 1 if part_of[src] != part_of[cj] else 0))
+        deps.append(d)
+        latest[cj] = j
+    earliest = []
+    for j in range(len(stages)):
+        earliest.append(max((earliest[i] + c for i, c in deps[j]), default=0))
+    last = max(earliest, default=0)
+    wave_of = [last] * len(stages)
+    for j in range(len(stages) - 1, -1, -1):
+        for i, c in deps[j]:
+            wave_of[i] = min(wave_of[i], wave_of[j] - c)
+    out = [[] for _ in range(last + 1)] if stages else []
+    for ci, w in zip(stages, wave_of):
+        out[w].append(ci)
+    return out
+
+
+class _Proxy:
+    """A component of another worker: its outputs come from shared memory."""
+
+    typed = True
+
+    def __init__(self, name, source):
+        self.name = name
+        self.variables = describe_fmu(source)[1]
+
+    def setup(self, *args):
+        pass
+
+    def set_inputs(self, values, which=None):
+        pass
+
+    def step(self, t, h):
+        pass
+
+    def get_state_outputs(self):  # present so that every worker splits reads alike
+        raise AssertionError("read through the shared buffer")
+
+    def terminate(self):
+        pass
+
+
+class _PartMaster(Master):
+    """The schedule of one worker: local components run, the others are read."""
+
+    def __init__(self, system, comps, local, part_of, array, barrier, stop_flag, **kw):
+        super().__init__(system, comps, **kw)
+        if self.ordering != "jacobi":
+            raise SystemDescriptionError("processes > 1: only the jacobi ordering runs in partitions")
+        self.local = [ci for ci, n in enumerate(self.names) if n in local]
+        self.foreign = [ci for ci, n in enumerate(self.names) if n not in local]
+        self.is_local = [n in local for n in self.names]
+        self.shared = Shared(self, array)
+        self.barrier, self.stop_flag = barrier, stop_flag
+        self.waves = waves(self, part_of)
+        keep = [j for j, (c, _) in enumerate(self.record) if c in local]
+        self._rec_map = [self._rec_map[j] for j in keep]
+        self.record = [self.record[j] for j in keep]
+        self.columns = ["time"] + [self.columns[j + 1] for j in keep]
+        self.column_types = ["Real"] + [self.column_types[j + 1] for j in keep]
+        self.column_units = ["s"] + [self.column_units[j + 1] for j in keep]
+
+    def setup(self, parameters=None):
+        for ci in self.local:
+            n = self.names[ci]
+            self.comps[ci].setup(self.t0, self.t1, dict(self.system.components[n].parameters), self.inputs[n],
+                                 self.outputs[n])
+
+    def sync(self):
+        try:
+            self.barrier.wait()
+        except threading.BrokenBarrierError:
+            raise _Broken("another worker stopped") from None
+
+    def _lengths(self, ci):
+        return len(self.outputs[self.names[ci]])
+
+    def _initial_outputs(self):
+        outs = [None] * len(self.comps)
+        for ci in self.local:
+            outs[ci] = list(self.comps[ci].get_outputs())
+            self.shared.put(0, ci, outs[ci])
+        self.sync()
+        for ci in self.foreign:
+            outs[ci] = self.shared.get(0, ci, 0, self._lengths(ci))
+        return outs
+
+    def _resolve_feedthrough(self, outs):
+        comps, gather, split, r = self.comps, self._gather, self._split, self.k
+        for wave in self.waves:
+            for ci in wave:
+                if not self.is_local[ci]:
+                    continue
+                comps[ci].set_inputs(gather[ci](outs))
+                sp = split[ci]
+                if sp is None:
+                    outs[ci] = list(comps[ci].get_outputs())
+                    self.shared.put(r, ci, outs[ci])
+                elif sp[1]:
+                    ft = comps[ci].get_feedthrough_outputs()
+                    outs[ci][sp[0]:] = ft
+                    self.shared.put(r, ci, ft, sp[0])
+            self.sync()
+            for ci in wave:
+                if not self.is_local[ci]:
+                    sp = split[ci]
+                    if sp is None:
+                        outs[ci] = self.shared.get(r, ci, 0, self._lengths(ci))
+                    elif sp[1]:
+                        outs[ci][sp[0]:] = self.shared.get(r, ci, sp[0], sp[0] + sp[1])
+
+    def _step_jacobi(self, outs, t, h):
+        comps, gather, split, r = self.comps, self._gather, self._split, self.k + 1
+        for ci in self.local:
+            comps[ci].set_inputs(gather[ci](outs))
+        for ci in self.local:
+            comps[ci].step(t, h)
+        for ci in self.local:
+            sp = split[ci]
+            if sp is None:
+                outs[ci] = list(comps[ci].get_outputs())
+                self.shared.put(r, ci, outs[ci])
+            elif sp[0]:
+                st = comps[ci].get_state_outputs()
+                outs[ci][:sp[0]] = st
+                self.shared.put(r, ci, st)
+        self.sync()
+        for ci in self.foreign:
+            sp = split[ci]
+            if sp is None:
+                outs[ci] = self.shared.get(r, ci, 0, self._lengths(ci))
+            elif sp[0]:
+                outs[ci][:sp[0]] = self.shared.get(r, ci, 0, sp[0])
+
+
+class _StopFlag(Observer):
+    """The parent's stop request, seen at every communication point; a parent that died (its
+    children are handed to another process) stops the worker too."""
+
+    def __init__(self, flag):
+        self.flag, self.parent = flag, os.getppid()
+
+    def communication_point(self, k, t, outs):
+        if self.flag.value:
+            raise RunInterrupted(f"run stopped by {interrupt.describe(self.flag.value)} at t={t:.6g} s",
+                                 self.flag.value)
+        if k % 100 == 0 and os.getppid() != self.parent:
+            raise RunInterrupted("the parent process is gone", signal.SIGTERM)
+
+
+class _PipeSink:
+    def __init__(self, conn):
+        self.conn = conn
+
+    def write(self, rows):
+        self.conn.send(("rows", rows))
+
+
+def _worker(conn, index, system, local, part_of, array, barrier, stop_flag, kw):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it asks through stop_flag
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    barrier.me = index
+    comps, master = {}, None
+    try:
+        for n, spec in system.components.items():
+            comps[n] = LocalFMU(n, spec.source) if n in local else _Proxy(n, spec.source)
+        master = _PartMaster(system, comps, local, part_of, array, barrier, stop_flag, **kw)
+        master.setup()
+        conn.send(("ready", master.columns))
+        res = master.run(sink=_PipeSink(conn), observers=[_StopFlag(stop_flag)])
+        error = res.error
+    except BaseException as exc:  # setup failed: the others must not wait for this worker
+        error = exc if isinstance(exc, FormationError) else ComponentError("?", 0.0, f"{type(exc).__name__}: {exc}")
+        res = None
+        conn.send(("trace", traceback.format_exc()))
+    if error is not None:
+        barrier.abort()
+    for c in comps.values():
+        c.terminate()
+    broken = isinstance(error, _Broken)
+    reason = None if error is None or broken else (type(error).__name__, str(error), getattr(error, "signum", 2))
+    conn.send(("done", reason, res.steps if res is not None else 0))
+    conn.close()
+
+
+class WorkerError(ComponentError):
+    """A component of a worker process failed (the message names it and the time)."""
+
+    def __init__(self, message):
+        RuntimeError.__init__(self, message)
+        self.component, self.time, self.detail = "?", float("nan"), message
+
+
+def _rebuild(kind, message, signum=2):
+    if kind == "RunInterrupted":
+        return RunInterrupted(message, signum)
+    if kind in ("SystemDescriptionError", "AlgebraicLoopError"):
+        return SystemDescriptionError(message)
+    return WorkerError(message)
+
+
+class PartitionedMaster:
+    """Runs ``system`` as ``groups`` (lists of component names, one per worker process) with
+    the interface of :class:`~.master.Master` (``columns``, ``setup``, ``run``, ``terminate``)."""
+
+    def __init__(self, system, groups, step_size, start=0.0, stop=150.0, ordering="jacobi", record="all",
+                 record_interval=None, realtime=None):
+        if realtime:
+            raise SystemDescriptionError("processes > 1: real-time pacing needs one process")
+        if ordering != "jacobi":
+            raise SystemDescriptionError("processes > 1: only the jacobi ordering runs in partitions")
+        named = [n for g in groups for n in g]
+        if sorted(named) != sorted(system.components) or len(set(named)) != len(named):
+            raise SystemDescriptionError("partitions: every component in exactly one partition")
+        for n, spec in system.components.items():
+            if spec.remote:
+                raise SystemDescriptionError(f"processes > 1: component '{n}' is served remotely; partitions run "
+                                             f"local FMUs only")
+        proxies = {n: _Proxy(n, s.source) for n, s in system.components.items()}
+        self.kw = dict(step_size=step_size, start=start, stop=stop, ordering=ordering, record=record,
+                       record_interval=record_interval)
+        plan = Master(system, proxies, **self.kw)  # the checks and the schedule, before any process starts
+        self.system, self.groups, self.columns = system, [list(g) for g in groups], plan.columns
+        self.column_types, self.column_units, self.n_steps = plan.column_types, plan.column_units, plan.n_steps
+        self.part_of = [next(i for i, g in enumerate(self.groups) if n in g) for n in plan.names]
+        self.size = sum(len(plan.outputs[n]) for n in plan.names)
+        self.procs = []
+
+    def setup(self, parameters=None):
+        if parameters:
+            raise SystemDescriptionError("processes > 1: parameters are set in the system")
+        ctx = mp.get_context("spawn")
+        self.array = ctx.RawArray("d", 2 * max(self.size, 1))
+        self.barrier = SpinBarrier(ctx, len(self.groups))
+        self.stop_flag = ctx.RawValue("i", 0)
+        self.conns = []
+        for i, g in enumerate(self.groups):
+            a, b = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=_worker, args=(b, i, self.system, set(g), self.part_of, self.array, self.barrier,
+                                                  self.stop_flag, self.kw), daemon=True)
+            p.start()
+            b.close()
+            self.procs.append(p)
+            self.conns.append(a)
+        self.local_columns = []
+        for i, _conn in enumerate(self.conns):
+            msg = self._recv(i)
+            if msg[0] != "ready":
+                self.terminate()
+                kind, text, _ = msg[1] if msg[0] == "done" and msg[1] else ("FormationError", "worker failed", 2)
+                raise _rebuild(kind, f"partition {i + 1}: {text}")
+            self.local_columns.append(msg[1])
+        self.index = [[self.columns.index(c) for c in cols] for cols in self.local_columns]
+
+    def _recv(self, i):
+        while True:
+            msg = self.conns[i].recv()
+            if msg[0] != "trace":
+                return msg
+
+    def run(self, progress=None, sink=None, observers=()) -> Result:
+        wall = _time.perf_counter()
+        blocks = [[] for _ in self.conns]  # rows received per worker, not yet merged
+        merged, done, error, steps, stats = [], [False] * len(self.conns), None, 0, {"processes": len(self.conns)}
+        with interrupt.guard():
+            while not all(done):
+                if interrupt.pending() is not None and not self.stop_flag.value:
+                    self.stop_flag.value = interrupt.pending()
+                ready = mp.connection.wait([c for c, d in zip(self.conns, done) if not d], timeout=0.2)
+                for conn in ready:
+                    i = self.conns.index(conn)
+                    try:
+                        msg = conn.recv()
+                    except EOFError:
+                        done[i] = True
+                        self.barrier.abort()
+                        error = error or ComponentError("?", 0.0, f"partition {i + 1}: the worker process died")
+                        continue
+                    if msg[0] == "rows":
+                        blocks[i].extend(msg[1])
+                    elif msg[0] == "done":
+                        done[i] = True
+                        if msg[1] is not None and error is None:
+                            error = _rebuild(*msg[1])
+                        steps = max(steps, msg[2])
+                n = min(len(b) for b in blocks)
+                if n:
+                    rows = self._merge(blocks, n)
+                    merged.extend(rows)
+                    if sink is not None:
+                        sink.write(rows)
+                    if progress is not None and merged:
+                        progress(int(round((merged[-1][0] - self.kw["start"]) / self.kw["step_size"])),
+                                 self.n_steps)
+        for p in self.procs:
+            p.join(timeout=10)
+        data = np.array(merged, dtype=float) if merged else np.zeros((0, len(self.columns)))
+        return Result(self.columns, data, error, _time.perf_counter() - wall, steps, stats, self.column_types,
+                      self.column_units)
+
+    def _merge(self, blocks, n):
+        rows = [[0.0] * len(self.columns) for _ in range(n)]
+        for i, b in enumerate(blocks):
+            idx = self.index[i]
+            for row, part in zip(rows, b[:n]):
+                for j, x in zip(idx, part):
+                    row[j] = x
+            del b[:n]
+        return rows
+
+    def terminate(self):
+        for p in self.procs:
+            if p.is_alive():
+                p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+        self.procs = []
+
+
+__all__ = ["PartitionedMaster", "waves"]
