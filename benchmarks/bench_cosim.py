@@ -1,26 +1,30 @@
-"""Co-simulation benchmark: prints wall times, the FMI overhead ratio and real-time factors.
+"""Co-simulation benchmark: every figure below is measured in one run of this script.
 
-    python benchmarks/bench_cosim.py [--duration-large 15]
+    python benchmarks/bench_cosim.py [--duration-large 150] [--robots 100] [--huge 300]
+                                     [--huge-duration 15] [--skip-large]
 
-1. the 3-robot thesis scenario (Paper II covert case 1, 0-150 s, 10 ms) co-simulated with
-   the FMUs through fmpy, default recording;
-2. the same control laws stepped directly in Python (formation_law.direct, no FMI);
-3. their ratio and the real-time factors;
-4. formations of 3, 30 and 100 robots on trees of depth <= 3 (attack-free, nothing recorded),
-   simulated for --duration-large seconds (default 15 s; the 150 s figure is extrapolated
-   linearly and marked as such).
+1. the 3-robot thesis scenario (Paper II covert case 1, 0-150 s, 10 ms, 13 FMUs) co-simulated
+   through fmpy and pythonfmu (default recording), against the same laws stepped directly in
+   Python (formation_law.direct, no FMI): ratio, real-time factors, overhead per FMU and step;
+2. --robots robots on a tree of depth 3, attack-free, --duration-large s: co-simulated with 1
+   and with 2 worker processes (results compared bit for bit), against the direct laws;
+3. --huge robots, --huge-duration s, 1 and 2 processes (reported, not compared).
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+
+import numpy as np
 
 from formation_law.direct import DirectFormation
 from formation_law.params import AttackParams
 from orchestrator.core.master import Master
+from orchestrator.core.partition import PartitionedMaster
 from orchestrator.formation import formation_system, tree_depth, tree_parents
-from orchestrator.runner import ensure_fmus, make_components, run_scenario
+from orchestrator.runner import _record, ensure_fmus, make_components, partitions, run_scenario
 from orchestrator.scenario import load_scenario, resolve
 
 
@@ -31,53 +35,91 @@ def branching_for(n, depth=3):
     return k
 
 
+def direct(parents, duration, attacks=None):
+    f = DirectFormation(parents, attacks or {})
+    t0 = time.perf_counter()
+    for k in range(int(round(duration / 0.01))):
+        f.step(k * 0.01, 0.01)
+    return time.perf_counter() - t0
+
+
+def cosim(system, sc, duration, processes):
+    kw = dict(step_size=0.01, start=0.0, stop=duration, record=_record(sc, system), record_interval=0.05)
+    if processes == 1:
+        m = Master(system, make_components(system), **kw)
+    else:
+        m = PartitionedMaster(system, partitions(system, processes), **kw)
+    t0 = time.perf_counter()
+    m.setup()
+    setup = time.perf_counter() - t0
+    res = m.run()
+    m.terminate()
+    if res.error:
+        raise res.error
+    return res, setup
+
+
+def thesis_scenario(fmu_dir, out):
+    sc = load_scenario(resolve("paper2_covert1"))
+    oc = run_scenario(sc, out, fmu_dir, make_figures=False)
+    wall_loop = oc.result.wall_time
+    wall_direct = direct([-1, 0, 1], 150.0, {0: AttackParams(mode=2, onset=90.0, duration=2.0, offset_v=0.5,
+                                                             offset_w=1.0, sensor_onset=90.0)})
+    n_fmu = 13
+    print("1. the 3-robot thesis scenario (paper2_covert1, 150 s simulated, 10 ms step, 13 FMUs)")
+    print(f"   co-simulated (fmpy + pythonfmu), step loop : {wall_loop:8.2f} s  (real-time factor "
+          f"{150.0 / wall_loop:6.2f})")
+    print(f"   the same laws stepped directly (no FMI)    : {wall_direct:8.2f} s  (real-time factor "
+          f"{150.0 / wall_direct:6.2f})")
+    print(f"   ratio co-simulated / direct                : {wall_loop / wall_direct:8.2f}")
+    print(f"   per FMU and communication step             : {1e6 * wall_loop / (n_fmu * 15000):8.1f} us, "
+          f"of which overhead {1e6 * (wall_loop - wall_direct) / (n_fmu * 15000):6.1f} us")
+
+
+def large(fmu_dir, n, duration, compare_direct=True):
+    sc = load_scenario(resolve("attack_free"))
+    k = branching_for(n)
+    parents = tree_parents(n, "tree", k)
+    system = formation_system(parents, fmu_dir)
+    n_fmu = len(system.components)
+    one, setup1 = cosim(system, sc, duration, 1)
+    two, setup2 = cosim(system, sc, duration, 2)
+    print(f"   {n} robots ({n_fmu} FMUs, depth {tree_depth(parents)}, branching {k}), {duration:g} s simulated:")
+    print(f"   1 process   : {one.wall_time:8.2f} s  (setup {setup1:5.2f} s, real-time factor "
+          f"{duration / one.wall_time:6.2f})")
+    print(f"   2 processes : {two.wall_time:8.2f} s  (setup {setup2:5.2f} s, real-time factor "
+          f"{duration / two.wall_time:6.2f}), {one.wall_time / two.wall_time:5.2f}x faster")
+    same = one.columns == two.columns and np.array_equal(one.data, two.data)
+    print(f"   results of 1 and 2 processes bit-identical: {'yes' if same else 'NO'} "
+          f"({one.data.shape[0]} rows x {one.data.shape[1]} columns)")
+    if compare_direct:
+        wall_direct = direct(parents, duration)
+        print(f"   direct laws : {wall_direct:8.2f} s; co-simulated / direct {one.wall_time / wall_direct:5.2f} "
+              f"(1 process), {two.wall_time / wall_direct:5.2f} (2 processes)")
+    return same
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration-large", type=float, default=15.0)
-    ap.add_argument("--out", default="/tmp/formation_bench")
+    ap.add_argument("--robots", type=int, default=100)
+    ap.add_argument("--huge", type=int, default=300)
+    ap.add_argument("--huge-duration", type=float, default=5.0)
+    ap.add_argument("--skip-large", action="store_true")
     args = ap.parse_args()
     fmu_dir = ensure_fmus()
-
-    sc = load_scenario(resolve("paper2_covert1"))
-    t0 = time.perf_counter()
-    oc = run_scenario(sc, args.out, fmu_dir, make_figures=False)
-    wall_total = time.perf_counter() - t0
-    wall_loop = oc.result.wall_time
-
-    t0 = time.perf_counter()
-    f = DirectFormation([-1, 0, 1], {0: AttackParams(mode=2, onset=90.0, duration=2.0, offset_v=0.5, offset_w=1.0,
-                                                     sensor_onset=90.0)})
-    for k in range(15000):
-        f.step(k * 0.01, 0.01)
-    wall_direct = time.perf_counter() - t0
-
-    print("3-robot thesis scenario (paper2_covert1, 150 s simulated, 10 ms step, 13 FMUs)")
-    print(f"  co-simulated (fmpy + pythonfmu), step loop     : {wall_loop:8.2f} s  (real-time factor "
-          f"{150.0 / wall_loop:6.2f})")
-    print(f"  co-simulated, whole run (setup, CSV, summary)   : {wall_total:8.2f} s")
-    print(f"  same laws stepped directly in Python (no FMI)   : {wall_direct:8.2f} s  (real-time factor "
-          f"{150.0 / wall_direct:6.2f})")
-    print(f"  ratio co-simulated / direct                     : {wall_loop / wall_direct:8.2f}")
-    print(f"  per FMU per communication step                  : {1e6 * wall_loop / (13 * 15000):8.1f} us")
+    with tempfile.TemporaryDirectory() as out:
+        thesis_scenario(fmu_dir, out)
+    if args.skip_large:
+        return
     print()
-    print(f"formations on trees of depth <= 3, attack-free, {args.duration_large:g} s simulated, nothing recorded")
-    for n in (3, 30, 100):
-        k = branching_for(n)
-        parents = tree_parents(n, "tree" if n > 3 else "right-wing", k)
-        system = formation_system(parents, fmu_dir)
-        comps = make_components(system)
-        m = Master(system, comps, 0.01, 0.0, args.duration_large, record=[])
-        t0 = time.perf_counter()
-        m.setup()
-        setup = time.perf_counter() - t0
-        res = m.run()
-        m.terminate()
-        if res.error:
-            raise res.error
-        print(f"  {n:3d} robots ({len(comps):3d} FMUs, depth {tree_depth(parents)}, branching {k}): "
-              f"setup {setup:6.2f} s, run {res.wall_time:8.2f} s, real-time factor "
-              f"{args.duration_large / res.wall_time:6.2f}, "
-              f"150 s extrapolated {res.wall_time * 150 / args.duration_large:8.1f} s")
+    print("2. a large formation, attack-free, default recording every 0.05 s")
+    ok = large(fmu_dir, args.robots, args.duration_large)
+    print()
+    print("3. a larger one")
+    ok &= large(fmu_dir, args.huge, args.huge_duration, compare_direct=False)
+    if not ok:
+        raise SystemExit("partitioned results differ from the single-process run")
 
 
 if __name__ == "__main__":

@@ -182,6 +182,20 @@ class HostedComponent:
             self._log("step", seq, step, t, inputs, out)
             return out
 
+    def eval_step(self, seq: int, step: int, t: float, dt: float, inputs: list, session: int = 0,
+                  extra: list | None = None) -> tuple[list, list, list | None]:
+        """Evaluate at t and step to t + dt in one exchange: (outputs at t, outputs at t + dt,
+        the ``extra`` outputs at t or None)."""
+        with self.lock:
+            self._require(session, "evaluate and step")
+            self.component.set_inputs(inputs)
+            now = list(self.component.get_outputs())
+            extras = list(self.component.get_extra(extra)) if extra else None
+            self.component.step(t, dt)
+            nxt = list(self.component.get_outputs())
+            self._log("eval_step", seq, step, t, inputs, now + nxt)
+            return now, nxt, extras
+
     def extra(self, names: list, session: int = 0) -> list:
         with self.lock:
             self._require(session, "get_extra")

@@ -44,7 +44,8 @@ def layout_to_dbc(layout: CanLayout, node: str, cycle_time_ms: int | None = None
                                     comment=f"FMU variable {s.variable}") for i, s in enumerate(layout.flags)],
                             senders=[node_name]))
     msgs.append(Message(layout.control_id, f"{node_name}_control", 8, [
-        Signal("command", 0, 8, minimum=1, maximum=4, comment="1 reset, 2 evaluate, 3 step, 4 terminate"),
+        Signal("command", 0, 8, minimum=1, maximum=5,
+               comment="1 reset, 2 evaluate, 3 step, 4 terminate, 5 evaluate then step (answer before the step)"),
         Signal("counter", 8, 8, minimum=0, maximum=255, comment="exchange number mod 256"),
         Signal("step", 16, 32, minimum=0, maximum=2 ** 32 - 1),
         Signal("dt", 48, 16, conversion=BaseConversion.factory(scale=1e-4, offset=0.0), minimum=0, maximum=6.5535,

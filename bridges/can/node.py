@@ -15,6 +15,7 @@ from .frames import (
     BLOCK,
     CONTROL_OFF,
     EVAL,
+    EVAL_STEP,
     FLAGS_OFF,
     IN_OFF,
     OUT_OFF,
@@ -60,11 +61,11 @@ class CanNode(can.Listener):
         return self.host.setup(self._t0, self.stop_time, self.parameters, [s.variable for s in lay.inputs],
                                [s.variable for s in lay.outputs])
 
-    def _frames(self, outputs, counter, step, status=0):
+    def _frames(self, outputs, counter, step, status=0, flags=None):
         lay = self.layout
         out = [(lay.base_id + OUT_OFF + j, d) for j, d in enumerate(encode_values(lay.outputs, outputs, counter))]
         if lay.flags:
-            vals = self.host.component.get_extra([s.variable for s in lay.flags])
+            vals = flags if flags is not None else self.host.component.get_extra([s.variable for s in lay.flags])
             bits = sum(int(bool(v)) << i for i, v in enumerate(vals))
             out.append((lay.flags_id, bits.to_bytes(8, "little")))
         out.append((lay.status_id, status_frame(status, counter, step)))
@@ -137,7 +138,7 @@ class CanNode(can.Listener):
             self.last = (counter, step, command, frames)
             self._send_all(frames)
             return
-        if command not in (EVAL, STEP):
+        if command not in (EVAL, STEP, EVAL_STEP):
             self.counters.add("malformed")
             return
         if self.last is not None and self.last[:3] == (counter, step, command):
@@ -159,6 +160,12 @@ class CanNode(can.Listener):
             self.counters.add("stale")  # an input frame of this exchange is missing: answer an error
             return status_error
         try:
+            if command == EVAL_STEP:  # the answer is the evaluation at t; the step follows it
+                self._dt = dt
+                names = [s.variable for s in self.layout.flags]
+                now, _, flags = self.host.eval_step(step, step, self._t0 + step * dt, dt, list(self.inputs),
+                                                    extra=names or None)
+                return self._frames(now, counter, step, flags=flags)
             if command == STEP:
                 self._dt = dt
                 out = self.host.step(step, step, self._t0 + step * dt, dt, list(self.inputs))

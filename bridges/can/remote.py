@@ -18,6 +18,7 @@ from .frames import (
     BLOCK,
     CONTROL_OFF,
     EVAL,
+    EVAL_STEP,
     FLAGS_OFF,
     IN_OFF,
     OUT_OFF,
@@ -126,7 +127,7 @@ class CanRemote(RemoteInputs, Component):
             raise BridgeProtocolError(self.name, t, f"{what}: input out of the DBC range: {exc}") from None
         for j, data in enumerate(frames):
             self._send(lay.base_id + IN_OFF + j, data)
-        dt = self.h if command == STEP else 0.0
+        dt = self.h if command in (STEP, EVAL_STEP) else 0.0
         self._send(lay.control_id, control_frame(command, counter, step, dt))
         got, accepted = set(), {}
         deadline = time.perf_counter() + self.timeout
@@ -207,6 +208,21 @@ class CanRemote(RemoteInputs, Component):
         raise BridgeProtocolError(self.name, t, f"{what}: two different answers on 0x{arb:03x} to exchange {counter} "
                                                 f"([{first.hex()}] and [{second.hex()}]) on {self.where}: another "
                                                 "participant answers for the node; run stopped")
+
+    # one exchange per step: the node answers the evaluation at t and then steps; the outputs
+    # after the step come with the next exchange (the master reads them there: deferred)
+    deferred_step = True
+
+    @property
+    def fusable(self) -> bool:
+        return self.mode == "lockstep"
+
+    def eval_step(self, t, h, extra=None):
+        self.t, self.h = t, h
+        self._exchange(EVAL_STEP, self.k, t, "evaluate and step")
+        self._dirty = False
+        self.k += 1
+        return [self.all_out[p] for p in self.out_pos], None
 
     def get_outputs(self):
         if self.mode == "lockstep" and self._dirty and self.feedthrough:

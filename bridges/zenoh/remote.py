@@ -27,6 +27,7 @@ from .protocol import (
     DEFAULT_LISTEN,
     DESCRIBE,
     EVAL,
+    EVAL_STEP,
     EXTRA,
     MALFORMED,
     OK,
@@ -98,6 +99,8 @@ class ZenohRemote(RemoteInputs, Component):
         return f"{self.key}/rpc via {', '.join(self.connect) or 'scouting'}"
 
     def _call(self, kind, step, t, dt, values, text="", what="", timeout_hint=False):
+        if kind in (EVAL, STEP, EVAL_STEP):
+            self._extra_at = None  # extras brought by an exchange hold until the next one
         self.seq += 1
         seq = self.seq
         msg = encode(kind, OK, seq, step, t, dt, values, text, session=self.session_id)
@@ -179,10 +182,21 @@ class ZenohRemote(RemoteInputs, Component):
             self._dirty = False
         return self.out_values
 
+    def plan_extras(self, names, every):
+        """The master records ``names`` every ``every`` steps: a step that reaches a recording
+        instant brings them back in its reply (no exchange of their own)."""
+        self._extra_plan = (list(names), every) if names else None
+
     def step(self, t, h):
         self.t = t
         if self.mode == "lockstep":
-            self.out_values = self._call(STEP, self.k, t, h, self.in_values, what="step")[0]
+            plan = getattr(self, "_extra_plan", None)
+            want = plan[0] if plan and (self.k + 1) % plan[1] == 0 else None
+            values, text, _ = self._call(STEP, self.k, t, h, self.in_values, json.dumps(want) if want else "",
+                                         what="step")
+            self.out_values = values
+            if want and text:
+                self._extra_at = (self.k, want, json.loads(text))  # read after the step, at t + h
             self._dirty = False
         else:
             self._in_seq += 1
@@ -204,10 +218,34 @@ class ZenohRemote(RemoteInputs, Component):
             self.out_values = latest[3]
         self.k += 1
 
+    @property
+    def fusable(self) -> bool:
+        """Lockstep: evaluation and step can travel in one exchange (:meth:`eval_step`)."""
+        return self.mode == "lockstep"
+
+    def eval_step(self, t, h, extra=None):
+        """One round trip: the outputs at t with the inputs set, then the step to t + h and the
+        outputs after it; ``extra``: non-Real outputs to read at t too (a recording instant)."""
+        self.t = t
+        text = json.dumps(list(extra)) if extra else ""
+        values, reply_text, _ = self._call(EVAL_STEP, self.k, t, h, self.in_values, text, what="evaluate and step")
+        n = len(self.outputs)
+        if len(values) != 2 * n:
+            raise BridgeProtocolError(self.name, t, f"evaluate and step: {len(values)} values answered, "
+                                                    f"expected {2 * n}")
+        now, self.out_values = values[:n], values[n:]
+        self._extra_at = (self.k, list(extra), json.loads(reply_text)) if extra and reply_text else None
+        self._dirty = False
+        self.k += 1
+        return now, self.out_values
+
     def get_extra(self, names):
         """Non-Real outputs (alarms, flags), read at recording instants only."""
         if self.mode == "free-running":
             return [float("nan")] * len(names)
+        cached = getattr(self, "_extra_at", None)
+        if cached is not None and cached[1] == list(names):
+            return cached[2]  # brought by the last exchange, at the instant its outputs are of
         return self._call(EXTRA, self.k, self.t, 0.0, [], json.dumps(list(names)), what="get_extra")[0]
 
     def terminate(self):

@@ -16,6 +16,7 @@ from .protocol import (
     DESCRIBE,
     ERROR,
     EVAL,
+    EVAL_STEP,
     EXTRA,
     MALFORMED,
     OK,
@@ -109,7 +110,7 @@ class ZenohServer:
             self._reply(query, m.kind, status, m.seq, m.step, m.t, m.dt, values, text=text, session=m.session)
 
         handler = {DESCRIBE: self._describe, SETUP: self._setup, EXTRA: self._extra, TERMINATE: self._terminate,
-                   EVAL: self._exchange, STEP: self._exchange}.get(m.kind)
+                   EVAL: self._exchange, STEP: self._exchange, EVAL_STEP: self._exchange}.get(m.kind)
         if handler is None:
             host.counters.add("malformed")
             reply(MALFORMED, text=f"kind {m.kind} not served")
@@ -162,7 +163,7 @@ class ZenohServer:
     def _exchange(self, query, name, host, m, reply):
         """EVAL or STEP: answered once per sequence number (a repeat from the cache)."""
         if host.state != "ready" or m.session != host.session:
-            host._require(m.session, "step" if m.kind == STEP else "evaluate")  # counts and explains
+            host._require(m.session, "step" if m.kind != EVAL else "evaluate")  # counts and explains
         cached = host.check_seq(m.seq)
         if cached is False:
             reply(STALE, text=f"sequence {m.seq} <= {host.last_seq}")
@@ -174,13 +175,24 @@ class ZenohServer:
             host.counters.add("malformed")
             reply(MALFORMED, text=f"{len(m.values)} inputs, expected {len(host.inputs)}")
             return
+        text = ""
         try:
-            out = (host.evaluate(m.seq, m.step, m.t, m.values, m.session) if m.kind == EVAL
-                   else host.step(m.seq, m.step, m.t, m.dt, m.values, m.session))
+            if m.kind == EVAL:
+                out = host.evaluate(m.seq, m.step, m.t, m.values, m.session)
+            elif m.kind == STEP:  # and the extras asked for, after the step
+                out = host.step(m.seq, m.step, m.t, m.dt, m.values, m.session)
+                names = json.loads(m.text) if m.text else None
+                if isinstance(names, list) and names:
+                    text = json.dumps(host.extra(names, m.session))
+            else:  # EVAL_STEP: outputs at t, then after the step; the extras asked for, at t
+                names = json.loads(m.text) if m.text else None
+                now, nxt, extras = host.eval_step(m.seq, m.step, m.t, m.dt, m.values, m.session,
+                                                  names if isinstance(names, list) else None)
+                out, text = now + nxt, json.dumps(extras) if extras is not None else ""
         except Exception as exc:
             reply(ERROR, text=str(exc))
             return
-        rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, session=m.session)
+        rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, text, session=m.session)
         host.last_seq, host.last_reply = m.seq, rep
         host.counters.add("sent")
         query.reply(query.key_expr, rep)

@@ -23,7 +23,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
-from .fmi_io import CTYPES, FROM_C, TO_C, groups
+from .fmi_io import CTYPES, TO_C, groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
 from .safezip import display, extracted_once
 
@@ -193,6 +193,7 @@ class LocalFMU(Component):
         self._ft_vr = (ctypes.c_uint * max(1, self._n_out - n_state))(*self.out_vrs[n_state:])
         self._ft_val = (ctypes.c_double * max(1, self._n_out - n_state))()
         self._last_in = None  # the input values last set: setting them again is skipped
+        self._extra_plans = {}
         self._real_in = all(k == "Real" for k in self.in_kinds)
         self._real_out = all(k == "Real" for k in self.out_kinds)
         self._in_groups = groups(dll, c, "Set", self.in_vrs, self.in_kinds)
@@ -333,22 +334,23 @@ class LocalFMU(Component):
         return self.fmu
 
     def get_extra(self, names):
-        out = []
+        """Values of outputs read at recording instants only: one call per FMI type, on
+        arrays allocated at the first call for that list of names."""
         self._live()
-        try:
-            for n in names:
-                v = self.variables[n]
-                kind = fmi_type(v.type)
-                if kind == "Boolean":
-                    out.append(bool(self.fmu.getBoolean([v.vr])[0]))
-                elif kind == "Integer":
-                    out.append(int(self.fmu.getInteger([v.vr])[0]))
-                elif kind == "String":
-                    out.append(FROM_C["String"](self.fmu.getString([v.vr])[0]))
-                else:
-                    out.append(self.fmu.getReal([v.vr])[0])
-        except Exception as exc:
-            self._fail("get", exc)
+        key = tuple(names)
+        plan = self._extra_plans.get(key)
+        if plan is None:
+            kinds = [fmi_type(self.variables[n].type) for n in names]
+            plan = self._extra_plans[key] = groups(self.fmu.dll, self._comp, "Get",
+                                                   [self.variables[n].vr for n in names], kinds)
+        out = [None] * len(names)
+        for g in plan:
+            status = g.fn(self._comp, g.vr, g.n, g.val)
+            if status or self.errors:
+                self._status(f"get{g.kind}", status)
+            conv, val = g.from_c, g.val
+            for j, p in enumerate(g.positions):
+                out[p] = conv(val[j])
         return out
 
     def get_state(self):

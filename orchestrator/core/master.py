@@ -35,7 +35,7 @@ from .errors import (
     TerminationRequested,
 )
 from .observers import Progress, RealTimePacer, Recorder, StopOnSignal
-from .system import System, check, evaluation_stages, signal_flow_order
+from .system import System, check, evaluation_plan, signal_flow_order
 
 logger = logging.getLogger(__name__)
 
@@ -133,7 +133,8 @@ class Master:
             self.routes.append(r)
             self.transforms.append(x)
         self._compile_gather()
-        self.stages = [idx[n] for n in evaluation_stages(self.system, self.variables, self.names)]
+        stage_names, self._node_stage = evaluation_plan(self.system, self.variables, self.names)
+        self.stages = [idx[n] for n in stage_names]
         self.gs_order = [idx[n] for n in signal_flow_order(self.system, self.variables, self.names)]
         self._plan_reads(outputs)
         self._rec_map = []  # (component index, kind, position)
@@ -158,6 +159,28 @@ class Master:
             if ci in staged and hasattr(self.comps[ci], "get_state_outputs") and \
                     all(self.variables[n][v].type == "Real" for v in outputs[n]):
                 self._split[ci] = (n_state, len(outputs[n]) - n_state)
+        # a remote component whose inputs are all final at its only stage evaluates and steps
+        # in one exchange there (eval_step: one round trip per step instead of two)
+        self._fused = [False] * len(self.names)
+        for ci, n in enumerate(self.names):
+            comp = self.comps[ci]
+            if self.ordering != "jacobi" or not getattr(comp, "fusable", False) or self.stages.count(ci) != 1:
+                continue
+            at = self.stages.index(ci)
+            # every input final at the stage: a state-only output, or one computed in an earlier stage
+            ok = all(self.variables[c.src[0]][c.src[1]].depends == () or
+                     self._node_stage.get(c.src, len(self.stages)) < at
+                     for c in self.system.connections if c.dst[0] == n)
+            if ok and getattr(comp, "deferred_step", False):
+                # the outputs after the step arrive with the next exchange: nobody may read them
+                # before this stage (consumers unstaged, or staged after it only)
+                consumers = {self.names.index(c.dst[0]) for c in self.system.connections if c.src[0] == n}
+                ok = all(p > at for cj in consumers for p, s in enumerate(self.stages) if s == cj)
+            self._fused[ci] = ok
+        self._pending = [None] * len(self.names)
+        for ci, n in enumerate(self.names):  # remote components bring recorded extras with a step
+            if self.extra[n] and hasattr(self.comps[ci], "plan_extras"):
+                self.comps[ci].plan_extras(self.extra[n], self.rec_every)
 
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
@@ -261,9 +284,14 @@ class Master:
 
     def _resolve_feedthrough(self, outs):
         """At a communication point: direct-feedthrough outputs in dependency order."""
-        comps, gather, split = self.comps, self._gather, self._split
+        comps, gather, split, fused = self.comps, self._gather, self._split, self._fused
+        last = self.k >= self.n_steps
         for ci in self.stages:
             comps[ci].set_inputs(gather[ci](outs))
+            if fused[ci] and not last:  # evaluated at t_k and stepped to t_k+1 now
+                extra = self.extra[self.names[ci]] if self.k % self.rec_every == 0 else None
+                outs[ci], self._pending[ci] = comps[ci].eval_step(self.t0 + self.k * self.h, self.h, extra)
+                continue
             sp = split[ci]
             if sp is None:
                 outs[ci] = comps[ci].get_outputs()
@@ -272,11 +300,14 @@ class Master:
 
     def _step_jacobi(self, outs, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
-        comps, gather = self.comps, self._gather
+        comps, gather, fused = self.comps, self._gather, self._fused
         for ci, c in enumerate(comps):
-            c.set_inputs(gather[ci](outs))
+            if not fused[ci]:
+                c.set_inputs(gather[ci](outs))
         ended = None
-        for c in comps:
+        for ci, c in enumerate(comps):
+            if fused[ci]:  # stepped in the resolution already
+                continue
             try:
                 c.step(t, h)
             except TerminationRequested as exc:  # the others still reach t + h
@@ -284,7 +315,10 @@ class Master:
         split = self._split
         for ci, c in enumerate(comps):
             sp = split[ci]
-            if sp is None:
+            if fused[ci]:
+                if self._pending[ci] is not None:  # None: deferred to its next exchange
+                    outs[ci] = self._pending[ci]
+            elif sp is None:
                 outs[ci] = c.get_outputs()
             elif sp[0]:  # the others follow in the resolution at t + h
                 outs[ci][:sp[0]] = c.get_state_outputs()

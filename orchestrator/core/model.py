@@ -45,11 +45,25 @@ def fmi_type(vtype: str) -> str:
     return "Integer" if vtype == "Enumeration" else vtype
 
 
+_DESCRIBED: dict = {}  # (resolved path, size, mtime) -> (model description, variables)
+
+
 def describe_fmu(path) -> tuple[object, dict]:
-    """(model description, name -> VarInfo) of an FMU file."""
+    """(model description, name -> VarInfo) of an FMU file; read once per file version (a
+    formation has hundreds of instances of a few FMUs)."""
     path = str(path)
-    if not Path(path).is_file():
+    p = Path(path)
+    if not p.is_file():
         raise SystemDescriptionError(f"FMU file not found: {display(path)}")
+    st = p.stat()
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _DESCRIBED:
+        _DESCRIBED[key] = _describe(path)
+    md, variables = _DESCRIBED[key]
+    return md, dict(variables)
+
+
+def _describe(path):
     check_fmu_archive(path)
     try:
         md = read_model_description(path, validate=False)

@@ -161,6 +161,11 @@ def find_algebraic_loop(system: System, variables: dict) -> None:
 
 
 def evaluation_stages(system: System, variables: dict, names: list) -> list:
+    """The component names of the stages of :func:`evaluation_plan`."""
+    return evaluation_plan(system, variables, names)[0]
+
+
+def evaluation_plan(system: System, variables: dict, names: list) -> tuple[list, dict]:
     """Order in which to resolve direct-feedthrough outputs at a communication point.
 
     Nodes are the outputs that depend on inputs; a ordered by their dependencies over the
@@ -168,7 +173,8 @@ def evaluation_stages(system: System, variables: dict, names: list) -> list:
     once, as when a plant's acceleration depends on the attacker's torque which depends on the
     controller which reads the plant's separation). Consecutive nodes of one component form a
     stage: set that component's inputs, read its outputs. Returns the component names of the
-    stages, in order. Raises :class:`AlgebraicLoopError` on a cycle.
+    stages, in order, and per node (component, output) the index of the stage that computes
+    it. Raises :class:`AlgebraicLoopError` on a cycle.
     """
     find_algebraic_loop(system, variables)
     nodes = [(n, o) for n in names for o, v in variables[n].items() if v.causality == "output" and v.depends != ()]
@@ -190,7 +196,7 @@ def evaluation_stages(system: System, variables: dict, names: list) -> list:
     left = {}  # component -> its nodes not scheduled yet
     for nd in nodes:
         left[nd[0]] = left.get(nd[0], 0) + 1
-    stages, current = [], None
+    stages, current, node_stage = [], None, {}
     while ready:
         # fewer stages (each one a round trip for a remote component): first a node of the
         # component being evaluated, then one of a component all of whose nodes are ready,
@@ -208,11 +214,12 @@ def evaluation_stages(system: System, variables: dict, names: list) -> list:
         if pick[0] != current:
             current = pick[0]
             stages.append(current)
+        node_stage[pick] = len(stages) - 1
         for nx in succs[pick]:
             indeg[nx] -= 1
             if indeg[nx] == 0:
                 ready.append(nx)
-    return stages
+    return stages, node_stage
 
 
 def _direct_into(system, variables, n, left) -> int:

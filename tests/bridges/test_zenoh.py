@@ -51,8 +51,10 @@ def test_covert1_with_served_controller_and_aux_is_bit_for_bit(server, fmu_dir, 
     assert cols_r == cols_l
     assert np.array_equal(remote, local)
     st = oc.result.stats["remote"]
-    # per step: the controller's feedthrough evaluation and its step; the aux detector's step
-    assert st["leader.ctrl"]["received"] >= 2 * 15000 and st["f1.aux"]["received"] >= 15000
+    # one exchange per step each: the controller evaluates and steps in one (EVAL_STEP), the aux
+    # detector steps (its outputs depend on its state only); plus describe, setup, the last
+    # evaluation and extras at a few recording instants
+    assert 15000 <= st["leader.ctrl"]["received"] <= 15010 and 15000 <= st["f1.aux"]["received"] <= 15010
     assert all(v["malformed"] == 0 and v["stale"] == 0 for v in st.values())
     s_r = json.loads((tmp_path / "remote" / "summary.json").read_text())["robots"]
     s_l = json.loads((run_all / "paper2_covert1" / "summary.json").read_text())["robots"]
@@ -138,8 +140,9 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
         client = oc.result.stats["remote"]["leader.ctrl"]
         # garbage replies: malformed until the master bound the server (describe and setup, once
         # the rogue's queryable is known to the master's session), then refused as foreign like
-        # every impostor reply (about 2 x 600 + 300 requests after that)
-        assert client["malformed"] <= 2 and client["foreign"] >= 1200
+        # every impostor reply (one request per step, evaluation and step in one: 600 garbage
+        # replies and 300 impostor replies after step 300)
+        assert client["malformed"] <= 2 and client["foreign"] >= 900
     finally:
         for q in impostor:
             q.undeclare()

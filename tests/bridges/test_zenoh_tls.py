@@ -67,7 +67,7 @@ def test_mutual_tls_run_equals_plain_and_a_peer_without_certificate_gets_nothing
         sc = sc.replace(remote={})
         plain = run_scenario(sc, tmp_path / "plain", fmu_dir, make_figures=False)
         assert np.array_equal(tls_run.result.data, plain.result.data)
-        assert tls_run.result.stats["remote"]["leader.ctrl"]["received"] >= 1000
+        assert tls_run.result.stats["remote"]["leader.ctrl"]["received"] >= 500  # one exchange per step
         # without a certificate: the TLS handshake fails, no query reaches the server
         nocert = config_file(certs, "master", [f"tcp/127.0.0.1:{free_port()}"], [f"tls/127.0.0.1:{port}"], cert=False)
         peer = zenoh.open(zenoh.Config.from_file(str(nocert)))
