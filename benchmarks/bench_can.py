@@ -97,11 +97,13 @@ def main():
     rem = pair(fmu_dir, args.interface, args.channel, True)
     st = rem.stats["remote"]["ctrl"]
     frames = (st["sent"]) / rem.steps
+    added = (rem.wall_time - loc.wall_time) / 3000
     print("leader pair (cart, plant, controller-observer), 3000 steps")
     print(f"  all local          : {loc.wall_time * 1e3 / 3000:7.3f} ms/step")
     print(f"  controller on CAN  : {rem.wall_time * 1e3 / 3000:7.3f} ms/step "
-          f"(+{(rem.wall_time - loc.wall_time) * 1e6 / 3000:7.1f} us/step, {frames:.1f} frames sent/step, "
-          f"2 exchanges/step: feedthrough evaluation + step)")
+          f"(+{added * 1e6:7.1f} us/step, {frames:.1f} frames sent/step, "
+          f"{st['exchanges'] / rem.steps:.2f} exchanges/step)")
+    print(f"  added cost per step / raw frame round trip (p50): {added / np.percentile(lat, 50):5.2f}")
     print(f"  largest |x_CAN - x_local| : {np.abs(rem.data[:, 1] - loc.data[:, 1]).max():.2e} m")
 
 

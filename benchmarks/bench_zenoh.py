@@ -83,7 +83,8 @@ def main():
     print("leader pair (cart, plant, controller-observer), 3000 steps")
     print(f"  all local            : {local.wall_time * 1e3 / 3000:7.3f} ms/step")
     print(f"  controller over Zenoh: {remote.wall_time * 1e3 / 3000:7.3f} ms/step "
-          f"(+{d * 1e6:6.1f} us/step, {calls:.2f} round trips/step: feedthrough eval + step)")
+          f"(+{d * 1e6:6.1f} us/step, {calls:.2f} round trips/step)")
+    print(f"  added cost per step / raw round trip (p50): {d / np.percentile(lat, 50):5.2f}")
     assert np.array_equal(local.data, remote.data)
     print("  results identical: yes")
     steps = int(args.pace_seconds * 100)

@@ -192,7 +192,14 @@ class HostedComponent:
             now = list(self.component.get_outputs())
             extras = list(self.component.get_extra(extra)) if extra else None
             self.component.step(t, dt)
-            nxt = list(self.component.get_outputs())
+            parts = getattr(self.component, "parts", None)
+            if parts and parts[0] < len(now):
+                # the master reads only the state-only outputs (they come first) of the values
+                # after the step; the others are evaluated again at its next stage: not computed
+                # here, the ones at t stand in
+                nxt = list(self.component.get_state_outputs()) + now[parts[0]:]
+            else:
+                nxt = list(self.component.get_outputs())
             self._log("eval_step", seq, step, t, inputs, now + nxt)
             return now, nxt, extras
 

@@ -297,7 +297,8 @@ class CanRemote(RemoteInputs, Component):
                 logger.debug("bus shutdown failed", exc_info=True)
 
     def stats(self) -> dict:
-        d = {"transport": "can", "mode": self.mode, "bus": self.where, **self.counters.as_dict()}
+        d = {"transport": "can", "mode": self.mode, "bus": self.where, "exchanges": self.xseq + 1,
+             **self.counters.as_dict()}
         if isinstance(getattr(self, "bus", None), ReplayBus):
             d["mismatched_tx"] = self.bus.mismatched_tx
         return d

@@ -135,7 +135,8 @@ class Master:
         self._compile_gather()
         stage_names, self._node_stage = evaluation_plan(self.system, self.variables, self.names)
         self.stages = [idx[n] for n in stage_names]
-        self.gs_order = [idx[n] for n in signal_flow_order(self.system, self.variables, self.names)]
+        self.gs_order = [idx[n] for n in signal_flow_order(self.system, self.variables, self.names)] \
+            if self.ordering == "gauss-seidel" else list(range(len(self.names)))
         self._plan_reads(outputs)
         self._rec_map = []  # (component index, kind, position)
         for comp, var in self.record:

@@ -222,19 +222,6 @@ def evaluation_plan(system: System, variables: dict, names: list) -> tuple[list,
     return stages, node_stage
 
 
-def _direct_into(system, variables, n, left) -> int:
-    """How many of n's connections into the components ``left`` carry an output that depends
-    directly on an input driven from ``left`` (0: n's outputs into the loop are its state)."""
-    driven = {c.dst[1] for c in system.connections if c.dst[0] == n and c.src[0] in left}
-    count = 0
-    for c in system.connections:
-        if c.src[0] == n and c.dst[0] in left and c.dst[0] != n:
-            deps = variables[n][c.src[1]].depends
-            if deps is None or driven.intersection(deps):
-                count += 1
-    return count
-
-
 def signal_flow_order(system: System, variables: dict, names: list) -> list:
     """Component order for Gauss-Seidel: every component after the components that drive it,
     wherever the connections allow it. A feedback loop is opened at the component with the
@@ -242,21 +229,36 @@ def signal_flow_order(system: System, variables: dict, names: list) -> list:
     as a plant or an integrator), which then steps first on its inputs of the previous
     communication point; a component that feeds none of the loop waits for it; the declaration
     order decides among equals."""
-    drivers = {n: set() for n in names}  # component -> components driving it
+    import heapq
+
+    index = {n: i for i, n in enumerate(names)}
+    outs = {n: [] for n in names}
+    ins = {n: [] for n in names}
     for c in system.connections:
         if c.src[0] != c.dst[0]:
-            drivers[c.dst[0]].add(c.src[0])
-    order, done = [], set()
-    left = list(names)
+            outs[c.src[0]].append(c)
+            ins[c.dst[0]].append(c)
+    waiting = {n: len({c.src[0] for c in ins[n]}) for n in names}  # drivers not placed yet
+    ready = [index[n] for n in names if waiting[n] == 0]
+    heapq.heapify(ready)
+    left, order = set(names), []
+
+    def direct_into(n):  # outputs into the loop that depend on inputs driven from it
+        driven = {c.dst[1] for c in ins[n] if c.src[0] in left}
+        return sum(1 for c in outs[n] if c.dst[0] in left and (
+            variables[n][c.src[1]].depends is None or driven.intersection(variables[n][c.src[1]].depends)))
+
     while left:
-        ready = [n for n in left if drivers[n] <= done]
-        if not ready:  # every component left waits for another: open a loop
-            def feeds(n):
-                return any(c.src[0] == n and c.dst[0] in left and c.dst[0] != n for c in system.connections)
-            ready = [min(left, key=lambda n: (not feeds(n), _direct_into(system, variables, n, left),
-                                              names.index(n)))]
-        n = ready[0]
+        while ready and names[ready[0]] not in left:
+            heapq.heappop(ready)
+        if ready:
+            n = names[heapq.heappop(ready)]
+        else:  # every component left waits for another: open a loop
+            n = min(left, key=lambda m: (not any(c.dst[0] in left for c in outs[m]), direct_into(m), index[m]))
         order.append(n)
-        done.add(n)
-        left.remove(n)
+        left.discard(n)
+        for d in {c.dst[0] for c in outs[n]}:
+            waiting[d] -= 1
+            if waiting[d] == 0 and d in left:
+                heapq.heappush(ready, index[d])
     return order
