@@ -128,14 +128,15 @@ def robot_series(res, system, robot) -> dict:
     track = np.empty(n)
     est = np.empty(n)
     ang = (1, 2) if role == FOLLOWER else (2,)
-    for k in range(n):
-        x = tuple(a[k] for a in truth)
-        e = true_tracking_error(role, x, thR[k], (vcv[k], vcw[k]), tuple(a[k] for a in ref), cp)
-        track[k] = math.sqrt(sum(v * v for v in e))
-        d = [xhat[i][k] - x[i] for i in range(5)]
-        for i in ang:
-            d[i] = wrap_angle(d[i])
-        est[k] = math.sqrt(sum(v * v for v in d))
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run: inf/nan, reported as such
+        for k in range(n):
+            x = tuple(a[k] for a in truth)
+            e = true_tracking_error(role, x, thR[k], (vcv[k], vcw[k]), tuple(a[k] for a in ref), cp)
+            track[k] = math.sqrt(sum(v * v for v in e))
+            d = [xhat[i][k] - x[i] for i in range(5)]
+            for i in ang:
+                d[i] = wrap_angle(d[i])
+            est[k] = math.sqrt(sum(v * v for v in d))
     return {"role": role, "leader": leader, "true_tracking_error": track, "true_estimation_error": est}
 
 
