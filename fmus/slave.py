@@ -98,6 +98,7 @@ class LawSlave(Fmi2Slave):
         self._failed = False
         self._get_plans: dict = {}
         self._set_plans: dict = {}
+        self._state_names = {var.name for var in self.VARS if var.causality == "output" and var.depends is None}
         for var in self.VARS:
             self._register(var)
         self._index()
@@ -126,15 +127,12 @@ class LawSlave(Fmi2Slave):
         return lambda: self.v[name]
 
     def _out_getter(self, name):
-        state_only = name in self._state_outputs()
+        state_only = name in self._state_names
 
         def get():
             self._fresh(state_only)
             return self.v[name]
         return get
-
-    def _state_outputs(self) -> set:
-        return {var.name for var in self.VARS if var.causality == "output" and var.depends is None}
 
     def _fresh(self, state_only: bool) -> None:
         """Bring the outputs asked for up to date: only those of the state when that is all a
@@ -167,7 +165,7 @@ class LawSlave(Fmi2Slave):
     # (the host sees it on the same call), and returns a value of the shape the C++ side reads
     # (a list of nvr items for getters). The master re-raises an interrupt it finds in that log.
     def _index(self):
-        self._state_only = self._state_outputs() | {var.name for var in self.VARS if var.causality != "output"}
+        self._state_only = self._state_names | {var.name for var in self.VARS if var.causality != "output"}
         self._real_name = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
         self._settable = {vr for vr, var in self.vars.items()
                           if isinstance(var, Real) and var.causality != Fmi2Causality.output}

@@ -163,11 +163,11 @@ def component_plan(sc: Scenario, fmu_dir, name: str):
     """(parameters, inputs, outputs) of one component as the master will run it: what a
     server needs to host it with the same configuration and signal layout."""
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
-    system, _ = scenario_system(sc, fmu_dir)
+    system, experiment = scenario_system(sc, fmu_dir)
     if name not in system.components:
         raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
     comps = {n: LocalFMU(n, s.source) for n, s in system.components.items()}
-    run, win = sc.run, run_window(sc, system, _)
+    run, win = sc.run, run_window(sc, system, experiment)
     plan = Master(system, comps, step_size=win["step"], start=win["start"], stop=win["stop"], ordering=run.ordering,
                   record=_record(sc, system), record_interval=win["record_interval"])
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])

@@ -94,6 +94,8 @@ class ZenohRemote(RemoteInputs, Component):
         self._sub = None
         self._latest = None
         self._latest_lock = threading.Lock()
+        self._extra_plan = None  # (names, every): extras a step brings at recording instants
+        self._extra_at = None  # (k, names, values) brought by the last exchange
 
     def where(self) -> str:
         return f"{self.key}/rpc via {', '.join(self.connect) or 'scouting'}"
@@ -190,7 +192,7 @@ class ZenohRemote(RemoteInputs, Component):
     def step(self, t, h):
         self.t = t
         if self.mode == "lockstep":
-            plan = getattr(self, "_extra_plan", None)
+            plan = self._extra_plan
             want = plan[0] if plan and (self.k + 1) % plan[1] == 0 else None
             values, text, _ = self._call(STEP, self.k, t, h, self.in_values, json.dumps(want) if want else "",
                                          what="step")
@@ -243,7 +245,7 @@ class ZenohRemote(RemoteInputs, Component):
         """Non-Real outputs (alarms, flags), read at recording instants only."""
         if self.mode == "free-running":
             return [float("nan")] * len(names)
-        cached = getattr(self, "_extra_at", None)
+        cached = self._extra_at
         if cached is not None and cached[1] == list(names):
             return cached[2]  # brought by the last exchange, at the instant its outputs are of
         return self._call(EXTRA, self.k, self.t, 0.0, [], json.dumps(list(names)), what="get_extra")[0]

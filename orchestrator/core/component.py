@@ -76,6 +76,7 @@ class LocalFMU(Component):
     """A co-simulation FMU run in this process through fmpy's FMU2Slave."""
 
     typed = True  # every FMI type crosses set_inputs/get_outputs (remote components: Real only)
+    split_reads = True  # state-only and feedthrough outputs can be read apart (parts)
 
     def __init__(self, name: str, path):
         self.name, self.path = name, str(path)

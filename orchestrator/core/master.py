@@ -157,7 +157,7 @@ class Master:
         self._split = [None] * len(self.names)
         for ci, n in enumerate(self.names):
             n_state = sum(1 for v in outputs[n] if self.variables[n][v].depends == ())
-            if ci in staged and hasattr(self.comps[ci], "get_state_outputs") and \
+            if ci in staged and getattr(self.comps[ci], "split_reads", False) and \
                     all(self.variables[n][v].type == "Real" for v in outputs[n]):
                 self._split[ci] = (n_state, len(outputs[n]) - n_state)
         # a remote component whose inputs are all final at its only stage evaluates and steps
@@ -232,7 +232,7 @@ class Master:
 
     def _loop(self, obs) -> tuple[int, Exception | None]:
         """The co-simulation algorithm; (last communication point, error or None)."""
-        _comps, h, t0, k = self.comps, self.h, self.t0, 0
+        h, t0, k = self.h, self.t0, 0
         self.k, self.ended = 0, None
         step = self._step_jacobi if self.ordering == "jacobi" else self._step_gauss_seidel
         try:
@@ -267,9 +267,6 @@ class Master:
 
     def _initial_outputs(self) -> list:
         return [c.get_outputs() for c in self.comps]
-
-    def _inputs(self, ci, outs):
-        return self._gather[ci](outs)
 
     def _compile_gather(self):
         """Per component, a function outs -> its input values: a list display over constant
@@ -328,10 +325,10 @@ class Master:
 
     def _step_gauss_seidel(self, outs, t, h):
         """Components one after the other in signal-flow order, each reading its predecessors'."""
-        comps, inputs = self.comps, self._inputs
+        comps, gather = self.comps, self._gather
         ended = None
         for ci in self.gs_order:
-            comps[ci].set_inputs(inputs(ci, outs))
+            comps[ci].set_inputs(gather[ci](outs))
             try:
                 comps[ci].step(t, h)
             except TerminationRequested as exc:

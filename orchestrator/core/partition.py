@@ -80,6 +80,7 @@ class _Proxy:
     """A component of another worker: its outputs come from shared memory."""
 
     typed = True
+    split_reads = True  # as the local FMU it stands for: every worker plans the same reads
 
     def __init__(self, name, source):
         self.name = name
@@ -93,9 +94,6 @@ class _Proxy:
 
     def step(self, t, h):
         pass
-
-    def get_state_outputs(self):  # present so that every worker splits reads alike
-        raise AssertionError("read through the shared buffer")
 
     def terminate(self):
         pass
@@ -114,6 +112,7 @@ class _PartMaster(Master):
         self.shared = Shared(self, array)
         self.barrier, self.stop_flag = barrier, stop_flag
         self.waves = waves(self, part_of)
+        self._plan_parts()
         keep = [j for j, (c, _) in enumerate(self.record) if c in local]
         self._rec_map = [self._rec_map[j] for j in keep]
         self.record = [self.record[j] for j in keep]
@@ -133,65 +132,81 @@ class _PartMaster(Master):
         except threading.BrokenBarrierError:
             raise _Broken("another worker stopped") from None
 
-    def _lengths(self, ci):
-        return len(self.outputs[self.names[ci]])
+    def _plan_parts(self):
+        """Per part ("all", "state", "feedthrough", as :meth:`Master._plan_reads` splits the
+        outputs) and component: (local read function or None, start, stop, whole list) of the
+        read, or None when the part is empty; planned once, the step only looks it up."""
+        self._reads = {}
+        for part in ("all", "state", "feedthrough"):
+            plan = []
+            for ci, comp in enumerate(self.comps):
+                sp, n = self._split[ci], len(self.outputs[self.names[ci]])
+                if sp is None or part == "all":
+                    start, stop, whole, fn = 0, n, True, getattr(comp, "get_outputs", None)
+                elif part == "state":
+                    start, stop, whole, fn = 0, sp[0], False, getattr(comp, "get_state_outputs", None)
+                else:
+                    start, stop, whole, fn = sp[0], sp[0] + sp[1], False, getattr(comp, "get_feedthrough_outputs", None)
+                plan.append((fn if self.is_local[ci] else None, start, stop, whole) if stop > start or whole else None)
+            self._reads[part] = plan
+
+    def _read_local(self, r, ci, outs, part):
+        """Read a local component's outputs as the single process would, and publish them."""
+        read = self._reads[part][ci]
+        if read is None:
+            return
+        fn, start, stop, whole = read
+        values = fn()
+        if whole:
+            values = outs[ci] = list(values)
+        else:
+            outs[ci][start:stop] = values
+        self.shared.put(r, ci, values, start)
+
+    def _read_foreign(self, r, ci, outs, part):
+        """The same outputs of another worker's component, from the shared buffer."""
+        read = self._reads[part][ci]
+        if read is None:
+            return
+        _, start, stop, whole = read
+        values = self.shared.get(r, ci, start, stop)
+        if whole:
+            outs[ci] = values
+        else:
+            outs[ci][start:stop] = values
 
     def _initial_outputs(self):
         outs = [None] * len(self.comps)
         for ci in self.local:
-            outs[ci] = list(self.comps[ci].get_outputs())
-            self.shared.put(0, ci, outs[ci])
+            self._read_local(0, ci, outs, "all")
         self.sync()
         for ci in self.foreign:
-            outs[ci] = self.shared.get(0, ci, 0, self._lengths(ci))
+            self._read_foreign(0, ci, outs, "all")
         return outs
 
     def _resolve_feedthrough(self, outs):
-        comps, gather, split, r = self.comps, self._gather, self._split, self.k
+        r = self.k
         for wave in self.waves:
             for ci in wave:
-                if not self.is_local[ci]:
-                    continue
-                comps[ci].set_inputs(gather[ci](outs))
-                sp = split[ci]
-                if sp is None:
-                    outs[ci] = list(comps[ci].get_outputs())
-                    self.shared.put(r, ci, outs[ci])
-                elif sp[1]:
-                    ft = comps[ci].get_feedthrough_outputs()
-                    outs[ci][sp[0]:] = ft
-                    self.shared.put(r, ci, ft, sp[0])
+                if self.is_local[ci]:
+                    self.comps[ci].set_inputs(self._gather[ci](outs))
+                    self._read_local(r, ci, outs, "feedthrough")
             self.sync()
             for ci in wave:
                 if not self.is_local[ci]:
-                    sp = split[ci]
-                    if sp is None:
-                        outs[ci] = self.shared.get(r, ci, 0, self._lengths(ci))
-                    elif sp[1]:
-                        outs[ci][sp[0]:] = self.shared.get(r, ci, sp[0], sp[0] + sp[1])
+                    self._read_foreign(r, ci, outs, "feedthrough")
 
     def _step_jacobi(self, outs, t, h):
-        comps, gather, split, r = self.comps, self._gather, self._split, self.k + 1
+        comps, gather, r = self.comps, self._gather, self.k + 1
         for ci in self.local:
             comps[ci].set_inputs(gather[ci](outs))
         for ci in self.local:
             comps[ci].step(t, h)
         for ci in self.local:
-            sp = split[ci]
-            if sp is None:
-                outs[ci] = list(comps[ci].get_outputs())
-                self.shared.put(r, ci, outs[ci])
-            elif sp[0]:
-                st = comps[ci].get_state_outputs()
-                outs[ci][:sp[0]] = st
-                self.shared.put(r, ci, st)
+            self._read_local(r, ci, outs, "state")
         self.sync()
         for ci in self.foreign:
-            sp = split[ci]
-            if sp is None:
-                outs[ci] = self.shared.get(r, ci, 0, self._lengths(ci))
-            elif sp[0]:
-                outs[ci][:sp[0]] = self.shared.get(r, ci, 0, sp[0])
+            self._read_foreign(r, ci, outs, "state")
 
 
 class _StopFlag(Observer):

@@ -116,7 +116,8 @@ def _transform(el, where):
                           checks.number(child.get("offset", "0"), f"{where} offset", err=SystemDescriptionError))
         if tag in ("BooleanMappingTransformation", "IntegerMappingTransformation",
                    "EnumerationMappingTransformation"):
-            conv = {"Boolean": lambda r: _bool(r, where), "Integer": int, "Enumeration": str}[tag[:-21]]
+            kind = tag.removesuffix("MappingTransformation")
+            conv = {"Boolean": lambda r: _bool(r, where), "Integer": int, "Enumeration": str}[kind]
             try:
                 table = tuple((conv(e.get("source")), conv(e.get("target"))) for e in child.iter(_q(SSC, "MapEntry")))
             except (TypeError, ValueError):
