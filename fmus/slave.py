@@ -2,8 +2,8 @@
 
 An FMU declares its variables once in a table of :class:`Var` (name, type, causality, start,
 unit, description and, for outputs, the inputs they depend on directly). The adapter
-registers them, keeps their values in one dict, recomputes outputs lazily when an input or
-the state changed, saves/restores the whole state (internal state included) for
+registers them, keeps their values in one list at their value references, recomputes
+outputs lazily when an input or the state changed, saves/restores the whole state (internal state included) for
 fmi2GetFMUstate/SetFMUstate, and turns a Python exception into an FMU log message naming the
 instance, the simulation time and the error (pythonfmu would otherwise report a bare
 "fatal").
@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import operator
 import traceback
 from dataclasses import dataclass
 
@@ -65,10 +66,30 @@ def array(prefix, n, factory, names=None, **kw):
             for i in range(n)]
 
 
+class _Slots:
+    """Named positions in an FMU's value list (a variable's position is its value reference):
+    an int for one variable, a slice for consecutive ones (checked when the class is made)."""
+
+    def __init__(self, table: dict, index: dict, model: str):
+        for key, names in table.items():
+            if isinstance(names, str):
+                setattr(self, key, index[names])
+                continue
+            pos = [index[n] for n in names]
+            if pos != list(range(pos[0], pos[0] + len(pos))):
+                raise TypeError(f"{model}: slot {key!r}: variables {names} are not consecutive in VARS")
+            setattr(self, key, slice(pos[0], pos[-1] + 1))
+
+
 class LawSlave(Fmi2Slave):
-    """Base of the project's FMUs. Subclasses set VARS, DESCRIPTION and implement
-    ``setup()`` (build the model from parameters), ``compute(t)`` (all outputs from state and
-    inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``.
+    """Base of the project's FMUs. Subclasses set VARS, DESCRIPTION, SLOTS and implement
+    ``setup()`` (build the model from parameters, read from ``self.v``), ``compute(t)`` (all
+    outputs from state and inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``.
+
+    Values live in one list, ``self.fv``, at their value references (the VARS order); the hot
+    path reads and writes it by position: ``SLOTS`` names the positions a model uses (a name or
+    a tuple of consecutive names), ``self.S.<slot>`` is the int or slice. A master's call
+    costs a slice of that list, no per-variable Python work.
 
     Each communication step computes what it needs once: ``compute`` when an output that
     depends on inputs is read after an input changed (setting the values an input already has
@@ -78,16 +99,49 @@ class LawSlave(Fmi2Slave):
     and the outputs are stale."""
 
     VARS: list = []
+    SLOTS: dict = {}
     DESCRIPTION = ""
     SPLIT = False  # compute_state(t) computes the state-only outputs (exactly as compute does)
     COMPUTE_BEFORE_ADVANCE = True
+    _layouts: dict = {}
+
+    @classmethod
+    def slots(cls) -> dict:
+        """The slot table (``SLOTS``; a class whose names vary by subclass returns its own)."""
+        return cls.SLOTS
+
+    @classmethod
+    def _layout(cls):
+        """What depends on the class only, made once per class: names, slots, casts, the
+        positions of Real outputs (all, state-only) and of settable Real variables."""
+        lay = LawSlave._layouts.get(cls)
+        if lay is None:
+            names = [var.name for var in cls.VARS]
+            index = {n: i for i, n in enumerate(names)}
+            if len(index) != len(names):
+                raise TypeError(f"{cls.__name__}: a variable name appears twice in VARS")
+            real_out = [i for i, var in enumerate(cls.VARS) if var.causality == "output" and var.type == "Real"]
+            lay = LawSlave._layouts[cls] = {
+                "names": names,
+                "slots": _Slots(cls.slots(), index, cls.__name__),
+                "state_only": frozenset(i for i, var in enumerate(cls.VARS)
+                                        if var.causality != "output" or var.depends is None),
+                "real": frozenset(i for i, var in enumerate(cls.VARS) if var.type == "Real"),
+                "settable": frozenset(i for i, var in enumerate(cls.VARS)
+                                      if var.type == "Real" and var.causality != "output"),
+                "real_out": real_out,
+                "real_state_out": [i for i in real_out if cls.VARS[i].depends is None],
+            }
+        return lay
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.description = self.DESCRIPTION
         self.author = "formation-cosim"
         self.license = "MIT"
-        self.v: dict = {}
+        lay = self._layout()
+        self._names, self.S = lay["names"], lay["slots"]
+        self.fv: list = [_CAST[var.type](var.start) for var in self.VARS]
         self.t = 0.0
         self._t_ref, self._h_ref, self._n, self._t_end = 0.0, None, 0, None
         # what is stale: every output (an input or the state changed), or the outputs that depend
@@ -98,40 +152,42 @@ class LawSlave(Fmi2Slave):
         self._failed = False
         self._get_plans: dict = {}
         self._set_plans: dict = {}
-        self._state_names = {var.name for var in self.VARS if var.causality == "output" and var.depends is None}
         for var in self.VARS:
             self._register(var)
-        self._index()
+        if [var.value_reference for var in self.vars.values()] != list(range(len(self.VARS))):
+            raise TypeError(f"{type(self).__name__}: value references are not the VARS positions")
+
+    @property
+    def v(self) -> dict:
+        """The values by name (a copy: for ``setup`` and tests; the hot path uses ``fv``)."""
+        return dict(zip(self._names, self.fv))
 
     # -- registration -------------------------------------------------------------------
     def _register(self, var: Var) -> None:
-        name = var.name
-        self.v[name] = _CAST[var.type](var.start)
+        i = len(self.vars)
         kw = {"causality": getattr(Fmi2Causality, var.causality), "description": var.description or None}
         if var.causality == "parameter":
             kw["variability"] = Fmi2Variability.tunable if var.tunable else Fmi2Variability.fixed
-            kw["setter"] = self._setter(name, var.type)
+            kw["setter"] = self._setter(i, var.type)
         elif var.causality == "input":
-            kw["setter"] = self._setter(name, var.type)
+            kw["setter"] = self._setter(i, var.type)
         else:
             kw["initial"] = Fmi2Initial.exact
         if var.type in ("Integer", "Boolean", "String") and var.causality != "parameter":
             kw["variability"] = Fmi2Variability.discrete
         if var.causality == "output":
-            kw["getter"] = self._out_getter(name)
+            kw["getter"] = self._out_getter(i, var.depends is None)
         else:
-            kw["getter"] = self._getter(name)
-        self.register_variable(_TYPES[var.type](name, start=self.v[name], **kw), nested=False)
+            kw["getter"] = self._getter(i)
+        self.register_variable(_TYPES[var.type](var.name, start=self.fv[i], **kw), nested=False)
 
-    def _getter(self, name):
-        return lambda: self.v[name]
+    def _getter(self, i):
+        return lambda: self.fv[i]
 
-    def _out_getter(self, name):
-        state_only = name in self._state_names
-
+    def _out_getter(self, i, state_only):
         def get():
             self._fresh(state_only)
-            return self.v[name]
+            return self.fv[i]
         return get
 
     def _fresh(self, state_only: bool) -> None:
@@ -145,13 +201,13 @@ class LawSlave(Fmi2Slave):
         elif self._dirty:
             self._refresh()
 
-    def _setter(self, name, vtype):
+    def _setter(self, i, vtype):
         cast = _CAST[vtype]
 
         def set_(value):
             value = cast(value)
-            if self.v[name] != value:
-                self.v[name] = value
+            if self.fv[i] != value:
+                self.fv[i] = value
                 self._dirty = True
         return set_
 
@@ -164,49 +220,74 @@ class LawSlave(Fmi2Slave):
     # BaseException (KeyboardInterrupt and SystemExit included), logs it with fmi2Error status
     # (the host sees it on the same call), and returns a value of the shape the C++ side reads
     # (a list of nvr items for getters). The master re-raises an interrupt it finds in that log.
-    def _index(self):
-        self._state_only = self._state_names | {var.name for var in self.VARS if var.causality != "output"}
-        self._real_name = {vr: var.name for vr, var in self.vars.items() if isinstance(var, Real)}
-        self._settable = {vr for vr, var in self.vars.items()
-                          if isinstance(var, Real) and var.causality != Fmi2Causality.output}
 
-    # the value references of a call are looked up once per distinct list (a master asks for
-    # the same lists every step): names, and whether the call reads state-only outputs
+    # the value references of a call are planned once per distinct list (a master asks for the
+    # same lists every step): runs of consecutive references become slices of ``fv``
+    @staticmethod
+    def _runs(vrs) -> list:
+        """[(first vr, end vr, first position in the call)] of the consecutive runs in vrs."""
+        runs = []
+        for j, vr in enumerate(vrs):
+            if runs and vr == runs[-1][1]:
+                runs[-1][1] += 1
+            else:
+                runs.append([vr, vr + 1, j])
+        return [tuple(r) for r in runs]
+
     def _get_plan(self, vrs):
-        bad = [vr for vr in vrs if vr not in self._real_name]
+        lay = self._layout()
+        bad = [vr for vr in vrs if vr not in lay["real"]]
         if bad:
             raise TypeError(f"value references {bad} are not Real variables")
-        names = tuple(self._real_name[vr] for vr in vrs)
-        plan = self._get_plans[tuple(vrs)] = (names, self.SPLIT and all(n in self._state_only for n in names))
+        runs = self._runs(vrs)
+        if not runs:
+            read = lambda fv: []  # noqa: E731
+        elif len(runs) == 1:
+            read = operator.itemgetter(slice(runs[0][0], runs[0][1]))
+        else:
+            idx = tuple(vrs)
+            read = lambda fv: [fv[i] for i in idx]  # noqa: E731
+        plan = self._get_plans[tuple(vrs)] = (read, self.SPLIT and all(vr in lay["state_only"] for vr in vrs))
         return plan
 
     def get_real(self, vrs):
         try:  # the hot path of every step: _fresh inlined
-            names, state_only = self._get_plans.get(tuple(vrs)) or self._get_plan(vrs)
+            read, state_only = self._get_plans.get(tuple(vrs)) or self._get_plan(vrs)
             if self._ready and not self._failed:
                 if state_only:
                     if self._dirty_state:
                         self._refresh_state()
                 elif self._dirty:
                     self._refresh()
-            return list(map(self.v.__getitem__, names))
+            return read(self.fv)
         except BaseException as exc:
             self._fail("getReal", self.t, exc)
             return [math.nan] * len(vrs)
 
+    def _set_plan(self, vrs):
+        bad = [vr for vr in vrs if vr not in self._layout()["settable"]]
+        if bad:
+            raise TypeError(f"value references {bad} are not Real inputs or parameters")
+        runs = self._runs(vrs)
+        plan = self._set_plans[tuple(vrs)] = (
+            slice(runs[0][0], runs[0][1]) if len(runs) == 1 else None,
+            tuple((slice(a, b), slice(j, j + b - a)) for a, b, j in runs))
+        return plan
+
     def set_real(self, vrs, values):
         try:
-            key = tuple(vrs)
-            names = self._set_plans.get(key)
-            if names is None:
-                bad = [vr for vr in vrs if vr not in self._settable]
-                if bad:
-                    raise TypeError(f"value references {bad} are not Real inputs or parameters")
-                names = self._set_plans[key] = tuple(self._real_name[vr] for vr in vrs)
-            v = self.v
-            if list(map(v.__getitem__, names)) != values:  # the same values change nothing
-                v.update(zip(names, values))
-                self._dirty = True
+            one, runs = self._set_plans.get(tuple(vrs)) or self._set_plan(vrs)
+            fv = self.fv
+            if one is not None:  # the values a call sets lie side by side (the usual case)
+                if fv[one] != values:  # the same values change nothing
+                    fv[one] = values
+                    self._dirty = True
+                return
+            for dst, src in runs:
+                part = values[src]
+                if fv[dst] != part:
+                    fv[dst] = part
+                    self._dirty = True
         except BaseException as exc:
             self._fail("setReal", self.t, exc)
 
@@ -251,12 +332,6 @@ class LawSlave(Fmi2Slave):
     def set_string(self, vrs, values):
         self._typed_set("setString", String, vrs, values)
 
-    def vals(self, *names):  # helpers for subclasses
-        return tuple(map(self.v.__getitem__, names))
-
-    def put(self, names, values) -> None:
-        self.v.update(zip(names, values))
-
     # -- FMI callbacks ---------------------------------------------------------------------
     def _fail(self, where: str, t: float, exc: BaseException) -> None:
         self._failed = True
@@ -293,9 +368,8 @@ class LawSlave(Fmi2Slave):
             self.compute(self.t)
         except BaseException as exc:
             self._fail("output evaluation", self.t, exc)
-            for var in self.VARS:
-                if var.causality == "output" and var.type == "Real":
-                    self.v[var.name] = math.nan
+            for i in self._layout()["real_out"]:
+                self.fv[i] = math.nan
         self._dirty = self._dirty_state = False
 
     def _refresh_state(self) -> None:
@@ -303,9 +377,8 @@ class LawSlave(Fmi2Slave):
             self.compute_state(self.t)
         except BaseException as exc:
             self._fail("output evaluation", self.t, exc)
-            for var in self.VARS:
-                if var.causality == "output" and var.type == "Real" and var.depends is None:
-                    self.v[var.name] = math.nan
+            for i in self._layout()["real_state_out"]:
+                self.fv[i] = math.nan
         self._dirty_state = False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -338,7 +411,7 @@ class LawSlave(Fmi2Slave):
     # so decoding never raises: an unreadable state becomes a marker that _set_fmu_state reports.
     def _get_fmu_state(self):
         try:
-            return {"v": dict(self.v), "t": self.t, "ready": self._ready,
+            return {"v": self.v, "t": self.t, "ready": self._ready,
                     "clock": (self._t_ref, self._h_ref, self._n, self._t_end),
                     "model": copy.deepcopy(self.model_state()) if self._ready else None}
         except BaseException as exc:
@@ -350,9 +423,9 @@ class LawSlave(Fmi2Slave):
             if not isinstance(state, dict) or "invalid" in state or set(state) != _STATE_KEYS:
                 why = state.get("invalid") if isinstance(state, dict) else None
                 raise ValueError(f"not an FMU state of this model ({why or 'unexpected content'})")
-            if set(state["v"]) != set(self.v):
+            if not isinstance(state["v"], dict) or set(state["v"]) != set(self._names):
                 raise ValueError("FMU state of another model (its variables differ)")
-            self.v = dict(state["v"])
+            self.fv = [state["v"][n] for n in self._names]
             self.t = state["t"]
             self._t_ref, self._h_ref, self._n, self._t_end = state["clock"]
             self._ready = state["ready"]

@@ -43,24 +43,28 @@ class Attacker(LawSlave):
         Out("attack.w_w", 0.0, "N.m", "injected torque"),
         Out("attack.sensor_active", False, "", "sensors replaced by the virtual robot", type="Boolean"),
     ]
+    SLOTS = {"tau_in": TAU_IN, "s_in": S_IN, "lp": LP, "tau_out": names.TAU_OUT, "s_out": S_OUT,
+             "w": ("attack.w_v", "attack.w_w"), "active": "attack.sensor_active"}
 
     def setup(self):
-        self.m = AttackModel(from_values(AttackParams, self.v, "attack"), from_values(RobotParams, self.v, "robot"),
-                             RobotParams(d=self.v["leader.d"]))
+        v = self.v
+        self.m = AttackModel(from_values(AttackParams, v, "attack"), from_values(RobotParams, v, "robot"),
+                             RobotParams(d=v["leader.d"]))
 
     def compute(self, t):
-        m, put = self.m, self.put
-        put(("tau_out.tau_v", "tau_out.tau_w"), m.torque(t, self.vals(*TAU_IN)))
-        put(S_OUT, m.sensors(t, self.vals(*S_IN), self.vals(*LP)))
+        m, fv, S = self.m, self.fv, self.S
+        fv[S.tau_out] = m.torque(t, fv[S.tau_in])
+        fv[S.s_out] = m.sensors(t, fv[S.s_in], fv[S.lp])
         self.compute_state(t)
 
     def compute_state(self, t):
-        m = self.m
-        self.put(("attack.w_v", "attack.w_w"), actuator_attack(t, m.p))
-        self.v["attack.sensor_active"] = sensor_attack_active(t, m.p)
+        m, fv, S = self.m, self.fv, self.S
+        fv[S.w] = actuator_attack(t, m.p)
+        fv[S.active] = sensor_attack_active(t, m.p)
 
     def advance(self, t, h):
-        self.m.step(t, h, self.vals(*TAU_IN), self.vals(*S_IN))
+        fv, S = self.fv, self.S
+        self.m.step(t, h, fv[S.tau_in], fv[S.s_in])
 
     def model_state(self):
         return self.m.get_state()

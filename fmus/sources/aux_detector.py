@@ -43,24 +43,32 @@ class AuxDetector(LawSlave):
         Out("alarm_time", -1.0, "s", "time of the alarm, -1 if none"),
     ]
 
+    SLOTS = {"acc": ACC, "tau": TAU, "vh": VH, "z": tuple(f"z[{i}]" for i in range(1, 5)),
+             "z_hat": tuple(f"z_hat[{i}]" for i in range(1, 5)), "z_ref": ("z_ref[1]", "z_ref[2]"),
+             "res": tuple(f"residual[{i}]" for i in range(1, 5)), "norm": "residual.norm",
+             "r_aux": ("r_aux[1]", "r_aux[2]"), "alarm": "alarm", "alarm_time": "alarm_time"}
+
     def setup(self):
-        self.m = AuxModel(from_values(AuxParams, self.v, "aux"), from_values(RobotParams, self.v, "robot"))
+        v = self.v
+        self.m = AuxModel(from_values(AuxParams, v, "aux"), from_values(RobotParams, v, "robot"))
 
     def compute(self, t):
-        s, put = self.m.s, self.put
-        put([f"z[{i}]" for i in range(1, 5)], s[0:4])
-        put([f"z_hat[{i}]" for i in range(1, 5)], s[8:12])
-        put(("z_ref[1]", "z_ref[2]"), s[4:6])
-        put([f"residual[{i}]" for i in range(1, 5)], aux_residual(s))
-        self.v["residual.norm"] = self.m.residual_norm()
-        put(("r_aux[1]", "r_aux[2]"), aux_tracking_error(s, self.m.p))
-        self.v["alarm"] = self.m.alarm_time >= 0.0
-        self.v["alarm_time"] = self.m.alarm_time
+        m, fv, S = self.m, self.fv, self.S
+        s = m.s
+        fv[S.z] = s[0:4]
+        fv[S.z_hat] = s[8:12]
+        fv[S.z_ref] = s[4:6]
+        fv[S.res] = aux_residual(s)
+        fv[S.norm] = m.residual_norm()
+        fv[S.r_aux] = aux_tracking_error(s, m.p)
+        fv[S.alarm] = m.alarm_time >= 0.0
+        fv[S.alarm_time] = m.alarm_time
 
     compute_state = compute
 
     def advance(self, t, h):
-        self.m.step(t, h, self.vals(*ACC), self.vals(*TAU), self.vals(*VH))
+        fv, S = self.fv, self.S
+        self.m.step(t, h, fv[S.acc], fv[S.tau], fv[S.vh])
 
     def model_state(self):
         return self.m.get_state()

@@ -91,6 +91,16 @@ class _Controller(LawSlave):
     Y: tuple = ()
     REF: tuple = ()
 
+    @classmethod
+    def slots(cls):
+        return {"y": cls.Y, "ref": cls.REF, "tau": ("torque.tau_v", "torque.tau_w"),
+                "tau_hat": ("tau_hat.v", "tau_hat.w"),
+                "x_hat": XH, "theta_R": "theta_R_hat", "vel_hat": ("vel_hat.v", "vel_hat.w"),
+                "acc_hat": ("acc_hat.v_dot", "acc_hat.w_dot"), "res": RES, "norm": "residual.norm",
+                "alarm": "alarm", "alarm_time": "alarm_time", "mit": "mitigation.active", "w_norm": "nn.w_norm",
+                "tau_mit": ("nn.tau_mit_v", "nn.tau_mit_w"), "trk": TRK, "e_norm": "track.e_norm",
+                "vc": ("vc.v", "vc.w")}
+
     def setup(self):
         v = self.v
         p = ControllerParams(
@@ -100,40 +110,41 @@ class _Controller(LawSlave):
             detector=from_values(DetectorParams, v, "detector"),
             flnn=from_values(FLNNParams, v, "nn", enable=v["mitigation.enable"], delay=v["mitigation.delay"]),
         )
-        self.co = ControllerObserver(self.ROLE, p, (*self.vals(*(f"init.x_hat[{i}]" for i in range(1, 6))),
+        self.co = ControllerObserver(self.ROLE, p, (*(v[f"init.x_hat[{i}]"] for i in range(1, 6)),
                                                     v["init.theta_R"]))
         self.out = None
         self._w_seen = None
 
     def compute(self, t):
-        co = self.co
-        y, ref = self.vals(*self.Y), self.vals(*self.REF)
+        co, fv, S = self.co, self.fv, self.S
+        y, ref = fv[S.y], fv[S.ref]
         o = co.evaluate(y, ref)
         self.out = (y, ref, o)
-        put, terms = self.put, o["terms"]
-        put(("torque.tau_v", "torque.tau_w"), o["tau_cmd"])
-        put(("tau_hat.v", "tau_hat.w"), terms.tau)
+        terms = o["terms"]
+        fv[S.tau] = o["tau_cmd"]
+        fv[S.tau_hat] = terms.tau
         self.compute_state(t)
-        put(("acc_hat.v_dot", "acc_hat.w_dot"), o["acc_hat"])
-        put(RES, o["residual"])
-        self.v["residual.norm"] = o["residual_norm"]
-        put(("nn.tau_mit_v", "nn.tau_mit_w"), o["tau_mit"])
-        put(TRK, terms.e)
+        fv[S.acc_hat] = o["acc_hat"]
+        fv[S.res] = o["residual"]
+        fv[S.norm] = o["residual_norm"]
+        fv[S.tau_mit] = o["tau_mit"]
+        fv[S.trk] = terms.e
         e = (*terms.e, *o["ec"])
-        self.v["track.e_norm"] = math.sqrt(sum(a * a for a in e))
-        put(("vc.v", "vc.w"), terms.vc)
+        fv[S.e_norm] = math.sqrt(sum(a * a for a in e))
+        fv[S.vc] = terms.vc
         finite(o["tau_cmd"][0] + o["tau_cmd"][1], f"controller '{self.instance_name}' torque")
 
     def compute_state(self, t):
-        co, v = self.co, self.v
-        self.put(XH, co.z[:5])
-        v["theta_R_hat"] = co.z[5]
-        self.put(("vel_hat.v", "vel_hat.w"), co.z[3:5])
-        v["alarm"] = co.alarm_time >= 0.0
-        v["alarm_time"] = co.alarm_time
-        v["mitigation.active"] = co.mitigating
+        co, fv, S = self.co, self.fv, self.S
+        z = co.z
+        fv[S.x_hat] = z[:5]
+        fv[S.theta_R] = z[5]
+        fv[S.vel_hat] = z[3:5]
+        fv[S.alarm] = co.alarm_time >= 0.0
+        fv[S.alarm_time] = co.alarm_time
+        fv[S.mit] = co.mitigating
         if co.W is not self._w_seen:  # the weights change only while mitigating
-            self._w_seen, v["nn.w_norm"] = co.W, float((co.W ** 2).sum() ** 0.5)
+            self._w_seen, fv[S.w_norm] = co.W, float((co.W ** 2).sum() ** 0.5)
 
     def advance(self, t, h):
         y, ref, o = self.out

@@ -40,13 +40,17 @@ class ReferenceCart(LawSlave):
         Out("acc.w_dot", 0.0, "rad/s2", "dw_r/dt (0 between switches)"),
     ]
 
+    SLOTS = {"pose": POSE, "vel": ("vel.v", "vel.w")}
+
     def setup(self):
-        self.p = CartProfile(v_r=self.v["cart.v_r"], w_segments=parse_profile(self.v["cart.w_profile"]))
-        self.s = self.vals(*(f"init.{n}" for n in ("x", "y", "theta")))
+        v = self.v
+        self.p = CartProfile(v_r=v["cart.v_r"], w_segments=parse_profile(v["cart.w_profile"]))
+        self.s = tuple(v[f"init.{n}"] for n in ("x", "y", "theta"))
 
     def compute(self, t):
-        self.put(POSE, self.s)
-        self.put(("vel.v", "vel.w"), cart_velocity(t, self.p))
+        fv, S = self.fv, self.S
+        fv[S.pose] = self.s
+        fv[S.vel] = cart_velocity(t, self.p)
 
     compute_state = compute
 

@@ -41,27 +41,30 @@ class RobotPlant(LawSlave):
         Out("wheel.omega_r", 0.0, "rad/s", "right wheel angular velocity"),
         Out("wheel.omega_l", 0.0, "rad/s", "left wheel angular velocity"),
     ]
+    SLOTS = {"tau": TAU, "lp": LEADER_POSE, "state": STATE, "acc": names.ACC, "sep": names.SEP,
+             "wheels": names.WHEELS}
 
     def setup(self):
-        self.p = from_values(RobotParams, self.v, "robot")
-        self.leader_p = RobotParams(d=self.v["leader.d"])
-        self.x = self.vals("init.x", "init.y", "init.theta", "init.v", "init.w")
+        v = self.v
+        self.p = from_values(RobotParams, v, "robot")
+        self.leader_p = RobotParams(d=v["leader.d"])
+        self.x = tuple(v[n] for n in ("init.x", "init.y", "init.theta", "init.v", "init.w"))
 
     def compute(self, t):
-        x = self.x
+        x, fv, S = self.x, self.fv, self.S
         self.compute_state(t)
-        tau = self.vals(*TAU)
-        self.put(("acc.v_dot", "acc.w_dot"), acceleration(x[3], x[4], tau[0], tau[1], self.p))
-        self.put(("sep.L", "sep.psi"), separation_bearing(self.vals(*LEADER_POSE), x, self.leader_p))
+        tau = fv[S.tau]
+        fv[S.acc] = acceleration(x[3], x[4], tau[0], tau[1], self.p)
+        fv[S.sep] = separation_bearing(fv[S.lp], x, self.leader_p)
 
     def compute_state(self, t):
-        x, v = self.x, self.v
-        self.put(STATE, x)
-        self.put(("wheel.omega_r", "wheel.omega_l"), wheel_speeds(x[3], x[4], self.p))
-        finite(v["pose.x"] + v["pose.y"] + v["vel.v"] + v["vel.w"], f"plant '{self.instance_name}' state")
+        x, fv, S = self.x, self.fv, self.S
+        fv[S.state] = x
+        fv[S.wheels] = wheel_speeds(x[3], x[4], self.p)
+        finite(x[0] + x[1] + x[3] + x[4], f"plant '{self.instance_name}' state")
 
     def advance(self, t, h):
-        tau = self.vals(*TAU)
+        tau = self.fv[self.S.tau]
         finite(tau[0] + tau[1], f"plant '{self.instance_name}' torque input")
         self.x = plant_step(self.x, tau, h, self.p)
 

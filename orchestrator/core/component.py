@@ -173,12 +173,16 @@ class LocalFMU(Component):
         # allocate and check per call); all-Real lists (this project's FMUs) take one call each
         dll, c = self.fmu.dll, self.fmu.component
         self._comp = c
-        self._raw_set, self._raw_get, self._raw_do = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
-        arr = ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.POINTER(ctypes.c_double)
-        for f in (self._raw_set, self._raw_get):
-            f.argtypes, f.restype = [ctypes.c_void_p, *arr], ctypes.c_int
-        self._raw_do.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
-        self._raw_do.restype = ctypes.c_int
+        # prototypes over the raw addresses, arrays passed by address (no per-argument type
+        # checks); a pythonfmu FMU takes the GIL in each call anyway, so its calls are made
+        # without releasing it (PYFUNCTYPE: no release/re-acquire round per call); any other
+        # FMU's calls release it, as fmpy's do, so other threads run while it computes
+        proto = ctypes.PYFUNCTYPE if self._python_fmu() else ctypes.CFUNCTYPE
+        io = proto(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+        do = proto(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
+        self._raw_set, self._raw_get = io(addr(dll.fmi2SetReal)), io(addr(dll.fmi2GetReal))
+        self._raw_do = do(addr(dll.fmi2DoStep))
         self._n_in, self._n_out = len(self.in_vrs), len(self.out_vrs)
         self._in_vr = (ctypes.c_uint * max(1, self._n_in))(*self.in_vrs)
         self._in_val = (ctypes.c_double * max(1, self._n_in))()
@@ -193,12 +197,20 @@ class LocalFMU(Component):
         self._st_val = (ctypes.c_double * max(1, n_state))()
         self._ft_vr = (ctypes.c_uint * max(1, self._n_out - n_state))(*self.out_vrs[n_state:])
         self._ft_val = (ctypes.c_double * max(1, self._n_out - n_state))()
+        at = ctypes.addressof  # the arrays live as long as this component's I/O plan
+        self._a_in_vr, self._a_in_val, self._a_out_vr, self._a_out_val = (
+            at(self._in_vr), at(self._in_val), at(self._out_vr), at(self._out_val))
+        self._a_st_val, self._a_ft_vr, self._a_ft_val = at(self._st_val), at(self._ft_vr), at(self._ft_val)
         self._last_in = None  # the input values last set: setting them again is skipped
         self._extra_plans = {}
         self._real_in = all(k == "Real" for k in self.in_kinds)
         self._real_out = all(k == "Real" for k in self.out_kinds)
         self._in_groups = groups(dll, c, "Set", self.in_vrs, self.in_kinds)
         self._out_groups = groups(dll, c, "Get", self.out_vrs, self.out_kinds)
+
+    def _python_fmu(self) -> bool:
+        """Built with pythonfmu (its binary runs the model in this interpreter)."""
+        return (Path(extracted_once(self.path)) / "resources" / "slavemodule.txt").is_file()
 
     def _apply(self, values: dict):
         for name, value in values.items():
@@ -237,7 +249,7 @@ class LocalFMU(Component):
         if which is None and self._real_in:
             if self._n_in:
                 self._in_val[: self._n_in] = values
-                status = self._raw_set(self._comp, self._in_vr, self._n_in, self._in_val)
+                status = self._raw_set(self._comp, self._a_in_vr, self._n_in, self._a_in_val)
                 if status or self.errors:
                     self._status("setReal", status)
             self._last_in = values
@@ -300,7 +312,7 @@ class LocalFMU(Component):
     def get_state_outputs(self):
         """The leading outputs that depend on the state only."""
         n = self._n_state
-        status = self._raw_get(self._comp, self._out_vr, n, self._st_val)
+        status = self._raw_get(self._comp, self._a_out_vr, n, self._a_st_val)
         if status or self.errors:
             self._status("output evaluation", status)
         return self._st_val[:n]
@@ -308,7 +320,7 @@ class LocalFMU(Component):
     def get_feedthrough_outputs(self):
         """The outputs after the state-only ones."""
         n = self._n_out - self._n_state
-        status = self._raw_get(self._comp, self._ft_vr, n, self._ft_val)
+        status = self._raw_get(self._comp, self._a_ft_vr, n, self._a_ft_val)
         if status or self.errors:
             self._status("output evaluation", status)
         return self._ft_val[:n]
@@ -317,7 +329,7 @@ class LocalFMU(Component):
         if self._real_out:
             if not self._n_out:
                 return []
-            status = self._raw_get(self._comp, self._out_vr, self._n_out, self._out_val)
+            status = self._raw_get(self._comp, self._a_out_vr, self._n_out, self._a_out_val)
             if status or self.errors:
                 self._status("output evaluation", status)
             return self._out_val[: self._n_out]
