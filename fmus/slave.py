@@ -244,9 +244,12 @@ class LawSlave(Fmi2Slave):
             read = lambda fv: []  # noqa: E731
         elif len(runs) == 1:
             read = operator.itemgetter(slice(runs[0][0], runs[0][1]))
+        elif len(runs) == 2:
+            (a, b, _), (c, d, _) = runs
+            read = lambda fv: fv[a:b] + fv[c:d]  # noqa: E731
         else:
-            idx = tuple(vrs)
-            read = lambda fv: [fv[i] for i in idx]  # noqa: E731
+            pick = operator.itemgetter(*vrs)
+            read = lambda fv: list(pick(fv))  # noqa: E731
         plan = self._get_plans[tuple(vrs)] = (read, self.SPLIT and all(vr in lay["state_only"] for vr in vrs))
         return plan
 

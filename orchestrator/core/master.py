@@ -116,8 +116,12 @@ class Master:
                     outputs[comp].append(var)
             elif var not in outputs[comp]:  # read at recording instants only
                 extra[comp].append(var)
-        for n in self.names:  # state-only outputs first (read apart from the others, see _split)
-            outputs[n].sort(key=lambda v, n=n: self.variables[n][v].depends != ())
+        # state-only outputs first (read apart from the others, see _split); within each part,
+        # and for the inputs, value-reference order: a call's references are consecutive runs
+        for n in self.names:
+            var = self.variables[n]
+            outputs[n].sort(key=lambda v, var=var: (var[v].depends != (), var[v].vr))
+            inputs[n].sort(key=lambda v, var=var: var[v].vr)
         self.inputs, self.outputs, self.extra = inputs, outputs, extra
         self.record = [(n, v) for n, v in record]
         # routes: per component, (source component index, source output position) per input;
@@ -178,10 +182,51 @@ class Master:
                 consumers = {self.names.index(c.dst[0]) for c in self.system.connections if c.src[0] == n}
                 ok = all(p > at for cj in consumers for p, s in enumerate(self.stages) if s == cj)
             self._fused[ci] = ok
+        self._plan_jacobi_io()
         self._pending = [None] * len(self.names)
         for ci, n in enumerate(self.names):  # remote components bring recorded extras with a step
             if self.extra[n] and hasattr(self.comps[ci], "plan_extras"):
                 self.comps[ci].plan_extras(self.extra[n], self.rec_every)
+
+    def _final_at(self, c, at: int) -> bool:
+        """The source of connection c holds its value for this communication point before
+        stage ``at``: a state-only output, an output of an unstaged component (read after the
+        step) or a node computed in an earlier stage."""
+        src = c.src
+        return (self.variables[src[0]][src[1]].depends == () or self.names.index(src[0]) not in self.stages
+                or self._node_stage.get(src, len(self.stages)) < at)
+
+    def _plan_jacobi_io(self):
+        """The reads and writes of a Jacobi step, each made once and no earlier than needed:
+
+        - a staged component's state-only outputs are read with its first stage's read (one
+          call instead of one after the step and one at the stage) when nobody reads them
+          before that stage (``_after_step``: "all", "state" or None; ``_stage_io``: per stage,
+          (component, "all" | "feedthrough"));
+        - the step sets no inputs of a staged component whose inputs were all final at its
+          last stage, where they were set (``_step_sets``)."""
+        n = len(self.names)
+        first = {ci: self.stages.index(ci) for ci in set(self.stages)}
+        last = {ci: len(self.stages) - 1 - self.stages[::-1].index(ci) for ci in set(self.stages)}
+        self._after_step = [None if self._fused[ci] else "all" if self._split[ci] is None else
+                            "state" if self._split[ci][0] else None for ci in range(n)]
+        deferred = set()
+        for ci, sp in enumerate(self._split):
+            if sp is None or not sp[0] or self._fused[ci]:
+                continue
+            name = self.names[ci]
+            readers = {self.names.index(c.dst[0]) for c in self.system.connections
+                       if c.src[0] == name and self.variables[name][c.src[1]].depends == ()}
+            if all(cj != ci and first.get(cj, n + len(self.stages)) > first[ci] for cj in readers):
+                deferred.add(ci)
+                self._after_step[ci] = None
+        self._stage_io = []
+        for j, ci in enumerate(self.stages):
+            sp = self._split[ci]
+            read = "all" if sp is None or (ci in deferred and j == first[ci]) else "feedthrough" if sp[1] else None
+            self._stage_io.append((ci, read))
+        self._step_sets = [not (ci in last and all(self._final_at(c, last[ci]) for c in self.system.connections
+                                                   if c.dst[0] == self.names[ci])) for ci in range(n)]
 
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
@@ -282,25 +327,24 @@ class Master:
 
     def _resolve_feedthrough(self, outs):
         """At a communication point: direct-feedthrough outputs in dependency order."""
-        comps, gather, split, fused = self.comps, self._gather, self._split, self._fused
+        comps, gather, fused = self.comps, self._gather, self._fused
         last = self.k >= self.n_steps
-        for ci in self.stages:
+        for ci, read in self._stage_io:
             comps[ci].set_inputs(gather[ci](outs))
             if fused[ci] and not last:  # evaluated at t_k and stepped to t_k+1 now
                 extra = self.extra[self.names[ci]] if self.k % self.rec_every == 0 else None
                 outs[ci], self._pending[ci] = comps[ci].eval_step(self.t0 + self.k * self.h, self.h, extra)
                 continue
-            sp = split[ci]
-            if sp is None:
+            if read == "all":
                 outs[ci] = comps[ci].get_outputs()
-            elif sp[1]:
-                outs[ci][sp[0]:] = comps[ci].get_feedthrough_outputs()
+            elif read is not None:
+                outs[ci][self._split[ci][0]:] = comps[ci].get_feedthrough_outputs()
 
     def _step_jacobi(self, outs, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
-        comps, gather, fused = self.comps, self._gather, self._fused
+        comps, gather, fused, sets = self.comps, self._gather, self._fused, self._step_sets
         for ci, c in enumerate(comps):
-            if not fused[ci]:
+            if sets[ci] and not fused[ci]:
                 c.set_inputs(gather[ci](outs))
         ended = None
         for ci, c in enumerate(comps):
@@ -310,16 +354,14 @@ class Master:
                 c.step(t, h)
             except TerminationRequested as exc:  # the others still reach t + h
                 ended = ended or exc
-        split = self._split
-        for ci, c in enumerate(comps):
-            sp = split[ci]
+        for ci, read in enumerate(self._after_step):
             if fused[ci]:
                 if self._pending[ci] is not None:  # None: deferred to its next exchange
                     outs[ci] = self._pending[ci]
-            elif sp is None:
-                outs[ci] = c.get_outputs()
-            elif sp[0]:  # the others follow in the resolution at t + h
-                outs[ci][:sp[0]] = c.get_state_outputs()
+            elif read == "all":
+                outs[ci] = comps[ci].get_outputs()
+            elif read is not None:  # the others follow in the resolution at t + h
+                outs[ci][:self._split[ci][0]] = comps[ci].get_state_outputs()
         if ended is not None:
             raise ended
 
