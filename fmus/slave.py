@@ -100,6 +100,9 @@ class LawSlave(Fmi2Slave):
 
     VARS: list = []
     SLOTS: dict = {}
+    # feedthrough outputs computed apart, each when its own inputs are final: name ->
+    # (method, its inputs, its outputs); empty: one part, ``compute`` (which computes all)
+    PARTS: dict = {}
     DESCRIPTION = ""
     SPLIT = False  # compute_state(t) computes the state-only outputs (exactly as compute does)
     COMPUTE_BEFORE_ADVANCE = True
@@ -121,6 +124,23 @@ class LawSlave(Fmi2Slave):
             if len(index) != len(names):
                 raise TypeError(f"{cls.__name__}: a variable name appears twice in VARS")
             real_out = [i for i, var in enumerate(cls.VARS) if var.causality == "output" and var.type == "Real"]
+            ft_out = [i for i, var in enumerate(cls.VARS) if var.causality == "output" and var.depends is not None]
+            ins = [i for i, var in enumerate(cls.VARS) if var.causality != "output"]
+            if cls.PARTS:  # multi-part models compute their state-only outputs apart
+                if not cls.SPLIT:
+                    raise TypeError(f"{cls.__name__}: PARTS needs SPLIT")
+                parts = [(method, [index[n] for n in outs]) for method, _, outs in cls.PARTS.values()]
+                part_in = {i: tuple(p for p, (_, p_ins, _) in enumerate(cls.PARTS.values()) if names[i] in p_ins)
+                           for i in ins}
+                for i in ins:  # parameters (and inputs no part reads) make every part stale
+                    part_in[i] = part_in[i] or tuple(range(len(parts)))
+                covered = sorted(i for _, outs in parts for i in outs)
+                if covered != ft_out:
+                    raise TypeError(f"{cls.__name__}: PARTS must cover each feedthrough output once")
+            else:
+                parts = [(None, ft_out)]
+                part_in = {i: (0,) for i in ins}
+            part_out = {i: p for p, (_, outs) in enumerate(parts) for i in outs}
             lay = LawSlave._layouts[cls] = {
                 "names": names,
                 "slots": _Slots(cls.slots(), index, cls.__name__),
@@ -131,6 +151,7 @@ class LawSlave(Fmi2Slave):
                                       if var.type == "Real" and var.causality != "output"),
                 "real_out": real_out,
                 "real_state_out": [i for i in real_out if cls.VARS[i].depends is None],
+                "parts": parts, "part_in": part_in, "part_out": part_out,
             }
         return lay
 
@@ -146,7 +167,8 @@ class LawSlave(Fmi2Slave):
         self._t_ref, self._h_ref, self._n, self._t_end = 0.0, None, 0, None
         # what is stale: every output (an input or the state changed), or the outputs that depend
         # on the state only (the state changed: after doStep, a state restored, initialisation)
-        self._dirty = True
+        self._parts = lay["parts"]
+        self._stale = [True] * len(self._parts)  # per part: its outputs need computing
         self._dirty_state = True
         self._ready = False
         self._failed = False
@@ -198,17 +220,19 @@ class LawSlave(Fmi2Slave):
         if state_only and self.SPLIT:
             if self._dirty_state:
                 self._refresh_state()
-        elif self._dirty:
+        elif True in self._stale:
             self._refresh()
 
     def _setter(self, i, vtype):
         cast = _CAST[vtype]
+        parts = self._layout()["part_in"][i]
 
         def set_(value):
             value = cast(value)
             if self.fv[i] != value:
                 self.fv[i] = value
-                self._dirty = True
+                for p in parts:
+                    self._stale[p] = True
         return set_
 
     # -- the FMI boundary -----------------------------------------------------------------------
@@ -250,18 +274,26 @@ class LawSlave(Fmi2Slave):
         else:
             pick = operator.itemgetter(*vrs)
             read = lambda fv: list(pick(fv))  # noqa: E731
-        plan = self._get_plans[tuple(vrs)] = (read, self.SPLIT and all(vr in lay["state_only"] for vr in vrs))
+        # what the call needs computed: the state-only outputs, the parts it reads
+        state = any(vr in lay["state_only"] for vr in vrs)
+        parts = sorted({lay["part_out"][vr] for vr in vrs if vr in lay["part_out"]})
+        if not self.SPLIT and (state or parts):  # one compute for everything
+            state, parts = False, [0]
+        if len(self._parts) == 1 and parts:  # compute() does the state-only outputs too
+            state = False
+        plan = self._get_plans[tuple(vrs)] = (read, state, tuple(parts))
         return plan
 
     def get_real(self, vrs):
         try:  # the hot path of every step: _fresh inlined
-            read, state_only = self._get_plans.get(tuple(vrs)) or self._get_plan(vrs)
+            read, state, parts = self._get_plans.get(tuple(vrs)) or self._get_plan(vrs)
             if self._ready and not self._failed:
-                if state_only:
-                    if self._dirty_state:
-                        self._refresh_state()
-                elif self._dirty:
-                    self._refresh()
+                if state and self._dirty_state:
+                    self._refresh_state()
+                stale = self._stale
+                for p in parts:
+                    if stale[p]:
+                        self._refresh_part(p)
             return read(self.fv)
         except BaseException as exc:
             self._fail("getReal", self.t, exc)
@@ -271,26 +303,35 @@ class LawSlave(Fmi2Slave):
         bad = [vr for vr in vrs if vr not in self._layout()["settable"]]
         if bad:
             raise TypeError(f"value references {bad} are not Real inputs or parameters")
-        runs = self._runs(vrs)
+        part_in = self._layout()["part_in"]
+        runs = []  # consecutive references that make the same parts stale
+        for j, vr in enumerate(vrs):
+            if runs and vr == runs[-1][1] and part_in[vr] == runs[-1][3]:
+                runs[-1][1] += 1
+            else:
+                runs.append([vr, vr + 1, j, part_in[vr]])
         plan = self._set_plans[tuple(vrs)] = (
-            slice(runs[0][0], runs[0][1]) if len(runs) == 1 else None,
-            tuple((slice(a, b), slice(j, j + b - a)) for a, b, j in runs))
+            (slice(runs[0][0], runs[0][1]), runs[0][3]) if len(runs) == 1 else None,
+            tuple((slice(a, b), slice(j, j + b - a), parts) for a, b, j, parts in runs))
         return plan
 
     def set_real(self, vrs, values):
         try:
             one, runs = self._set_plans.get(tuple(vrs)) or self._set_plan(vrs)
-            fv = self.fv
+            fv, stale = self.fv, self._stale
             if one is not None:  # the values a call sets lie side by side (the usual case)
-                if fv[one] != values:  # the same values change nothing
-                    fv[one] = values
-                    self._dirty = True
+                dst, parts = one
+                if fv[dst] != values:  # the same values change nothing
+                    fv[dst] = values
+                    for p in parts:
+                        stale[p] = True
                 return
-            for dst, src in runs:
+            for dst, src, parts in runs:
                 part = values[src]
                 if fv[dst] != part:
                     fv[dst] = part
-                    self._dirty = True
+                    for p in parts:
+                        stale[p] = True
         except BaseException as exc:
             self._fail("setReal", self.t, exc)
 
@@ -373,7 +414,23 @@ class LawSlave(Fmi2Slave):
             self._fail("output evaluation", self.t, exc)
             for i in self._layout()["real_out"]:
                 self.fv[i] = math.nan
-        self._dirty = self._dirty_state = False
+        self._stale = [False] * len(self._parts)
+        self._dirty_state = False
+
+    def _refresh_part(self, p: int) -> None:
+        """The outputs of one part (all of them for a one-part model)."""
+        method, outs = self._parts[p]
+        if method is None:
+            self._refresh()
+            return
+        try:
+            getattr(self, method)(self.t)
+        except BaseException as exc:
+            self._fail("output evaluation", self.t, exc)
+            for i in outs:
+                if isinstance(self.fv[i], float):
+                    self.fv[i] = math.nan
+        self._stale[p] = False
 
     def _refresh_state(self) -> None:
         try:
@@ -389,9 +446,10 @@ class LawSlave(Fmi2Slave):
             if self._failed:
                 return False
             self.t = current_time
-            if self._dirty and self.COMPUTE_BEFORE_ADVANCE:
+            if self.COMPUTE_BEFORE_ADVANCE and True in self._stale:
                 self.compute(current_time)
-                self._dirty = self._dirty_state = False
+                self._stale = [False] * len(self._parts)
+                self._dirty_state = False
             self.advance(current_time, step_size)
             # time after the step as a master computes it (t0 + n h), not by accumulating h
             if step_size == self._h_ref and current_time == self._t_end:
@@ -399,7 +457,8 @@ class LawSlave(Fmi2Slave):
             else:
                 self._t_ref, self._h_ref, self._n = current_time, step_size, 1
             self.t = self._t_end = self._t_ref + self._n * self._h_ref
-            self._dirty = self._dirty_state = True
+            self._stale = [True] * len(self._parts)
+            self._dirty_state = True
             return True
         except BaseException as exc:
             self._fail("doStep", current_time, exc)
@@ -434,7 +493,8 @@ class LawSlave(Fmi2Slave):
             self._ready = state["ready"]
             if state["model"] is not None:
                 self.restore_model_state(copy.deepcopy(state["model"]))
-            self._dirty = self._dirty_state = True
+            self._stale = [True] * len(self._parts)
+            self._dirty_state = True
             self._failed = False
         except BaseException as exc:
             self._fail("setFMUstate", self.t, exc)

@@ -43,6 +43,8 @@ class Attacker(LawSlave):
         Out("attack.w_w", 0.0, "N.m", "injected torque"),
         Out("attack.sensor_active", False, "", "sensors replaced by the virtual robot", type="Boolean"),
     ]
+    # the torque channel and the sensor channel are evaluated each when its inputs are final
+    PARTS = {"torque": ("compute_torque", TAU_IN, names.TAU_OUT), "sensors": ("compute_sensors", S_IN + LP, S_OUT)}
     SLOTS = {"tau_in": TAU_IN, "s_in": S_IN, "lp": LP, "tau_out": names.TAU_OUT, "s_out": S_OUT,
              "w": ("attack.w_v", "attack.w_w"), "active": "attack.sensor_active"}
 
@@ -52,10 +54,17 @@ class Attacker(LawSlave):
                              RobotParams(d=v["leader.d"]))
 
     def compute(self, t):
-        m, fv, S = self.m, self.fv, self.S
-        fv[S.tau_out] = m.torque(t, fv[S.tau_in])
-        fv[S.s_out] = m.sensors(t, fv[S.s_in], fv[S.lp])
+        self.compute_torque(t)
+        self.compute_sensors(t)
         self.compute_state(t)
+
+    def compute_torque(self, t):
+        fv, S = self.fv, self.S
+        fv[S.tau_out] = self.m.torque(t, fv[S.tau_in])
+
+    def compute_sensors(self, t):
+        fv, S = self.fv, self.S
+        fv[S.s_out] = self.m.sensors(t, fv[S.s_in], fv[S.lp])
 
     def compute_state(self, t):
         m, fv, S = self.m, self.fv, self.S

@@ -41,6 +41,8 @@ class RobotPlant(LawSlave):
         Out("wheel.omega_r", 0.0, "rad/s", "right wheel angular velocity"),
         Out("wheel.omega_l", 0.0, "rad/s", "left wheel angular velocity"),
     ]
+    # the acceleration waits for the torque, the separation only for the leader's pose
+    PARTS = {"acc": ("compute_acc", TAU, names.ACC), "sep": ("compute_sep", LEADER_POSE, names.SEP)}
     SLOTS = {"tau": TAU, "lp": LEADER_POSE, "state": STATE, "acc": names.ACC, "sep": names.SEP,
              "wheels": names.WHEELS}
 
@@ -51,11 +53,18 @@ class RobotPlant(LawSlave):
         self.x = tuple(v[n] for n in ("init.x", "init.y", "init.theta", "init.v", "init.w"))
 
     def compute(self, t):
-        x, fv, S = self.x, self.fv, self.S
         self.compute_state(t)
-        tau = fv[S.tau]
-        fv[S.acc] = acceleration(x[3], x[4], tau[0], tau[1], self.p)
-        fv[S.sep] = separation_bearing(fv[S.lp], x, self.leader_p)
+        self.compute_acc(t)
+        self.compute_sep(t)
+
+    def compute_acc(self, t):
+        x, fv = self.x, self.fv
+        tau = fv[self.S.tau]
+        fv[self.S.acc] = acceleration(x[3], x[4], tau[0], tau[1], self.p)
+
+    def compute_sep(self, t):
+        fv, S = self.fv, self.S
+        fv[S.sep] = separation_bearing(fv[S.lp], self.x, self.leader_p)
 
     def compute_state(self, t):
         x, fv, S = self.x, self.fv, self.S

@@ -201,6 +201,7 @@ class LocalFMU(Component):
         self._a_in_vr, self._a_in_val, self._a_out_vr, self._a_out_val = (
             at(self._in_vr), at(self._in_val), at(self._out_vr), at(self._out_val))
         self._a_st_val, self._a_ft_vr, self._a_ft_val = at(self._st_val), at(self._ft_vr), at(self._ft_val)
+        self._ranges = {}  # (first, end) -> the arrays of get_range
         self._last_in = None  # the input values last set: setting them again is skipped
         self._extra_plans = {}
         self._real_in = all(k == "Real" for k in self.in_kinds)
@@ -324,6 +325,19 @@ class LocalFMU(Component):
         if status or self.errors:
             self._status("output evaluation", status)
         return self._ft_val[:n]
+
+    def get_range(self, a: int, b: int):
+        """The outputs at positions a..b-1 (all Real): one call on arrays made once per range."""
+        plan = self._ranges.get((a, b))
+        if plan is None:
+            vr = (ctypes.c_uint * (b - a))(*self.out_vrs[a:b])
+            val = (ctypes.c_double * (b - a))()
+            plan = self._ranges[(a, b)] = (ctypes.addressof(vr), ctypes.addressof(val), b - a, val, vr)
+        a_vr, a_val, n, val, _ = plan
+        status = self._raw_get(self._comp, a_vr, n, a_val)
+        if status or self.errors:
+            self._status("output evaluation", status)
+        return val[:n]
 
     def get_outputs(self):
         if self._real_out:

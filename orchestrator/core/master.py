@@ -116,11 +116,14 @@ class Master:
                     outputs[comp].append(var)
             elif var not in outputs[comp]:  # read at recording instants only
                 extra[comp].append(var)
-        # state-only outputs first (read apart from the others, see _split); within each part,
-        # and for the inputs, value-reference order: a call's references are consecutive runs
+        # state-only outputs first (read apart from the others, see _split), then the others
+        # by the stage that computes them (each stage reads one range); within each, and for
+        # the inputs, value-reference order: a call's references are consecutive runs
+        stage_names, self._node_stage = evaluation_plan(self.system, self.variables, self.names)
         for n in self.names:
             var = self.variables[n]
-            outputs[n].sort(key=lambda v, var=var: (var[v].depends != (), var[v].vr))
+            outputs[n].sort(key=lambda v, n=n, var=var: (var[v].depends != (), self._node_stage.get((n, v), -1),
+                                                         var[v].vr))
             inputs[n].sort(key=lambda v, var=var: var[v].vr)
         self.inputs, self.outputs, self.extra = inputs, outputs, extra
         self.record = [(n, v) for n, v in record]
@@ -137,7 +140,6 @@ class Master:
             self.routes.append(r)
             self.transforms.append(x)
         self._compile_gather()
-        stage_names, self._node_stage = evaluation_plan(self.system, self.variables, self.names)
         self.stages = [idx[n] for n in stage_names]
         self.gs_order = [idx[n] for n in signal_flow_order(self.system, self.variables, self.names)] \
             if self.ordering == "gauss-seidel" else list(range(len(self.names)))
@@ -199,10 +201,12 @@ class Master:
     def _plan_jacobi_io(self):
         """The reads and writes of a Jacobi step, each made once and no earlier than needed:
 
+        - each stage of a component that reads its outputs apart reads the outputs that stage
+          computes, no others (``_stage_io``: per stage, (component, "all" | "range" | None,
+          first, end position));
         - a staged component's state-only outputs are read with its first stage's read (one
           call instead of one after the step and one at the stage) when nobody reads them
-          before that stage (``_after_step``: "all", "state" or None; ``_stage_io``: per stage,
-          (component, "all" | "feedthrough"));
+          before that stage (``_after_step``: "all", "state" or None);
         - the step sets no inputs of a staged component whose inputs were all final at its
           last stage, where they were set (``_step_sets``)."""
         n = len(self.names)
@@ -222,9 +226,15 @@ class Master:
                 self._after_step[ci] = None
         self._stage_io = []
         for j, ci in enumerate(self.stages):
-            sp = self._split[ci]
-            read = "all" if sp is None or (ci in deferred and j == first[ci]) else "feedthrough" if sp[1] else None
-            self._stage_io.append((ci, read))
+            sp, name = self._split[ci], self.names[ci]
+            if sp is None:
+                self._stage_io.append((ci, "all", 0, 0))
+                continue
+            mine = [p for p, v in enumerate(self.outputs[name]) if self._node_stage.get((name, v)) == j]
+            a, b = (mine[0], mine[-1] + 1) if mine else (sp[0], sp[0])
+            if ci in deferred and j == first[ci]:
+                a = 0
+            self._stage_io.append((ci, "range" if b > a else None, a, b))
         self._step_sets = [not (ci in last and all(self._final_at(c, last[ci]) for c in self.system.connections
                                                    if c.dst[0] == self.names[ci])) for ci in range(n)]
 
@@ -329,16 +339,16 @@ class Master:
         """At a communication point: direct-feedthrough outputs in dependency order."""
         comps, gather, fused = self.comps, self._gather, self._fused
         last = self.k >= self.n_steps
-        for ci, read in self._stage_io:
+        for ci, read, a, b in self._stage_io:
             comps[ci].set_inputs(gather[ci](outs))
             if fused[ci] and not last:  # evaluated at t_k and stepped to t_k+1 now
                 extra = self.extra[self.names[ci]] if self.k % self.rec_every == 0 else None
                 outs[ci], self._pending[ci] = comps[ci].eval_step(self.t0 + self.k * self.h, self.h, extra)
                 continue
-            if read == "all":
+            if read == "range":
+                outs[ci][a:b] = comps[ci].get_range(a, b)
+            elif read == "all":
                 outs[ci] = comps[ci].get_outputs()
-            elif read is not None:
-                outs[ci][self._split[ci][0]:] = comps[ci].get_feedthrough_outputs()
 
     def _step_jacobi(self, outs, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
