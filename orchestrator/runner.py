@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import platform
@@ -169,7 +170,7 @@ def component_plan(sc: Scenario, fmu_dir, name: str):
     comps = {n: LocalFMU(n, s.source) for n, s in system.components.items()}
     run, win = sc.run, run_window(sc, system, experiment)
     plan = Master(system, comps, step_size=win["step"], start=win["start"], stop=win["stop"], ordering=run.ordering,
-                  record=_record(sc, system), record_interval=win["record_interval"])
+                  record=_record(sc, system), record_interval=win["record_interval"], served={name})
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
 
 
@@ -249,11 +250,18 @@ def _outputs(res, system, sc, meta, stage, make_figures):
             try:
                 draw = figures if formation else system_figures
                 figs = draw(res, system, sc, stage / "figures")
-            except ResultsError:
-                raise
+            except (ResultsError, RunInterrupted):
+                raise  # an interrupt while drawing: the results are kept, the command stops
             except Exception as exc:  # results and summary are kept; the figures are not essential
                 logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
     return summary, figs
+
+
+def _read_summary(out_dir):
+    try:
+        return json.loads((Path(out_dir) / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
@@ -294,7 +302,13 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
             writer.close()
         if isinstance(res.error, ResultsError):
             raise res.error
-        summary, figs = _outputs(res, system, sc, meta, stage, make_figures)
+        try:
+            summary, figs = _outputs(res, system, sc, meta, stage, make_figures)
+        except RunInterrupted as exc:  # while drawing: the results and summary are complete
+            publish(stage, out_dir)
+            exc.args = (f"{exc} while drawing the figures (the run had finished)",)
+            exc.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
+            raise
         publish(stage, out_dir)
     except BaseException:
         discard(stage)

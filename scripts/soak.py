@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     finally:
         server.send_signal(signal.SIGTERM)
         server.wait(timeout=30)
-    (work / "soak_long.toml").write_text('name = "soak_long"\n[run]\nstop = 150.0\n')
+    (work / "soak_long.toml").write_text('name = "soak_long"\n[run]\nstop = 400.0\n')
     sig_results = collections.Counter()
     for sig, want in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
         for j in range(args.signals):

@@ -206,8 +206,9 @@ class LocalFMU(Component):
         self._extra_plans = {}
         self._real_in = all(k == "Real" for k in self.in_kinds)
         self._real_out = all(k == "Real" for k in self.out_kinds)
-        self._in_groups = groups(dll, c, "Set", self.in_vrs, self.in_kinds)
-        self._out_groups = groups(dll, c, "Get", self.out_vrs, self.out_kinds)
+        self._proto = proto
+        self._in_groups = groups(dll, c, "Set", self.in_vrs, self.in_kinds, proto)
+        self._out_groups = groups(dll, c, "Get", self.out_vrs, self.out_kinds, proto)
 
     def _python_fmu(self) -> bool:
         """Built with pythonfmu (its binary runs the model in this interpreter)."""
@@ -259,7 +260,7 @@ class LocalFMU(Component):
             for g in self._in_groups:
                 for j, p in enumerate(g.positions):
                     g.val[j] = g.to_c(values[p])
-                self._status(f"set{g.kind}", g.fn(self._comp, g.vr, g.n, g.val))
+                self._status(f"set{g.kind}", g.call())
             self._last_in = values
             return
         self._last_in = None
@@ -349,7 +350,7 @@ class LocalFMU(Component):
             return self._out_val[: self._n_out]
         out = [None] * self._n_out
         for g in self._out_groups:
-            self._status(f"get{g.kind}", g.fn(self._comp, g.vr, g.n, g.val))
+            self._status(f"get{g.kind}", g.call())
             conv, val = g.from_c, g.val
             for j, p in enumerate(g.positions):
                 out[p] = conv(val[j])
@@ -369,15 +370,20 @@ class LocalFMU(Component):
         if plan is None:
             kinds = [fmi_type(self.variables[n].type) for n in names]
             plan = self._extra_plans[key] = groups(self.fmu.dll, self._comp, "Get",
-                                                   [self.variables[n].vr for n in names], kinds)
-        out = [None] * len(names)
-        for g in plan:
-            status = g.fn(self._comp, g.vr, g.n, g.val)
+                                                   [self.variables[n].vr for n in names], kinds, self._proto)
+        if len(plan) == 1 and plan[0].in_order:
+            g = plan[0]
+            status = g.call()
             if status or self.errors:
                 self._status(f"get{g.kind}", status)
-            conv, val = g.from_c, g.val
-            for j, p in enumerate(g.positions):
-                out[p] = conv(val[j])
+            return g.values()
+        out = [None] * len(names)
+        for g in plan:
+            status = g.call()
+            if status or self.errors:
+                self._status(f"get{g.kind}", status)
+            for p, x in zip(g.positions, g.values()):
+                out[p] = x
         return out
 
     def get_state(self):

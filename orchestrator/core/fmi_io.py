@@ -17,26 +17,39 @@ TO_C = {"Real": float, "Integer": int, "Boolean": lambda v: 1 if v else 0,
 
 class Group:
     """Variables of one FMI type exchanged in one fmi2Get/fmi2Set call: value references and
-    a value array allocated once, and the positions of the variables in the exchanged list."""
+    a value array allocated once, and the positions of the variables in the exchanged list.
 
-    def __init__(self, dll, comp, kind, direction, vrs, positions):
+    ``proto``: ``ctypes.CFUNCTYPE`` (the call releases the GIL, as fmpy's do) or
+    ``ctypes.PYFUNCTYPE`` (it keeps it: for FMUs whose code runs in this interpreter)."""
+
+    def __init__(self, dll, comp, kind, direction, vrs, positions, proto=ctypes.CFUNCTYPE):
         self.kind, self.positions, self.n = kind, positions, len(vrs)
         self.vr = (ctypes.c_uint * self.n)(*vrs)
         self.val = (CTYPES[kind] * self.n)()
-        self.fn = getattr(dll, f"fmi2{direction}{kind}")
-        self.fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
-                            ctypes.POINTER(CTYPES[kind])]
-        self.fn.restype = ctypes.c_int
+        fn = getattr(dll, f"fmi2{direction}{kind}")
+        self.fn = proto(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t,
+                        ctypes.c_void_p)(ctypes.cast(fn, ctypes.c_void_p).value)
+        self.args = (comp, ctypes.addressof(self.vr), self.n, ctypes.addressof(self.val))
         self.comp = comp
         self.to_c, self.from_c = TO_C[kind], FROM_C[kind]
+        self.in_order = positions == list(range(len(positions)))  # the group is the whole list
+
+    def call(self) -> int:
+        return self.fn(*self.args)
+
+    def values(self) -> list:
+        """The array's values, converted (after a Get call)."""
+        if self.kind == "Real":
+            return self.val[: self.n]
+        conv = self.from_c
+        return [conv(x) for x in self.val[: self.n]]
 
 
-
-def groups(dll, comp, direction, vrs, kinds) -> list:
+def groups(dll, comp, direction, vrs, kinds, proto=ctypes.CFUNCTYPE) -> list:
     """A :class:`Group` per FMI type present in ``kinds``."""
     out = []
     for kind in TYPES:
         pos = [i for i, k in enumerate(kinds) if k == kind]
         if pos:
-            out.append(Group(dll, comp, kind, direction, [vrs[i] for i in pos], pos))
+            out.append(Group(dll, comp, kind, direction, [vrs[i] for i in pos], pos, proto))
     return out

@@ -67,7 +67,7 @@ class Result:
 class Master:
     def __init__(self, system: System, components: dict, step_size: float, start: float = 0.0, stop: float = 150.0,
                  ordering: str = "jacobi", record="all", record_interval: float | None = None,
-                 realtime: float | None = None):
+                 realtime: float | None = None, served=()):
         if ordering not in ORDERINGS:
             raise SystemDescriptionError(f"ordering: expected one of {ORDERINGS}, got {ordering!r}")
         if not (step_size > 0 and stop > start):
@@ -87,6 +87,9 @@ class Master:
         self.n_steps = int(round((stop - start) / step_size))
         rec_every = 1 if record_interval is None else max(1, int(round(record_interval / step_size)))
         self.rec_every = rec_every
+        # served elsewhere: the outputs it records cross with every step (whether this master
+        # reaches it remotely, or plans for the server that hosts it: component_plan)
+        self.served = {n for n in self.names if system.components[n].remote} | set(served)
         self.ended = None  # {"component", "time"} when a component ended the run
         self._plan(record)
 
@@ -105,17 +108,22 @@ class Master:
                         f'connection "{c.src[0]}"."{c.src[1]}" -> "{c.dst[0]}"."{c.dst[1]}": {vtype} signal {end} '
                         f"'{comp}', which is served remotely: only Real signals cross a transport")
         extra = {n: [] for n in self.names}
+        connected = {c.src for c in self.system.connections}
         if record == "all":
             record = [(n, v) for n in self.names for v, info in self.variables[n].items() if info.causality == "output"]
         for comp, var in record:
             info = self.variables.get(comp, {}).get(var)
             if info is None or info.causality != "output":
                 raise SystemDescriptionError(f"record: no output '{var}' in component '{comp}'")
-            if info.type == "Real":
-                if var not in outputs[comp]:
-                    outputs[comp].append(var)
-            elif var not in outputs[comp]:  # read at recording instants only
+            if var in outputs[comp] or var in extra[comp]:
+                continue
+            # an output no input reads is read at recording instants only (a local model then
+            # computes it only there); a served component sends its recorded Real outputs
+            # with every step
+            if info.type != "Real" or ((comp, var) not in connected and comp not in self.served):
                 extra[comp].append(var)
+            else:
+                outputs[comp].append(var)
         # state-only outputs first (read apart from the others, see _split), then the others
         # by the stage that computes them (each stage reads one range); within each, and for
         # the inputs, value-reference order: a call's references are consecutive runs
@@ -145,6 +153,7 @@ class Master:
             if self.ordering == "gauss-seidel" else list(range(len(self.names)))
         self._plan_reads(outputs)
         self._rec_map = []  # (component index, kind, position)
+        self._row_fn = self._row_plan = None
         for comp, var in self.record:
             ci = idx[comp]
             if var in self.extra[comp]:
@@ -251,16 +260,19 @@ class Master:
                                          f"(at component '{n}')", interrupt.pending())
 
     def row(self, t, outs):
-        extras = {}
-        row = [t]
-        for ci, kind, p in self._rec_map:
-            if kind == 0:
-                row.append(outs[ci][p])
-            else:
-                if ci not in extras:
-                    extras[ci] = self.comps[ci].get_extra(self.extra[self.names[ci]])
-                row.append(extras[ci][p])
-        return row
+        """The recorded row at t: a list display over constant indices, compiled once per
+        recording plan (the partitioned master keeps a subset of it)."""
+        if self._row_fn is None or self._row_plan is not self._rec_map:
+            self._compile_row()
+        comps, extra, names = self.comps, self.extra, self.names
+        ex = {ci: comps[ci].get_extra(extra[names[ci]]) for ci in self._row_extras}
+        return self._row_fn(t, outs, ex)
+
+    def _compile_row(self):
+        items = [f"ex[{ci}][{p}]" if kind else f"outs[{ci}][{p}]" for ci, kind, p in self._rec_map]
+        self._row_fn = eval(f"lambda t, outs, ex: [t, {', '.join(items)}]", {}, {})  # noqa: S307 (ints only)
+        self._row_extras = sorted({ci for ci, kind, _ in self._rec_map if kind})
+        self._row_plan = self._rec_map
 
     def run(self, progress=None, sink=None, observers=()) -> Result:
         """Run from start to stop. Never raises for a failure during the run: the Result holds

@@ -172,6 +172,25 @@ def test_interrupted_run_keeps_results(tmp_path, fmu_dir):
     assert json.loads((tmp_path / "o" / "metadata.json").read_text())["status"] == "interrupted"
 
 
+def test_interrupt_while_drawing_keeps_results_and_stops(tmp_path, fmu_dir, monkeypatch):
+    """Ctrl-C after the run, while the figures are drawn: the results are published complete,
+    the interrupt is not swallowed (the CLI exits 130, not "ok")."""
+    import orchestrator.runner as runner
+
+    def drawing_interrupted(*args):
+        raise RunInterrupted("stopped by Ctrl-C (SIGINT)")
+
+    monkeypatch.setattr(runner, "figures", drawing_interrupted)
+    sc = load_scenario(__import__("orchestrator.scenario", fromlist=["x"]).resolve("attack_free"))
+    sc = sc.replace(run={"stop": 2.0})
+    with pytest.raises(RunInterrupted, match="while drawing the figures") as err:
+        run_scenario(sc, tmp_path / "o", fmu_dir)
+    assert err.value.outcome.summary is not None
+    data = np.loadtxt(tmp_path / "o" / "results.csv", delimiter=",", skiprows=1)
+    assert data[-1, 0] == pytest.approx(2.0)
+    assert json.loads((tmp_path / "o" / "metadata.json").read_text())["status"] == "ok"
+
+
 def test_formation_trees():
     assert tree_parents(3) == [-1, 0, 1]
     assert tree_parents(5, "star") == [-1, 0, 0, 0, 0]
