@@ -234,8 +234,8 @@ class RemoteInputs:
         if which is None:
             self.in_values = list(values)
         else:
-            for i in which:
-                self.in_values[i] = values[i]
+            for i, value in zip(which, values):
+                self.in_values[i] = value
         self._dirty = True
 
     @staticmethod

@@ -130,9 +130,9 @@ class ODriveWheels(Component):
         return fresh
 
     def set_inputs(self, values, which=None):
-        for i, (n, val) in enumerate(zip(self.inputs, values)):
-            if which is None or i in which:
-                self.in_values[n] = val
+        names = self.inputs if which is None else [self.inputs[i] for i in which]
+        for n, val in zip(names, values):
+            self.in_values[n] = val
 
     def _compute(self):
         x = self.x

@@ -23,7 +23,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
-from .fmi_io import CTYPES, TO_C, groups
+from .fmi_io import groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
 from .safezip import display, extracted_once
 
@@ -54,8 +54,9 @@ class Component:
         the order of the values exchanged with :meth:`set_inputs` and :meth:`get_outputs`."""
         raise NotImplementedError
 
-    def set_inputs(self, values: list, which: list | None = None) -> None:
-        """Set the inputs (all, or the positions in ``which``)."""
+    def set_inputs(self, values: list, which: tuple | None = None) -> None:
+        """Set the inputs: all (``values`` in the order of ``inputs``), or those at the positions
+        in ``which`` (``values`` then holds theirs, in that order; the others keep theirs)."""
         raise NotImplementedError
 
     def step(self, t: float, h: float) -> None:
@@ -189,19 +190,18 @@ class LocalFMU(Component):
         self._out_vr = (ctypes.c_uint * max(1, self._n_out))(*self.out_vrs)
         self._out_val = (ctypes.c_double * max(1, self._n_out))()
         # outputs that depend on the state only come first when the master asks so (it reads
-        # them alone after a step, the others alone when it resolves feedthrough)
+        # them alone after a step, the others by stage ranges when it resolves feedthrough)
         n_state = 0
         while n_state < len(outputs) and self.variables[outputs[n_state]].depends == ():
             n_state += 1
         self._n_state = n_state
         self._st_val = (ctypes.c_double * max(1, n_state))()
-        self._ft_vr = (ctypes.c_uint * max(1, self._n_out - n_state))(*self.out_vrs[n_state:])
-        self._ft_val = (ctypes.c_double * max(1, self._n_out - n_state))()
         at = ctypes.addressof  # the arrays live as long as this component's I/O plan
         self._a_in_vr, self._a_in_val, self._a_out_vr, self._a_out_val = (
             at(self._in_vr), at(self._in_val), at(self._out_vr), at(self._out_val))
-        self._a_st_val, self._a_ft_vr, self._a_ft_val = at(self._st_val), at(self._ft_vr), at(self._ft_val)
+        self._a_st_val = at(self._st_val)
         self._ranges = {}  # (first, end) -> the arrays of get_range
+        self._some = {}  # input positions -> [values last set, the one Real group or None, groups]
         self._last_in = None  # the input values last set: setting them again is skipped
         self._extra_plans = {}
         self._real_in = all(k == "Real" for k in self.in_kinds)
@@ -244,11 +244,18 @@ class LocalFMU(Component):
             raise ComponentError(self.name, self.t, f"{what} returned status {status}")
 
     def set_inputs(self, values, which=None):
+        """Set the inputs (``values`` in the order of ``inputs``), or with ``which`` (a tuple of
+        input positions) those inputs only, ``values`` in that order."""
         # FMI 2.0: an input keeps its value until it is set again, so setting the values it
         # has is a call that changes nothing; it is not made
-        if which is None and values == self._last_in:
+        if which is not None:
+            self._set_some(which, values)
             return
-        if which is None and self._real_in:
+        if values == self._last_in:
+            return
+        for plan in self._some.values():  # what subsets set last is no longer known to be current
+            plan[0] = None
+        if self._real_in:
             if self._n_in:
                 self._in_val[: self._n_in] = values
                 status = self._raw_set(self._comp, self._a_in_vr, self._n_in, self._a_in_val)
@@ -256,24 +263,34 @@ class LocalFMU(Component):
                     self._status("setReal", status)
             self._last_in = values
             return
-        if which is None:
-            for g in self._in_groups:
+        for g in self._in_groups:
+            for j, p in enumerate(g.positions):
+                g.val[j] = g.to_c(values[p])
+            self._status(f"set{g.kind}", g.call())
+        self._last_in = values
+
+    def _set_some(self, which, values):
+        plan = self._some.get(which)
+        if plan is None:
+            kinds = [self.in_kinds[p] for p in which]
+            gs = groups(self.fmu.dll, self._comp, "Set", [self.in_vrs[p] for p in which], kinds, self._proto)
+            fast = gs[0] if len(gs) == 1 and gs[0].kind == "Real" else None
+            plan = self._some[which] = [None, fast, gs]  # values last set, the one Real group, groups
+        if plan[0] == values:
+            return
+        self._last_in = None  # the full list last set is no longer what the FMU holds
+        g = plan[1]
+        if g is not None:
+            g.val[: g.n] = values
+            status = g.fn(*g.args)
+            if status or self.errors:
+                self._status("setReal", status)
+        else:
+            for g in plan[2]:
                 for j, p in enumerate(g.positions):
                     g.val[j] = g.to_c(values[p])
                 self._status(f"set{g.kind}", g.call())
-            self._last_in = values
-            return
-        self._last_in = None
-        for kind in TYPES:
-            sel = [i for i in which if self.in_kinds[i] == kind]
-            if sel:
-                n = len(sel)
-                vr = (ctypes.c_uint * n)(*(self.in_vrs[i] for i in sel))
-                val = (CTYPES[kind] * n)(*(TO_C[kind](values[i]) for i in sel))
-                fn = getattr(self.fmu.dll, f"fmi2Set{kind}")
-                fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
-                               ctypes.POINTER(CTYPES[kind])]
-                self._status(f"set{kind}", fn(self._comp, vr, n, val))
+        plan[0] = values
 
     def step(self, t, h):
         self.t = t
@@ -318,14 +335,6 @@ class LocalFMU(Component):
         if status or self.errors:
             self._status("output evaluation", status)
         return self._st_val[:n]
-
-    def get_feedthrough_outputs(self):
-        """The outputs after the state-only ones."""
-        n = self._n_out - self._n_state
-        status = self._raw_get(self._comp, self._a_ft_vr, n, self._a_ft_val)
-        if status or self.errors:
-            self._status("output evaluation", status)
-        return self._ft_val[:n]
 
     def get_range(self, a: int, b: int):
         """The outputs at positions a..b-1 (all Real): one call on arrays made once per range."""

@@ -216,8 +216,14 @@ class Master:
         - a staged component's state-only outputs are read with its first stage's read (one
           call instead of one after the step and one at the stage) when nobody reads them
           before that stage (``_after_step``: "all", "state" or None);
-        - the step sets no inputs of a staged component whose inputs were all final at its
-          last stage, where they were set (``_step_sets``)."""
+        - a component whose inputs can be set apart (``split_reads``) gets at each stage the
+          inputs that became final for it there, and in the step the ones final at none of its
+          stages; any other component gets all its inputs at each of its stages and, unless
+          they were all final at its last stage, in the step (``_step_sets``).
+
+        ``_stage_io``: per stage (component, read, first, end, inputs to set: None for all,
+        gather function); ``_step_io``: (component, inputs to set, gather function) for the
+        components the step sets inputs of."""
         n = len(self.names)
         first = {ci: self.stages.index(ci) for ci in set(self.stages)}
         last = {ci: len(self.stages) - 1 - self.stages[::-1].index(ci) for ci in set(self.stages)}
@@ -246,6 +252,31 @@ class Master:
             self._stage_io.append((ci, "range" if b > a else None, a, b))
         self._step_sets = [not (ci in last and all(self._final_at(c, last[ci]) for c in self.system.connections
                                                    if c.dst[0] == self.names[ci])) for ci in range(n)]
+        apart = [getattr(self.comps[ci], "split_reads", False) for ci in range(n)]
+        when = []  # per component and input: the first of its stages where the input is final
+        for ci, name in enumerate(self.names):
+            by_input = {c.dst[1]: c for c in self.system.connections if c.dst[0] == name}
+            occ = [j for j, cj in enumerate(self.stages) if cj == ci]
+            when.append([next((j for j in occ if self._final_at(by_input[v], j)), None) for v in self.inputs[name]])
+        io = []
+        for j, (ci, read, a, b) in enumerate(self._stage_io):
+            if apart[ci]:
+                sel = tuple(p for p, w in enumerate(when[ci]) if w == j)
+                io.append((ci, read, a, b, sel, self._gather_fn(ci, sel)))
+            else:
+                io.append((ci, read, a, b, None, self._gather[ci]))
+        self._stage_io = io
+        self._step_io = []
+        for ci in range(n):
+            if self._fused[ci]:
+                continue
+            if apart[ci]:
+                sel = tuple(p for p, w in enumerate(when[ci]) if w is None)
+                if sel:
+                    self._step_io.append((ci, None if len(sel) == len(when[ci]) else sel,
+                                          self._gather[ci] if len(sel) == len(when[ci]) else self._gather_fn(ci, sel)))
+            elif self._step_sets[ci]:
+                self._step_io.append((ci, None, self._gather[ci]))
 
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
@@ -339,20 +370,29 @@ class Master:
         """Per component, a function outs -> its input values: a list display over constant
         indices (with the transformations around their values), compiled once: no loop and no
         unpacking per value in the hot path."""
-        self._gather = []
-        for ci, route in enumerate(self.routes):
-            fns = dict(self.transforms[ci])
-            items = [f"x{j}(outs[{s}][{p}])" if j in fns else f"outs[{s}][{p}]" for j, (s, p) in enumerate(route)]
-            args = "".join(f", x{j}=x{j}" for j in fns)
-            code = f"lambda outs{args}: [{', '.join(items)}]"
-            self._gather.append(eval(code, {}, {f"x{j}": fn for j, fn in fns.items()}))  # noqa: S307 (ints only)
+        self._gather = [self._gather_fn(ci) for ci in range(len(self.routes))]
+
+    def _gather_fn(self, ci, positions=None):
+        """outs -> the values of component ci's inputs at ``positions`` (default: all)."""
+        route = self.routes[ci]
+        positions = range(len(route)) if positions is None else positions
+        fns = dict(self.transforms[ci])
+        items = [f"x{j}(outs[{route[j][0]}][{route[j][1]}])" if j in fns else f"outs[{route[j][0]}][{route[j][1]}]"
+                 for j in positions]
+        used = {j: fns[j] for j in positions if j in fns}
+        args = "".join(f", x{j}=x{j}" for j in used)
+        code = f"lambda outs{args}: [{', '.join(items)}]"
+        return eval(code, {}, {f"x{j}": fn for j, fn in used.items()})  # noqa: S307 (ints only)
 
     def _resolve_feedthrough(self, outs):
         """At a communication point: direct-feedthrough outputs in dependency order."""
-        comps, gather, fused = self.comps, self._gather, self._fused
+        comps, fused = self.comps, self._fused
         last = self.k >= self.n_steps
-        for ci, read, a, b in self._stage_io:
-            comps[ci].set_inputs(gather[ci](outs))
+        for ci, read, a, b, sel, gather in self._stage_io:
+            if sel is None:
+                comps[ci].set_inputs(gather(outs))
+            elif sel:
+                comps[ci].set_inputs(gather(outs), sel)
             if fused[ci] and not last:  # evaluated at t_k and stepped to t_k+1 now
                 extra = self.extra[self.names[ci]] if self.k % self.rec_every == 0 else None
                 outs[ci], self._pending[ci] = comps[ci].eval_step(self.t0 + self.k * self.h, self.h, extra)
@@ -364,10 +404,12 @@ class Master:
 
     def _step_jacobi(self, outs, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
-        comps, gather, fused, sets = self.comps, self._gather, self._fused, self._step_sets
-        for ci, c in enumerate(comps):
-            if sets[ci] and not fused[ci]:
-                c.set_inputs(gather[ci](outs))
+        comps, fused = self.comps, self._fused
+        for ci, sel, gather in self._step_io:
+            if sel is None:
+                comps[ci].set_inputs(gather(outs))
+            else:
+                comps[ci].set_inputs(gather(outs), sel)
         ended = None
         for ci, c in enumerate(comps):
             if fused[ci]:  # stepped in the resolution already

@@ -43,12 +43,13 @@ class _Broken(FormationError):
     """Another worker stopped: this one stops at the barrier."""
 
 
-def waves(master: Master, part_of: list) -> list:
+def waves(master: Master, part_of: list, stage_indices: bool = False) -> list:
     """The resolution stages of ``master`` (component indices, global order) grouped into
     waves. A stage depends on the latest earlier stage of its own component and of every
     component that drives it; a dependency on another partition's stage puts it at least one
     wave later. Each stage goes into the latest wave its dependents allow (as late as
-    possible): what no other partition waits for is resolved while the others resolve too."""
+    possible): what no other partition waits for is resolved while the others resolve too.
+    Each wave lists its stages' components, or with ``stage_indices`` the stages' indices."""
     drives = {}
     for c in master.system.connections:
         drives.setdefault(master.names.index(c.dst[0]), set()).add(master.names.index(c.src[0]))
@@ -71,9 +72,9 @@ def waves(master: Master, part_of: list) -> list:
         for i, c in deps[j]:
             wave_of[i] = min(wave_of[i], wave_of[j] - c)
     out = [[] for _ in range(last + 1)] if stages else []
-    for ci, w in zip(stages, wave_of):
-        out[w].append(ci)
-    return out
+    for j, w in enumerate(wave_of):
+        out[w].append(j)
+    return out if stage_indices else [[stages[j] for j in wave] for wave in out]
 
 
 class _Proxy:
@@ -111,8 +112,7 @@ class _PartMaster(Master):
         self.is_local = [n in local for n in self.names]
         self.shared = Shared(self, array)
         self.barrier, self.stop_flag = barrier, stop_flag
-        self.waves = waves(self, part_of)
-        self._plan_parts()
+        self._waves = waves(self, part_of, stage_indices=True)
         keep = [j for j, (c, _) in enumerate(self.record) if c in local]
         self._rec_map = [self._rec_map[j] for j in keep]
         self.record = [self.record[j] for j in keep]
@@ -132,81 +132,72 @@ class _PartMaster(Master):
         except threading.BrokenBarrierError:
             raise _Broken("another worker stopped") from None
 
-    def _plan_parts(self):
-        """Per part ("all", "state", "feedthrough", as :meth:`Master._plan_reads` splits the
-        outputs) and component: (local read function or None, start, stop, whole list) of the
-        read, or None when the part is empty; planned once, the step only looks it up."""
-        self._reads = {}
-        for part in ("all", "state", "feedthrough"):
-            plan = []
-            for ci, comp in enumerate(self.comps):
-                sp, n = self._split[ci], len(self.outputs[self.names[ci]])
-                if sp is None or part == "all":
-                    start, stop, whole, fn = 0, n, True, getattr(comp, "get_outputs", None)
-                elif part == "state":
-                    start, stop, whole, fn = 0, sp[0], False, getattr(comp, "get_state_outputs", None)
-                else:
-                    start, stop, whole, fn = sp[0], sp[0] + sp[1], False, getattr(comp, "get_feedthrough_outputs", None)
-                plan.append((fn if self.is_local[ci] else None, start, stop, whole) if stop > start or whole else None)
-            self._reads[part] = plan
+    def _publish(self, r, ci, outs, read, a, b):
+        """A local component's read of the plan (as the single process makes it), published."""
+        comp = self.comps[ci]
+        if read == "range":
+            values = comp.get_range(a, b)
+            outs[ci][a:b] = values
+            self.shared.put(r, ci, values, a)
+        elif read == "state":
+            values = comp.get_state_outputs()
+            outs[ci][:len(values)] = values
+            self.shared.put(r, ci, values, 0)
+        elif read == "all":
+            values = outs[ci] = list(comp.get_outputs())
+            self.shared.put(r, ci, values, 0)
 
-    def _read_local(self, r, ci, outs, part):
-        """Read a local component's outputs as the single process would, and publish them."""
-        read = self._reads[part][ci]
-        if read is None:
-            return
-        fn, start, stop, whole = read
-        values = fn()
-        if whole:
-            values = outs[ci] = list(values)
-        else:
-            outs[ci][start:stop] = values
-        self.shared.put(r, ci, values, start)
-
-    def _read_foreign(self, r, ci, outs, part):
-        """The same outputs of another worker's component, from the shared buffer."""
-        read = self._reads[part][ci]
-        if read is None:
-            return
-        _, start, stop, whole = read
-        values = self.shared.get(r, ci, start, stop)
-        if whole:
-            outs[ci] = values
-        else:
-            outs[ci][start:stop] = values
+    def _fetch(self, r, ci, outs, read, a, b):
+        """The same values of another worker's component, from the shared buffer."""
+        if read == "range":
+            outs[ci][a:b] = self.shared.get(r, ci, a, b)
+        elif read == "state":
+            outs[ci][:self._split[ci][0]] = self.shared.get(r, ci, 0, self._split[ci][0])
+        elif read == "all":
+            outs[ci] = self.shared.get(r, ci, 0, len(self.outputs[self.names[ci]]))
 
     def _initial_outputs(self):
         outs = [None] * len(self.comps)
         for ci in self.local:
-            self._read_local(0, ci, outs, "all")
+            self._publish(0, ci, outs, "all", 0, 0)
         self.sync()
         for ci in self.foreign:
-            self._read_foreign(0, ci, outs, "all")
+            self._fetch(0, ci, outs, "all", 0, 0)
         return outs
 
     def _resolve_feedthrough(self, outs):
-        r = self.k
-        for wave in self.waves:
-            for ci in wave:
+        r, io, comps = self.k, self._stage_io, self.comps
+        for wave in self._waves:
+            for j in wave:
+                ci, read, a, b, sel, gather = io[j]
                 if self.is_local[ci]:
-                    self.comps[ci].set_inputs(self._gather[ci](outs))
-                    self._read_local(r, ci, outs, "feedthrough")
+                    if sel is None:
+                        comps[ci].set_inputs(gather(outs))
+                    elif sel:
+                        comps[ci].set_inputs(gather(outs), sel)
+                    self._publish(r, ci, outs, read, a, b)
             self.sync()
-            for ci in wave:
+            for j in wave:
+                ci, read, a, b, _, _ = io[j]
                 if not self.is_local[ci]:
-                    self._read_foreign(r, ci, outs, "feedthrough")
+                    self._fetch(r, ci, outs, read, a, b)
 
     def _step_jacobi(self, outs, t, h):
-        comps, gather, r = self.comps, self._gather, self.k + 1
-        for ci in self.local:
-            comps[ci].set_inputs(gather[ci](outs))
+        comps, r = self.comps, self.k + 1
+        for ci, sel, gather in self._step_io:
+            if self.is_local[ci]:
+                if sel is None:
+                    comps[ci].set_inputs(gather(outs))
+                else:
+                    comps[ci].set_inputs(gather(outs), sel)
         for ci in self.local:
             comps[ci].step(t, h)
+        after = self._after_step
         for ci in self.local:
-            self._read_local(r, ci, outs, "state")
+            self._publish(r, ci, outs, after[ci], 0, 0)
         self.sync()
         for ci in self.foreign:
-            self._read_foreign(r, ci, outs, "state")
+            self._fetch(r, ci, outs, after[ci], 0, 0)
 
 
 class _StopFlag(Observer):
