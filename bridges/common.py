@@ -115,6 +115,8 @@ class HostedComponent:
         self.lease = lease
         self._last_seen = 0.0
         self.lock = threading.Lock()
+        self.deferred_error = None  # the failure of a step made after its exchange was answered
+        self._pending_step = None
 
     @property
     def ready(self) -> bool:
@@ -127,6 +129,9 @@ class HostedComponent:
 
     def _require(self, session: int, what: str) -> None:
         """Called with the lock held: the state allows ``what`` for ``session``."""
+        if self.deferred_error is not None:  # a step made after its answer failed: said now
+            error, self.deferred_error = self.deferred_error, None
+            raise BridgeStateError(f"{self.name}: {what} refused: {error}")
         if self.state != "ready":
             self.counters.add("out_of_order")
             raise BridgeStateError(f"{self.name}: {what} refused: the component is not set up (state {self.state})")
@@ -202,6 +207,35 @@ class HostedComponent:
                 nxt = list(self.component.get_outputs())
             self._log("eval_step", seq, step, t, inputs, now + nxt)
             return now, nxt, extras
+
+    def eval_then(self, seq: int, step: int, t: float, dt: float, inputs: list, session: int = 0,
+                  extra: list | None = None):
+        """Evaluate at t (outputs, the ``extra`` outputs or None) and return with the lock held;
+        the caller answers, then calls :meth:`finish_step` (always), which steps to t + dt and
+        releases the lock. A failure of that step is the error of the next request."""
+        self.lock.acquire()
+        try:
+            self._require(session, "evaluate and step")
+            self.component.set_inputs(inputs)
+            now = list(self.component.get_outputs())
+            extras = list(self.component.get_extra(extra)) if extra else None
+            self._log("eval_then_step", seq, step, t, inputs, now)
+        except BaseException:
+            self.lock.release()
+            raise
+        self._pending_step = (t, dt)
+        return now, extras
+
+    def finish_step(self) -> None:
+        try:
+            t, dt = self._pending_step
+            self._pending_step = None
+            self.component.step(t, dt)
+        except Exception as exc:
+            logger.warning("%s: the step from t=%g failed after its answer: %s", self.name, t, exc)
+            self.deferred_error = f"the step from t={t:g} failed: {exc}"
+        finally:
+            self.lock.release()
 
     def extra(self, names: list, session: int = 0) -> list:
         with self.lock:

@@ -75,6 +75,9 @@ class ZenohOptions:
     max_age: float | None = checks.opt(None, checks.positive(3600.0))  # [s] free-running: older samples count
     log: str | None = checks.opt(None, checks.text_value)  # CSV of every exchanged sample
     config: str | None = checks.opt(None, checks.text_value)  # Zenoh configuration file (TLS, ACL)
+    # lockstep: the server answers with the outputs at t and steps after answering, while the
+    # master goes on (false: it steps first and answers with the outputs after the step too)
+    pipelined: bool = checks.opt(True, checks.flag)
 
 
 def _remote(name, spec, system_name, options, index):

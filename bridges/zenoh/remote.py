@@ -28,6 +28,7 @@ from .protocol import (
     DESCRIBE,
     EVAL,
     EVAL_STEP,
+    EVAL_THEN_STEP,
     EXTRA,
     MALFORMED,
     OK,
@@ -60,6 +61,7 @@ class ZenohRemote(RemoteInputs, Component):
                  options: ZenohOptions | None = None):
         o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
         self.name, self.mode, self.timeout, self.max_age = name, o.mode, o.timeout, o.max_age
+        self.pipelined = o.pipelined
         self.key = o.key or f"formation/{o.system or system_name}/{name}"
         self.connect = list(o.connect)
         self._own_session = session is None
@@ -101,7 +103,7 @@ class ZenohRemote(RemoteInputs, Component):
         return f"{self.key}/rpc via {', '.join(self.connect) or 'scouting'}"
 
     def _call(self, kind, step, t, dt, values, text="", what="", timeout_hint=False):
-        if kind in (EVAL, STEP, EVAL_STEP):
+        if kind in (EVAL, STEP, EVAL_STEP, EVAL_THEN_STEP):
             self._extra_at = None  # extras brought by an exchange hold until the next one
         self.seq += 1
         seq = self.seq
@@ -134,6 +136,8 @@ class ZenohRemote(RemoteInputs, Component):
                 continue
             repliers.add(replier)
             got = (m.values, m.text, replier)
+            if kind == EVAL_THEN_STEP:  # the server steps after answering: no wait for its end
+                break
         if got is None and refused is not None:
             raise BridgeProtocolError(self.name, t, refused)
         if got is None:
@@ -225,11 +229,34 @@ class ZenohRemote(RemoteInputs, Component):
         """Lockstep: evaluation and step can travel in one exchange (:meth:`eval_step`)."""
         return self.mode == "lockstep"
 
+    @property
+    def deferred_step(self) -> bool:
+        """The server answers with the outputs at t and steps after answering (while this
+        master goes on); the outputs after the step come with the next exchange."""
+        return self.mode == "lockstep" and self.pipelined
+
+    def undefer(self) -> None:
+        """Asked by a master whose plan reads the outputs after the step before the next
+        exchange: the server steps first and answers with those too."""
+        self.pipelined = False
+
     def eval_step(self, t, h, extra=None):
-        """One round trip: the outputs at t with the inputs set, then the step to t + h and the
-        outputs after it; ``extra``: non-Real outputs to read at t too (a recording instant)."""
+        """One round trip: the outputs at t with the inputs set, then the step to t + h (and,
+        unless pipelined, the outputs after it); ``extra``: non-Real outputs to read at t too
+        (a recording instant)."""
         self.t = t
         text = json.dumps(list(extra)) if extra else ""
+        if self.pipelined:
+            values, reply_text, _ = self._call(EVAL_THEN_STEP, self.k, t, h, self.in_values, text,
+                                               what="evaluate, then step")
+            if len(values) != len(self.outputs):
+                raise BridgeProtocolError(self.name, t, f"evaluate, then step: {len(values)} values answered, "
+                                                        f"expected {len(self.outputs)}")
+            self.out_values = values
+            self._extra_at = (self.k, list(extra), json.loads(reply_text)) if extra and reply_text else None
+            self._dirty = False
+            self.k += 1
+            return values, None
         values, reply_text, _ = self._call(EVAL_STEP, self.k, t, h, self.in_values, text, what="evaluate and step")
         n = len(self.outputs)
         if len(values) != 2 * n:

@@ -17,6 +17,7 @@ from .protocol import (
     ERROR,
     EVAL,
     EVAL_STEP,
+    EVAL_THEN_STEP,
     EXTRA,
     MALFORMED,
     OK,
@@ -110,7 +111,8 @@ class ZenohServer:
             self._reply(query, m.kind, status, m.seq, m.step, m.t, m.dt, values, text=text, session=m.session)
 
         handler = {DESCRIBE: self._describe, SETUP: self._setup, EXTRA: self._extra, TERMINATE: self._terminate,
-                   EVAL: self._exchange, STEP: self._exchange, EVAL_STEP: self._exchange}.get(m.kind)
+                   EVAL: self._exchange, STEP: self._exchange, EVAL_STEP: self._exchange,
+                   EVAL_THEN_STEP: self._exchange}.get(m.kind)
         if handler is None:
             host.counters.add("malformed")
             reply(MALFORMED, text=f"kind {m.kind} not served")
@@ -184,6 +186,19 @@ class ZenohServer:
                 names = json.loads(m.text) if m.text else None
                 if isinstance(names, list) and names:
                     text = json.dumps(host.extra(names, m.session))
+            elif m.kind == EVAL_THEN_STEP:  # the outputs at t answered first, the step made after
+                names = json.loads(m.text) if m.text else None
+                out, extras = host.eval_then(m.seq, m.step, m.t, m.dt, m.values, m.session,
+                                             names if isinstance(names, list) else None)
+                try:
+                    text = json.dumps(extras) if extras is not None else ""
+                    rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, text, session=m.session)
+                    host.last_seq, host.last_reply = m.seq, rep
+                    host.counters.add("sent")
+                    query.reply(query.key_expr, rep)
+                finally:
+                    host.finish_step()
+                return
             else:  # EVAL_STEP: outputs at t, then after the step; the extras asked for, at t
                 names = json.loads(m.text) if m.text else None
                 now, nxt, extras = host.eval_step(m.seq, m.step, m.t, m.dt, m.values, m.session,

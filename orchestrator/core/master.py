@@ -178,20 +178,34 @@ class Master:
         # a remote component whose inputs are all final at its only stage evaluates and steps
         # in one exchange there (eval_step: one round trip per step instead of two)
         self._fused = [False] * len(self.names)
+        self._deferred = set()  # fused, and the outputs after its step come with its next exchange
         for ci, n in enumerate(self.names):
             comp = self.comps[ci]
             if self.ordering != "jacobi" or not getattr(comp, "fusable", False) or self.stages.count(ci) != 1:
                 continue
             at = self.stages.index(ci)
-            # every input final at the stage: a state-only output, or one computed in an earlier stage
-            ok = all(self.variables[c.src[0]][c.src[1]].depends == () or
-                     self._node_stage.get(c.src, len(self.stages)) < at
-                     for c in self.system.connections if c.dst[0] == n)
+            # every input final at the stage: a state-only output, or one computed in an earlier
+            # stage (a component that may defer its step: its outputs only after its stage)
+            def final(c, at=at):
+                src = self.names.index(c.src[0])
+                if getattr(self.comps[src], "deferred_step", False) and src in self.stages:
+                    return self.stages.index(src) < at
+                return (self.variables[c.src[0]][c.src[1]].depends == () or
+                        self._node_stage.get(c.src, len(self.stages)) < at)
+            ok = all(final(c) for c in self.system.connections if c.dst[0] == n)
             if ok and getattr(comp, "deferred_step", False):
                 # the outputs after the step arrive with the next exchange: nobody may read them
-                # before this stage (consumers unstaged, or staged after it only)
+                # before this stage; a consumer that sets its inputs apart sets them at its first
+                # stage after this one (or in the step), any other must be staged after it only
                 consumers = {self.names.index(c.dst[0]) for c in self.system.connections if c.src[0] == n}
-                ok = all(p > at for cj in consumers for p, s in enumerate(self.stages) if s == cj)
+                allowed = all(getattr(self.comps[cj], "split_reads", False) or
+                              all(p > at for p, s in enumerate(self.stages) if s == cj) for cj in consumers)
+                if allowed:
+                    self._deferred.add(ci)
+                elif hasattr(comp, "undefer"):  # it can answer with the outputs after the step too
+                    comp.undefer()
+                else:
+                    ok = False
             self._fused[ci] = ok
         self._plan_jacobi_io()
         self._pending = [None] * len(self.names)
@@ -204,7 +218,10 @@ class Master:
         stage ``at``: a state-only output, an output of an unstaged component (read after the
         step) or a node computed in an earlier stage."""
         src = c.src
-        return (self.variables[src[0]][src[1]].depends == () or self.names.index(src[0]) not in self.stages
+        ci = self.names.index(src[0])
+        if ci in self._deferred:  # its outputs of this point arrive at its stage (state-only ones too)
+            return self.stages.index(ci) < at
+        return (self.variables[src[0]][src[1]].depends == () or ci not in self.stages
                 or self._node_stage.get(src, len(self.stages)) < at)
 
     def _plan_jacobi_io(self):

@@ -139,8 +139,9 @@ def test_covert2_with_f1_controller_on_virtual_bus_matches_local(fmu_dir, run_al
         assert a[r]["alarm_time"] == b[r]["alarm_time"] and a[r]["aux_alarm_time"] == b[r]["aux_alarm_time"]
         assert a[r]["heading_offset_end_deg"] == pytest.approx(b[r]["heading_offset_end_deg"], abs=0.05)
     st = oc.result.stats["remote"]["f1.ctrl"]
-    # one reset, per step the feedthrough evaluation and the step, and the evaluation at t = 150
-    assert st["malformed"] == st["stale"] == st["out_of_range"] == 0 and st["received"] == 1 + 2 * 15000 + 1
+    # one reset, per step one exchange (evaluate at t, then step: every reader of the controller
+    # sets its inputs from it after its stage), and the evaluation at t = 150
+    assert st["malformed"] == st["stale"] == st["out_of_range"] == 0 and st["received"] == 1 + 15000 + 1
 
 
 def test_silent_node_ends_run_within_two_steps(fmu_dir, tmp_path):

@@ -129,8 +129,10 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
                             pass
 
     try:
-        oc = run_scenario(covert1({"leader.ctrl": remote_spec(port)}, stop=6.0), tmp_path / "r", fmu_dir,
-                          progress=attack, make_figures=False)
+        # not pipelined: the master reads every answer to each request (pipelined, it stops at
+        # the server's and does not see the foreign ones that come later)
+        oc = run_scenario(covert1({"leader.ctrl": remote_spec(port, pipelined=False)}, stop=6.0), tmp_path / "r",
+                          fmu_dir, progress=attack, make_figures=False)
         local = run_scenario(covert1({}, stop=6.0), tmp_path / "l", fmu_dir, make_figures=False)
         assert np.array_equal(oc.result.data, local.result.data)
         c = server.hosts["leader.ctrl"].counters
@@ -211,3 +213,21 @@ def test_impostor_present_before_setup_stops_the_run(fmu_dir, tmp_path):
         impostor.undeclare()
         rogue.close()
         server.close()
+
+
+def test_a_step_failing_after_its_answer_is_the_error_of_the_next_request(fmu_dir):
+    """Pipelined exchange: the host answers with the outputs at t, then steps; a step that
+    fails there (a plant fed a non-finite torque) is reported by the next request, never lost."""
+    from bridges.common import BridgeStateError, HostedComponent
+
+    host = HostedComponent("p", LocalFMU("p", fmu_dir / "RobotPlant.fmu"))
+    host.setup(0.0, 1.0, {}, ["torque.tau_v", "torque.tau_w"], ["pose.x"], session=5)
+    now, _ = host.eval_then(1, 0, 0.0, 0.01, [1.0, 0.0], session=5)
+    host.finish_step()
+    assert now == [0.0] and host.deferred_error is None
+    host.eval_then(2, 1, 0.01, 0.01, [float("nan"), 0.0], session=5)
+    host.finish_step()  # the step fails here, after the answer
+    with pytest.raises(BridgeStateError, match=r"the step from t=0.01 failed: .*torque input is not finite"):
+        host.evaluate(3, 2, 0.02, [0.0, 0.0], session=5)
+    assert not host.lock.locked()
+    host.terminate()
