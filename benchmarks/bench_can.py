@@ -26,34 +26,43 @@ from orchestrator.formation import leader_pair_system
 from orchestrator.runner import ensure_fmus
 
 
-def raw_rtt(interface, channel, n=2000):
+def raw_rtt(interface, channel, n=2000, k_out=1, k_back=1):
+    """Round trips of a burst: k_out frames out, an echo node (a thread with its own bus)
+    answers the last of them with k_back frames; the time until the last answer is in."""
     a, b = open_bus(interface, channel), open_bus(interface, channel)
     stop = threading.Event()
 
     def echo():
         while not stop.is_set():
             m = b.recv(timeout=0.1)
-            if m is not None and m.arbitration_id == 0x10:
-                b.send(can.Message(arbitration_id=0x11, data=m.data, is_extended_id=False))
+            if m is not None and m.arbitration_id == 0x10 and m.data[0] == k_out - 1:
+                for j in range(k_back):
+                    b.send(can.Message(arbitration_id=0x11, data=bytes([j]) + m.data[1:], is_extended_id=False))
 
     th = threading.Thread(target=echo, daemon=True)
     th.start()
     lat = []
     for i in range(n):
         t = time.perf_counter()
-        a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(8, "little"), is_extended_id=False))
-        while True:
+        for j in range(k_out):
+            a.send(can.Message(arbitration_id=0x10, data=bytes([j]) + (i % 2**56).to_bytes(7, "little"),
+                               is_extended_id=False))
+        got = 0
+        while got < k_back:
             m = a.recv(timeout=1.0)
             if m is None:
                 raise RuntimeError("no echo")
             if m.arbitration_id == 0x11:
-                break
+                got += 1
         lat.append(time.perf_counter() - t)
     stop.set()
     th.join()
     a.shutdown()
     b.shutdown()
     return np.array(lat)
+
+
+_PLAN: dict = {}  # the served controller's inputs and outputs, as the master plans them
 
 
 def pair(fmu_dir, interface, channel, remote):
@@ -67,6 +76,7 @@ def pair(fmu_dir, interface, channel, remote):
         served = LocalFMU("ctrl", s.components["ctrl"].source)
         bus = open_bus(interface, channel)
         lay = layout_for(served.variables, 0x100, m.inputs["ctrl"], m.outputs["ctrl"])
+        _PLAN.update(inputs=m.inputs["ctrl"], outputs=m.outputs["ctrl"])
         server = CanServer([CanNode(HostedComponent("ctrl", served), lay, bus,
                                     parameters=s.components["ctrl"].parameters)], bus)
         spec = ComponentSpec("ctrl", s.components["ctrl"].source, {},
@@ -95,6 +105,7 @@ def main():
           f"max {lat.max() * 1e6:7.1f} us")
     loc = pair(fmu_dir, args.interface, args.channel, False)
     rem = pair(fmu_dir, args.interface, args.channel, True)
+    rem_plan = _PLAN
     st = rem.stats["remote"]["ctrl"]
     frames = (st["sent"]) / rem.steps
     added = (rem.wall_time - loc.wall_time) / 3000
@@ -103,7 +114,15 @@ def main():
     print(f"  controller on CAN  : {rem.wall_time * 1e3 / 3000:7.3f} ms/step "
           f"(+{added * 1e6:7.1f} us/step, {frames:.1f} frames sent/step, "
           f"{st['exchanges'] / rem.steps:.2f} exchanges/step)")
+    # what one exchange moves: the input frames and the command out; the output frames and
+    # the status back (the layout of the served controller)
+    lay = layout_for(LocalFMU("ctrl", leader_pair_system(fmu_dir, {}).components["ctrl"].source).variables, 0x100,
+                     rem_plan["inputs"], rem_plan["outputs"])
+    k_out, k_back = round(frames), lay.out_frames() + 1
+    burst = raw_rtt(args.interface, args.channel, k_out=k_out, k_back=k_back)
     print(f"  added cost per step / raw frame round trip (p50): {added / np.percentile(lat, 50):5.2f}")
+    print(f"  raw exchange of the same frames ({k_out} out, {k_back} back, p50 "
+          f"{np.percentile(burst, 50) * 1e6:6.1f} us): added cost / it {added / np.percentile(burst, 50):5.2f}")
     print(f"  largest |x_CAN - x_local| : {np.abs(rem.data[:, 1] - loc.data[:, 1]).max():.2e} m")
 
 

@@ -298,3 +298,40 @@ def test_percent_signs_in_an_fmu_error_reach_the_host_as_text(fmu_dir):
     with pytest.raises(ComponentError) as info:
         c.setup(0.0, 1.0, {"cart.w_profile": "bad %s%s%n%s profile"}, [], ["pose.x"])
     assert "segment 'bad %s%s%n%s profile'" in str(info.value)
+
+
+def test_each_feedthrough_part_is_computed_once_when_its_inputs_change(fmu_dir):
+    """The plant's acceleration waits for the torque, its separation for the leader's pose:
+    setting one input group recomputes that part alone, reading again recomputes nothing,
+    and the values equal the pure math."""
+    import gc
+
+    c = fmu(fmu_dir, "RobotPlant", "parts_plant", ["torque.tau_v", "torque.tau_w", "leader_pose.x", "leader_pose.y",
+                                                   "leader_pose.theta"], ["acc.v_dot", "acc.w_dot", "sep.L", "sep.psi"])
+    slave = next(o for o in gc.get_objects() if type(o).__name__ == "RobotPlant" and not isinstance(o, type)
+                 and getattr(o, "instance_name", None) == "parts_plant")
+    calls = {"compute_acc": 0, "compute_sep": 0}
+    for name in calls:
+        method = getattr(slave, name)
+
+        def counted(t, method=method, name=name):
+            calls[name] += 1
+            method(t)
+        setattr(slave, name, counted)
+    c.get_range(0, 4)  # after initialisation: nothing stale
+    assert calls == {"compute_acc": 0, "compute_sep": 0}
+    c.set_inputs([2.0, -0.5], (0, 1))
+    assert c.get_range(0, 2) == list(acceleration(0.0, 0.0, 2.0, -0.5, RP))
+    assert calls == {"compute_acc": 1, "compute_sep": 0}
+    c.set_inputs([1.0, 0.5, 0.3], (2, 3, 4))
+    x0 = (0.0, 0.0, 0.0, 0.0, 0.0)
+    assert c.get_range(2, 4) == list(separation_bearing((1.0, 0.5, 0.3), x0, RobotParams(d=0.4)))
+    c.get_range(0, 4)
+    c.set_inputs([1.0, 0.5, 0.3], (2, 3, 4))  # the same values: nothing changes
+    c.get_range(0, 4)
+    assert calls == {"compute_acc": 1, "compute_sep": 1}
+    c.step(0.0, H)  # the state changed: both parts are stale again, computed once each
+    c.get_range(0, 4)
+    c.get_range(0, 4)
+    assert calls == {"compute_acc": 2, "compute_sep": 2}
+    c.terminate()

@@ -156,3 +156,31 @@ def test_observers_see_every_communication_point_and_can_stop_the_run():
     res = m.run(observers=[obs])
     assert obs.points == [0, 1, 2, 3] and obs.steps == 3
     assert res.stats["count"]["points"] == 4 and "enough" in res.stats["count"]["error"]
+
+
+def test_slave_slots_are_checked_when_the_class_is_laid_out():
+    """A slot names consecutive variables (it becomes a slice of the value list); parts cover
+    each feedthrough output once; a slot that breaks either rule is a TypeError at once."""
+    from fmus.slave import In, LawSlave, Out
+
+    class Gap(LawSlave):
+        VARS = [In("a"), In("b"), In("c")]
+        SLOTS = {"ac": ("a", "c")}
+
+    with pytest.raises(TypeError, match="not consecutive"):
+        Gap._layout()
+
+    class Uncovered(LawSlave):
+        SPLIT = True
+        VARS = [In("u"), Out("y", depends=("u",)), Out("z", depends=("u",))]
+        PARTS = {"y": ("compute_y", ("u",), ("y",))}
+
+    with pytest.raises(TypeError, match="cover each feedthrough output once"):
+        Uncovered._layout()
+
+    class Fine(LawSlave):
+        VARS = [In("a"), In("b"), Out("y", depends=("a",))]
+        SLOTS = {"ab": ("a", "b"), "y": "y"}
+
+    lay = Fine._layout()
+    assert (lay["slots"].ab, lay["slots"].y) == (slice(0, 2), 2)
