@@ -82,7 +82,7 @@ class {model}(_Impl):
 
 def _sources():
     """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
-    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / "slave.py", FMUS_DIR / "names.py"]
+    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / "slave.py", FMUS_DIR / "layout.py", FMUS_DIR / "names.py"]
     files += sorted((FMUS_DIR / "sources").glob("*.py"))
     return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py"]
 
@@ -99,6 +99,7 @@ def core_hash() -> str:
 def _rewrite(text: str, pkg: str) -> str:
     return (text.replace("from formation_law", f"from {pkg}.law")
             .replace("from fmus.slave", f"from {pkg}.slave")
+            .replace("from fmus.layout", f"from {pkg}.layout")
             .replace("from fmus import names", f"from {pkg} import names")
             .replace("from fmus.sources.", f"from {pkg}.sources."))
 
@@ -111,6 +112,7 @@ def _stage_core(tmp: Path, pkg: str) -> Path:
     for f in LAW_DIR.glob("*.py"):
         (core / "law" / f.name).write_text(_rewrite(f.read_text(), pkg))
     (core / "slave.py").write_text(_rewrite((FMUS_DIR / "slave.py").read_text(), pkg))
+    (core / "layout.py").write_text(_rewrite((FMUS_DIR / "layout.py").read_text(), pkg))
     (core / "names.py").write_text(_rewrite((FMUS_DIR / "names.py").read_text(), pkg))
     for f in (FMUS_DIR / "sources").glob("*.py"):
         (core / "sources" / f.name).write_text(_rewrite(f.read_text(), pkg))

@@ -8,77 +8,26 @@ fmi2GetFMUstate/SetFMUstate, and turns a Python exception into an FMU log messag
 instance, the simulation time and the error (pythonfmu would otherwise report a bare
 "fatal").
 
-This file is bundled into every FMU under a content-hashed package name (see
-:mod:`fmus.build`); it imports nothing of the project.
+This file and :mod:`fmus.layout` (the variable table, slots, parts and call plans) are
+bundled into every FMU under a content-hashed package name (see :mod:`fmus.build`); they
+import nothing else of the project.
 """
 
 from __future__ import annotations
 
 import copy
-import json
 import math
-import operator
 import traceback
-from dataclasses import dataclass
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from fmus.layout import CAST as _CAST
+from fmus.layout import In, Out, P, Var, array, layout, read_plan, state_from_bytes, state_to_bytes, write_plan  # noqa: F401,E501 (the table, re-exported)
+
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 _STATE_KEYS = {"v", "t", "ready", "clock", "model"}
-
-
-@dataclass(frozen=True)
-class Var:
-    """One FMU variable. ``depends``: for an output, the inputs it depends on directly
-    (direct feedthrough); ``None`` means none."""
-
-    name: str
-    causality: str  # "parameter", "input", "output"
-    start: object = 0.0
-    unit: str = ""
-    description: str = ""
-    type: str = "Real"
-    depends: tuple | None = None
-    tunable: bool = False
-
-
-def P(name, start, unit="", description="", type=None, tunable=False):  # noqa: N802 - table shorthand
-    """A parameter (type inferred from the start value)."""
-    t = type or {bool: "Boolean", int: "Integer", str: "String"}.get(start.__class__, "Real")
-    return Var(name, "parameter", start, unit, description, t, None, tunable)
-
-
-def In(name, start=0.0, unit="", description="", type="Real"):  # noqa: N802
-    return Var(name, "input", start, unit, description, type)
-
-
-def Out(name, start=0.0, unit="", description="", type="Real", depends=None):  # noqa: N802
-    return Var(name, "output", start, unit, description, type, tuple(depends) if depends else None)
-
-
-def array(prefix, n, factory, names=None, **kw):
-    """Variables ``prefix[1]`` .. ``prefix[n]`` (1-based, as Modelica tools export arrays)."""
-    return [factory(f"{prefix}[{i + 1}]", **{**kw, "description": f"{kw.get('description', '')} "
-                                                                  f"{names[i] if names else i + 1}".strip()})
-            for i in range(n)]
-
-
-class _Slots:
-    """Named positions in an FMU's value list (a variable's position is its value reference):
-    an int for one variable, a slice for consecutive ones (checked when the class is made)."""
-
-    def __init__(self, table: dict, index: dict, model: str):
-        for key, names in table.items():
-            if isinstance(names, str):
-                setattr(self, key, index[names])
-                continue
-            pos = [index[n] for n in names]
-            if pos != list(range(pos[0], pos[0] + len(pos))):
-                raise TypeError(f"{model}: slot {key!r}: variables {names} are not consecutive in VARS")
-            setattr(self, key, slice(pos[0], pos[-1] + 1))
 
 
 class LawSlave(Fmi2Slave):
@@ -115,44 +64,10 @@ class LawSlave(Fmi2Slave):
 
     @classmethod
     def _layout(cls):
-        """What depends on the class only, made once per class: names, slots, casts, the
-        positions of Real outputs (all, state-only) and of settable Real variables."""
+        """What depends on the class only, made once per class (:func:`fmus.layout.layout`)."""
         lay = LawSlave._layouts.get(cls)
         if lay is None:
-            names = [var.name for var in cls.VARS]
-            index = {n: i for i, n in enumerate(names)}
-            if len(index) != len(names):
-                raise TypeError(f"{cls.__name__}: a variable name appears twice in VARS")
-            real_out = [i for i, var in enumerate(cls.VARS) if var.causality == "output" and var.type == "Real"]
-            ft_out = [i for i, var in enumerate(cls.VARS) if var.causality == "output" and var.depends is not None]
-            ins = [i for i, var in enumerate(cls.VARS) if var.causality != "output"]
-            if cls.PARTS:  # multi-part models compute their state-only outputs apart
-                if not cls.SPLIT:
-                    raise TypeError(f"{cls.__name__}: PARTS needs SPLIT")
-                parts = [(method, [index[n] for n in outs]) for method, _, outs in cls.PARTS.values()]
-                part_in = {i: tuple(p for p, (_, p_ins, _) in enumerate(cls.PARTS.values()) if names[i] in p_ins)
-                           for i in ins}
-                for i in ins:  # parameters (and inputs no part reads) make every part stale
-                    part_in[i] = part_in[i] or tuple(range(len(parts)))
-                covered = sorted(i for _, outs in parts for i in outs)
-                if covered != ft_out:
-                    raise TypeError(f"{cls.__name__}: PARTS must cover each feedthrough output once")
-            else:
-                parts = [(None, ft_out)]
-                part_in = {i: (0,) for i in ins}
-            part_out = {i: p for p, (_, outs) in enumerate(parts) for i in outs}
-            lay = LawSlave._layouts[cls] = {
-                "names": names,
-                "slots": _Slots(cls.slots(), index, cls.__name__),
-                "state_only": frozenset(i for i, var in enumerate(cls.VARS)
-                                        if var.causality != "output" or var.depends is None),
-                "real": frozenset(i for i, var in enumerate(cls.VARS) if var.type == "Real"),
-                "settable": frozenset(i for i, var in enumerate(cls.VARS)
-                                      if var.type == "Real" and var.causality != "output"),
-                "real_out": real_out,
-                "real_state_out": [i for i in real_out if cls.VARS[i].depends is None],
-                "parts": parts, "part_in": part_in, "part_out": part_out,
-            }
+            lay = LawSlave._layouts[cls] = layout(cls.__name__, cls.VARS, cls.slots(), cls.PARTS, cls.SPLIT)
         return lay
 
     def __init__(self, **kwargs):
@@ -247,41 +162,8 @@ class LawSlave(Fmi2Slave):
 
     # the value references of a call are planned once per distinct list (a master asks for the
     # same lists every step): runs of consecutive references become slices of ``fv``
-    @staticmethod
-    def _runs(vrs) -> list:
-        """[(first vr, end vr, first position in the call)] of the consecutive runs in vrs."""
-        runs = []
-        for j, vr in enumerate(vrs):
-            if runs and vr == runs[-1][1]:
-                runs[-1][1] += 1
-            else:
-                runs.append([vr, vr + 1, j])
-        return [tuple(r) for r in runs]
-
     def _get_plan(self, vrs):
-        lay = self._layout()
-        bad = [vr for vr in vrs if vr not in lay["real"]]
-        if bad:
-            raise TypeError(f"value references {bad} are not Real variables")
-        runs = self._runs(vrs)
-        if not runs:
-            read = lambda fv: []  # noqa: E731
-        elif len(runs) == 1:
-            read = operator.itemgetter(slice(runs[0][0], runs[0][1]))
-        elif len(runs) == 2:
-            (a, b, _), (c, d, _) = runs
-            read = lambda fv: fv[a:b] + fv[c:d]  # noqa: E731
-        else:
-            pick = operator.itemgetter(*vrs)
-            read = lambda fv: list(pick(fv))  # noqa: E731
-        # what the call needs computed: the state-only outputs, the parts it reads
-        state = any(vr in lay["state_only"] for vr in vrs)
-        parts = sorted({lay["part_out"][vr] for vr in vrs if vr in lay["part_out"]})
-        if not self.SPLIT and (state or parts):  # one compute for everything
-            state, parts = False, [0]
-        if len(self._parts) == 1 and parts:  # compute() does the state-only outputs too
-            state = False
-        plan = self._get_plans[tuple(vrs)] = (read, state, tuple(parts))
+        plan = self._get_plans[tuple(vrs)] = read_plan(self._layout(), vrs, self.SPLIT)
         return plan
 
     def get_real(self, vrs):
@@ -300,19 +182,7 @@ class LawSlave(Fmi2Slave):
             return [math.nan] * len(vrs)
 
     def _set_plan(self, vrs):
-        bad = [vr for vr in vrs if vr not in self._layout()["settable"]]
-        if bad:
-            raise TypeError(f"value references {bad} are not Real inputs or parameters")
-        part_in = self._layout()["part_in"]
-        runs = []  # consecutive references that make the same parts stale
-        for j, vr in enumerate(vrs):
-            if runs and vr == runs[-1][1] and part_in[vr] == runs[-1][3]:
-                runs[-1][1] += 1
-            else:
-                runs.append([vr, vr + 1, j, part_in[vr]])
-        plan = self._set_plans[tuple(vrs)] = (
-            (slice(runs[0][0], runs[0][1]), runs[0][3]) if len(runs) == 1 else None,
-            tuple((slice(a, b), slice(j, j + b - a), parts) for a, b, j, parts in runs))
+        plan = self._set_plans[tuple(vrs)] = write_plan(self._layout(), vrs)
         return plan
 
     def set_real(self, vrs, values):
@@ -499,20 +369,8 @@ class LawSlave(Fmi2Slave):
         except BaseException as exc:
             self._fail("setFMUstate", self.t, exc)
 
-    @staticmethod
-    def _fmu_state_to_bytes(state) -> bytes:
-        try:
-            return json.dumps(state).encode("utf-8")
-        except BaseException as exc:
-            return json.dumps({"invalid": f"{type(exc).__name__}: {exc}"}).encode("utf-8")
-
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes):
-        try:
-            state = json.loads(bytes(data).decode("utf-8"))
-            return state if isinstance(state, dict) else {"invalid": "serialized FMU state is not an object"}
-        except BaseException as exc:
-            return {"invalid": f"serialized FMU state unreadable ({type(exc).__name__}: {exc})"}
+    _fmu_state_to_bytes = staticmethod(state_to_bytes)
+    _fmu_state_from_bytes = staticmethod(state_from_bytes)
 
     # -- to implement -----------------------------------------------------------------------
     def setup(self) -> None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import ctypes
 import logging
 from pathlib import Path
-from typing import Protocol, runtime_checkable
 
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -25,52 +24,15 @@ from fmpy.logging import addLoggerProxy
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
 from .fmi_io import groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
+from .protocol import Component, SupportsStats  # noqa: F401 (re-exported)
 from .safezip import display, extracted_once
 
 logger = logging.getLogger(__name__)
 
 
-@runtime_checkable
-class SupportsStats(Protocol):
-    """Optional: a component that reports traffic statistics (remote ones) for the summary."""
-
-    def stats(self) -> dict: ...
-
-
 # FMI callback structures handed to FMU instances: kept for the life of the process, since an
 # instance (or the library it lives in) may call its logger after the Python side let go of it
 _CALLBACKS: list = []
-
-
-class Component:
-    """Protocol every component implements (local FMU, Zenoh remote, CAN remote)."""
-
-    name: str
-    variables: dict  # name -> VarInfo
-    typed = False  # True: set_inputs/get_outputs carry every FMI type, not only Real
-
-    def setup(self, start_time: float, stop_time: float, parameters: dict, inputs: list, outputs: list) -> None:
-        """Instantiate, apply parameters, enter/exit initialisation. ``inputs``/``outputs`` fix
-        the order of the values exchanged with :meth:`set_inputs` and :meth:`get_outputs`."""
-        raise NotImplementedError
-
-    def set_inputs(self, values: list, which: tuple | None = None) -> None:
-        """Set the inputs: all (``values`` in the order of ``inputs``), or those at the positions
-        in ``which`` (``values`` then holds theirs, in that order; the others keep theirs)."""
-        raise NotImplementedError
-
-    def step(self, t: float, h: float) -> None:
-        raise NotImplementedError
-
-    def get_outputs(self) -> list:
-        raise NotImplementedError
-
-    def get_extra(self, names: list) -> list:
-        """Values of non-Real outputs (read at recording instants only)."""
-        raise NotImplementedError
-
-    def terminate(self) -> None:
-        raise NotImplementedError
 
 
 class LocalFMU(Component):

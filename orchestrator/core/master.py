@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interrupt
+from . import interrupt, stepplan
 from .component import Component, SupportsStats
 from .errors import (
     ComponentError,
@@ -107,6 +107,12 @@ class Master:
                     raise SystemDescriptionError(
                         f'connection "{c.src[0]}"."{c.src[1]}" -> "{c.dst[0]}"."{c.dst[1]}": {vtype} signal {end} '
                         f"'{comp}', which is served remotely: only Real signals cross a transport")
+        record, extra = self._plan_record(record, outputs)
+        self._order_and_route(inputs, outputs, extra, record, idx)
+
+    def _plan_record(self, record, outputs):
+        """The recorded (component, output) list and, per component, the outputs read at
+        recording instants only (``extra``); the others join ``outputs``."""
         extra = {n: [] for n in self.names}
         connected = {c.src for c in self.system.connections}
         if record == "all":
@@ -124,6 +130,9 @@ class Master:
                 extra[comp].append(var)
             else:
                 outputs[comp].append(var)
+        return record, extra
+
+    def _order_and_route(self, inputs, outputs, extra, record, idx):
         # state-only outputs first (read apart from the others, see _split), then the others
         # by the stage that computes them (each stage reads one range); within each, and for
         # the inputs, value-reference order: a call's references are consecutive runs
@@ -165,135 +174,10 @@ class Master:
         self.column_units = ["s"] + [self.variables[c][v].unit for c, v in self.record]
 
     def _plan_reads(self, outputs):
-        """Jacobi reads a staged component's state-only outputs after the step and the others
-        when it resolves feedthrough (each read once per step): per component (n_state,
-        n_other), or None (every output in one read)."""
-        staged = set(self.stages)
-        self._split = [None] * len(self.names)
-        for ci, n in enumerate(self.names):
-            n_state = sum(1 for v in outputs[n] if self.variables[n][v].depends == ())
-            if ci in staged and getattr(self.comps[ci], "split_reads", False) and \
-                    all(self.variables[n][v].type == "Real" for v in outputs[n]):
-                self._split[ci] = (n_state, len(outputs[n]) - n_state)
-        # a remote component whose inputs are all final at its only stage evaluates and steps
-        # in one exchange there (eval_step: one round trip per step instead of two)
-        self._fused = [False] * len(self.names)
-        self._deferred = set()  # fused, and the outputs after its step come with its next exchange
-        for ci, n in enumerate(self.names):
-            comp = self.comps[ci]
-            if self.ordering != "jacobi" or not getattr(comp, "fusable", False) or self.stages.count(ci) != 1:
-                continue
-            at = self.stages.index(ci)
-            # every input final at the stage: a state-only output, or one computed in an earlier
-            # stage (a component that may defer its step: its outputs only after its stage)
-            def final(c, at=at):
-                src = self.names.index(c.src[0])
-                if getattr(self.comps[src], "deferred_step", False) and src in self.stages:
-                    return self.stages.index(src) < at
-                return (self.variables[c.src[0]][c.src[1]].depends == () or
-                        self._node_stage.get(c.src, len(self.stages)) < at)
-            ok = all(final(c) for c in self.system.connections if c.dst[0] == n)
-            if ok and getattr(comp, "deferred_step", False):
-                # the outputs after the step arrive with the next exchange: nobody may read them
-                # before this stage; a consumer that sets its inputs apart sets them at its first
-                # stage after this one (or in the step), any other must be staged after it only
-                consumers = {self.names.index(c.dst[0]) for c in self.system.connections if c.src[0] == n}
-                allowed = all(getattr(self.comps[cj], "split_reads", False) or
-                              all(p > at for p, s in enumerate(self.stages) if s == cj) for cj in consumers)
-                if allowed:
-                    self._deferred.add(ci)
-                elif hasattr(comp, "undefer"):  # it can answer with the outputs after the step too
-                    comp.undefer()
-                else:
-                    ok = False
-            self._fused[ci] = ok
-        self._plan_jacobi_io()
-        self._pending = [None] * len(self.names)
-        for ci, n in enumerate(self.names):  # remote components bring recorded extras with a step
-            if self.extra[n] and hasattr(self.comps[ci], "plan_extras"):
-                self.comps[ci].plan_extras(self.extra[n], self.rec_every)
+        stepplan.plan_reads(self, outputs)
 
     def _final_at(self, c, at: int) -> bool:
-        """The source of connection c holds its value for this communication point before
-        stage ``at``: a state-only output, an output of an unstaged component (read after the
-        step) or a node computed in an earlier stage."""
-        src = c.src
-        ci = self.names.index(src[0])
-        if ci in self._deferred:  # its outputs of this point arrive at its stage (state-only ones too)
-            return self.stages.index(ci) < at
-        return (self.variables[src[0]][src[1]].depends == () or ci not in self.stages
-                or self._node_stage.get(src, len(self.stages)) < at)
-
-    def _plan_jacobi_io(self):
-        """The reads and writes of a Jacobi step, each made once and no earlier than needed:
-
-        - each stage of a component that reads its outputs apart reads the outputs that stage
-          computes, no others (``_stage_io``: per stage, (component, "all" | "range" | None,
-          first, end position));
-        - a staged component's state-only outputs are read with its first stage's read (one
-          call instead of one after the step and one at the stage) when nobody reads them
-          before that stage (``_after_step``: "all", "state" or None);
-        - a component whose inputs can be set apart (``split_reads``) gets at each stage the
-          inputs that became final for it there, and in the step the ones final at none of its
-          stages; any other component gets all its inputs at each of its stages and, unless
-          they were all final at its last stage, in the step (``_step_sets``).
-
-        ``_stage_io``: per stage (component, read, first, end, inputs to set: None for all,
-        gather function); ``_step_io``: (component, inputs to set, gather function) for the
-        components the step sets inputs of."""
-        n = len(self.names)
-        first = {ci: self.stages.index(ci) for ci in set(self.stages)}
-        last = {ci: len(self.stages) - 1 - self.stages[::-1].index(ci) for ci in set(self.stages)}
-        self._after_step = [None if self._fused[ci] else "all" if self._split[ci] is None else
-                            "state" if self._split[ci][0] else None for ci in range(n)]
-        deferred = set()
-        for ci, sp in enumerate(self._split):
-            if sp is None or not sp[0] or self._fused[ci]:
-                continue
-            name = self.names[ci]
-            readers = {self.names.index(c.dst[0]) for c in self.system.connections
-                       if c.src[0] == name and self.variables[name][c.src[1]].depends == ()}
-            if all(cj != ci and first.get(cj, n + len(self.stages)) > first[ci] for cj in readers):
-                deferred.add(ci)
-                self._after_step[ci] = None
-        self._stage_io = []
-        for j, ci in enumerate(self.stages):
-            sp, name = self._split[ci], self.names[ci]
-            if sp is None:
-                self._stage_io.append((ci, "all", 0, 0))
-                continue
-            mine = [p for p, v in enumerate(self.outputs[name]) if self._node_stage.get((name, v)) == j]
-            a, b = (mine[0], mine[-1] + 1) if mine else (sp[0], sp[0])
-            if ci in deferred and j == first[ci]:
-                a = 0
-            self._stage_io.append((ci, "range" if b > a else None, a, b))
-        self._step_sets = [not (ci in last and all(self._final_at(c, last[ci]) for c in self.system.connections
-                                                   if c.dst[0] == self.names[ci])) for ci in range(n)]
-        apart = [getattr(self.comps[ci], "split_reads", False) for ci in range(n)]
-        when = []  # per component and input: the first of its stages where the input is final
-        for ci, name in enumerate(self.names):
-            by_input = {c.dst[1]: c for c in self.system.connections if c.dst[0] == name}
-            occ = [j for j, cj in enumerate(self.stages) if cj == ci]
-            when.append([next((j for j in occ if self._final_at(by_input[v], j)), None) for v in self.inputs[name]])
-        io = []
-        for j, (ci, read, a, b) in enumerate(self._stage_io):
-            if apart[ci]:
-                sel = tuple(p for p, w in enumerate(when[ci]) if w == j)
-                io.append((ci, read, a, b, sel, self._gather_fn(ci, sel)))
-            else:
-                io.append((ci, read, a, b, None, self._gather[ci]))
-        self._stage_io = io
-        self._step_io = []
-        for ci in range(n):
-            if self._fused[ci]:
-                continue
-            if apart[ci]:
-                sel = tuple(p for p, w in enumerate(when[ci]) if w is None)
-                if sel:
-                    self._step_io.append((ci, None if len(sel) == len(when[ci]) else sel,
-                                          self._gather[ci] if len(sel) == len(when[ci]) else self._gather_fn(ci, sel)))
-            elif self._step_sets[ci]:
-                self._step_io.append((ci, None, self._gather[ci]))
+        return stepplan.final_at(self, c, at)
 
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
