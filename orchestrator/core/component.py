@@ -40,6 +40,7 @@ class LocalFMU(Component):
 
     typed = True  # every FMI type crosses set_inputs/get_outputs (remote components: Real only)
     split_reads = True  # state-only and feedthrough outputs can be read apart (parts)
+    lazy_outputs = True  # recorded outputs no input reads are read at recording instants only
 
     def __init__(self, name: str, path):
         self.name, self.path = name, str(path)

@@ -123,10 +123,11 @@ class Master:
                 raise SystemDescriptionError(f"record: no output '{var}' in component '{comp}'")
             if var in outputs[comp] or var in extra[comp]:
                 continue
-            # an output no input reads is read at recording instants only (a local model then
-            # computes it only there); a served component sends its recorded Real outputs
-            # with every step
-            if info.type != "Real" or ((comp, var) not in connected and comp not in self.served):
+            # an output no input reads is read at recording instants only by a component that
+            # offers it (``lazy_outputs``: a local model then computes it only there); a served
+            # component sends its recorded Real outputs with every step
+            lazy = getattr(self.comps[self.names.index(comp)], "lazy_outputs", False) and comp not in self.served
+            if info.type != "Real" or ((comp, var) not in connected and lazy):
                 extra[comp].append(var)
             else:
                 outputs[comp].append(var)

@@ -82,6 +82,7 @@ class _Proxy:
 
     typed = True
     split_reads = True  # as the local FMU it stands for: every worker plans the same reads
+    lazy_outputs = True
 
     def __init__(self, name, source):
         self.name = name

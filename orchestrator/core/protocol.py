@@ -36,8 +36,11 @@ class Component:
     def get_outputs(self) -> list:
         raise NotImplementedError
 
+    lazy_outputs = False  # True: get_extra also reads Real outputs (recorded ones no input reads)
+
     def get_extra(self, names: list) -> list:
-        """Values of non-Real outputs (read at recording instants only)."""
+        """Values of outputs read at recording instants only: the non-Real ones, and with
+        ``lazy_outputs`` the Real ones no input reads."""
         raise NotImplementedError
 
     def terminate(self) -> None:
