@@ -55,6 +55,45 @@ def run_libcosim(ssp_path, step: float, stop: float, record: list) -> tuple[np.n
     return times[1:], data[1:]
 
 
+def _load_tbb() -> None:
+    """ecospy's library needs libtbb.so.12; the ``tbb`` wheel puts it in ``sys.prefix/lib``,
+    which the dynamic loader does not search: load it first (global symbols)."""
+    import ctypes
+    import os
+
+    for d in (os.path.join(sys.prefix, "lib"), os.path.join(sys.base_prefix, "lib")):
+        path = os.path.join(d, "libtbb.so.12")
+        if os.path.exists(path):
+            ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
+            return
+
+
+def run_ecos(ssp_path, step: float, stop: float, record: list,
+             parameter_set: str = "default") -> tuple[np.ndarray, np.ndarray]:
+    """Simulate ``ssp_path`` in ecos (``ecospy``): (time, values) sampled after every step,
+    one column per (component, variable) of ``record``. ecos applies only the parameter set
+    named here (this project's export gives every component's set the name ``default``)."""
+    try:
+        import ecospy  # noqa: F401
+    except OSError:
+        _load_tbb()
+    from ecospy import EcosSimulation
+
+    sim = EcosSimulation(ssp_path=str(ssp_path), step_size=step)
+    try:
+        sim.init(parameter_set=parameter_set)
+        n = int(round(stop / step))
+        data = np.zeros((n, len(record)))
+        for k in range(n):
+            sim.step()
+            for j, (comp, var) in enumerate(record):
+                data[k, j] = sim.get_real(f"{comp}::{var}")
+        sim.terminate()
+    finally:
+        sim.free()
+    return np.arange(1, n + 1) * step, data
+
+
 def build_container(fmus: dict, links: list, outputs: list, start_values: dict, dest, step: float) -> Path:
     """Pack FMUs into one container FMU with fmu-manipulation-toolbox.
 

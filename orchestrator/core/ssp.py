@@ -24,6 +24,11 @@ for _p, _u in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP)):
     ET.register_namespace(_p, _u)
 
 
+# Every component's inline parameter set carries this one name: masters that treat named sets
+# as alternatives (ecos applies only the set named in init(parameter_set=...)) apply all of
+# them with one name; libcosim and fmpy apply inline bindings whatever their name.
+PARAMETER_SET = "default"
+
 def _q(ns, tag):
     return f"{{{ns}}}{tag}"
 
@@ -87,7 +92,7 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
         if spec.parameters:
             pb = ET.SubElement(ET.SubElement(comp, _q(SSD, "ParameterBindings")), _q(SSD, "ParameterBinding"))
             ps = ET.SubElement(ET.SubElement(pb, _q(SSD, "ParameterValues")), _q(SSV, "ParameterSet"),
-                               {"version": "1.0", "name": f"{name}.parameters"})
+                               {"version": "1.0", "name": PARAMETER_SET})
             params = ET.SubElement(ps, _q(SSV, "Parameters"))
             for pname, value in spec.parameters.items():
                 v = variables.get(pname)

@@ -123,3 +123,27 @@ def test_exported_ssp_runs_in_libcosim_like_this_master(run_all, fmu_dir, tmp_pa
     # the covert attack's signature in the leader's auxiliary residual: same peak within 2 %
     assert lc[:, -1].max() == pytest.approx(summary(run_all, "paper2_covert1")["robots"]["leader"]["aux_residual_peak"],
                                             rel=0.02)
+
+
+def test_exported_ssp_runs_in_ecos_with_its_parameters(run_all, fmu_dir, tmp_path):
+    """ecos applies only the parameter set named at init: the export names every component's
+    set alike, so all of them apply (robots start where the scenario puts them, the attack
+    happens). 0-100 s against this master; ecos does not resolve direct feedthrough either
+    (one step of lag per feedthrough link, as libcosim)."""
+    from orchestrator.thirdparty import run_ecos
+
+    ssp = tmp_path / "covert1.ssp"
+    assert main(["export", "paper2_covert1", "--out", str(ssp), "--fmus", str(fmu_dir)]) == 0
+    rec = [(f"{r}.plant", v) for r in ROBOTS for v in ("pose.x", "pose.y")] + [("leader.aux", "residual.norm"),
+                                                                                ("leader.attacker", "attack.w_v")]
+    t, ec = run_ecos(ssp, 0.01, 100.0, rec)
+    ours = series(run_all, "paper2_covert1")
+    keep = (ours["time"] > 0) & (ours["time"] <= 100.0 + 1e-9)
+    idx = np.searchsorted(t, ours["time"][keep] - 1e-9)
+    tol = {"leader": 0.05, "f1": 0.25, "f2": 0.25}
+    for j, (c, v) in enumerate(rec[:-2]):
+        diff = np.abs(ec[idx, j] - ours[f"{c}.{v}"][keep])
+        assert diff.max() < tol[c.split(".")[0]], (c, v, diff.max())
+    assert ec[:, -1].max() == pytest.approx(0.5)  # the attack's offset: the attacker's parameters applied
+    peak = summary(run_all, "paper2_covert1")["robots"]["leader"]["aux_residual_peak"]
+    assert ec[:, -2].max() == pytest.approx(peak, rel=0.05)
