@@ -226,10 +226,7 @@ class LocalFMU(Component):
                     self._status("setReal", status)
             self._last_in = values
             return
-        for g in self._in_groups:
-            for j, p in enumerate(g.positions):
-                g.val[j] = g.to_c(values[p])
-            self._status(f"set{g.kind}", g.call())
+        self._set_groups(self._in_groups, values)
         self._last_in = values
 
     def _set_some(self, which, values):
@@ -249,11 +246,15 @@ class LocalFMU(Component):
             if status or self.errors:
                 self._status("setReal", status)
         else:
-            for g in plan[2]:
-                for j, p in enumerate(g.positions):
-                    g.val[j] = g.to_c(values[p])
-                self._status(f"set{g.kind}", g.call())
+            self._set_groups(plan[2], values)
         plan[0] = values
+
+    def _set_groups(self, gs, values):
+        """One fmi2Set<Type> call per group, each value converted to its C type."""
+        for g in gs:
+            for j, p in enumerate(g.positions):
+                g.val[j] = g.to_c(values[p])
+            self._status(f"set{g.kind}", g.call())
 
     def step(self, t, h):
         self.t = t
