@@ -7,9 +7,10 @@ from __future__ import annotations
 
 
 def plan_reads(m, outputs):
-    """Jacobi reads a staged component's state-only outputs after the step and the others
-    when it resolves feedthrough (each read once per step): per component (n_state,
-    n_other), or None (every output in one read)."""
+    """Which staged components read their outputs in parts (``_split``: per component
+    (n_state, n_other), or None for every output in one read), which remote ones evaluate and
+    step in one exchange (``_fused``) and may step after answering (``_deferred``); then the
+    step's reads and writes (:func:`plan_jacobi_io`)."""
     staged = set(m.stages)
     m._split = [None] * len(m.names)
     for ci, n in enumerate(m.names):
@@ -26,15 +27,9 @@ def plan_reads(m, outputs):
         if m.ordering != "jacobi" or not getattr(comp, "fusable", False) or m.stages.count(ci) != 1:
             continue
         at = m.stages.index(ci)
-        # every input final at the stage: a state-only output, or one computed in an earlier
-        # stage (a component that may defer its step: its outputs only after its stage)
-        def final(c, at=at):
-            src = m.names.index(c.src[0])
-            if getattr(m.comps[src], "deferred_step", False) and src in m.stages:
-                return m.stages.index(src) < at
-            return (m.variables[c.src[0]][c.src[1]].depends == () or
-                    m._node_stage.get(c.src, len(m.stages)) < at)
-        ok = all(final(c) for c in m.system.connections if c.dst[0] == n)
+        # every input final at the stage (a source that may defer its step counts as deferred:
+        # the decisions do not depend on the order they are made in)
+        ok = all(final_at(m, c, at, may_defer=True) for c in m.system.connections if c.dst[0] == n)
         if ok and getattr(comp, "deferred_step", False):
             # the outputs after the step arrive with the next exchange: nobody may read them
             # before this stage; a consumer that sets its inputs apart sets them at its first
@@ -55,16 +50,20 @@ def plan_reads(m, outputs):
         if m.extra[n] and hasattr(m.comps[ci], "plan_extras"):
             m.comps[ci].plan_extras(m.extra[n], m.rec_every)
 
-def final_at(m, c, at: int) -> bool:
+
+def final_at(m, c, at: int, may_defer: bool = False) -> bool:
     """The source of connection c holds its value for this communication point before
     stage ``at``: a state-only output, an output of an unstaged component (read after the
-    step) or a node computed in an earlier stage."""
+    step) or a node computed in an earlier stage; the outputs of a deferred component (with
+    ``may_defer``: of any that can defer its step) only after its stage."""
     src = c.src
     ci = m.names.index(src[0])
-    if ci in m._deferred:  # its outputs of this point arrive at its stage (state-only ones too)
+    deferred = ci in m.stages and getattr(m.comps[ci], "deferred_step", False) if may_defer else ci in m._deferred
+    if deferred:  # its outputs of this point arrive at its stage (state-only ones too)
         return m.stages.index(ci) < at
     return (m.variables[src[0]][src[1]].depends == () or ci not in m.stages
             or m._node_stage.get(src, len(m.stages)) < at)
+
 
 def plan_jacobi_io(m):
     """The reads and writes of a Jacobi step, each made once and no earlier than needed:
