@@ -13,8 +13,10 @@ same bytes.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
+import json
 import logging
 import os
 import shutil
@@ -25,7 +27,8 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .native import patch_linux_library
+from . import envfind
+from .native import HELPER, build_helper, libpython, patch_linux_library, record_libpython
 
 logger = logging.getLogger(__name__)
 
@@ -61,6 +64,11 @@ for _name, _mod in list(_sys.modules.items()):
         if _paths is not None and _dir not in _paths:
             _paths.insert(0, _dir)
 
+# numpy by the rule of envfind.py (fmi2Instantiate fails with the message if it is not found)
+from {pkg}.envfind import ensure as _ensure  # noqa: E402
+
+_ensure(_os.path.dirname(_os.path.abspath(__file__)))
+
 from {pkg}.sources.{module} import {model} as _Impl  # noqa: E402
 
 # pythonfmu 0.7.0 (findClass in PySlaveInstance.cpp) runs this file a second time at every
@@ -82,7 +90,8 @@ class {model}(_Impl):
 
 def _sources():
     """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
-    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / "slave.py", FMUS_DIR / "layout.py", FMUS_DIR / "names.py"]
+    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / "slave.py", FMUS_DIR / "layout.py", FMUS_DIR / "names.py",
+                                             FMUS_DIR / "envfind.py"]
     files += sorted((FMUS_DIR / "sources").glob("*.py"))
     return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py"]
 
@@ -114,6 +123,7 @@ def _stage_core(tmp: Path, pkg: str) -> Path:
     (core / "slave.py").write_text(_rewrite((FMUS_DIR / "slave.py").read_text(), pkg))
     (core / "layout.py").write_text(_rewrite((FMUS_DIR / "layout.py").read_text(), pkg))
     (core / "names.py").write_text(_rewrite((FMUS_DIR / "names.py").read_text(), pkg))
+    shutil.copy(FMUS_DIR / "envfind.py", core / "envfind.py")
     for f in (FMUS_DIR / "sources").glob("*.py"):
         (core / "sources" / f.name).write_text(_rewrite(f.read_text(), pkg))
     return core
@@ -166,13 +176,24 @@ def _complete_model_description(xml: bytes, model: str, digest: str) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 
+@functools.cache
+def helper() -> bytes:
+    """The libpython helper library (fmus/native.py), compiled once per process."""
+    return build_helper(*libpython())
+
+
 def _rezip(src: Path, dest: Path, model: str, digest: str) -> None:
     with zipfile.ZipFile(src) as zin:
         entries = {n: zin.read(n) for n in zin.namelist() if "__pycache__" not in n and not n.endswith("/")}
     entries["modelDescription.xml"] = _complete_model_description(entries["modelDescription.xml"], model, digest)
-    for name in entries:
+    for name in list(entries):
         if name.startswith("binaries/linux64/") and name.endswith(".so"):
-            entries[name] = patch_linux_library(entries[name], f"{model}.fmu/{name}")
+            fixed = patch_linux_library(entries[name], f"{model}.fmu/{name}")
+            recorded = record_libpython(fixed, f"{model}.fmu/{name}")
+            entries[name] = fixed if recorded is None else recorded
+            if recorded is not None:
+                entries[f"binaries/linux64/{HELPER}"] = helper()
+    entries[f"resources/{envfind.RECORD}"] = json.dumps(envfind.record(), indent=1).encode() + b"\n"
     # a name of this process's own: concurrent builds into one folder never share a file
     fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.stem}.", suffix=".part", dir=dest.parent)
     os.close(fd)

@@ -1,8 +1,12 @@
-/* A small FMI 2.0 co-simulation host: loads one FMU's binary, runs it for N steps with the
- * FMU state calls (get/set/serialize/deserialize/free) in the middle, then terminates and
- * frees it. Used by tests/fmu/test_c_host.py; exit 0 only if every call returned fmi2OK.
+/* A small FMI 2.0 co-simulation host: loads one FMU's binary with dlopen (the binary brings
+ * its own dependencies: no LD_PRELOAD, not linked to libpython), instantiates it twice, runs
+ * both instances for N steps on the same inputs with the FMU state calls
+ * (get/set/serialize/deserialize/free) in the middle, then terminates and frees them.
+ * Used by tests/fmu/test_c_host.py; exit 0 only if every call returned fmi2OK, the two
+ * instances agree bit for bit and the restored state gives the saved output.
  *
- *   host <binary.so> <resources dir> <guid> <steps> <real vr to set> <real vr to read>
+ *   host <binary.so> <resources dir> <guid> <steps> <real vr to set, or -> <real vr to read>
+ * prints: last output, output at the saved step, output after restoring, state size
  */
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -49,40 +53,55 @@ int main(int argc, char **argv) {
     char uri[4096];
     snprintf(uri, sizeof uri, "file://%s", argv[2]);
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, argv[3], uri, &cb, fmi2False, fmi2True);
-    if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 4; }
+    fmi2Component c[2];
+    for (int i = 0; i < 2; i++) {
+        c[i] = fmi2Instantiate(i ? "c_host_2" : "c_host_1", fmi2CoSimulation, argv[3], uri, &cb, fmi2False,
+                               fmi2True);
+        if (!c[i]) { fprintf(stderr, "fmi2Instantiate failed\n"); return 4; }
+    }
     int steps = atoi(argv[4]);
-    fmi2ValueReference vin = (fmi2ValueReference)atoi(argv[5]), vout = (fmi2ValueReference)atoi(argv[6]);
+    int has_in = strcmp(argv[5], "-") != 0;
+    fmi2ValueReference vin = has_in ? (fmi2ValueReference)atoi(argv[5]) : 0;
+    fmi2ValueReference vout = (fmi2ValueReference)atoi(argv[6]);
     const double h = 0.01;
-    CHECK(fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2True, h * steps));
-    CHECK(fmi2EnterInitializationMode(c));
-    CHECK(fmi2ExitInitializationMode(c));
+    for (int i = 0; i < 2; i++) {
+        CHECK(fmi2SetupExperiment(c[i], fmi2False, 0.0, 0.0, fmi2True, h * steps));
+        CHECK(fmi2EnterInitializationMode(c[i]));
+        CHECK(fmi2ExitInitializationMode(c[i]));
+    }
     fmi2FMUstate saved = NULL, restored = NULL;
-    double at_save = 0.0, y = 0.0, replay = 0.0;
+    double at_save = 0.0, y[2] = {0.0, 0.0}, replay = 0.0;
     for (int k = 0; k < steps; k++) {
         double u = 0.5 + 0.1 * (k % 7);
-        CHECK(fmi2SetReal(c, &vin, 1, &u));
-        CHECK(fmi2DoStep(c, k * h, h, fmi2True));
-        CHECK(fmi2GetReal(c, &vout, 1, &y));
+        for (int i = 0; i < 2; i++) {
+            if (has_in) CHECK(fmi2SetReal(c[i], &vin, 1, &u));
+            CHECK(fmi2DoStep(c[i], k * h, h, fmi2True));
+            CHECK(fmi2GetReal(c[i], &vout, 1, &y[i]));
+        }
+        if (y[0] != y[1]) { fprintf(stderr, "instances differ at step %d: %.17g %.17g\n", k, y[0], y[1]); return 6; }
         if (k == steps / 2) {
-            CHECK(fmi2GetFMUstate(c, &saved));
-            at_save = y;
+            CHECK(fmi2GetFMUstate(c[0], &saved));
+            at_save = y[0];
         }
     }
-    /* serialize the saved state, read it back, restore it: the output is the saved one */
+    /* serialize the saved state, read it back into the other instance, restore it: the output
+     * is the saved one */
     size_t size = 0;
-    CHECK(fmi2SerializedFMUstateSize(c, saved, &size));
+    CHECK(fmi2SerializedFMUstateSize(c[0], saved, &size));
     fmi2Byte *bytes = malloc(size);
-    CHECK(fmi2SerializeFMUstate(c, saved, bytes, size));
-    CHECK(fmi2DeSerializeFMUstate(c, bytes, size, &restored));
+    CHECK(fmi2SerializeFMUstate(c[0], saved, bytes, size));
+    CHECK(fmi2DeSerializeFMUstate(c[1], bytes, size, &restored));
     free(bytes);
-    CHECK(fmi2SetFMUstate(c, restored));
-    CHECK(fmi2GetReal(c, &vout, 1, &replay));
-    CHECK(fmi2FreeFMUstate(c, &saved));
-    CHECK(fmi2FreeFMUstate(c, &restored));
-    CHECK(fmi2Terminate(c));
-    fmi2FreeInstance(c);
-    printf("%.17g %.17g %.17g %zu\n", y, at_save, replay, size);
+    CHECK(fmi2SetFMUstate(c[1], restored));
+    CHECK(fmi2GetReal(c[1], &vout, 1, &replay));
+    CHECK(fmi2SetFMUstate(c[0], saved));
+    CHECK(fmi2FreeFMUstate(c[0], &saved));
+    CHECK(fmi2FreeFMUstate(c[1], &restored));
+    for (int i = 0; i < 2; i++) {
+        CHECK(fmi2Terminate(c[i]));
+        fmi2FreeInstance(c[i]);
+    }
+    printf("%.17g %.17g %.17g %zu\n", y[0], at_save, replay, size);
     dlclose(lib);
     return at_save == replay ? 0 : 5;
 }

@@ -1,0 +1,120 @@
+"""How an FMU of this project finds the Python packages it needs (numpy).
+
+An FMU's Python runs in its host's interpreter: in a Python host (fmpy) the host's own
+environment, in a C/C++ host the interpreter that pythonfmu's library starts from the
+libpython it is linked to (its ``sys.path`` is that installation's, not a virtual
+environment's). Before the FMU imports anything beyond the standard library, this module
+makes numpy importable by one documented rule, tried in order:
+
+1. the interpreter already imports them: nothing is changed;
+2. ``FORMATION_PYTHON_ENV`` is set: the site-packages of that Python environment (a venv or an
+   installation prefix) are added, and only those;
+3. the environment the FMU was built in (recorded in ``resources/python_env.json``: its
+   prefix, its site-packages and the folder numpy was imported from), when it
+   exists on this machine and has the running interpreter's ``major.minor``.
+
+Nothing found: :class:`EnvironmentNotFound` with one message that says what was looked for and
+where; pythonfmu's ``fmi2Instantiate`` then returns NULL and logs that message (with
+``fmi2Fatal``, pythonfmu's status for a failed instantiation). Only the standard library is
+used here: this runs before numpy can be imported.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import site
+import sys
+import sysconfig
+
+NEEDED = ("numpy",)  # pythonfmu's Python package is bundled in every FMU's resources
+ENV_VAR = "FORMATION_PYTHON_ENV"
+RECORD = "python_env.json"
+
+
+class EnvironmentNotFound(ImportError):
+    """No Python environment with the FMU's packages was found by the rule of this module."""
+
+
+def _missing() -> list[str]:
+    importlib.invalidate_caches()
+    return [m for m in NEEDED if m not in sys.modules and importlib.util.find_spec(m) is None]
+
+
+def site_dirs(prefix: str) -> list[str]:
+    """The site-packages folders of the Python environment at ``prefix`` (this interpreter's
+    layout: ``lib/pythonX.Y/site-packages`` on POSIX), those that exist."""
+    keys = {"base": prefix, "platbase": prefix, "installed_base": prefix, "installed_platbase": prefix}
+    dirs = [sysconfig.get_path(k, vars=keys) for k in ("purelib", "platlib")]
+    return [d for i, d in enumerate(dirs) if d and os.path.isdir(d) and d not in dirs[:i]]
+
+
+def record() -> dict:
+    """What the build records about its own environment (written into the FMU's resources)."""
+    found = []
+    for mod in NEEDED:
+        spec = importlib.util.find_spec(mod)
+        if spec is not None and spec.origin:
+            found.append(os.path.dirname(os.path.dirname(spec.origin)))
+    dirs = site_dirs(sys.prefix) + [d for d in found if d not in site_dirs(sys.prefix)]
+    return {"version": f"{sys.version_info[0]}.{sys.version_info[1]}", "prefix": sys.prefix, "site": dirs}
+
+
+def _add(dirs: list[str]) -> None:
+    for d in dirs:
+        if d not in sys.path:
+            site.addsitedir(d)  # .pth files too (editable installs)
+
+
+def _try(dirs: list[str]) -> list[str]:
+    """Add ``dirs`` to the path; the packages still missing (the path is restored if any)."""
+    saved = list(sys.path)
+    _add(dirs)
+    missing = _missing()
+    if missing:
+        sys.path[:] = saved
+    return missing
+
+
+def ensure(resources: str) -> str:
+    """Make numpy importable by the rule of this module; returns which step of
+    the rule found them ('interpreter', the variable's name or 'build environment')."""
+    missing = _missing()
+    if not missing:
+        return "interpreter"
+    here = (f"Python {sys.version.split()[0]} at {sys.prefix} ({sys.executable or 'embedded'}) "
+            f"does not import {', '.join(missing)}")
+    env = os.environ.get(ENV_VAR)
+    if env:
+        dirs = site_dirs(env)
+        if not dirs:
+            raise EnvironmentNotFound(f"{here}; {ENV_VAR}={env} has no site-packages folder for "
+                                      f"Python {sys.version_info[0]}.{sys.version_info[1]}")
+        still = _try(dirs)
+        if still:
+            raise EnvironmentNotFound(f"{here}; {ENV_VAR}={env}: {', '.join(still)} not in {', '.join(dirs)}")
+        return ENV_VAR
+    looked = [f"{ENV_VAR} is not set"]
+    path = os.path.join(resources, RECORD)
+    try:
+        with open(path, encoding="utf-8") as f:
+            rec = json.load(f)
+        version, prefix, dirs = str(rec["version"]), str(rec["prefix"]), [str(d) for d in rec["site"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        looked.append(f"no usable build record {path} ({exc})")
+    else:
+        mine = f"{sys.version_info[0]}.{sys.version_info[1]}"
+        there = [d for d in dirs if os.path.isdir(d)]
+        if version != mine:
+            looked.append(f"the build environment {prefix} is Python {version}, this is {mine}")
+        elif not there:
+            looked.append(f"the build environment's folders do not exist here ({', '.join(dirs)})")
+        else:
+            still = _try(there)
+            if not still:
+                return "build environment"
+            looked.append(f"the build environment {prefix} lacks {', '.join(still)} in {', '.join(there)}")
+    raise EnvironmentNotFound(f"{here}; {'; '.join(looked)}: set {ENV_VAR} to the prefix of a Python "
+                              f"{sys.version_info[0]}.{sys.version_info[1]} environment that has "
+                              f"{', '.join(NEEDED)} (README, 'Use the FMUs in another tool')")
