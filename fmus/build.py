@@ -90,8 +90,7 @@ class {model}(_Impl):
 
 def _sources():
     """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
-    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / "slave.py", FMUS_DIR / "layout.py", FMUS_DIR / "names.py",
-                                             FMUS_DIR / "envfind.py"]
+    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / f for f in BUNDLED] + [FMUS_DIR / "envfind.py"]
     files += sorted((FMUS_DIR / "sources").glob("*.py"))
     return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py"]
 
@@ -105,12 +104,16 @@ def core_hash() -> str:
     return h.hexdigest()[:10]
 
 
+# the adapter modules bundled next to the law (they import only each other and pythonfmu)
+BUNDLED = ("slave.py", "layout.py", "names.py", "fmustate.py")
+
+
 def _rewrite(text: str, pkg: str) -> str:
-    return (text.replace("from formation_law", f"from {pkg}.law")
-            .replace("from fmus.slave", f"from {pkg}.slave")
-            .replace("from fmus.layout", f"from {pkg}.layout")
-            .replace("from fmus import names", f"from {pkg} import names")
-            .replace("from fmus.sources.", f"from {pkg}.sources."))
+    text = text.replace("from formation_law", f"from {pkg}.law")
+    text = text.replace("from fmus import names", f"from {pkg} import names")
+    for f in BUNDLED:
+        text = text.replace(f"from fmus.{f[:-3]} ", f"from {pkg}.{f[:-3]} ")
+    return text.replace("from fmus.sources.", f"from {pkg}.sources.")
 
 
 def _stage_core(tmp: Path, pkg: str) -> Path:
@@ -120,9 +123,8 @@ def _stage_core(tmp: Path, pkg: str) -> Path:
     (core / "__init__.py").write_text(f'"""Bundled core of formation-cosim ({pkg})."""\n')
     for f in LAW_DIR.glob("*.py"):
         (core / "law" / f.name).write_text(_rewrite(f.read_text(), pkg))
-    (core / "slave.py").write_text(_rewrite((FMUS_DIR / "slave.py").read_text(), pkg))
-    (core / "layout.py").write_text(_rewrite((FMUS_DIR / "layout.py").read_text(), pkg))
-    (core / "names.py").write_text(_rewrite((FMUS_DIR / "names.py").read_text(), pkg))
+    for f in BUNDLED:
+        (core / f).write_text(_rewrite((FMUS_DIR / f).read_text(), pkg))
     shutil.copy(FMUS_DIR / "envfind.py", core / "envfind.py")
     for f in (FMUS_DIR / "sources").glob("*.py"):
         (core / "sources" / f.name).write_text(_rewrite(f.read_text(), pkg))

@@ -15,7 +15,6 @@ import nothing else of the project.
 
 from __future__ import annotations
 
-import copy
 import math
 import traceback
 
@@ -23,14 +22,14 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from fmus.fmustate import FmuState
 from fmus.layout import CAST as _CAST
-from fmus.layout import In, Out, P, Var, array, layout, read_plan, state_from_bytes, state_to_bytes, write_plan  # noqa: F401,E501 (the table, re-exported)
+from fmus.layout import In, Out, P, Var, array, layout, read_plan, write_plan  # noqa: F401 (the table, re-exported)
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-_STATE_KEYS = {"v", "t", "ready", "clock", "model"}
 
 
-class LawSlave(Fmi2Slave):
+class LawSlave(FmuState, Fmi2Slave):
     """Base of the project's FMUs. Subclasses set VARS, DESCRIPTION, SLOTS and implement
     ``setup()`` (build the model from parameters, read from ``self.v``), ``compute(t)`` (all
     outputs from state and inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``.
@@ -89,6 +88,9 @@ class LawSlave(Fmi2Slave):
         self._failed = False
         self._get_plans: dict = {}
         self._set_plans: dict = {}
+        # portable mode (parameter io.portable): the outputs that depend on inputs are held
+        self._held = False
+        self._held_idx = [i for i, var in enumerate(self.VARS) if var.causality == "output" and var.depends]
         for var in self.VARS:
             self._register(var)
         if [var.value_reference for var in self.vars.values()] != list(range(len(self.VARS))):
@@ -130,7 +132,7 @@ class LawSlave(Fmi2Slave):
     def _fresh(self, state_only: bool) -> None:
         """Bring the outputs asked for up to date: only those of the state when that is all a
         call reads and the model computes them apart (``compute_state``)."""
-        if not self._ready or self._failed:
+        if not self._ready or self._failed or self._held:
             return
         if state_only and self.SPLIT:
             if self._dirty_state:
@@ -169,7 +171,7 @@ class LawSlave(Fmi2Slave):
     def get_real(self, vrs):
         try:  # the hot path of every step: _fresh inlined
             read, state, parts = self._get_plans.get(tuple(vrs)) or self._get_plan(vrs)
-            if self._ready and not self._failed:
+            if self._ready and not self._failed and not self._held:
                 if state and self._dirty_state:
                     self._refresh_state()
                 stale = self._stale
@@ -274,6 +276,9 @@ class LawSlave(Fmi2Slave):
             self.setup()
             self._ready = True
             self._refresh()
+            self._held = bool(self.v.get("io.portable", False))
+            if self._held:
+                self.held_start()
         except BaseException as exc:
             self._fail("exitInitializationMode", self.t, exc)
 
@@ -315,18 +320,24 @@ class LawSlave(Fmi2Slave):
         try:
             if self._failed:
                 return False
+            # a master that accumulates its time (t += h: ecos) drifts from t0 + n h by a few
+            # ulps: snapped to this FMU's own clock, time events (the cart's turns, an attack's
+            # onset) fall on the same step in every master
+            # (and a master that counts integer nanoseconds, libcosim, hands over steps and
+            # times a few ulps off t0 + n h)
+            end, h_ref = self._t_end, self._h_ref
+            if end is not None and abs(step_size - h_ref) <= 1e-9 * h_ref \
+                    and abs(current_time - end) <= 1e-9 * max(1.0, abs(end)):
+                current_time, step_size = end, h_ref
             self.t = current_time
+            if self._held:
+                return self._held_step(current_time, step_size)
             if self.COMPUTE_BEFORE_ADVANCE and True in self._stale:
                 self.compute(current_time)
                 self._stale = [False] * len(self._parts)
                 self._dirty_state = False
             self.advance(current_time, step_size)
-            # time after the step as a master computes it (t0 + n h), not by accumulating h
-            if step_size == self._h_ref and current_time == self._t_end:
-                self._n += 1
-            else:
-                self._t_ref, self._h_ref, self._n = current_time, step_size, 1
-            self.t = self._t_end = self._t_ref + self._n * self._h_ref
+            self._clock(current_time, step_size)
             self._stale = [True] * len(self._parts)
             self._dirty_state = True
             return True
@@ -334,43 +345,33 @@ class LawSlave(Fmi2Slave):
             self._fail("doStep", current_time, exc)
             return False
 
+    def _clock(self, current_time: float, step_size: float) -> None:
+        """Time after the step as a master computes it (t0 + n h), not by accumulating h."""
+        if step_size == self._h_ref and current_time == self._t_end:
+            self._n += 1
+        else:
+            self._t_ref, self._h_ref, self._n = current_time, step_size, 1
+        self.t = self._t_end = self._t_ref + self._n * self._h_ref
+
+    def _held_step(self, current_time: float, step_size: float) -> bool:
+        """Portable mode: every output from the state and the inputs at t_k (compute), the
+        step, then the state-only outputs at t_k+1; the others keep their t_k values until
+        the next step, whatever is set meanwhile."""
+        fv = self.fv
+        self._refresh()
+        held = [fv[i] for i in self._held_idx]
+        self.advance(current_time, step_size)
+        self._clock(current_time, step_size)
+        self._refresh_state()
+        for i, x in zip(self._held_idx, held):
+            fv[i] = x
+        return not self._failed
+
+    def held_start(self) -> None:
+        """Portable mode starts (after the outputs at initialisation were computed)."""
+
     def terminate(self):
         pass
-
-    # -- FMU state: every variable plus the model's internal state ---------------------------
-    # pythonfmu keeps the returned object as the fmi2FMUstate and serializes it with the class's
-    # _fmu_state_to_bytes/_fmu_state_from_bytes (JSON); bytes a host hands back may be anything,
-    # so decoding never raises: an unreadable state becomes a marker that _set_fmu_state reports.
-    def _get_fmu_state(self):
-        try:
-            return {"v": self.v, "t": self.t, "ready": self._ready,
-                    "clock": (self._t_ref, self._h_ref, self._n, self._t_end),
-                    "model": copy.deepcopy(self.model_state()) if self._ready else None}
-        except BaseException as exc:
-            self._fail("getFMUstate", self.t, exc)
-            return {"invalid": f"{type(exc).__name__}: {exc}"}
-
-    def _set_fmu_state(self, state):
-        try:
-            if not isinstance(state, dict) or "invalid" in state or set(state) != _STATE_KEYS:
-                why = state.get("invalid") if isinstance(state, dict) else None
-                raise ValueError(f"not an FMU state of this model ({why or 'unexpected content'})")
-            if not isinstance(state["v"], dict) or set(state["v"]) != set(self._names):
-                raise ValueError("FMU state of another model (its variables differ)")
-            self.fv = [state["v"][n] for n in self._names]
-            self.t = state["t"]
-            self._t_ref, self._h_ref, self._n, self._t_end = state["clock"]
-            self._ready = state["ready"]
-            if state["model"] is not None:
-                self.restore_model_state(copy.deepcopy(state["model"]))
-            self._stale = [True] * len(self._parts)
-            self._dirty_state = True
-            self._failed = False
-        except BaseException as exc:
-            self._fail("setFMUstate", self.t, exc)
-
-    _fmu_state_to_bytes = staticmethod(state_to_bytes)
-    _fmu_state_from_bytes = staticmethod(state_from_bytes)
 
     # -- to implement -----------------------------------------------------------------------
     def setup(self) -> None:

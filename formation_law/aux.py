@@ -77,17 +77,39 @@ def aux_tracking_error(s, p: AuxParams):
 class AuxDetector:
     """The auxiliary system, its tracking controller, observer and residual detector."""
 
-    def __init__(self, p: AuxParams, robot: RobotParams):
+    def __init__(self, p: AuxParams, robot: RobotParams, delay_tau: int = 0, delay_vel: int = 0):
         self.p, self.robot = p, robot
         self.s = aux_initial_state(p)
         self.alarm_time = -1.0
+        if delay_tau < 0 or delay_vel < 0:
+            raise ValueError(f"delays must be >= 0 steps, got {delay_tau}, {delay_vel}")
+        # known delays (portable mode): the acceleration input is that of ``delay_tau`` torque
+        # samples and ``delay_vel`` velocity samples ago; pair it with those
+        self.delay_tau, self.delay_vel = int(delay_tau), int(delay_vel)
+        self.tau_hist: list = [(0.0, 0.0)] * self.delay_tau  # no torque before the first sample
+        self.vel_hist: list = []
 
     def get_state(self) -> dict:
-        return {"s": list(self.s), "alarm_time": self.alarm_time}
+        return {"s": list(self.s), "alarm_time": self.alarm_time, "tau_hist": [list(t) for t in self.tau_hist],
+                "vel_hist": [list(v) for v in self.vel_hist]}
 
     def set_state(self, st: dict) -> None:
         self.s = tuple(st["s"])
         self.alarm_time = float(st["alarm_time"])
+        self.tau_hist = [tuple(t) for t in st["tau_hist"]]
+        self.vel_hist = [tuple(v) for v in st["vel_hist"]]
+
+    def _delayed(self, tau_hat, v_hat):
+        """The (torque, velocity) samples the acceleration input belongs to."""
+        if self.delay_tau:
+            self.tau_hist.append(tuple(tau_hat))
+            tau_hat = self.tau_hist.pop(0)
+        if self.delay_vel:
+            if not self.vel_hist:  # before the first sample: the first one
+                self.vel_hist = [tuple(v_hat)] * self.delay_vel
+            self.vel_hist.append(tuple(v_hat))
+            v_hat = self.vel_hist.pop(0)
+        return tau_hat, v_hat
 
     def residual_norm(self) -> float:
         return math.sqrt(sum(a * a for a in aux_residual(self.s)))
@@ -95,5 +117,7 @@ class AuxDetector:
     def step(self, t: float, h: float, acc, tau_hat, v_hat) -> None:
         if self.alarm_time < 0.0 and t >= self.p.arm_time and self.residual_norm() > self.p.threshold:
             self.alarm_time = t
+        if self.delay_tau or self.delay_vel:
+            tau_hat, v_hat = self._delayed(tau_hat, v_hat)
         am = model_acceleration(tau_hat, v_hat, self.robot)
         self.s = rk4(aux_derivative, self.s, h, tuple(acc), am, self.p)

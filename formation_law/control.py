@@ -237,7 +237,7 @@ class ControllerObserver:
     This is what the controller FMU wraps; tests and reference runs use it directly.
     """
 
-    def __init__(self, role: str, p: ControllerParams, z0):
+    def __init__(self, role: str, p: ControllerParams, z0, delay_y=None, delay_tau: int = 0):
         if role not in TERMS:
             raise ValueError(f"controller role: expected 'leader' or 'follower', got {role!r}")
         self.role, self.p = role, p
@@ -246,24 +246,57 @@ class ControllerObserver:
         self.W = np.zeros((p.flnn.n_basis, 2))
         self.alarm_time = -1.0
         self.mitigating = False
+        # known delays (portable mode, see :meth:`evaluate`/:meth:`step`); None: none
+        self.delay_y = tuple(int(m) for m in delay_y) if delay_y is not None and any(delay_y) else None
+        self.delay_tau = int(delay_tau)
+        if (self.delay_y and min(self.delay_y) < 0) or self.delay_tau < 0:
+            raise ValueError(f"delays must be >= 0 steps, got {delay_y}, {delay_tau}")
+        self.z_hist: list = []  # past z, most recent last
+        self.tau_hist: list = []  # the tau_hat of past evaluations, most recent last
+        self.n = 0  # steps taken
 
     # state save/restore (FMI get/set FMU state)
     def get_state(self) -> dict:
         return {"z": list(self.z), "W": self.W.tolist(), "alarm_time": self.alarm_time,
-                "mitigating": self.mitigating}
+                "mitigating": self.mitigating, "z_hist": [list(z) for z in self.z_hist],
+                "tau_hist": [list(t) for t in self.tau_hist], "n": self.n}
 
     def set_state(self, s: dict) -> None:
         self.z = tuple(s["z"])
         self.W = np.array(s["W"], dtype=float).reshape(self.W.shape)
         self.alarm_time = float(s["alarm_time"])
         self.mitigating = bool(s["mitigating"])
+        self.z_hist = [tuple(z) for z in s["z_hist"]]
+        self.tau_hist = [tuple(t) for t in s["tau_hist"]]
+        self.n = int(s["n"])
+
+    def start_delayed(self, first: dict) -> None:
+        """Known actuation delay: the torque reaching the plant during the first
+        ``delay_tau - 1`` steps is zero, then ``first`` (the evaluation made at
+        initialisation, held as the first output), then each step's evaluation."""
+        if self.delay_tau:
+            self.tau_hist = [(0.0, 0.0)] * (self.delay_tau - 1) + [tuple(first["terms"].tau)]
+
+    def _compared(self, y):
+        """(z, y) the residual compares: with measurement delays ``delay_y`` (steps, per
+        channel) each measured channel is compared with the estimate of the instant it was
+        measured at, z of ``m`` steps ago; a channel whose first sample has not arrived yet
+        (fewer than ``m`` steps taken) is not compared (zero residual)."""
+        if self.delay_y is None:
+            return self.z, y
+        hist, n = self.z_hist, self.n
+        zs = [self.z if m == 0 else hist[-m] if len(hist) >= m else (hist[0] if hist else self.z)
+              for m in self.delay_y]
+        zr = tuple(zs[i][i] for i in range(5)) + (self.z[5],)
+        return zr, tuple(y[i] if n >= m else zr[i] for i, m in enumerate(self.delay_y))
 
     def evaluate(self, y, ref) -> dict:
         """All outputs at the current instant from state and inputs (y, ref)."""
         p = self.p
-        inj = injection(self.z, y, p.gains)
+        zr, y = self._compared(y)
+        inj = injection(zr, y, p.gains)
         terms = TERMS[self.role](self.z, inj, ref, p)
-        xt = residual(self.z, y)
+        xt = residual(zr, y)
         v_hat = self.z[3:5]
         ec_hat = (terms.vc[0] - v_hat[0], terms.vc[1] - v_hat[1])  # eq. (23)
         ec = (terms.vc[0] - y[3], terms.vc[1] - y[4])  # eq. (28) = V_tilde + e_c_hat, eq. (40)
@@ -282,7 +315,9 @@ class ControllerObserver:
         }
 
     def step(self, t: float, h: float, y, ref, out: dict | None = None) -> None:
-        """Advance from t to t + h with the inputs (y, ref) sampled at t."""
+        """Advance from t to t + h with the inputs (y, ref) sampled at t. With an actuation
+        delay of ``delay_tau`` steps the observer's model is driven by the torque the plant
+        receives now: that of the evaluation ``delay_tau`` steps ago."""
         p = self.p
         out = out if out is not None else self.evaluate(y, ref)
         # detector, Corollary 1: first crossing of the threshold after arming, latched
@@ -297,6 +332,15 @@ class ControllerObserver:
             err = (xt[3] + out["ec"][0], xt[4] + out["ec"][1])  # V_tilde + e_c, eq. (48)
             self.W = self.nn.weight_step(self.W, out["phi"], err, h, p.robot)
         tau = out["terms"].tau
+        if self.delay_tau:
+            if len(self.tau_hist) < self.delay_tau:  # not started: zero torque before the first
+                self.tau_hist[:0] = [(0.0, 0.0)] * (self.delay_tau - len(self.tau_hist))
+            self.tau_hist.append(tuple(tau))
+            tau = self.tau_hist.pop(0)
+        if self.delay_y is not None:
+            self.z_hist.append(self.z)
+            del self.z_hist[:-max(self.delay_y)]
+        self.n += 1
         self.z = rk4(observer_derivative, self.z, h, self.role, tau, out["inj"], ref, extra, p)
         if (p.flnn.enable and not self.mitigating and self.alarm_time >= 0.0
                 and t + h >= self.alarm_time + p.flnn.delay - 1e-9):

@@ -65,7 +65,8 @@ def cmd_run(args) -> int:
     show = args.progress or sys.stderr.isatty()
     for sc in scenarios:
         try:
-            oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, show))
+            oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, show),
+                              portable=args.portable)
         except RunInterrupted as exc:
             oc = getattr(exc, "outcome", None)
             kept = f"; results up to then in {out / sc.name}" if oc is not None else ""
@@ -124,7 +125,7 @@ def cmd_export(args) -> int:
     from .scenario import load_scenario, resolve
 
     sc = load_scenario(resolve(args.scenario))
-    system, _ = scenario_system(sc, ensure_fmus(args.fmus))
+    system, _ = scenario_system(sc, ensure_fmus(args.fmus), args.portable)
     path = write_ssp(system, args.out, {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step})
     print(f"wrote {path} ({len(system.components)} components, {len(system.connections)} connections)")
     return 0
@@ -270,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out", help="output folder (default: out)")
     r.add_argument("--fmus", help="folder of built FMUs (default: a cache built on first use)")
     r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
+    r.add_argument("--portable", action="store_true", default=None,
+                   help="portable mode: no output depends on an input (README, 'Use the FMUs in another tool')")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("list", help="list the shipped scenarios")
     s.set_defaults(func=cmd_list)
@@ -277,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("scenario")
     e.add_argument("--out", required=True, help="a .ssp package or an .ssd file")
     e.add_argument("--fmus")
+    e.add_argument("--portable", action="store_true", default=None,
+                   help="export in portable mode, for masters that do not resolve direct feedthrough")
     e.set_defaults(func=cmd_export)
     v = sub.add_parser("validate", help="check scenario or system files")
     v.add_argument("files", nargs="+")

@@ -79,11 +79,12 @@ def robot_names(parents) -> list[str]:
 
 def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source: str = "true",
                      robot_params: dict | None = None, errors: InitialErrors = InitialErrors(),
-                     geometry: FormationGeometry = FormationGeometry()) -> System:
+                     geometry: FormationGeometry = FormationGeometry(), portable: bool = False) -> System:
     """The system for robots on the tree ``parents`` with FMUs from ``fmu_dir``.
 
     ``accel_source``: what a leader forwards as its acceleration (Assumption 6): its true
-    acceleration (plant) or its observer's estimate (NOTES offers both).
+    acceleration (plant) or its observer's estimate (NOTES offers both). ``portable``: every
+    component in portable mode, with the delays of :func:`portable_delays`.
     """
     if accel_source not in ACCEL_SOURCES:
         raise SystemDescriptionError(f"accel_source: expected one of {ACCEL_SOURCES}, got {accel_source!r}")
@@ -118,7 +119,38 @@ def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source:
         else:
             _wire_leader(sysm, r, names[par], accel_source)
         _wire_aux(sysm, r)
+        if portable:
+            for comp, params in portable_delays(r, leader, attacker=True).items():
+                sysm.components[comp].parameters.update(params)
+    if portable:
+        sysm.components["cart"].parameters["io.portable"] = True
+        sysm.annotations["portable"] = True
     return sysm
+
+
+def portable_delays(r: str, leader: bool, attacker: bool) -> dict:
+    """The parameters of robot ``r``'s components in portable mode.
+
+    In portable mode an output that depends on inputs shows at t_k+1 what its component
+    computed from the inputs at t_k: each such component on a path adds one step. A plant's
+    pose and velocity depend on its state only (no delay); its separation and acceleration
+    are a step old. Counting the components on each path (an attacker sits on both channels):
+
+    - the controller reads the pose and velocity a steps old (a = 1 with the attacker), the
+      separation and bearing of a follower 1 + a steps old: ``io.delay_y``;
+    - the torque the plant receives now is the controller's evaluation of 1 + a steps ago
+      (its own held output, then the attacker): ``io.delay_tau``;
+    - the acceleration the auxiliary detector receives belongs to the torque input 1 + a
+      steps old and to the velocity estimate 1 step old.
+    """
+    a = 1 if attacker else 0
+    y = (a,) * 5 if leader else (1 + a, 1 + a, a, a, a)
+    ctrl = {"io.portable": True, "io.delay_tau": 1 + a, **{f"io.delay_y[{i + 1}]": m for i, m in enumerate(y)}}
+    out = {f"{r}.plant": {"io.portable": True}, f"{r}.ctrl": ctrl,
+           f"{r}.aux": {"io.portable": True, "io.delay_tau_hat": 1 + a, "io.delay_vel_hat": 1}}
+    if attacker:
+        out[f"{r}.attacker"] = {"io.portable": True}
+    return out
 
 
 def _wire_channels(sysm, r, leader):

@@ -55,14 +55,16 @@ def ensure_fmus(fmu_dir=None) -> Path:
     return d
 
 
-def scenario_system(sc: Scenario, fmu_dir):
-    """The scenario's system with its attacks, thresholds and mitigation applied."""
+def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
+    """The scenario's system with its attacks, thresholds and mitigation applied;
+    ``portable`` (True/False) overrides the scenario's ``[formation] portable``."""
     if sc.system is not None:
         system, experiment = read_ssp(sc.system)
     else:
         f = sc.formation
         parents = tree_parents(f.robots, f.topology, f.branching)
-        system = formation_system(parents, fmu_dir, name=sc.name, accel_source=f.accel_source)
+        system = formation_system(parents, fmu_dir, name=sc.name, accel_source=f.accel_source,
+                                  portable=f.portable if portable is None else portable)
         experiment = {}
     robots = system.annotations.get("robots") or [n[:-6] for n in system.components if n.endswith(".plant")]
     for a in sc.attacks:
@@ -265,12 +267,12 @@ def _read_summary(out_dir):
 
 
 def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
-                 components=None) -> Outcome:
+                 components=None, portable: bool | None = None) -> Outcome:
     """Run one scenario. What was computed is on disk before any error is raised (the error
     carries the :class:`Outcome` as ``outcome``); the folder is replaced whole (see
     :mod:`.results`)."""
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
-    system, experiment = scenario_system(sc, fmu_dir)
+    system, experiment = scenario_system(sc, fmu_dir, portable)
     run, window = sc.run, run_window(sc, system, experiment)
     out_dir = Path(out_dir)
     kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,

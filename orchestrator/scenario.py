@@ -37,6 +37,9 @@ class FormationConfig:
     topology: str = opt("right-wing", checks.one_of(*TOPOLOGIES))
     branching: int = opt(2, checks.whole(1, 20))
     accel_source: str = opt("true", checks.one_of(*ACCEL_SOURCES))  # what a leader forwards
+    # portable mode: no output depends on an input (a one-sample delay per component), for
+    # masters that do not resolve feedthrough (orchestrator/formation.py, portable_delays)
+    portable: bool = opt(False, checks.flag)
 
 
 @dataclass(frozen=True)

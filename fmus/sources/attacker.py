@@ -3,7 +3,7 @@
 
 from fmus import names
 from fmus.slave import In, LawSlave, Out, P
-from fmus.sources.common import from_values, robot_params
+from fmus.sources.common import PORTABLE, from_values, portable_params, robot_params
 from formation_law.attack import Attacker as AttackModel
 from formation_law.attack import actuator_attack, sensor_attack_active
 from formation_law.params import AttackParams, RobotParams
@@ -28,6 +28,7 @@ class Attacker(LawSlave):
     DESCRIPTION = "Actuator FDI / covert attacker on one robot's actuator and sensor channels"
     VARS = [
         *robot_params(),
+        *portable_params(),
         P("leader.d", 0.4, "m", "the leader's axle-to-controlled-point distance (virtual L, Psi)"),
         P("attack.mode", 0, "", "0 off, 1 actuator FDI, 2 covert (actuator + virtual sensors)"),
         *(P(f"attack.{k}", FOREVER if "duration" in k else 90.0 if "onset" in k else 0.0, u, d)
@@ -51,7 +52,7 @@ class Attacker(LawSlave):
     def setup(self):
         v = self.v
         self.m = AttackModel(from_values(AttackParams, v, "attack"), from_values(RobotParams, v, "robot"),
-                             RobotParams(d=v["leader.d"]))
+                             RobotParams(d=v["leader.d"]), held=bool(v[PORTABLE]))
 
     def compute(self, t):
         self.compute_torque(t)
@@ -73,7 +74,7 @@ class Attacker(LawSlave):
 
     def advance(self, t, h):
         fv, S = self.fv, self.S
-        self.m.step(t, h, fv[S.tau_in], fv[S.s_in])
+        self.m.step(t, h, fv[S.tau_in], fv[S.s_in], fv[S.lp])
 
     def model_state(self):
         return self.m.get_state()

@@ -3,7 +3,7 @@
 
 from fmus import names
 from fmus.slave import In, LawSlave, Out, P, array
-from fmus.sources.common import from_values, robot_params
+from fmus.sources.common import from_values, portable_params, robot_params
 from formation_law.aux import AuxDetector as AuxModel
 from formation_law.aux import aux_residual, aux_tracking_error
 from formation_law.params import AuxParams, RobotParams
@@ -26,6 +26,9 @@ class AuxDetector(LawSlave):
     DESCRIPTION = "Auxiliary LSMD/TSMD system, tracking controller, observer and covert-attack detector (Paper II)"
     VARS = [
         *robot_params(),
+        *portable_params(("io.delay_tau_hat", "portable mode: the acceleration input is that of the torque "
+                          "input this many steps ago"),
+                         ("io.delay_vel_hat", "portable mode: ... and of the velocity input this many steps ago")),
         *(P(f"aux.{k}", getattr(AuxParams(), k), u, d) for k, (u, d) in _AUX_DOC.items()),
         In("acc.v_dot", 0.0, "m/s2", "TRUE linear acceleration of the robot (the chassis)"),
         In("acc.w_dot", 0.0, "rad/s2", "TRUE angular acceleration of the robot"),
@@ -50,7 +53,8 @@ class AuxDetector(LawSlave):
 
     def setup(self):
         v = self.v
-        self.m = AuxModel(from_values(AuxParams, v, "aux"), from_values(RobotParams, v, "robot"))
+        self.m = AuxModel(from_values(AuxParams, v, "aux"), from_values(RobotParams, v, "robot"),
+                          delay_tau=v["io.delay_tau_hat"], delay_vel=v["io.delay_vel_hat"])
 
     def compute(self, t):
         m, fv, S = self.m, self.fv, self.S

@@ -59,3 +59,14 @@ def from_values(cls, v: dict, prefix: str, **overrides):
             kw[f.name] = v[key]
     kw.update(overrides)
     return cls(**kw)
+
+
+PORTABLE = "io.portable"
+PORTABLE_DOC = ("portable mode: every output that depends on inputs holds, from t_k+1 to the next "
+                "step, what the model computed at t_k (a one-sample computational delay), so no "
+                "output depends on an input and masters that do not resolve feedthrough agree")
+
+
+def portable_params(*delays):
+    """The portable-mode switch and the known delays (Integer steps) of a model: (name, doc)."""
+    return [P(PORTABLE, False, "", PORTABLE_DOC), *(P(n, 0, "", d) for n, d in delays)]

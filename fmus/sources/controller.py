@@ -6,7 +6,7 @@
 import math
 
 from fmus.slave import In, LawSlave, Out, P, array
-from fmus.sources.common import finite, from_values, gain_params, robot_params
+from fmus.sources.common import finite, from_values, gain_params, portable_params, robot_params
 from formation_law.control import LEADER, ControllerObserver, ControllerParams
 from formation_law.params import ControlGains, DetectorParams, FLNNParams, FormationGeometry, RobotParams
 
@@ -20,6 +20,10 @@ def _shared_vars(y_names, ref_names, state_doc):
     return [
         *robot_params(),
         *gain_params(),
+        *portable_params(*((f"io.delay_y[{i}]", f"portable mode: measured channel {i} ({state_doc[i - 1]}) "
+                             "is this many steps old when it arrives") for i in range(1, 6)),
+                         ("io.delay_tau", "portable mode: the torque reaching the plant is that of the "
+                          "evaluation this many steps ago")),
         P("detector.threshold", 0.01, "", "residual-norm threshold delta (Corollary 1)"),
         P("detector.arm_time", 10.0, "s", "the detector is armed from this time on"),
         P("mitigation.enable", False, "", "switch the FLNN mitigation on after an alarm"),
@@ -111,7 +115,8 @@ class _Controller(LawSlave):
             flnn=from_values(FLNNParams, v, "nn", enable=v["mitigation.enable"], delay=v["mitigation.delay"]),
         )
         self.co = ControllerObserver(self.ROLE, p, (*(v[f"init.x_hat[{i}]"] for i in range(1, 6)),
-                                                    v["init.theta_R"]))
+                                                    v["init.theta_R"]),
+                                     delay_y=[v[f"io.delay_y[{i}]"] for i in range(1, 6)], delay_tau=v["io.delay_tau"])
         self.out = None
         self._w_seen = None
 
@@ -145,6 +150,9 @@ class _Controller(LawSlave):
         fv[S.mit] = co.mitigating
         if co.W is not self._w_seen:  # the weights change only while mitigating
             self._w_seen, fv[S.w_norm] = co.W, float((co.W ** 2).sum() ** 0.5)
+
+    def held_start(self):
+        self.co.start_delayed(self.out[2])
 
     def advance(self, t, h):
         y, ref, o = self.out

@@ -1,6 +1,7 @@
 """Reference cart FMU: Paper I eq. (2), exact unicycle solution, piecewise-constant profile."""
 
 from fmus.slave import LawSlave, Out, P
+from fmus.sources.common import portable_params
 from formation_law.cart import cart_step, cart_velocity
 from formation_law.params import CartProfile
 
@@ -25,6 +26,7 @@ class ReferenceCart(LawSlave):
     SPLIT, COMPUTE_BEFORE_ADVANCE = True, False  # every output depends on the state only
     DESCRIPTION = "Reference cart (Paper I eq. 2) with a piecewise-constant v_r, w_r profile"
     VARS = [
+        *portable_params(),  # no output depends on an input: nothing to hold
         P("cart.v_r", 0.8, "m/s", "linear velocity v_r"),
         P("cart.w_profile", "10:25:0.15,40:55:-0.15", "",
           "angular velocity profile 't_start:t_end:w_r, ...' [s:s:rad/s], 0 elsewhere"),

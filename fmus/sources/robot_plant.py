@@ -6,7 +6,7 @@ from the leader's pose (input) as NOTES reads eq. (4).
 
 from fmus import names
 from fmus.slave import In, LawSlave, Out, P
-from fmus.sources.common import finite, from_values, robot_params
+from fmus.sources.common import finite, from_values, portable_params, robot_params
 from formation_law.params import RobotParams
 from formation_law.robot import acceleration, plant_step, separation_bearing, wheel_speeds
 
@@ -18,6 +18,7 @@ class RobotPlant(LawSlave):
     DESCRIPTION = "Nonholonomic dynamic robot (Paper I eq. 1) with separation-bearing sensing (eq. 3)"
     VARS = [
         *robot_params(),
+        *portable_params(),
         P("leader.d", 0.4, "m", "the leader's axle-to-controlled-point distance (for L, Psi)"),
         P("init.x", 0.0, "m", "initial X of the controlled point"),
         P("init.y", 0.0, "m", "initial Y of the controlled point"),

@@ -125,18 +125,19 @@ def test_exported_ssp_runs_in_libcosim_like_this_master(run_all, fmu_dir, tmp_pa
                                             rel=0.02)
 
 
-def test_exported_ssp_runs_in_ecos_with_its_parameters(run_all, fmu_dir, tmp_path):
+@pytest.mark.parametrize("host", ["ecos", "libcosim"])
+def test_exported_ssp_runs_in_third_party_masters_with_its_parameters(run_all, fmu_dir, tmp_path, host):
     """ecos applies only the parameter set named at init: the export names every component's
-    set alike, so all of them apply (robots start where the scenario puts them, the attack
-    happens). 0-100 s against this master; ecos does not resolve direct feedthrough either
-    (one step of lag per feedthrough link, as libcosim)."""
-    from orchestrator.thirdparty import run_ecos
+    set alike, so all of them apply in ecos as in libcosim (robots start where the scenario
+    puts them, the attack happens). 0-100 s against this master; neither resolves direct
+    feedthrough (one step of lag per feedthrough link): the issue's tolerances."""
+    from orchestrator.thirdparty import run_ecos, run_libcosim
 
     ssp = tmp_path / "covert1.ssp"
     assert main(["export", "paper2_covert1", "--out", str(ssp), "--fmus", str(fmu_dir)]) == 0
     rec = [(f"{r}.plant", v) for r in ROBOTS for v in ("pose.x", "pose.y")] + [("leader.aux", "residual.norm"),
                                                                                 ("leader.attacker", "attack.w_v")]
-    t, ec = run_ecos(ssp, 0.01, 100.0, rec)
+    t, ec = (run_ecos if host == "ecos" else run_libcosim)(ssp, 0.01, 100.0, rec)
     ours = series(run_all, "paper2_covert1")
     keep = (ours["time"] > 0) & (ours["time"] <= 100.0 + 1e-9)
     idx = np.searchsorted(t, ours["time"][keep] - 1e-9)
