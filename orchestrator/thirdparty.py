@@ -2,6 +2,9 @@
 
 - libcosim (the Open Simulation Platform's C++ master, through ``libcosimpy``): an exported
   ``.ssp`` system, stepped at its fixed step, chosen variables recorded after every step.
+- ecos (``ecospy``): an exported ``.ssp``, its parameter set ``default`` applied.
+- fmpy's SSP runner (``fmpy.ssp.simulation.simulate_ssp``): it applies only a parameter set
+  passed to it, so :func:`run_fmpy_ssp` makes one from the components' bindings.
 - FMU containers of ``fmu-manipulation-toolbox``: several FMUs and their links packed into one
   FMU that any FMI 2.0 importer runs.
 
@@ -14,6 +17,7 @@ import csv
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +96,66 @@ def run_ecos(ssp_path, step: float, stop: float, record: list,
     finally:
         sim.free()
     return np.arange(1, n + 1) * step, data
+
+
+def fmpy_parameter_set(ssp_path):
+    """The parameters bound to the components of ``ssp_path`` as one fmpy ``ParameterSet``
+    named ``<component>.<parameter>`` with typed values: fmpy's runner applies no binding of
+    the SSD itself and sets a Boolean as ``value != 0.0`` (the text "false" would be true).
+    fmpy cannot set String variables: a String parameter other than the FMU's start value is
+    an error, one equal to it is left out."""
+    from fmpy import read_model_description
+    from fmpy.ssp.ssd import Parameter, ParameterSet, find_components, read_ssd
+
+    from .core.safezip import extract
+
+    ssd = read_ssd(str(ssp_path))
+    out = ParameterSet(name="default")
+    with tempfile.TemporaryDirectory(prefix="formation_fmpy_ssp_") as td:
+        root = extract(ssp_path, Path(td) / "ssp", what="SSP")
+        for comp in find_components(ssd.system):
+            starts = {v.name: v.start for v in read_model_description(str(root / comp.source),
+                                                                      validate=False).modelVariables}
+            for binding in comp.parameterBindings:
+                for pset in binding.parameterValues:
+                    for p in pset.parameters:
+                        value = {"Real": float, "Integer": int, "Boolean": lambda x: x == "true"}.get(
+                            p.type, str)(p.value)
+                        if p.type == "String":
+                            if value != starts.get(p.name):
+                                raise FormationError(f"fmpy's SSP runner cannot set the String parameter "
+                                                     f"{comp.name}.{p.name} (= {value!r})")
+                            continue
+                        q = Parameter(name=f"{comp.name}.{p.name}")
+                        q.type, q.value = p.type, value
+                        out.parameters.append(q)
+    return out
+
+
+def run_fmpy_ssp(ssp_path, step: float, stop: float, record: list) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate ``ssp_path`` with fmpy's SSP runner, its parameters applied
+    (:func:`fmpy_parameter_set`): (time, values) after every step, one column per
+    (component, variable) of ``record``. The runner sets every input to 0 before the first
+    step (not to the outputs at the start) and records the values after a step at the
+    step's start time: the times returned here are those after the step."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    res = simulate_ssp(str(ssp_path), start_time=0.0, stop_time=stop, step_size=step,
+                       parameter_set=fmpy_parameter_set(ssp_path))
+    n = int(round(stop / step))
+    data = np.column_stack([res[f"{c}.{v}"][:n] for c, v in record]).astype(float)
+    return np.arange(1, n + 1) * step, data
+
+
+def run_in(host: str, ssp_path, step: float, stop: float, record: list):
+    """(time, values) of ``ssp_path`` run in ``host``: one of :data:`HOSTS`."""
+    runners = {"libcosim": run_libcosim, "ecos": run_ecos, "fmpy-ssp": run_fmpy_ssp}
+    if host not in runners:
+        raise FormationError(f"unknown host {host!r} (known: {', '.join(runners)})")
+    return runners[host](ssp_path, step, stop, record)
+
+
+HOSTS = ("libcosim", "ecos", "fmpy-ssp")
 
 
 def build_container(fmus: dict, links: list, outputs: list, start_values: dict, dest, step: float) -> Path:

@@ -1,0 +1,42 @@
+"""Portable mode in third-party masters (issue: interop): every shipped scenario, exported
+in portable mode, run in libcosim and in ecos gives this master's alarm and aux-alarm times
+and trajectories bit for bit (no output depends on an input, and the FMUs snap a master's
+time to t0 + n h); fmpy's SSP runner (which sets every input to 0 before the first step)
+agrees on the alarm times within one step. In standard mode the same hosts raise false
+alarms at arming (one step of lag per feedthrough link), which portable mode removes.
+``scripts/hosts.py`` prints the whole table."""
+
+import pytest
+
+from orchestrator.hostcheck import compare
+from orchestrator.scenario import shipped_scenarios
+
+SCENARIOS = [p.stem for p in shipped_scenarios()]
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_portable_export_in_libcosim_and_ecos_is_bit_identical(fmu_dir, name):
+    # every attack and alarm of the shipped scenarios is over by 101 s: the attacked ones are
+    # compared up to 105 s here (scripts/hosts.py runs them whole), attack_free whole
+    stop = None if name == "attack_free" else 105.0
+    for run in compare(name, ["libcosim", "ecos"], fmu_dir, portable=True, stop=stop):
+        assert run.steps_apart() == 0, (run.host, run.alarms, run.aux_alarms, run.ours)
+        assert run.identical(), (run.host, run.pose_diff)
+        if name == "attack_free":
+            assert all(t is None for t in (*run.alarms.values(), *run.aux_alarms.values()))
+        else:
+            assert any(t is not None for t in (*run.alarms.values(), *run.aux_alarms.values()))
+
+
+@pytest.mark.parametrize("name", ["attack_free", "paper1_case2"])
+def test_portable_export_in_fmpy_ssp_runner_alarms_within_one_step(fmu_dir, name):
+    run, = compare(name, ["fmpy-ssp"], fmu_dir, portable=True, stop=90.0)
+    assert run.steps_apart() <= 1, (run.alarms, run.aux_alarms, run.ours)
+    # the runner's zero inputs at the first step: a start transient of a few centimetres
+    assert max(run.pose_diff.values()) < 0.1, run.pose_diff
+
+
+def test_standard_export_false_alarms_in_libcosim_that_portable_mode_removes(fmu_dir):
+    std, = compare("attack_free", ["libcosim"], fmu_dir, portable=False, stop=20.0)
+    assert all(t is not None and 10.0 <= t < 10.2 for t in std.alarms.values()), std.alarms
+    assert std.ours["alarms"] == {r: None for r in std.alarms}
