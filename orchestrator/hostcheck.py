@@ -1,6 +1,7 @@
 """A shipped scenario in third-party masters against this one: export it to SSP, run the
-export in each host (libcosim, ecos, fmpy's SSP runner; :mod:`.thirdparty`), run it here
-too, and compare detection times and trajectories.
+export in each host (libcosim, ecos, fmpy's SSP runner; or the system packed as one FMU
+container run by fmpy; :mod:`.thirdparty`), run it here too, and compare detection times and
+trajectories.
 
 Used by ``scripts/hosts.py`` (all scenarios, every host) and by the tests (a short version).
 """
@@ -17,7 +18,7 @@ import numpy as np
 from .core.ssp import write_ssp
 from .runner import run_scenario, scenario_system
 from .scenario import load_scenario, resolve
-from .thirdparty import run_in
+from .thirdparty import run_container, run_in
 
 
 @dataclass
@@ -79,7 +80,10 @@ def compare(name: str, hosts, fmu_dir, portable: bool, stop: float | None = None
         out = []
         for host in hosts:
             t0 = time.perf_counter()
-            t, data = run_in(host, ssp, sc.run.step, stop, rec)
+            if host == "container":  # the system packed as one FMU, run by fmpy
+                t, data = run_container(system, sc.run.step, stop, rec, work / "container")
+            else:
+                t, data = run_in(host, ssp, sc.run.step, stop, rec)
             wall = time.perf_counter() - t0
             keep = (mine[0] > 0) & (mine[0] <= stop + 1e-9)
             idx = np.searchsorted(t, mine[0][keep] - 1e-9)

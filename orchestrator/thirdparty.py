@@ -155,7 +155,35 @@ def run_in(host: str, ssp_path, step: float, stop: float, record: list):
     return runners[host](ssp_path, step, stop, record)
 
 
-HOSTS = ("libcosim", "ecos", "fmpy-ssp")
+HOSTS = ("libcosim", "ecos", "fmpy-ssp", "container")  # container: run_container (needs the System)
+
+
+def _start_text(value) -> str:
+    """A start value as fmucontainer reads it (Booleans as true/false)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def run_container(system, step: float, stop: float, record: list, work) -> tuple[np.ndarray, np.ndarray]:
+    """Pack every component of ``system`` (one FMU file each) and its connections into one
+    FMU container, simulate it with ``fmpy.simulate_fmu``: (time, values) after every step,
+    one column per (component, variable) of ``record``."""
+    import fmpy
+
+    files = {name: f"{name.replace('.', '_')}.fmu" for name in system.components}
+    for c in system.connections:
+        if c.transform is not None:
+            raise FormationError(f"an FMU container cannot transform the connection {c.src} -> {c.dst}")
+    links = [((files[c.src[0]], c.src[1]), (files[c.dst[0]], c.dst[1])) for c in system.connections]
+    start = {(files[n], k): v for n, spec in system.components.items() for k, v in spec.parameters.items()}
+    container = build_container({files[n]: spec.source for n, spec in system.components.items()}, links,
+                                [(files[c], v) for c, v in record], start, Path(work) / "system.fmu", step)
+    res = fmpy.simulate_fmu(str(container), stop_time=stop, step_size=step, output_interval=step)
+    names = [f"{files[c][:-4]}_{v}" for c, v in record]
+    n = int(round(stop / step))
+    data = np.column_stack([res[k][1:n + 1] for k in names]).astype(float)
+    return np.arange(1, n + 1) * step, data
 
 
 def build_container(fmus: dict, links: list, outputs: list, start_values: dict, dest, step: float) -> Path:
@@ -181,7 +209,7 @@ def build_container(fmus: dict, links: list, outputs: list, start_values: dict, 
         for a, pa in outputs:
             w.writerow(["OUTPUT", a, pa, "", f"{Path(a).stem}_{pa}"])
         for (a, pa), value in start_values.items():
-            w.writerow(["START", a, pa, repr(value), ""])
+            w.writerow(["START", a, pa, _start_text(value), ""])
     exe = shutil.which("fmucontainer") or str(Path(sys.executable).parent / "fmucontainer")
     proc = subprocess.run([exe, "-container", f"{desc.name}:{step}", "-fmu-directory", str(work)],
                           capture_output=True, text=True)

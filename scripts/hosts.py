@@ -31,7 +31,7 @@ def _fmt(alarms: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenarios", nargs="*", help="default: the seven shipped scenarios")
-    ap.add_argument("--hosts", nargs="+", default=list(HOSTS), choices=HOSTS)
+    ap.add_argument("--hosts", nargs="+", default=list(HOSTS), choices=HOSTS, help="default: all")
     ap.add_argument("--standard", action="store_true", help="also the standard (non-portable) export")
     ap.add_argument("--stop", type=float, help="stop time (default: the scenario's)")
     ap.add_argument("--fmus")

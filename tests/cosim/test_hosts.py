@@ -28,11 +28,13 @@ def test_portable_export_in_libcosim_and_ecos_is_bit_identical(fmu_dir, name):
             assert any(t is not None for t in (*run.alarms.values(), *run.aux_alarms.values()))
 
 
-@pytest.mark.parametrize("name", ["attack_free", "paper1_case2"])
-def test_portable_export_in_fmpy_ssp_runner_alarms_within_one_step(fmu_dir, name):
-    run, = compare(name, ["fmpy-ssp"], fmu_dir, portable=True, stop=90.0)
+@pytest.mark.parametrize("host,name", [("fmpy-ssp", "attack_free"), ("fmpy-ssp", "paper1_case2"),
+                                       ("container", "paper2_covert2")])
+def test_portable_mode_in_fmpy_ssp_runner_and_a_container_alarms_within_one_step(fmu_dir, tmp_path, host, name):
+    """Both start from zero inputs (not the outputs at the start): a start transient of a few
+    centimetres, gone before arming; the alarms agree within one step."""
+    run, = compare(name, [host], fmu_dir, portable=True, stop=90.0, work=tmp_path)
     assert run.steps_apart() <= 1, (run.alarms, run.aux_alarms, run.ours)
-    # the runner's zero inputs at the first step: a start transient of a few centimetres
     assert max(run.pose_diff.values()) < 0.1, run.pose_diff
 
 
