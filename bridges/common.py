@@ -52,6 +52,7 @@ class Counters:
     out_of_range: int = 0  # CAN: values outside the DBC range
     foreign: int = 0  # traffic of another session or participant, refused
     out_of_order: int = 0  # requests the component's state does not allow, refused
+    saturated: int = 0  # ODrive: torque commands clipped to the axis's torque limit
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def add(self, name: str, n: int = 1) -> None:

@@ -60,7 +60,8 @@ class RecordingBus:
     def send(self, msg, timeout=None):
         self.bus.send(msg, timeout)
         rec = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id, data=msg.data,
-                          is_extended_id=msg.is_extended_id, is_rx=False, channel=msg.channel)
+                          is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame, dlc=msg.dlc,
+                          is_rx=False, channel=msg.channel)
         self.writer.on_message_received(rec)
 
     def recv(self, timeout=None):

@@ -141,6 +141,26 @@ def node_ids(v, where, err):
     return tuple(integer(x, where, 0, 63, err) for x in items)
 
 
+def per_wheel(lo: float, hi: float):
+    """A field check: a number in (lo, hi], or two of them (right, left wheel)."""
+    def check(v, where, err):
+        items = v if isinstance(v, list | tuple) else [v]
+        if len(items) not in (1, 2) or any(isinstance(x, str | bool) for x in items):
+            raise err(f"{where}: expected a number or two (right, left), got {v!r}")
+        out = tuple(number(x, where, lo, hi, lo_open=True, allow_inf=True, err=err) for x in items)
+        return out * 2 if len(out) == 1 else out
+    return check
+
+
+def per_wheel_sign(v, where, err):
+    """+1 or -1, or two of them (right, left wheel): how a motor is mounted."""
+    items = v if isinstance(v, list | tuple) else [v]
+    if len(items) not in (1, 2) or any(isinstance(x, bool) or x not in (1, -1) for x in items):
+        raise err(f"{where}: expected 1 or -1, or two of them (right, left), got {v!r}")
+    out = tuple(int(x) for x in items)
+    return out * 2 if len(out) == 1 else out
+
+
 def typed_table(cls, table, where: str, err=ScenarioError, what: str = ""):
     """An instance of the frozen dataclass ``cls`` from a table: every key a field (else the
     closest field is suggested), every value through its field's ``check``."""

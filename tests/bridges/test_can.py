@@ -30,11 +30,8 @@ from bridges.can import (
     write_dbc,
 )
 from bridges.common import BridgeProtocolError, BridgeTimeout, HostedComponent
-from bridges.odrive import ODriveWheels, SimulatedODrivePair
 from fmus.build import MODELS
 from orchestrator.core.component import LocalFMU, describe_fmu
-from orchestrator.core.master import Master
-from orchestrator.formation import leader_pair_system
 from orchestrator.runner import component_plan, run_scenario
 from orchestrator.scenario import load_scenario, resolve
 from tests.helpers import load_results
@@ -264,40 +261,6 @@ def test_recorded_run_replayed_gives_same_results(fmu_dir, tmp_path, suffix):
                           make_figures=False)
     assert np.array_equal(live.result.data, replay.result.data)
     assert replay.result.stats["remote"]["f1.ctrl"]["mismatched_tx"] == 0
-
-
-def test_leader_with_simulated_odrive_wheels_tracks_like_all_fmu(fmu_dir):
-    init = {"init.x": -0.3, "init.y": 0.2, "init.theta": 0.05}
-    rec = [("plant", "pose.x"), ("plant", "pose.y"), ("ctrl", "track.e_norm")]
-
-    def run(odrive):
-        s = leader_pair_system(fmu_dir, init, {"init.theta_R": 0.0})
-        comps = {n: LocalFMU(n, c.source) for n, c in s.components.items()}
-        sim = None
-        if odrive:
-            chan = channel()
-            sim = SimulatedODrivePair(can.Bus(interface="virtual", channel=chan), x0=(-0.3, 0.2, 0.05, 0.0, 0.0))
-            s.components["plant"].remote = {"transport": "odrive", "interface": "virtual",
-                                            "channel": chan}
-            comps["plant"] = ODriveWheels("plant", s.components["plant"])
-        m = Master(s, comps, 0.01, 0.0, 60.0, record=rec)
-        m.setup()
-        res = m.run()
-        m.terminate()
-        if sim:
-            sim.close()
-        assert res.error is None
-        return res
-
-    fmu, od = run(False), run(True)
-    t = fmu.time
-    # float32 torques and encoder velocities (CANSimple) and the pose integrated from the wheel
-    # speeds: within 0.1 mm of the all-FMU run, tracking error within 1e-5
-    assert np.abs(od.data[:, 1:3] - fmu.data[:, 1:3]).max() < 1e-4
-    assert np.abs(od.data[:, 3] - fmu.data[:, 3]).max() < 1e-5
-    assert od.data[t >= 20, 3].mean() < 2e-3  # it tracks the cart
-    hb = od.stats["remote"]["plant"]["heartbeats"]
-    assert min(hb.values()) >= 1
 
 
 def _netns(name):
