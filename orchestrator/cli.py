@@ -181,7 +181,16 @@ def cmd_dbc(args) -> int:
         layout = layout_for(variables, base_id, ins, outs)
     else:
         layout = layout_for(variables, base_id)
-    path = write_dbc(layout, args.component, args.out)
+    cycle = None if args.rate is None else max(1, int(round(1000.0 / args.rate)))
+    if str(args.out).endswith(".arxml"):  # through canmatrix, completed (bridges/can/dbc.py)
+        import tempfile
+
+        from bridges.can.dbc import dbc_to_arxml
+
+        with tempfile.TemporaryDirectory() as td:
+            path = dbc_to_arxml(write_dbc(layout, args.component, Path(td) / "layout.dbc", cycle), args.out)
+    else:
+        path = write_dbc(layout, args.component, args.out, cycle)
     print(f"wrote {path}: {layout.in_frames()} input frames, {layout.out_frames()} output frames, ids "
           f"0x{layout.base_id:03x}-0x{layout.base_id + 0x7f:03x}")
     return 0
@@ -293,9 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("dbc", help="write the DBC of a component of a scenario's system")
     d.add_argument("scenario")
     d.add_argument("component", help="e.g. f1.ctrl")
-    d.add_argument("--out", required=True)
+    d.add_argument("--out", required=True, help="a .dbc file, or .arxml (AUTOSAR 4, through canmatrix)")
     d.add_argument("--signals", choices=["all", "used"], default="all")
     d.add_argument("--base-id", default="0x100")
+    d.add_argument("--rate", type=float, help="free-running node rate [Hz]: the data frames' cycle time")
     d.add_argument("--fmus")
     d.set_defaults(func=cmd_dbc)
     sv = sub.add_parser("serve", help="serve components to a remote master (a transport's serving side)")

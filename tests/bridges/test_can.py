@@ -85,7 +85,7 @@ def test_dbc_from_model_description_reads_back_strict(fmu_dir, tmp_path, model):
                 sig = msg.get_signal_by_name(s.signal)
                 assert sig.unit == (s.unit or None) and sig.scale == s.scale and sig.maximum == s.limit
                 assert sig.comment == f"FMU variable {s.variable}"
-        values[f"counter_{j}"] = 17
+        values[f"{msg.name}_counter"] = 17
         data = db.encode_message(msg.frame_id, values, strict=True)
         assert data == pack(raws[0], raws[1] if len(raws) > 1 else 0, 17)
         dec = db.decode_message(msg.frame_id, data)
@@ -334,3 +334,35 @@ def test_dbc_command_writes_the_used_layout(fmu_dir, tmp_path, capsys):
     y_l = db.get_message_by_name("f1_ctrl_in_0").get_signal_by_name("y_L")
     assert (y_l.scale, y_l.unit, y_l.minimum, y_l.maximum) == (1e-5, "m", -1000.0, 1000.0)
     assert main(["dbc", "paper2_covert2", "f9.ctrl", "--out", str(out), "--fmus", str(fmu_dir)]) == 2
+
+
+def test_dbc_has_unique_signal_names_cycle_times_and_converts_to_arxml(fmu_dir, tmp_path):
+    """Signal names unique across the database, the nodes named, free-running frames with the
+    node's period; canmatrix converts the DBC to AUTOSAR ARXML, which cantools reads back with
+    every message and signal (name, id, bit position, scaling). Before the names were unique,
+    the ARXML of a DBC with a counter_0 in two messages was refused by cantools."""
+    from bridges.can.dbc import dbc_to_arxml
+    from orchestrator.cli import main
+
+    out = tmp_path / "f1_ctrl.dbc"
+    assert main(["dbc", "paper2_covert2", "f1.ctrl", "--out", str(out), "--rate", "100", "--fmus",
+                 str(fmu_dir)]) == 0
+    db = cantools.database.load_file(str(out), strict=True)
+    names = [s.name for m in db.messages for s in m.signals]
+    assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
+    assert {n.name for n in db.nodes} == {"master", "f1_ctrl"}
+    data = [m for m in db.messages if "_in_" in m.name or "_out_" in m.name]
+    assert data and all(m.cycle_time == 10 for m in data)
+    assert db.get_message_by_name("f1_ctrl_control").cycle_time is None  # lockstep commands: on event
+    arxml = tmp_path / "f1_ctrl.arxml"
+    dbc_to_arxml(out, arxml)  # canmatrix, then what it loses written back (bridges/can/dbc.py)
+    back = cantools.database.load_file(str(arxml), strict=True)
+    # canmatrix names an ARXML frame FRAME_<message>
+    assert {m.name.removeprefix("FRAME_") for m in back.messages} == {m.name for m in db.messages}
+    for m in db.messages:
+        b = back.get_message_by_name(f"FRAME_{m.name}")
+        assert b.frame_id == m.frame_id and b.length == m.length
+        for s in m.signals:
+            t = b.get_signal_by_name(s.name)
+            assert (t.start, t.length, t.is_signed, t.scale, t.offset) == (s.start, s.length, s.is_signed, s.scale,
+                                                                           s.offset), (m.name, s.name)
