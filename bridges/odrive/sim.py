@@ -18,7 +18,6 @@ own process (``--fault-at 3 --fault-node 1`` injects a DRV_FAULT at t = 3 s).
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
 import threading
@@ -27,8 +26,8 @@ import time
 import can
 
 from formation_law.params import RobotParams
-from formation_law.robot import plant_step, rk4, robot_force, wheel_speeds, wheeled_derivative
 
+from ..wheelbase import Body
 from .cansimple import (
     CLEAR_ERRORS,
     CLOSED_LOOP,
@@ -43,7 +42,6 @@ from .cansimple import (
     CanSimpleError,
 )
 
-TWO_PI = 2.0 * math.pi
 DRV_FAULT = 0x20  # ODrive 0.6 AxisError bit
 
 
@@ -73,13 +71,11 @@ class SimulatedODrivePair:
         self.bus, self.codec = bus, CanSimple(firmware)
         self.axes = {n: Axis(n) for n in node_ids}
         self.node_r, self.node_l = node_ids
-        self.robot, self.dt = robot, dt
-        self.J_w, self.b_w = wheel_inertia, wheel_friction
-        self.gear, self.direction = float(gear_ratio), tuple(direction)
+        self.dt = dt
+        self.body = Body(robot, dt, x0, gear_ratio, direction, wheel_inertia, wheel_friction)
         self.encoder = encoder
         self.fault = (fault_at, fault_node if fault_node is not None else node_ids[0], fault_error)
         self.stuck_idle = stuck_idle  # a node that never leaves IDLE (not calibrated, say)
-        self.x = tuple(x0)
         self.steps = 0
         self.pending: dict = {}  # node -> torque received this step
         self.applied: list = []  # per step: (t, right motor torque, left motor torque) applied
@@ -136,19 +132,12 @@ class SimulatedODrivePair:
             self.axes[an].error, self.axes[an].state = err, IDLE
             self.fault = (None, an, err)
         tm = {n: (a.torque if a.applies_torque() else 0.0) for n, a in self.axes.items()}
-        # wheel torque = motor torque x gear ratio, signed by how the motor is mounted
-        t_r = tm[self.node_r] * self.gear * self.direction[0]
-        t_l = tm[self.node_l] * self.gear * self.direction[1]
         self.applied.append((self.t, tm[self.node_r], tm[self.node_l]))
-        if self.J_w == 0.0 and self.b_w == 0.0:
-            self.x = plant_step(self.x, robot_force(t_r, t_l, self.robot), self.dt, self.robot)
-        else:
-            self.x = rk4(wheeled_derivative, self.x, self.dt, t_r, t_l, self.robot, self.J_w, self.b_w)
-        wr, wl = wheel_speeds(self.x[3], self.x[4], self.robot)
-        for node, w, sgn in ((self.node_r, wr, self.direction[0]), (self.node_l, wl, self.direction[1])):
+        vel = self.body.step(tm[self.node_r], tm[self.node_l])
+        for node, v in zip((self.node_r, self.node_l), vel):
             a = self.axes[node]
-            a.vel = w / TWO_PI * self.gear * sgn  # motor rev/s
-            a.angle += a.vel * self.dt
+            a.vel = v  # motor rev/s
+            a.angle += v * self.dt
         self.steps += 1
         self._heartbeats()
         if self.encoder == "cyclic":

@@ -1,10 +1,7 @@
 """ODrive motor drivers on the bus: a robot whose two wheel actuators speak CANSimple.
 
-:class:`ODriveWheels` stands in for a ``RobotPlant`` (same variables): the plant's force and
-torque become per-wheel torques with the wheel radius r and half axle R, then motor torques
-(divided by the gear ratio, signed by the mounting direction, clipped to the torque limit);
-the encoder velocities become wheel speeds, then v and w; the pose is integrated from them
-(the kinematics of eq. 1) and the acceleration is the difference of successive velocities.
+:class:`ODriveWheels` stands in for a ``RobotPlant`` (same variables; the kinematics, gear,
+direction and torque limit of :class:`bridges.wheelbase.WheelBase`).
 
 Every frame goes through ODrive's own DBC (:mod:`.cansimple`). The sequence is the one
 ODrive's CAN guide gives:
@@ -28,15 +25,14 @@ import math
 import time
 from dataclasses import dataclass
 
-from formation_law.params import RobotParams
-from formation_law.robot import kinematics, robot_velocity, separation_bearing, wheel_speeds, wheel_torques
 from orchestrator.core import checks
-from orchestrator.core.component import Component, describe_fmu
+from orchestrator.core.component import describe_fmu
 from orchestrator.core.transports import Transport, parse_options
 
 from ..can import open_bus
 from ..can.buses import RecordingBus, ReplayBus
-from ..common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters
+from ..common import BridgeError, BridgeProtocolError, BridgeTimeout
+from ..wheelbase import WheelBase
 from .cansimple import (
     CLEAR_ERRORS,
     CLOSED_LOOP,
@@ -55,33 +51,16 @@ from .cansimple import (
 
 logger = logging.getLogger(__name__)
 
-TWO_PI = 2.0 * math.pi
-
-
-def _robot_params(params: dict) -> RobotParams:
-    kw = {k[len("robot."):]: v for k, v in params.items() if k.startswith("robot.")}
-    return RobotParams(**kw)
-
-
-def _pair(value, what):
-    return tuple(value) if isinstance(value, list | tuple) else (value, value)
-
-
-class ODriveWheels(Component):
+class ODriveWheels(WheelBase):
     """A robot plant whose wheel motors are ODrives on a CAN bus (options:
     :class:`ODriveOptions`, from ``spec.remote`` unless given)."""
 
     def __init__(self, name: str, spec, system_name: str = "formation", bus=None, options=None):
         o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
-        self.name, self.o = name, o
-        self.md, self.variables = describe_fmu(spec.source)
+        super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit)
+        self.o = o
         self.codec = CanSimple(o.firmware)
         self.node_r, self.node_l = o.node_ids
-        self.nodes = (self.node_r, self.node_l)
-        self.side = {self.node_r: "right", self.node_l: "left"}
-        self.gear = dict(zip(self.nodes, _pair(o.gear_ratio, "gear_ratio")))
-        self.direction = dict(zip(self.nodes, _pair(o.direction, "direction")))
-        self.limit = dict(zip(self.nodes, _pair(o.torque_limit, "torque_limit")))
         self.timeout = o.timeout
         if o.replay:
             bus, self.where = ReplayBus(o.replay), f"replay {o.replay}"
@@ -89,11 +68,9 @@ class ODriveWheels(Component):
             self.where = f"{o.interface}:{o.channel}"
             bus = bus or open_bus(o.interface, o.channel)
         self.bus = RecordingBus(bus, o.record) if o.record else bus
-        self.counters = Counters()
         self.heartbeats = {n: 0 for n in self.nodes}
         self.state = {n: None for n in self.nodes}
         self.error = {n: 0 for n in self.nodes}
-        self.t = 0.0
         self._armed = False  # the axes were asked to close the loop: the end brings them to IDLE
         self._closed = False
 
@@ -127,8 +104,7 @@ class ODriveWheels(Component):
             if not math.isfinite(vel):
                 self.counters.add("malformed")
                 return
-            # motor rev/s -> wheel rad/s
-            fresh[node] = vel * TWO_PI / self.gear[node] * self.direction[node]
+            fresh[node] = self.wheel_speed(node, vel)
             self.counters.add("received")
 
     def _wait(self, done, what, fresh=None, running=True):
@@ -144,19 +120,7 @@ class ODriveWheels(Component):
                 self._handle(msg, fresh, running)
         return fresh
 
-    # -- the component -----------------------------------------------------------------------
-    def setup(self, start_time, stop_time, parameters, inputs, outputs):
-        p = parameters
-        self.p = _robot_params(parameters)
-        self.leader_p = RobotParams(d=parameters.get("leader.d", 0.4))
-        self.x = [p.get("init.x", 0.0), p.get("init.y", 0.0), p.get("init.theta", 0.0), p.get("init.v", 0.0),
-                  p.get("init.w", 0.0)]
-        self.acc = (0.0, 0.0)
-        self.inputs, self.outputs = list(inputs), list(outputs)
-        self.in_values = {n: 0.0 for n in self.variables if self.variables[n].causality == "input"}
-        self.t = start_time
-        self._startup()
-
+    # -- the sequence ------------------------------------------------------------------------
     def _startup(self):
         clear = {"Identify": 0} if self.codec.by_name[CLEAR_ERRORS].signals else {}
         self._armed = True
@@ -178,56 +142,14 @@ class ODriveWheels(Component):
             raise BridgeProtocolError(self.name, self.t, f"{self._axis(bad)}: not in CLOSED_LOOP_CONTROL "
                                                          f"{self.timeout:g} s after it was requested") from None
 
-    def set_inputs(self, values, which=None):
-        names = self.inputs if which is None else [self.inputs[i] for i in which]
-        for n, val in zip(names, values):
-            self.in_values[n] = val
-
-    def _compute(self):
-        x = self.x
-        lp = (self.in_values.get("leader_pose.x", 0.0), self.in_values.get("leader_pose.y", 0.0),
-              self.in_values.get("leader_pose.theta", 0.0))
-        L, psi = separation_bearing(lp, x, self.leader_p)
-        wr, wl = wheel_speeds(x[3], x[4], self.p)
-        return {"pose.x": x[0], "pose.y": x[1], "pose.theta": x[2], "vel.v": x[3], "vel.w": x[4],
-                "acc.v_dot": self.acc[0], "acc.w_dot": self.acc[1], "sep.L": L, "sep.psi": psi,
-                "wheel.omega_r": wr, "wheel.omega_l": wl}
-
-    def get_outputs(self):
-        vals = self._compute()
-        return [vals[n] for n in self.outputs]
-
-    def get_extra(self, names):
-        vals = self._compute()
-        return [vals.get(n, math.nan) for n in names]
-
-    def _motor_torque(self, node, wheel_torque):
-        tm = wheel_torque / self.gear[node] * self.direction[node]
-        lim = self.limit[node]
-        if abs(tm) > lim:
-            self.counters.add("saturated")
-            tm = math.copysign(lim, tm)
-        return tm
-
-    def step(self, t, h):
-        self.t = t
-        tr, tl = wheel_torques(self.in_values.get("torque.tau_v", 0.0), self.in_values.get("torque.tau_w", 0.0),
-                               self.p)
-        for node, torque in ((self.node_r, tr), (self.node_l, tl)):
-            self._send(node, SET_INPUT_TORQUE, Input_Torque=self._motor_torque(node, torque))
+    def _exchange(self, motor_torques):
+        for node in self.nodes:
+            self._send(node, SET_INPUT_TORQUE, Input_Torque=motor_torques[node])
         if self.o.encoder == "request":
             for node in self.nodes:
                 self._send(node, GET_ENCODER_ESTIMATES, remote=True)
         fresh: dict = {}
-        self._wait(lambda: len(fresh) == 2, "encoder estimates", fresh)
-        v_new, w_new = robot_velocity(fresh[self.node_r], fresh[self.node_l], self.p)
-        x = self.x
-        # pose: the kinematics of eq. (1) with the velocities at both ends of the step (trapezoid)
-        k0 = kinematics(x[2], x[3], x[4], self.p.d)
-        k1 = kinematics(x[2] + 0.5 * h * (x[4] + w_new), v_new, w_new, self.p.d)
-        self.acc = ((v_new - x[3]) / h, (w_new - x[4]) / h)
-        self.x = [x[0] + 0.5 * h * (k0[0] + k1[0]), x[1] + 0.5 * h * (k0[1] + k1[1]), x[2] + 0.5 * h * (x[4] + w_new),
-                  v_new, w_new]
+        return self._wait(lambda: len(fresh) == 2, "encoder estimates", fresh)
 
     def terminate(self):
         """Zero torque and IDLE to both axes (whatever happened before), then the bus closes."""

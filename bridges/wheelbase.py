@@ -1,0 +1,148 @@
+"""What every real-drive plant shares: a robot plant (same variables as ``RobotPlant``) whose
+two wheels are driven by motor drivers on a bus, and the simulated robot body those drivers
+move in the tests.
+
+:class:`WheelBase` turns the plant's force and torque into per-wheel torques with the wheel
+radius r and half axle R, then into motor torques (divided by the gear ratio, signed by the
+mounting direction, clipped to the torque limit); the measured wheel speeds become v and w; the
+pose is integrated from them (the kinematics of eq. 1, trapezoid over the step) and the
+acceleration is the difference of successive velocities. A transport implements ``_startup``,
+``_exchange(motor torques) -> wheel speeds [rad/s]`` and ``_shutdown``.
+
+:class:`Body` is the thesis's dynamics (eq. 1) driven by the two wheel torques, plus each
+wheel's own inertia J_w and viscous friction b_w (zero by default).
+"""
+
+from __future__ import annotations
+
+import math
+
+from formation_law.params import RobotParams
+from formation_law.robot import (
+    kinematics,
+    plant_step,
+    rk4,
+    robot_force,
+    robot_velocity,
+    separation_bearing,
+    wheel_speeds,
+    wheel_torques,
+    wheeled_derivative,
+)
+from orchestrator.core.component import Component
+
+from .common import Counters
+
+
+def robot_params(params: dict) -> RobotParams:
+    kw = {k[len("robot."):]: v for k, v in params.items() if k.startswith("robot.")}
+    return RobotParams(**kw)
+
+
+def pair(value) -> tuple:
+    """(right, left) from one value or two."""
+    return tuple(value) if isinstance(value, list | tuple) else (value, value)
+
+
+class WheelBase(Component):
+    """A robot plant on two motor drivers (see the module doc)."""
+
+    def __init__(self, name, variables, nodes, gear_ratio=1.0, direction=1, torque_limit=math.inf):
+        self.name, self.variables = name, variables
+        self.nodes = tuple(nodes)  # (right, left)
+        self.side = dict(zip(self.nodes, ("right", "left")))
+        self.gear = dict(zip(self.nodes, pair(gear_ratio)))
+        self.direction = dict(zip(self.nodes, pair(direction)))
+        self.limit = dict(zip(self.nodes, pair(torque_limit)))
+        self.counters = Counters()
+        self.t = 0.0
+
+    def setup(self, start_time, stop_time, parameters, inputs, outputs):
+        p = parameters
+        self.p = robot_params(parameters)
+        self.leader_p = RobotParams(d=parameters.get("leader.d", 0.4))
+        self.x = [p.get("init.x", 0.0), p.get("init.y", 0.0), p.get("init.theta", 0.0), p.get("init.v", 0.0),
+                  p.get("init.w", 0.0)]
+        self.acc = (0.0, 0.0)
+        self.inputs, self.outputs = list(inputs), list(outputs)
+        self.in_values = {n: 0.0 for n in self.variables if self.variables[n].causality == "input"}
+        self.t = start_time
+        self._startup()
+
+    def set_inputs(self, values, which=None):
+        names = self.inputs if which is None else [self.inputs[i] for i in which]
+        for n, val in zip(names, values):
+            self.in_values[n] = val
+
+    def _compute(self):
+        x = self.x
+        lp = (self.in_values.get("leader_pose.x", 0.0), self.in_values.get("leader_pose.y", 0.0),
+              self.in_values.get("leader_pose.theta", 0.0))
+        L, psi = separation_bearing(lp, x, self.leader_p)
+        wr, wl = wheel_speeds(x[3], x[4], self.p)
+        return {"pose.x": x[0], "pose.y": x[1], "pose.theta": x[2], "vel.v": x[3], "vel.w": x[4],
+                "acc.v_dot": self.acc[0], "acc.w_dot": self.acc[1], "sep.L": L, "sep.psi": psi,
+                "wheel.omega_r": wr, "wheel.omega_l": wl}
+
+    def get_outputs(self):
+        vals = self._compute()
+        return [vals[n] for n in self.outputs]
+
+    def get_extra(self, names):
+        vals = self._compute()
+        return [vals.get(n, math.nan) for n in names]
+
+    def motor_torque(self, node, wheel_torque: float) -> float:
+        tm = wheel_torque / self.gear[node] * self.direction[node]
+        lim = self.limit[node]
+        if abs(tm) > lim:
+            self.counters.add("saturated")
+            tm = math.copysign(lim, tm)
+        return tm
+
+    def wheel_speed(self, node, motor_rev_per_s: float) -> float:
+        """A motor's velocity [rev/s] as its wheel's [rad/s]."""
+        return motor_rev_per_s * 2.0 * math.pi / self.gear[node] * self.direction[node]
+
+    def step(self, t, h):
+        self.t = t
+        tr, tl = wheel_torques(self.in_values.get("torque.tau_v", 0.0), self.in_values.get("torque.tau_w", 0.0),
+                               self.p)
+        w = self._exchange({self.nodes[0]: self.motor_torque(self.nodes[0], tr),
+                            self.nodes[1]: self.motor_torque(self.nodes[1], tl)})
+        v_new, w_new = robot_velocity(w[self.nodes[0]], w[self.nodes[1]], self.p)
+        x = self.x
+        # pose: the kinematics of eq. (1) with the velocities at both ends of the step (trapezoid)
+        k0 = kinematics(x[2], x[3], x[4], self.p.d)
+        k1 = kinematics(x[2] + 0.5 * h * (x[4] + w_new), v_new, w_new, self.p.d)
+        self.acc = ((v_new - x[3]) / h, (w_new - x[4]) / h)
+        self.x = [x[0] + 0.5 * h * (k0[0] + k1[0]), x[1] + 0.5 * h * (k0[1] + k1[1]), x[2] + 0.5 * h * (x[4] + w_new),
+                  v_new, w_new]
+
+    # -- a transport's part ------------------------------------------------------------------
+    def _startup(self) -> None:
+        raise NotImplementedError
+
+    def _exchange(self, motor_torques: dict) -> dict:
+        raise NotImplementedError
+
+
+class Body:
+    """The robot on its wheels, for simulated drives: motor torques in, motor velocities out."""
+
+    def __init__(self, robot: RobotParams, dt: float, x0, gear_ratio=1.0, direction=(1, 1),
+                 wheel_inertia: float = 0.0, wheel_friction: float = 0.0):
+        self.robot, self.dt, self.x = robot, dt, tuple(x0)
+        self.gear, self.direction = float(gear_ratio), tuple(direction)
+        self.J_w, self.b_w = wheel_inertia, wheel_friction
+
+    def step(self, tm_r: float, tm_l: float) -> tuple[float, float]:
+        """One step with the two motor torques [N m]; the motors' velocities [rev/s] after it."""
+        t_r, t_l = tm_r * self.gear * self.direction[0], tm_l * self.gear * self.direction[1]
+        if self.J_w == 0.0 and self.b_w == 0.0:
+            self.x = plant_step(self.x, robot_force(t_r, t_l, self.robot), self.dt, self.robot)
+        else:
+            self.x = rk4(wheeled_derivative, self.x, self.dt, t_r, t_l, self.robot, self.J_w, self.b_w)
+        wr, wl = wheel_speeds(self.x[3], self.x[4], self.robot)
+        return (wr / (2.0 * math.pi) * self.gear * self.direction[0],
+                wl / (2.0 * math.pi) * self.gear * self.direction[1])
