@@ -1,0 +1,52 @@
+"""An external ECU with no Python on it: ecu/cart_ecu.c, built here against the C encoders and
+decoders that `cantools generate_c_source` writes from the cart's DBC (`formation dbc`),
+serves the reference cart over SocketCAN vcan0 (here if the kernel has it, else in the VM of
+tests/vm); the leader tracks it as it tracks the cart FMU, within the DBC's quantization."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "tests" / "bridges" / "ecu_cart.py"
+
+
+@pytest.fixture(scope="module")
+def ecu(fmu_dir, tmp_path_factory):
+    from orchestrator.cli import main
+
+    d = tmp_path_factory.mktemp("ecu")
+    assert main(["dbc", "attack_free", "cart", "--out", str(d / "cart.dbc"), "--base-id", "0x100", "--fmus",
+                 str(fmu_dir)]) == 0
+    subprocess.run([sys.executable, "-m", "cantools", "generate_c_source", str(d / "cart.dbc"), "--database-name",
+                    "cart", "--output-directory", str(d)], check=True, capture_output=True)
+    if shutil.which("gcc") is None:
+        pytest.fail("gcc is needed to build the ECU (Debian: build-essential)")
+    subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(d), str(ROOT / "ecu" / "cart_ecu.c"),
+                    str(d / "cart.c"), "-lm", "-o", str(d / "cart_ecu")], check=True)
+    return d / "cart_ecu"
+
+
+@pytest.mark.vm
+def test_c_ecu_serves_the_cart_on_vcan0(fmu_dir, ecu):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    args = [str(SCRIPT), "--ecu", str(ecu), "--channel", "vcan0", "--fmus", str(fmu_dir)]
+    if Path("/sys/class/net/vcan0").exists():
+        proc = subprocess.run([sys.executable, *args, "--stop", "60"], capture_output=True, text=True, timeout=900,
+                              env=env, cwd=ROOT)
+    else:
+        if not shutil.which("qemu-system-x86_64") and not os.environ.get("CI"):
+            pytest.skip("no vcan0 and no QEMU: run tests/vm/prepare.sh (CI does)")
+        cmd = " ".join([sys.executable, *args, "--stop", "10"])
+        proc = subprocess.run(["bash", str(ROOT / "tests" / "vm" / "run.sh"), "1200", cmd], capture_output=True,
+                              text=True, timeout=1500, env=env, cwd=ROOT)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert lines, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = json.loads(lines[-1])
+    assert proc.returncode == 0 and out["ok"], out
+    assert "exchanges" in out["ecu"] and out["stats"]["received"] > 0
