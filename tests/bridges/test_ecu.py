@@ -1,7 +1,9 @@
-"""An external ECU with no Python on it: ecu/cart_ecu.c, built here against the C encoders and
+"""Real processes on SocketCAN vcan0 (here if the kernel has it, else in the VM of tests/vm).
+
+An external ECU with no Python on it: ecu/cart_ecu.c, built here against the C encoders and
 decoders that `cantools generate_c_source` writes from the cart's DBC (`formation dbc`),
-serves the reference cart over SocketCAN vcan0 (here if the kernel has it, else in the VM of
-tests/vm); the leader tracks it as it tracks the cart FMU, within the DBC's quantization."""
+serves the reference cart; the leader tracks it as it tracks the cart FMU, within the DBC's
+quantization. The simulated ODrive pair served by a process of its own."""
 
 import json
 import os
@@ -50,3 +52,24 @@ def test_c_ecu_serves_the_cart_on_vcan0(fmu_dir, ecu):
     out = json.loads(lines[-1])
     assert proc.returncode == 0 and out["ok"], out
     assert "exchanges" in out["ecu"] and out["stats"]["received"] > 0
+
+
+@pytest.mark.vm
+def test_simulated_odrive_pair_served_by_another_process_on_vcan0(fmu_dir):
+    """`python -m bridges.odrive.sim` in its own process, the master in another, on vcan0."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    args = [str(ROOT / "tests" / "bridges" / "odrive_process.py"), "--channel", "vcan0", "--fmus", str(fmu_dir)]
+    if Path("/sys/class/net/vcan0").exists():
+        proc = subprocess.run([sys.executable, *args, "--stop", "60"], capture_output=True, text=True, timeout=900,
+                              env=env, cwd=ROOT)
+    else:
+        if not shutil.which("qemu-system-x86_64") and not os.environ.get("CI"):
+            pytest.skip("no vcan0 and no QEMU: run tests/vm/prepare.sh (CI does)")
+        cmd = " ".join([sys.executable, *args, "--stop", "5"])
+        proc = subprocess.run(["bash", str(ROOT / "tests" / "vm" / "run.sh"), "1200", cmd], capture_output=True,
+                              text=True, timeout=1500, env=env, cwd=ROOT)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert lines, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = json.loads(lines[-1])
+    assert proc.returncode == 0 and out["ok"], out
+    assert out["stats"]["received"] > 0 and out["stats"]["firmware"] == "0.6.10"

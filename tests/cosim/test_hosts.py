@@ -12,9 +12,12 @@ from orchestrator.hostcheck import compare
 from orchestrator.scenario import shipped_scenarios
 
 SCENARIOS = [p.stem for p in shipped_scenarios()]
+# the short version for CI: no attack, FDI on every robot with mitigation, both covert cases
+# (scripts/hosts.py runs all seven; the closing note of the interop issue quotes it)
+SHORT = ["attack_free", "paper1_case3", "paper2_covert1", "paper2_covert2"]
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", SHORT)
 def test_portable_export_in_libcosim_and_ecos_is_bit_identical(fmu_dir, name):
     # every attack and alarm of the shipped scenarios is over by 101 s: the attacked ones are
     # compared up to 105 s here (scripts/hosts.py runs them whole), attack_free whole

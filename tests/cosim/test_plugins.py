@@ -44,5 +44,6 @@ def test_unknown_transport_and_option_named_with_suggestion(toy_installed, tmp_p
     with pytest.raises(ScenarioError, match=r"unknown key 'delay_step' for transport 'toy' \(did you mean 'delay_st"):
         load_scenario(f)
     f.write_text('[remote."leader.ctrl"]\ntransport = "pigeon"\n')
-    with pytest.raises(ScenarioError, match="transport must be one of 'can', 'odrive', 'toy', 'zenoh', got 'pigeon'"):
+    with pytest.raises(ScenarioError,
+                       match="transport must be one of 'can', 'cia402', 'odrive', 'toy', 'zenoh', got 'pigeon'"):
         load_scenario(f)
