@@ -270,6 +270,12 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def cmd_can_gateway(args) -> int:
+    from bridges.zenoh.canlink import run_gateway
+
+    return run_gateway(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0])
     ap.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -308,6 +314,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--rate", type=float, help="free-running node rate [Hz]: the data frames' cycle time")
     d.add_argument("--fmus")
     d.set_defaults(func=cmd_dbc)
+    _add_remote_commands(sub)
+    return ap
+
+
+def _add_remote_commands(sub) -> None:
+    """``serve`` and ``can-gateway``: the commands that run on the other end of a link."""
     sv = sub.add_parser("serve", help="serve components to a remote master (a transport's serving side)")
     from .core.transports import available
 
@@ -328,7 +340,14 @@ def build_parser() -> argparse.ArgumentParser:
         if t.add_arguments is not None:
             t.add_arguments(sv.add_argument_group(f"{n} options"))
     sv.set_defaults(func=cmd_serve)
-    return ap
+    g = sub.add_parser("can-gateway", help="join a CAN channel of this machine to Zenoh (a test rig's end)")
+    g.add_argument("--interface", default="socketcan", help="python-can interface of the rig's bus")
+    g.add_argument("--channel", default="can0")
+    g.add_argument("--key", required=True, help="Zenoh key of the bus, e.g. rig1/can0")
+    g.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    g.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
+    g.add_argument("--zenoh-config", help="Zenoh configuration file (JSON5): TLS, access control")
+    g.set_defaults(func=cmd_can_gateway)
 
 
 def main(argv=None) -> int:

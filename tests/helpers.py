@@ -57,3 +57,4 @@ def valgrind_errors(stderr: str) -> list[str]:
     if cur:
         blocks.append("\n".join(cur))
     return blocks
+

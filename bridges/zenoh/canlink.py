@@ -1,0 +1,340 @@
+"""A CAN bus reached over Zenoh: the gateway on the rig and the python-can interface on the
+other end.
+
+:class:`CanGateway` (``formation can-gateway``) joins one CAN channel of the machine it runs
+on to Zenoh under a key (``rig1/can0``): the frames it reads from the bus go out on
+``<key>/bus``, batched (what is queued when it reads goes in one sample), and the frames put on
+``<key>/send`` go onto the bus. Each client declares its acceptance filters (python-can's
+``can_filters``) on ``<key>/filters/<client>``; the gateway forwards only frames that match one
+client's filters (all frames while a client has none). ``<key>/alive`` carries the gateway's
+heartbeat (every 100 ms) and counters.
+
+:class:`ZenohCanBus` is a python-can interface (entry point ``can.interface: zenoh``), so any
+python-can user runs on a remote bus unchanged: ``can.Bus(interface="zenoh",
+channel="rig1/can0@tcp/10.0.2.15:7447")`` (the endpoint after ``@``, or ``connect=[...]``).
+
+A sample is ``ZCAN`` version, the sender's id (u32), a sequence number (u32, per sender) and
+the frames: timestamp (f64), arbitration id (u32), flags (extended, remote, error, FD, BRS,
+ESI), DLC and data. The receiver counts sequence gaps as ``lost`` and older numbers as
+``reordered`` (dropped).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import random
+import struct
+import threading
+import time
+
+import can
+import zenoh
+
+from ..common import BridgeError
+from .protocol import acquire_session, release_session
+
+logger = logging.getLogger(__name__)
+
+MAGIC, VERSION = b"ZCAN", 1
+HEAD = struct.Struct("<4sBII H")  # magic, version, sender, seq, count
+FRAME = struct.Struct("<dIBBB")  # timestamp, arbitration id, flags, dlc, data length
+EXT, RTR, ERR, FD, BRS, ESI = 1, 2, 4, 8, 16, 32
+MAX_BATCH = 64
+ALIVE_S = 0.1
+FLUSH_S = 0.0  # extra wait of the flusher for more frames (0: until the sender lets it run)
+
+
+def encode_frames(sender: int, seq: int, msgs) -> bytes:
+    out = [HEAD.pack(MAGIC, VERSION, sender, seq, len(msgs))]
+    for m in msgs:
+        flags = ((EXT if m.is_extended_id else 0) | (RTR if m.is_remote_frame else 0) | (ERR if m.is_error_frame else 0)
+                 | (FD if m.is_fd else 0) | (BRS if m.bitrate_switch else 0) | (ESI if m.error_state_indicator else 0))
+        data = bytes(m.data or b"")
+        out.append(FRAME.pack(float(m.timestamp or 0.0), m.arbitration_id, flags, m.dlc, len(data)))
+        out.append(data)
+    return b"".join(out)
+
+
+def decode_frames(buf: bytes) -> tuple[int, int, list]:
+    """(sender, seq, [can.Message]); ValueError for anything else."""
+    if len(buf) < HEAD.size:
+        raise ValueError(f"{len(buf)} bytes: not a ZCAN sample")
+    magic, version, sender, seq, count = HEAD.unpack_from(buf)
+    if magic != MAGIC or version != VERSION:
+        raise ValueError(f"not a ZCAN v{VERSION} sample ({magic!r} v{version})")
+    off, msgs = HEAD.size, []
+    for _ in range(count):
+        if off + FRAME.size > len(buf):
+            raise ValueError("truncated ZCAN sample")
+        ts, arb, flags, dlc, n = FRAME.unpack_from(buf, off)
+        off += FRAME.size
+        if n > 64 or off + n > len(buf):
+            raise ValueError("truncated ZCAN frame data")
+        data = buf[off:off + n]
+        off += n
+        msgs.append(can.Message(timestamp=ts, arbitration_id=arb, is_extended_id=bool(flags & EXT),
+                                is_remote_frame=bool(flags & RTR), is_error_frame=bool(flags & ERR),
+                                is_fd=bool(flags & FD), bitrate_switch=bool(flags & BRS),
+                                error_state_indicator=bool(flags & ESI), dlc=dlc, data=data, check=False))
+    if off != len(buf):
+        raise ValueError(f"{len(buf) - off} bytes after the frames")
+    return sender, seq, msgs
+
+
+class SeqCheck:
+    """Sequence numbers per sender: gaps counted as lost, older numbers as reordered."""
+
+    def __init__(self):
+        self.last: dict = {}
+        self.lost = self.reordered = 0
+
+    def accept(self, sender: int, seq: int) -> bool:
+        prev = self.last.get(sender)
+        if prev is not None:
+            if seq <= prev:
+                self.reordered += 1
+                return False
+            self.lost += seq - prev - 1
+        self.last[sender] = seq
+        return True
+
+
+def _match(msg, filters) -> bool:
+    for f in filters:
+        if "extended" in f and bool(f["extended"]) != msg.is_extended_id:
+            continue
+        if (msg.arbitration_id ^ f["can_id"]) & f["can_mask"] == 0:
+            return True
+    return False
+
+
+def split_channel(channel: str) -> tuple[str, list]:
+    """``rig1/can0@tcp/host:7447,tcp/other:7447`` -> (key, endpoints to connect to)."""
+    key, _, eps = str(channel).partition("@")
+    if not key or any(c in key for c in "*$?#"):
+        raise BridgeError(f"Zenoh CAN channel {channel!r}: expected <key>[@<endpoint>,...], e.g. rig1/can0")
+    return key, [e for e in eps.split(",") if e]
+
+
+class CanGateway:
+    """The rig's end: one python-can bus joined to Zenoh under ``key`` (module doc)."""
+
+    def __init__(self, bus, key: str, listen=(), connect=(), config_file=None):
+        self.bus, self.key = bus, key
+        self.sender = random.getrandbits(32)
+        self.session = acquire_session(list(listen), list(connect), config_file)
+        self.seq = 0
+        self.filters: dict = {}  # client -> list of filters
+        self.rx_frames = self.tx_frames = self.refused = self.malformed = 0
+        self.check = SeqCheck()
+        self._stop = threading.Event()
+        self._pub = self.session.declare_publisher(f"{key}/bus")
+        self._alive = self.session.declare_publisher(f"{key}/alive")
+        self._subs = [self.session.declare_subscriber(f"{key}/send", self._on_send),
+                      self.session.declare_subscriber(f"{key}/filters/*", self._on_filters)]
+        self._threads = [threading.Thread(target=self._read, daemon=True, name="can gateway rx"),
+                         threading.Thread(target=self._heartbeat, daemon=True, name="can gateway alive")]
+        for th in self._threads:
+            th.start()
+
+    def _on_filters(self, sample):
+        client = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.filters.pop(client, None)
+            return
+        try:
+            flt = json.loads(sample.payload.to_bytes())
+            self.filters[client] = [{"can_id": int(f["can_id"]), "can_mask": int(f["can_mask"]),
+                                     **({"extended": bool(f["extended"])} if "extended" in f else {})} for f in flt]
+        except Exception:
+            self.malformed += 1
+
+    def _wanted(self, msg) -> bool:
+        sets = list(self.filters.values())
+        return not sets or any(not f or _match(msg, f) for f in sets)
+
+    def _on_send(self, sample):
+        try:
+            sender, seq, msgs = decode_frames(sample.payload.to_bytes())
+        except ValueError:
+            self.malformed += 1
+            return
+        if not self.check.accept(sender, seq):
+            return
+        for m in msgs:
+            try:
+                self.bus.send(m)
+                self.tx_frames += 1
+            except can.CanError:
+                self.refused += 1
+
+    def _read(self):
+        while not self._stop.is_set():
+            try:
+                msg = self.bus.recv(timeout=0.05)
+            except Exception:
+                if self._stop.is_set():
+                    return
+                continue
+            batch = []
+            while msg is not None and len(batch) < MAX_BATCH:  # what is queued goes in one sample
+                if self._wanted(msg):
+                    batch.append(msg)
+                msg = self.bus.recv(timeout=0.0)
+            if batch:
+                self.seq += 1
+                self.rx_frames += len(batch)
+                self._pub.put(encode_frames(self.sender, self.seq, batch))
+
+    def _heartbeat(self):
+        while not self._stop.wait(ALIVE_S):
+            self._alive.put(json.dumps(self.stats()).encode())
+
+    def stats(self) -> dict:
+        return {"bus_to_zenoh": self.rx_frames, "zenoh_to_bus": self.tx_frames, "refused": self.refused,
+                "malformed": self.malformed, "lost": self.check.lost, "reordered": self.check.reordered,
+                "clients": len(self.filters)}
+
+    def close(self):
+        self._stop.set()
+        for th in self._threads:
+            th.join(timeout=2.0)
+        for s in self._subs:
+            s.undeclare()
+        self._pub.undeclare()
+        self._alive.undeclare()
+        release_session(self.session)
+
+
+class ZenohCanBus(can.BusABC):
+    """python-can interface ``zenoh``: the bus of a :class:`CanGateway` (module doc)."""
+
+    def __init__(self, channel, can_filters=None, connect=None, listen=None, config=None, **kwargs):
+        key, eps = split_channel(channel)
+        connect = list(connect or []) + eps
+        self.key = key
+        self.channel_info = f"zenoh:{key}" + (f"@{','.join(connect)}" if connect else "")
+        self.sender = random.getrandbits(32)
+        self.seq = 0
+        self.check = SeqCheck()
+        self.malformed = 0
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.session = acquire_session(list(listen or ["tcp/127.0.0.1:0"]), connect, config)
+        self._client = f"{self.sender:08x}"
+        self._pub = self.session.declare_publisher(f"{key}/send")
+        self._sub = self.session.declare_subscriber(f"{key}/bus", self._on_bus)
+        self.last_alive = None
+        self._alive = self.session.declare_subscriber(f"{key}/alive", self._on_alive)
+        self._lock, self._pending, self._wake, self._closing = threading.Lock(), [], threading.Event(), False
+        self._flush_thread = threading.Thread(target=self._flusher, daemon=True, name="zenoh can flush")
+        self._flush_thread.start()
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+        self._declare_filters(can_filters)
+
+    def _declare_filters(self, filters):
+        flt = [{"can_id": f["can_id"], "can_mask": f["can_mask"],
+                **({"extended": f["extended"]} if "extended" in f else {})} for f in (filters or [])]
+        self.session.put(f"{self.key}/filters/{self._client}", json.dumps(flt).encode())
+
+    def _apply_filters(self, filters):
+        super()._apply_filters(filters)
+        if hasattr(self, "session"):
+            self._declare_filters(filters)
+
+    def _on_alive(self, sample):
+        self.last_alive = time.monotonic()
+
+    def _on_bus(self, sample):
+        try:
+            sender, seq, msgs = decode_frames(sample.payload.to_bytes())
+        except ValueError:
+            self.malformed += 1
+            return
+        if self.check.accept(sender, seq):
+            for m in msgs:
+                m.channel = self.key
+                self._q.put(m)
+
+    def send(self, msg, timeout=None):
+        """Frames sent back to back go out as one sample: the flusher thread sends what is
+        pending as soon as the sender lets it run (a lockstep master sends its frames of a step
+        in one go, then waits), a receive sends it first, and a full batch goes at once."""
+        with self._lock:
+            self._pending.append(msg)
+            full = len(self._pending) >= MAX_BATCH
+        if full:
+            self._flush()
+        else:
+            self._wake.set()
+
+    def _flush(self):
+        with self._lock:
+            batch, self._pending = self._pending, []
+            if not batch:
+                return
+            self.seq += 1
+            seq = self.seq
+        self._pub.put(encode_frames(self.sender, seq, batch))
+
+    def _flusher(self):
+        while not self._closing:
+            self._wake.wait()
+            self._wake.clear()
+            if FLUSH_S:
+                time.sleep(FLUSH_S)
+            self._flush()
+
+    def _recv_internal(self, timeout):
+        self._flush()
+        try:
+            return self._q.get(timeout=timeout) if timeout is None or timeout > 0 else self._q.get_nowait(), False
+        except queue.Empty:
+            return None, False
+
+    def stats(self) -> dict:
+        return {"lost": self.check.lost, "reordered": self.check.reordered, "malformed": self.malformed}
+
+    def shutdown(self):
+        self._flush()
+        self._closing = True
+        self._wake.set()
+        self._flush_thread.join(timeout=1.0)
+        try:
+            self.session.delete(f"{self.key}/filters/{self._client}")
+            for s in (self._sub, self._alive):
+                s.undeclare()
+            self._pub.undeclare()
+        finally:
+            release_session(self.session)
+            super().shutdown()
+
+
+def run_gateway(args) -> int:
+    """``formation can-gateway``: serve a CAN channel until SIGINT/SIGTERM; prints the counters."""
+    import sys
+
+    from orchestrator.core import checks
+
+    from ..can.buses import open_bus
+
+    split_channel(args.key)
+    for eps, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
+        if eps:
+            checks.endpoints(eps, f"can-gateway {opt}", BridgeError)
+    listen = args.listen or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"])
+    bus = open_bus(args.interface, args.channel)
+    gw = CanGateway(bus, args.key, listen, args.connect or [], args.zenoh_config)
+    print(f"can-gateway {args.key}: {args.interface}:{args.channel} <-> Zenoh at "
+          f"{', '.join(listen) or 'the endpoints of ' + str(args.zenoh_config)}", flush=True)
+    try:
+        while True:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        gw.close()
+        bus.shutdown()
+        print(f"can-gateway {args.key}: {json.dumps(gw.stats())}", file=sys.stderr, flush=True)
+    return 0

@@ -1,0 +1,121 @@
+"""A CAN bus reached over Zenoh (formation can-gateway, bridges/zenoh/canlink.py): the rig's
+bus (here a python-can virtual bus with F1's controller-observer as a CAN node on it) joined
+to Zenoh by the gateway; the master's CAN component on ``can.Bus(interface="zenoh")``."""
+
+import json
+import subprocess
+import sys
+import time
+
+import can
+import numpy as np
+import pytest
+
+from bridges.common import BridgeTimeout
+from bridges.zenoh.canlink import CanGateway, decode_frames, encode_frames
+from orchestrator.runner import run_scenario
+from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
+from tests.helpers import free_port, load_results
+
+
+def zenoh_spec(port, **kw):
+    return {"f1.ctrl": {"transport": "can", "interface": "zenoh", "channel": f"rig1/can0@tcp/127.0.0.1:{port}",
+                        "signals": "used", **kw}}
+
+
+@pytest.fixture
+def rig(fmu_dir):
+    """(gateway, port, the node's server) on a fresh virtual bus."""
+    chan, port = channel(), free_port()
+    server, node = serve_f1_ctrl(fmu_dir, "virtual", chan, 150.0)
+    gw = CanGateway(can.Bus(interface="virtual", channel=chan), "rig1/can0", listen=[f"tcp/127.0.0.1:{port}"])
+    yield gw, port, server
+    for close in (gw.close, server.close):
+        try:
+            close()
+        except Exception:
+            pass
+
+
+def test_frames_round_trip_through_the_sample_format():
+    msgs = [can.Message(timestamp=1.5, arbitration_id=0x17E, data=b"\x01\x02", is_extended_id=False),
+            can.Message(arbitration_id=0x1ABCDEF, data=bytes(range(8)), is_extended_id=True),
+            can.Message(arbitration_id=0x123, is_remote_frame=True, dlc=8, is_extended_id=False),
+            can.Message(arbitration_id=0x7FF, data=bytes(64), is_fd=True, bitrate_switch=True, is_extended_id=False)]
+    sender, seq, back = decode_frames(encode_frames(7, 42, msgs))
+    assert (sender, seq) == (7, 42)
+    for a, b in zip(msgs, back):
+        assert a.equals(b, timestamp_delta=None, check_channel=False)
+    for bad in (b"", b"ZCAN\x02" + bytes(20), encode_frames(1, 1, msgs)[:-3]):
+        with pytest.raises(ValueError):
+            decode_frames(bad)
+
+
+def test_covert2_over_the_gateway_equals_the_direct_can_run(fmu_dir, tmp_path, rig):
+    gw, port, _ = rig
+    stop = 20.0
+    oc = run_scenario(covert2(stop, zenoh_spec(port, timeout=2.0)), tmp_path / "gw", fmu_dir, make_figures=False)
+    chan = channel()
+    server, _ = serve_f1_ctrl(fmu_dir, "virtual", chan, stop)
+    try:
+        direct = run_scenario(covert2(stop, {"f1.ctrl": {"transport": "can", "interface": "virtual", "channel": chan,
+                                                          "signals": "used"}}),
+                              tmp_path / "direct", fmu_dir, make_figures=False)
+    finally:
+        server.close()
+    # the same frames cross both: the same numbers, bit for bit
+    assert np.array_equal(oc.result.data, direct.result.data)
+    st = oc.result.stats["remote"]["f1.ctrl"]
+    assert st["received"] == 1 + 2000 + 1 and st["stale"] == st["malformed"] == 0
+    g = gw.stats()
+    assert g["lost"] == g["reordered"] == g["malformed"] == 0 and g["zenoh_to_bus"] > 2000
+
+
+def test_killing_the_gateway_ends_the_run_within_two_steps(fmu_dir, tmp_path, rig):
+    gw, port, _ = rig
+
+    def kill(k, n):
+        if k == 300:
+            gw.close()
+
+    with pytest.raises(BridgeTimeout) as info:
+        run_scenario(covert2(20.0, zenoh_spec(port, timeout=0.3)), tmp_path / "k", fmu_dir, progress=kill,
+                     make_figures=False)
+    assert info.value.component == "f1.ctrl" and 3.0 <= info.value.time <= 3.02
+    assert "zenoh:rig1/can0" in str(info.value)
+    _, s, _ = load_results(tmp_path / "k" / "results.csv")  # what was computed is kept
+    assert s["time"][-1] >= 2.95
+
+
+def test_can_logger_records_the_rig_over_zenoh(fmu_dir, tmp_path, rig):
+    """python-can's own logger on the remote bus (``-i zenoh``), then the recording replays."""
+    gw, port, _ = rig
+    log = tmp_path / "rig.asc"
+    p = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "zenoh", "-c", f"rig1/can0@tcp/127.0.0.1:{port}",
+                          "-f", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while gw.stats()["clients"] < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert gw.stats()["clients"] >= 1, p.stderr.read() if p.poll() is not None else "logger did not join"
+        oc = run_scenario(covert2(2.0, zenoh_spec(port, timeout=2.0)), tmp_path / "run", fmu_dir, make_figures=False)
+        time.sleep(0.5)
+    finally:
+        p.send_signal(2)
+        p.communicate(timeout=20)
+    frames = list(can.LogReader(str(log)))
+    # the node's answers on the rig (the master's own frames are not read back by the gateway)
+    ids = {m.arbitration_id for m in frames}
+    assert len(frames) >= 201 * 5 and 0x17F in ids, (len(frames), sorted(ids)[:10])
+    # the recording replays as the rig's side of that run: the master against it, no node
+    rx = tmp_path / "replay.log"
+    with can.Logger(str(rx)) as w:
+        for m in frames:
+            m.is_rx = True
+            w.on_message_received(m)
+    assert oc.result.error is None
+    again = run_scenario(covert2(2.0, {"f1.ctrl": {"transport": "can", "interface": "virtual", "channel": channel(),
+                                                    "signals": "used", "replay": str(rx)}}),
+                         tmp_path / "replayed", fmu_dir, make_figures=False)
+    assert np.array_equal(again.result.data, oc.result.data)
+    json.dumps(gw.stats())
