@@ -13,9 +13,12 @@ heartbeat (every 100 ms) and counters.
 python-can user runs on a remote bus unchanged: ``can.Bus(interface="zenoh",
 channel="rig1/can0@tcp/10.0.2.15:7447")`` (the endpoint after ``@``, or ``connect=[...]``).
 
-A sample is ``ZCAN`` version, the sender's id (u32), a sequence number (u32, per sender) and
-the frames: timestamp (f64), arbitration id (u32), flags (extended, remote, error, FD, BRS,
-ESI), DLC and data. The receiver counts sequence gaps as ``lost`` and older numbers as
+As on a real bus, a client also sees the frames the other clients send (the gateway
+publishes them after putting them on the bus, marked with their origin; their sender drops
+its own). A sample is ``ZCAN`` version, the sender's id (u32), a sequence number (u32, per
+sender), the origin (u32: the client whose frames these are, 0 for the bus's) and the
+frames: timestamp (f64), arbitration id (u32), flags (extended, remote, error, FD, BRS, ESI),
+DLC and data. The receiver counts sequence gaps as ``lost`` and older numbers as
 ``reordered`` (dropped).
 """
 
@@ -37,8 +40,8 @@ from .protocol import acquire_session, release_session
 
 logger = logging.getLogger(__name__)
 
-MAGIC, VERSION = b"ZCAN", 1
-HEAD = struct.Struct("<4sBII H")  # magic, version, sender, seq, count
+MAGIC, VERSION = b"ZCAN", 2
+HEAD = struct.Struct("<4sBIIIH")  # magic, version, sender, seq, origin, count
 FRAME = struct.Struct("<dIBBB")  # timestamp, arbitration id, flags, dlc, data length
 EXT, RTR, ERR, FD, BRS, ESI = 1, 2, 4, 8, 16, 32
 MAX_BATCH = 64
@@ -46,8 +49,9 @@ ALIVE_S = 0.1
 FLUSH_S = 0.0  # extra wait of the flusher for more frames (0: until the sender lets it run)
 
 
-def encode_frames(sender: int, seq: int, msgs) -> bytes:
-    out = [HEAD.pack(MAGIC, VERSION, sender, seq, len(msgs))]
+def encode_frames(sender: int, seq: int, msgs, origin: int = 0) -> bytes:
+    """A sample of ``msgs``; ``origin``: the client whose frames these are (0: the bus's)."""
+    out = [HEAD.pack(MAGIC, VERSION, sender, seq, origin, len(msgs))]
     for m in msgs:
         flags = ((EXT if m.is_extended_id else 0) | (RTR if m.is_remote_frame else 0) | (ERR if m.is_error_frame else 0)
                  | (FD if m.is_fd else 0) | (BRS if m.bitrate_switch else 0) | (ESI if m.error_state_indicator else 0))
@@ -58,10 +62,17 @@ def encode_frames(sender: int, seq: int, msgs) -> bytes:
 
 
 def decode_frames(buf: bytes) -> tuple[int, int, list]:
-    """(sender, seq, [can.Message]); ValueError for anything else."""
+    """(sender, seq, [can.Message]); ValueError for anything else (:func:`decode_sample` also
+    gives the origin)."""
+    sender, seq, _, msgs = decode_sample(buf)
+    return sender, seq, msgs
+
+
+def decode_sample(buf: bytes) -> tuple[int, int, int, list]:
+    """(sender, seq, origin, [can.Message]); ValueError for anything else."""
     if len(buf) < HEAD.size:
         raise ValueError(f"{len(buf)} bytes: not a ZCAN sample")
-    magic, version, sender, seq, count = HEAD.unpack_from(buf)
+    magic, version, sender, seq, origin, count = HEAD.unpack_from(buf)
     if magic != MAGIC or version != VERSION:
         raise ValueError(f"not a ZCAN v{VERSION} sample ({magic!r} v{version})")
     off, msgs = HEAD.size, []
@@ -80,7 +91,7 @@ def decode_frames(buf: bytes) -> tuple[int, int, list]:
                                 error_state_indicator=bool(flags & ESI), dlc=dlc, data=data, check=False))
     if off != len(buf):
         raise ValueError(f"{len(buf) - off} bytes after the frames")
-    return sender, seq, msgs
+    return sender, seq, origin, msgs
 
 
 class SeqCheck:
@@ -126,6 +137,7 @@ class CanGateway:
         self.sender = random.getrandbits(32)
         self.session = acquire_session(list(listen), list(connect), config_file)
         self.seq = 0
+        self._seq_lock = threading.Lock()
         self.filters: dict = {}  # client -> list of filters
         self.rx_frames = self.tx_frames = self.refused = self.malformed = 0
         self.check = SeqCheck()
@@ -163,12 +175,18 @@ class CanGateway:
             return
         if not self.check.accept(sender, seq):
             return
+        sent = []
         for m in msgs:
             try:
                 self.bus.send(m)
                 self.tx_frames += 1
+                sent.append(m)
             except can.CanError:
                 self.refused += 1
+        # as on a real bus, the other clients see these frames too (the sender drops its own)
+        shown = [m for m in sent if self._wanted(m)]
+        if shown:
+            self._publish(shown, origin=sender)
 
     def _read(self):
         while not self._stop.is_set():
@@ -184,9 +202,15 @@ class CanGateway:
                     batch.append(msg)
                 msg = self.bus.recv(timeout=0.0)
             if batch:
-                self.seq += 1
                 self.rx_frames += len(batch)
-                self._pub.put(encode_frames(self.sender, self.seq, batch))
+                self._publish(batch)
+
+    def _publish(self, msgs, origin: int = 0):
+        """One sample on <key>/bus: numbered and put under one lock, so the numbers go out in
+        order (the bus reader and the send callback both publish)."""
+        with self._seq_lock:
+            self.seq += 1
+            self._pub.put(encode_frames(self.sender, self.seq, msgs, origin))
 
     def _heartbeat(self):
         while not self._stop.wait(ALIVE_S):
@@ -248,11 +272,11 @@ class ZenohCanBus(can.BusABC):
 
     def _on_bus(self, sample):
         try:
-            sender, seq, msgs = decode_frames(sample.payload.to_bytes())
+            sender, seq, origin, msgs = decode_sample(sample.payload.to_bytes())
         except ValueError:
             self.malformed += 1
             return
-        if self.check.accept(sender, seq):
+        if self.check.accept(sender, seq) and origin != self.sender:  # not our own frames back
             for m in msgs:
                 m.channel = self.key
                 self._q.put(m)
@@ -270,13 +294,12 @@ class ZenohCanBus(can.BusABC):
             self._wake.set()
 
     def _flush(self):
-        with self._lock:
+        with self._lock:  # numbered and put under one lock: the numbers go out in order
             batch, self._pending = self._pending, []
             if not batch:
                 return
             self.seq += 1
-            seq = self.seq
-        self._pub.put(encode_frames(self.sender, seq, batch))
+            self._pub.put(encode_frames(self.sender, self.seq, batch))
 
     def _flusher(self):
         while not self._closing:

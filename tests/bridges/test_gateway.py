@@ -104,18 +104,19 @@ def test_can_logger_records_the_rig_over_zenoh(fmu_dir, tmp_path, rig):
         p.send_signal(2)
         p.communicate(timeout=20)
     frames = list(can.LogReader(str(log)))
-    # the node's answers on the rig (the master's own frames are not read back by the gateway)
+    # the whole bus: the master's frames (inputs 0x100.., CONTROL 0x17E) and the node's answers
     ids = {m.arbitration_id for m in frames}
-    assert len(frames) >= 201 * 5 and 0x17F in ids, (len(frames), sorted(ids)[:10])
-    # the recording replays as the rig's side of that run: the master against it, no node
+    assert len(frames) >= 201 * 10 and {0x17E, 0x17F, 0x120} <= ids, (len(frames), sorted(ids)[:10])
+    # the recording replays as that run: the node's frames played back, the master's compared
     rx = tmp_path / "replay.log"
     with can.Logger(str(rx)) as w:
         for m in frames:
-            m.is_rx = True
+            m.is_rx = not (0x100 <= m.arbitration_id < 0x120 or m.arbitration_id == 0x17E)
             w.on_message_received(m)
     assert oc.result.error is None
     again = run_scenario(covert2(2.0, {"f1.ctrl": {"transport": "can", "interface": "virtual", "channel": channel(),
                                                     "signals": "used", "replay": str(rx)}}),
                          tmp_path / "replayed", fmu_dir, make_figures=False)
     assert np.array_equal(again.result.data, oc.result.data)
+    assert again.result.stats["remote"]["f1.ctrl"]["mismatched_tx"] == 0
     json.dumps(gw.stats())

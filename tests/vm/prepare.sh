@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Prepare a tiny VM with real SocketCAN (vcan0) for machines whose kernel lacks CAN
 # (shared/docs/VCAN.md): QEMU from Debian, the stock Debian kernel and its CAN, virtio and 9p
-# modules, a busybox initramfs. Cached in $FORMATION_VM_CACHE (default ~/.cache/formation-cosim/vcan-vm).
+# modules, a busybox initramfs. Cached in $FORMATION_VM_CACHE (default ~/.cache/formation-cosim/vcan-vm-2).
 # Prints the cache folder. Idempotent: does nothing when the cache is complete.
 set -euo pipefail
-CACHE="${FORMATION_VM_CACHE:-$HOME/.cache/formation-cosim/vcan-vm}"
+# the folder names the VM's version: 2 adds virtio-net (the two-machine tests of the CAN gateway)
+CACHE="${FORMATION_VM_CACHE:-$HOME/.cache/formation-cosim/vcan-vm-2}"
 mkdir -p "$CACHE"
 if [ -f "$CACHE/ready" ] && command -v qemu-system-x86_64 >/dev/null; then echo "$CACHE"; exit 0; fi
 
@@ -32,7 +33,7 @@ IR="$CACHE/initramfs"
 rm -rf "$IR" && mkdir -p "$IR"/{bin,dev,proc,sys,mnt/host,mnt/out,mnt/rw,mnt/root,modules}
 cp "$CACHE/root/bin/busybox" "$IR/bin/busybox"
 for m in virtio virtio_ring virtio_pci_modern_dev virtio_pci_legacy_dev virtio_pci netfs fscache 9pnet \
-         9pnet_virtio 9p overlay can can-dev can-raw vcan; do
+         9pnet_virtio 9p overlay can can-dev can-raw vcan failover net_failover virtio_net; do
   src=$(find "$MODDIR/kernel" -name "$m.ko*" | head -1)
   if [ -z "$src" ]; then
     grep -qE "/${m}\.ko" "$MODDIR/modules.builtin" 2>/dev/null && continue
@@ -60,6 +61,10 @@ mount --move /proc /mnt/root/proc; mount --move /sys /mnt/root/sys; mount --move
 mkdir -p /mnt/root/mnt/out && mount --move /mnt/out /mnt/root/mnt/out
 ip link add dev vcan0 type vcan && ip link set up vcan0
 ip link set lo up
+# with a NIC (tests/vm/run.sh, VM_HOSTFWD): QEMU's user network, the host at 10.0.2.2
+if ip link show eth0 >/dev/null 2>&1; then
+  ip link set eth0 up && ip addr add 10.0.2.15/24 dev eth0 && ip route add default via 10.0.2.2
+fi
 chroot /mnt/root /bin/sh -c 'cd "$(cat /mnt/out/cwd)" && . /mnt/out/env && sh /mnt/out/cmd > /mnt/out/log 2>&1; echo $? > /mnt/out/rc'
 sync
 poweroff -f
