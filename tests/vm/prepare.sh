@@ -4,7 +4,7 @@
 # modules, a busybox initramfs. Cached in $FORMATION_VM_CACHE (default ~/.cache/formation-cosim/vcan-vm-2).
 # Prints the cache folder. Idempotent: does nothing when the cache is complete.
 set -euo pipefail
-# the folder names the VM's version: 2 adds virtio-net (the two-machine tests of the CAN gateway)
+# the folder names the VM's version: 2 adds virtio-net and /dev/shm (two-machine tests of the CAN gateway)
 CACHE="${FORMATION_VM_CACHE:-$HOME/.cache/formation-cosim/vcan-vm-2}"
 mkdir -p "$CACHE"
 if [ -f "$CACHE/ready" ] && command -v qemu-system-x86_64 >/dev/null; then echo "$CACHE"; exit 0; fi
@@ -59,6 +59,7 @@ mount -t tmpfs tmpfs /mnt/rw; mkdir -p /mnt/rw/upper /mnt/rw/work
 mount -t overlay overlay -o lowerdir=/mnt/host,upperdir=/mnt/rw/upper,workdir=/mnt/rw/work /mnt/root
 mount --move /proc /mnt/root/proc; mount --move /sys /mnt/root/sys; mount --move /dev /mnt/root/dev
 mkdir -p /mnt/root/mnt/out && mount --move /mnt/out /mnt/root/mnt/out
+mkdir -p /mnt/root/dev/shm && mount -t tmpfs shm /mnt/root/dev/shm  # POSIX shared memory (Zenoh uses it)
 ip link add dev vcan0 type vcan && ip link set up vcan0
 ip link set lo up
 # with a NIC (tests/vm/run.sh, VM_HOSTFWD): QEMU's user network, the host at 10.0.2.2
