@@ -20,7 +20,7 @@ def raw_rtt(port, n=2000):
     """Round trip: a frame sent on the remote bus, echoed by a node on the rig, back."""
     import can
 
-    from bridges.zenoh.canlink import CanGateway
+    from bridges.gateway import CanGateway
     from tests.bridges.test_can import channel
 
     chan = channel()
@@ -61,7 +61,7 @@ def main():
 
     import can
 
-    from bridges.zenoh.canlink import CanGateway
+    from bridges.gateway import CanGateway
 
     steps = int(round(args.duration / 0.01))
     walls = {}

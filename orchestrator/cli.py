@@ -271,7 +271,7 @@ def cmd_serve(args) -> int:
 
 
 def cmd_can_gateway(args) -> int:
-    from bridges.zenoh.canlink import run_gateway
+    from bridges.gateway import run_gateway
 
     return run_gateway(args)
 

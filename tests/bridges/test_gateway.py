@@ -1,4 +1,4 @@
-"""A CAN bus reached over Zenoh (formation can-gateway, bridges/zenoh/canlink.py): the rig's
+"""A CAN bus reached over Zenoh (formation can-gateway, bridges/gateway.py): the rig's
 bus (here a python-can virtual bus with F1's controller-observer as a CAN node on it) joined
 to Zenoh by the gateway; the master's CAN component on ``can.Bus(interface="zenoh")``."""
 
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bridges.common import BridgeTimeout
-from bridges.zenoh.canlink import CanGateway, decode_frames, encode_frames
+from bridges.gateway import CanGateway, decode_frames, encode_frames
 from orchestrator.runner import run_scenario
 from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
 from tests.helpers import free_port, load_results

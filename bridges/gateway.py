@@ -35,8 +35,8 @@ import time
 import can
 import zenoh
 
-from ..common import BridgeError
-from .protocol import acquire_session, release_session
+from .common import BridgeError
+from .zenoh.protocol import acquire_session, release_session
 
 logger = logging.getLogger(__name__)
 
@@ -340,7 +340,7 @@ def run_gateway(args) -> int:
 
     from orchestrator.core import checks
 
-    from ..can.buses import open_bus
+    from .can.buses import open_bus
 
     split_channel(args.key)
     for eps, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
