@@ -255,7 +255,7 @@ class ZenohCanBus(can.BusABC):
         self._flush_thread = threading.Thread(target=self._flusher, daemon=True, name="zenoh can flush")
         self._flush_thread.start()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
-        self._declare_filters(can_filters)
+        self._declare_filters(can_filters)  # also with none (BusABC applies only filters given): "all frames"
 
     def _declare_filters(self, filters):
         flt = [{"can_id": f["can_id"], "can_mask": f["can_mask"],
