@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import time
@@ -35,6 +36,8 @@ from .frames import (
 )
 
 logger = logging.getLogger(__name__)
+
+ECHO_WINDOW = 4  # frames per id this master recognises as its own echo (late echoes, udp_multicast)
 
 
 # --- master side -------------------------------------------------------------------------------
@@ -100,12 +103,19 @@ class CanRemote(RemoteInputs, Component):
 
     def _send(self, arb, data):
         self.bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
-        self._sent[arb] = data
+        sent = self._sent.get(arb)
+        if sent is None:
+            sent = self._sent[arb] = collections.deque(maxlen=ECHO_WINDOW)
+        sent.append(data)
         self.counters.add("sent")
 
     def _foreign(self, msg, t, what):
-        """A master -> node frame we did not send (an echo of ours is identical and ignored)."""
-        if self._sent.get(msg.arbitration_id) == bytes(msg.data):
+        """A master -> node frame we did not send (an echo of ours is identical and ignored).
+
+        Echoes can arrive late: on udp_multicast the echo of an exchange's control frame was
+        measured arriving after the node's answer, in the next exchange. So any of the last
+        ECHO_WINDOW frames this master sent on that id counts as ours."""
+        if bytes(msg.data) in self._sent.get(msg.arbitration_id, ()):
             return
         if msg.dlc != 8 or len(msg.data) != 8:
             self.counters.add("malformed")  # a node rejects these too: harmless
