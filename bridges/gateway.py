@@ -235,7 +235,10 @@ class CanGateway:
 class ZenohCanBus(can.BusABC):
     """python-can interface ``zenoh``: the bus of a :class:`CanGateway` (module doc)."""
 
-    def __init__(self, channel, can_filters=None, connect=None, listen=None, config=None, **kwargs):
+    def __init__(self, channel, can_filters=None, connect=None, listen=None, config=None, wait=5.0, **kwargs):
+        """``wait``: seconds to wait for the gateway's first heartbeat (as opening a missing
+        socketcan interface fails, a bus no gateway serves fails: CanInitializationError);
+        0: do not wait (``last_alive`` tells when the gateway is heard)."""
         key, eps = split_channel(channel)
         connect = list(connect or []) + eps
         self.key = key
@@ -247,17 +250,27 @@ class ZenohCanBus(can.BusABC):
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self.session = acquire_session(list(listen or ["tcp/127.0.0.1:0"]), connect, config)
         self._client = f"{self.sender:08x}"
+        self._lock, self._pending, self._wake, self._closing = threading.Lock(), [], threading.Event(), False
+        self._filters, self._redeclare = can_filters, False
         self._pub = self.session.declare_publisher(f"{key}/send")
         self._sub = self.session.declare_subscriber(f"{key}/bus", self._on_bus)
-        self.last_alive = None
+        self.last_alive = None  # time.monotonic() of the gateway's last heartbeat
+        self.gateway_stats: dict = {}  # the counters it carried (lost, refused, clients, ...)
         self._alive = self.session.declare_subscriber(f"{key}/alive", self._on_alive)
-        self._lock, self._pending, self._wake, self._closing = threading.Lock(), [], threading.Event(), False
         self._flush_thread = threading.Thread(target=self._flusher, daemon=True, name="zenoh can flush")
         self._flush_thread.start()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self._declare_filters(can_filters)  # also with none (BusABC applies only filters given): "all frames"
+        deadline = time.monotonic() + float(wait)
+        while self.last_alive is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if float(wait) > 0 and self.last_alive is None:
+            self.shutdown()
+            raise can.CanInitializationError(f"{self.channel_info}: no gateway heard (no heartbeat on {key}/alive) "
+                                             f"within {float(wait):g} s")
 
     def _declare_filters(self, filters):
+        self._filters = filters
         flt = [{"can_id": f["can_id"], "can_mask": f["can_mask"],
                 **({"extended": f["extended"]} if "extended" in f else {})} for f in (filters or [])]
         self.session.put(f"{self.key}/filters/{self._client}", json.dumps(flt).encode())
@@ -268,7 +281,17 @@ class ZenohCanBus(can.BusABC):
             self._declare_filters(filters)
 
     def _on_alive(self, sample):
-        self.last_alive = time.monotonic()
+        now = time.monotonic()
+        if self.last_alive is None or now - self.last_alive > 10 * ALIVE_S:
+            # first heartbeat, or the gateway is back: a declaration put before the link was up
+            # (a forwarded port accepts before the rig listens) or before a restart is lost
+            self._redeclare = True
+            self._wake.set()
+        self.last_alive = now
+        try:
+            self.gateway_stats = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            self.malformed += 1
 
     def _on_bus(self, sample):
         try:
@@ -308,6 +331,9 @@ class ZenohCanBus(can.BusABC):
             if FLUSH_S:
                 time.sleep(FLUSH_S)
             self._flush()
+            if self._redeclare and not self._closing:
+                self._redeclare = False
+                self._declare_filters(self._filters)
 
     def _recv_internal(self, timeout):
         self._flush()

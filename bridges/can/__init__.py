@@ -76,6 +76,7 @@ class CanOptions:
 
     interface: str = checks.opt("socketcan", checks.text_value)  # python-can interface name
     channel: str = checks.opt("vcan0", checks.text_value)
+    bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
     base_id: int | None = checks.opt(None, checks.can_base_id)  # default: 0x100 + 0x80 per CAN component
     mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] deadline of one exchange

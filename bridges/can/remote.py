@@ -54,7 +54,8 @@ class CanRemote(RemoteInputs, Component):
         self.base_id = default_base_id(0) if o.base_id is None else o.base_id
         self.md, self.variables = describe_fmu(spec.source)
         self.dbc, self.signals = o.dbc, o.signals
-        r = {"interface": o.interface, "channel": o.channel, "replay": o.replay, "record": o.record}
+        r = {"interface": o.interface, "channel": o.channel, "replay": o.replay, "record": o.record,
+             "bus": dict(o.bus)}
         self.counters = Counters()
         self._sent: dict = {}
         self._answered: tuple = (-1, {})  # counter and frames of the last exchange answered
@@ -65,7 +66,7 @@ class CanRemote(RemoteInputs, Component):
             self.bus = ReplayBus(r["replay"])
             self.where = f"replay {r['replay']}"
         else:
-            self.bus = open_bus(r.get("interface", "socketcan"), r.get("channel", "vcan0"))
+            self.bus = open_bus(r.get("interface", "socketcan"), r.get("channel", "vcan0"), **r.get("bus", {}))
         if r.get("record"):
             self.bus = RecordingBus(self.bus, r["record"])
         self.t, self.k = 0.0, 0

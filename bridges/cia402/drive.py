@@ -60,7 +60,7 @@ class CiA402Wheels(WheelBase):
         super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit)
         self.o, self.timeout = o, o.timeout
         self.where = f"{o.interface}:{o.channel}"
-        self.network = canopen.Network(bus or open_bus(o.interface, o.channel))
+        self.network = canopen.Network(bus or open_bus(o.interface, o.channel, **dict(o.bus)))
         self.network.connect()
         eds = str(o.eds or EDS)
         self.drives = {n: self.network.add_node(n, eds) for n in self.nodes}
@@ -185,6 +185,7 @@ class CiA402Options:
 
     interface: str = checks.opt("socketcan", checks.text_value)
     channel: str = checks.opt("vcan0", checks.text_value)
+    bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
     node_ids: tuple = checks.opt((2, 3), checks.node_ids)  # right, left (CANopen node ids 1..127)
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s]
     eds: str | None = checks.opt(None, checks.text_value)  # the drives' EDS (default: the shipped one)

@@ -66,7 +66,7 @@ class ODriveWheels(WheelBase):
             bus, self.where = ReplayBus(o.replay), f"replay {o.replay}"
         else:
             self.where = f"{o.interface}:{o.channel}"
-            bus = bus or open_bus(o.interface, o.channel)
+            bus = bus or open_bus(o.interface, o.channel, **dict(o.bus))
         self.bus = RecordingBus(bus, o.record) if o.record else bus
         self.heartbeats = {n: 0 for n in self.nodes}
         self.state = {n: None for n in self.nodes}
@@ -182,6 +182,7 @@ class ODriveOptions:
 
     interface: str = checks.opt("socketcan", checks.text_value)
     channel: str = checks.opt("vcan0", checks.text_value)
+    bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
     node_ids: tuple = checks.opt((0, 1), checks.node_ids)  # right, left
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s]
     firmware: str = checks.opt("0.6.10", checks.one_of(*FIRMWARES))  # which of ODrive's DBCs

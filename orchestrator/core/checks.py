@@ -125,6 +125,20 @@ def endpoint_list(v, where, err):
     return tuple(endpoints(v, where, err))
 
 
+def bus_kwargs(v, where, err):
+    """Extra keyword arguments of ``can.Bus`` (``bus = { bitrate = 500000 }``, for the zenoh
+    interface ``{ config = "master.json5" }``): names to numbers, text, flags or lists of them."""
+    if not isinstance(v, dict):
+        raise err(f"{where}: must be a table of python-can keyword arguments, got {type(v).__name__} {v!r}")
+    scalar = (str, int, float, bool)
+    for key, value in v.items():
+        if not key.isidentifier() or key in ("interface", "channel"):
+            raise err(f"{where}: {key!r} is not a python-can keyword argument here")
+        if not (isinstance(value, scalar) or (isinstance(value, list) and all(isinstance(x, scalar) for x in value))):
+            raise err(f"{where} {key}: expected a number, text, true/false or a list of them, got {value!r}")
+    return tuple(sorted((k, tuple(x) if isinstance(x, list) else x) for k, x in v.items()))
+
+
 def can_base_id(v, where, err):
     """A CAN id block start: a multiple of 0x80 in 0x000..0x780 (int or "0x100")."""
     value = integer(v, where, 0, 0x780, err)

@@ -125,3 +125,37 @@ def test_listening_beyond_loopback_without_tls_is_warned(caplog):
         assert not caplog.records
         zenoh_config(["tcp/0.0.0.0:0"])
     assert "without TLS" in caplog.text and "tcp/0.0.0.0:0" in caplog.text
+
+
+def test_can_gateway_over_mutual_tls_equals_the_direct_bus_and_refuses_a_peer_without_certificate(certs, fmu_dir,
+                                                                                                  tmp_path):
+    import can
+
+    from bridges.gateway import CanGateway
+    from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
+
+    port, chans = free_port(), (channel(), channel())
+    server, _ = serve_f1_ctrl(fmu_dir, "virtual", chans[0], 2.0)
+    gw = CanGateway(can.Bus(interface="virtual", channel=chans[0]), "rig1/can0", [],
+                    config_file=config_file(certs, "server", [f"tls/127.0.0.1:{port}"]))
+    try:
+        master = config_file(certs, "master", [f"tcp/127.0.0.1:{free_port()}"], [f"tls/127.0.0.1:{port}"])
+        spec = {"transport": "can", "interface": "zenoh", "channel": "rig1/can0", "signals": "used", "timeout": 2.0,
+                "bus": {"config": str(master)}}  # the certificates: Zenoh's configuration file
+        over_tls = run_scenario(covert2(2.0, {"f1.ctrl": spec}), tmp_path / "tls", fmu_dir, make_figures=False)
+        nocert = config_file(certs, "intruder", [f"tcp/127.0.0.1:{free_port()}"], [f"tls/127.0.0.1:{port}"],
+                             cert=False)
+        with pytest.raises(can.CanInitializationError, match="no gateway heard"):
+            can.Bus(interface="zenoh", channel="rig1/can0", config=str(nocert), wait=2.0)
+        assert gw.stats()["bus_to_zenoh"] > 0 and gw.stats()["refused"] == 0
+    finally:
+        gw.close()
+        server.close()
+    server, _ = serve_f1_ctrl(fmu_dir, "virtual", chans[1], 2.0)
+    try:
+        direct = run_scenario(covert2(2.0, {"f1.ctrl": {"transport": "can", "interface": "virtual", "channel": chans[1],
+                                                        "signals": "used"}}), tmp_path / "direct", fmu_dir,
+                              make_figures=False)
+    finally:
+        server.close()
+    assert over_tls.result.error is None and np.array_equal(over_tls.result.data, direct.result.data)
