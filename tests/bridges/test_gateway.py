@@ -120,3 +120,29 @@ def test_can_logger_records_the_rig_over_zenoh(fmu_dir, tmp_path, rig):
     assert np.array_equal(again.result.data, oc.result.data)
     assert again.result.stats["remote"]["f1.ctrl"]["mismatched_tx"] == 0
     json.dumps(gw.stats())
+
+
+def test_can_player_puts_a_recording_on_the_rig_over_zenoh(tmp_path):
+    """python-can's own player on the remote bus (``-i zenoh``): the rig's bus gets every frame
+    of the file, in order, ids, flags and data unchanged."""
+    chan, port = channel(), free_port()
+    rig_bus = can.Bus(interface="virtual", channel=chan)
+    gw = CanGateway(can.Bus(interface="virtual", channel=chan), "rig1/can0", listen=[f"tcp/127.0.0.1:{port}"])
+    msgs = [can.Message(timestamp=0.001 * i, arbitration_id=(0x1ABCD00 + i) if i % 3 == 0 else 0x200 + i,
+                        is_extended_id=i % 3 == 0, data=bytes([i, 255 - i, i % 7]), channel=0) for i in range(200)]
+    log = tmp_path / "in.asc"
+    with can.Logger(str(log)) as w:
+        for m in msgs:
+            w.on_message_received(m)
+    try:
+        p = subprocess.run([sys.executable, "-m", "can.player", "-i", "zenoh", "-c", f"rig1/can0@tcp/127.0.0.1:{port}",
+                            str(log)], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 0, p.stderr[-2000:]
+        got = []
+        while (m := rig_bus.recv(timeout=1.0)) is not None:
+            got.append(m)
+    finally:
+        gw.close()
+        rig_bus.shutdown()
+    assert [(m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in got] == \
+        [(m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in msgs]
