@@ -50,6 +50,15 @@ def default_record(system) -> list:
     return [(c, v) for c, v in rec if c in system.components]
 
 
+def residual_record(system) -> list:
+    """The residual vectors of every robot (``[run] record = "detectors"``: campaigns score them)."""
+    rec = []
+    for r in robots_of(system):
+        rec += [(component(r, CTRL), f"residual[{i}]") for i in range(1, 6)]
+        rec += [(component(r, AUX), f"residual[{i}]") for i in range(1, 5)]
+    return [(c, v) for c, v in rec if c in system.components]
+
+
 def is_formation(system) -> bool:
     """A formation of this project's FMUs: the cart and, per robot, plant, controller, aux
     detector and attacker (what the formation summary and figures read)."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from fmus.names import CART, ROLES
 
-from .analysis import default_record, generic_summary, is_formation, leader_of, robots_of, summarize
+from .analysis import default_record, generic_summary, is_formation, leader_of, residual_record, robots_of, summarize
 from .core import checks
 from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
@@ -73,6 +73,15 @@ def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
             raise ScenarioError(f"{sc.path}: [[attack]] robot '{a.robot}' has no attacker in the system "
                                 f"(robots: {', '.join(robots)})")
         system.components[comp].parameters.update(a.parameters())
+    known = set(robots)
+    for r, _ in sc.noise.robots:
+        if r not in known:
+            raise ScenarioError(f"{sc.path}: [noise.{r}]: no robot named {r!r} (robots: {', '.join(robots)})")
+    for stream, r in enumerate(robots if sc.noise.active else ()):
+        if f"{r}.attacker" in system.components:  # the noise is on the channels (the attacker FMU)
+            system.components[f"{r}.attacker"].parameters.update(
+                {"noise.seed": sc.noise.seed, "noise.stream": stream,
+                 **{f"noise.{c}": d for c, d in sc.noise.deviations(r).items()}})
     for comp, spec in sc.remote.items():
         if comp not in system.components:
             raise ScenarioError(f'{sc.path}: [remote."{comp}"]: no component named {comp!r} in the system')
@@ -159,6 +168,8 @@ def partitions(system, n: int) -> list:
 def _record(sc: Scenario, system):
     """What the master records: the formation's figures of merit, or for any other system
     (or ``[run] record = "all"``) every output."""
+    if sc.run.record == "detectors" and is_formation(system):
+        return default_record(system) + residual_record(system)
     return default_record(system) if sc.run.record == "default" and is_formation(system) else "all"
 
 

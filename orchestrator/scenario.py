@@ -22,7 +22,7 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
 
 _TOP = {"name", "title", "description", "formation", "system", "run", "detector", "aux_detector", "mitigation",
-        "attack", "compare", "remote"}
+        "attack", "compare", "remote", "noise"}
 _ATTACK = {"robot": str, "type": str, "onset": float, "duration": float, "offset": list, "amplitude": list,
            "frequency": list, "phase": list, "sensor_onset": float, "sensor_duration": float}
 ATTACK_TYPES = {"fdi": 1, "covert": 2}
@@ -51,7 +51,7 @@ class RunConfig:
     stop: float = opt(150.0, real(-1e9, 1e9))
     ordering: str = opt("jacobi", checks.one_of("jacobi", "gauss-seidel"))
     record_interval: float = opt(0.05, real(0.0, 1e9, lo_open=True))
-    record: str = opt("default", checks.one_of("default", "all"))
+    record: str = opt("default", checks.one_of("default", "all", "detectors"))  # detectors: + residual vectors
     realtime: float | None = opt(None, real(0.0, 1e3, lo_open=True))  # None: as fast as possible
     processes: int = opt(1, checks.whole(1, 64))  # > 1: whole robots in that many worker processes
 
@@ -70,6 +70,59 @@ class MitigationConfig:
 
     enable: bool = opt(False, checks.flag)
     delay: float = opt(5.0, real(0.0, 1e9))
+
+
+NOISE_CHANNELS = ("x", "y", "theta", "v", "w", "L", "psi", "tau_v", "tau_w")
+_std = real(0.0, 1e3)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """``[noise]``: seeded Gaussian measurement noise (standard deviations of x, y [m], theta
+    [rad], v [m/s], w [rad/s], L [m], psi [rad]) and actuator disturbance (tau_v [N], tau_w
+    [N.m]) on every robot's channels; ``[noise.<robot>]`` sets a robot's own deviations."""
+
+    seed: int = opt(0, checks.whole(0, 2 ** 32 - 1))
+    x: float = opt(0.0, _std)
+    y: float = opt(0.0, _std)
+    theta: float = opt(0.0, _std)
+    v: float = opt(0.0, _std)
+    w: float = opt(0.0, _std)
+    L: float = opt(0.0, _std)
+    psi: float = opt(0.0, _std)
+    tau_v: float = opt(0.0, _std)
+    tau_w: float = opt(0.0, _std)
+    robots: tuple = ()  # ((robot, {channel: deviation}), ...)
+
+    def deviations(self, robot: str) -> dict:
+        own = dict(self.robots).get(robot, {})
+        return {c: own.get(c, getattr(self, c)) for c in NOISE_CHANNELS}
+
+    def scaled(self, factor: float) -> NoiseConfig:
+        """Every deviation times ``factor`` (a campaign's noise level)."""
+        robots = tuple((r, {c: d * factor for c, d in t.items()}) for r, t in self.robots)
+        return dataclasses.replace(self, robots=robots, **{c: getattr(self, c) * factor for c in NOISE_CHANNELS})
+
+    @property
+    def active(self) -> bool:
+        return any(any(self.deviations(r).values()) for r, _ in self.robots) or any(
+            getattr(self, c) for c in NOISE_CHANNELS)
+
+
+def _noise(path, table) -> NoiseConfig:
+    where = f"{path}: [noise]"
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: must be a table")
+    own = {k: v for k, v in table.items() if isinstance(v, dict)}
+    base = checks.typed_table(NoiseConfig, {k: v for k, v in table.items() if k not in own}, where)
+    robots = []
+    for robot, t in own.items():
+        checks.safe_name(robot, f"{where} robot")
+        if "seed" in t:
+            raise ScenarioError(f"{path}: [noise.{robot}]: the seed is the [noise] table's (one per run)")
+        checked = checks.typed_table(NoiseConfig, t, f"{path}: [noise.{robot}]")
+        robots.append((robot, {c: getattr(checked, c) for c in t}))
+    return dataclasses.replace(base, robots=tuple(robots))
 
 
 _SECTIONS = {"formation": FormationConfig, "run": RunConfig, "detector": DetectorConfig,
@@ -119,6 +172,7 @@ class Scenario:
     detector: DetectorConfig = DetectorConfig()
     aux_detector: DetectorConfig = DetectorConfig(threshold=0.005)
     mitigation: MitigationConfig = MitigationConfig()
+    noise: NoiseConfig = NoiseConfig()
     attacks: tuple = ()
     compare: dict = field(default_factory=dict)
     remote: dict = field(default_factory=dict)  # component -> its checked [remote.*] table
@@ -192,6 +246,8 @@ def load_scenario(path) -> Scenario:
     _check_run(path, kw.get("run", RunConfig()))
     kw["run_given"] = frozenset(data["run"]) if isinstance(data.get("run"), dict) else frozenset()
     kw["attacks"] = tuple(_attacks(path, data.get("attack", [])))
+    if "noise" in data:
+        kw["noise"] = _noise(path, data["noise"])
     if "compare" in data:
         cmp = data["compare"]
         if not isinstance(cmp, dict) or set(cmp) - {"baseline"}:

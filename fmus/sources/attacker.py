@@ -1,11 +1,18 @@
 """Attacker FMU on one robot's actuator channel (controller -> plant) and sensor channel
-(plant -> controller): off, FDI (Paper I eq. 17) or covert (Paper II eqs. 8-14)."""
+(plant -> controller): off, FDI (Paper I eq. 17) or covert (Paper II eqs. 8-14).
+
+It is the robot's channels, so the channels' own imperfections are here too (zero by
+default): measurement noise on what the controller receives and a disturbance on the torque
+the plant receives (formation_law.noise, seeded; the step counter is part of the FMU state).
+Under a covert attack the virtual readings carry the same noise: the attacker imitates the
+sensors, else the missing noise would give it away."""
 
 from fmus import names
 from fmus.slave import In, LawSlave, Out, P
 from fmus.sources.common import PORTABLE, from_values, portable_params, robot_params
 from formation_law.attack import Attacker as AttackModel
 from formation_law.attack import actuator_attack, sensor_attack_active
+from formation_law.noise import ACTUATORS, SENSORS, ChannelNoise
 from formation_law.params import AttackParams, RobotParams
 
 TAU_IN, SENS, LP = names.TAU_IN, names.SENSOR_CHANNELS, names.LEADER_POSE
@@ -33,6 +40,11 @@ class Attacker(LawSlave):
         P("attack.mode", 0, "", "0 off, 1 actuator FDI, 2 covert (actuator + virtual sensors)"),
         *(P(f"attack.{k}", FOREVER if "duration" in k else 90.0 if "onset" in k else 0.0, u, d)
           for k, (u, d) in _ATT_DOC.items()),
+        P("noise.seed", 0, "", "seed of the channel noise"),
+        P("noise.stream", 0, "", "noise stream (robots under one seed draw different noise)"),
+        *(P(f"noise.{n}", 0.0, _U[n], f"standard deviation of the measurement noise on {n}") for n in SENSORS),
+        P("noise.tau_v", 0.0, "N", "standard deviation of the disturbance on the force the plant receives"),
+        P("noise.tau_w", 0.0, "N.m", "standard deviation of the disturbance on the torque the plant receives"),
         In("tau_in.tau_v", 0.0, "N", "commanded force from the controller"),
         In("tau_in.tau_w", 0.0, "N.m", "commanded torque from the controller"),
         *(In(f"sensor_in.{n}", 0.0, _U[n], f"true {n} from the plant") for n in SENS),
@@ -53,6 +65,9 @@ class Attacker(LawSlave):
         v = self.v
         self.m = AttackModel(from_values(AttackParams, v, "attack"), from_values(RobotParams, v, "robot"),
                              RobotParams(d=v["leader.d"]), held=bool(v[PORTABLE]))
+        self.noise = ChannelNoise(v["noise.seed"], v["noise.stream"], [v[f"noise.{n}"] for n in SENSORS],
+                                  [v[f"noise.{n}"] for n in ACTUATORS])
+        self.k = 0  # steps taken: the noise's whole state
 
     def compute(self, t):
         self.compute_torque(t)
@@ -61,11 +76,11 @@ class Attacker(LawSlave):
 
     def compute_torque(self, t):
         fv, S = self.fv, self.S
-        fv[S.tau_out] = self.m.torque(t, fv[S.tau_in])
+        fv[S.tau_out] = self.noise.actuators(self.k, self.m.torque(t, fv[S.tau_in]))
 
     def compute_sensors(self, t):
         fv, S = self.fv, self.S
-        fv[S.s_out] = self.m.sensors(t, fv[S.s_in], fv[S.lp])
+        fv[S.s_out] = self.noise.sensors(self.k, self.m.sensors(t, fv[S.s_in], fv[S.lp]))
 
     def compute_state(self, t):
         m, fv, S = self.m, self.fv, self.S
@@ -75,9 +90,11 @@ class Attacker(LawSlave):
     def advance(self, t, h):
         fv, S = self.fv, self.S
         self.m.step(t, h, fv[S.tau_in], fv[S.s_in], fv[S.lp])
+        self.k += 1
 
     def model_state(self):
-        return self.m.get_state()
+        return {**self.m.get_state(), "noise_k": self.k}
 
     def restore_model_state(self, s):
         self.m.set_state(s)
+        self.k = int(s["noise_k"])

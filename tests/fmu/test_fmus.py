@@ -205,7 +205,8 @@ def test_state_save_restore_replays_bit_for_bit(fmu_dir, model):
     ins = [n for n, v in c.variables.items() if v.causality == "input" and v.type == "Real"]
     outs = [n for n, v in c.variables.items() if v.causality == "output" and v.type == "Real"]
     params = {"LeaderController": _ctrl_params(LEADER),
-              "Attacker": {"attack.mode": 2, "attack.onset": 0.2, "attack.sensor_onset": 0.2, "attack.offset_v": 1.0},
+              "Attacker": {"attack.mode": 2, "attack.onset": 0.2, "attack.sensor_onset": 0.2, "attack.offset_v": 1.0,
+                           "noise.seed": 4, "noise.stream": 2, "noise.x": 0.01, "noise.psi": 0.02, "noise.tau_v": 0.1},
               }.get(model, {})
     c.setup(0.0, 10.0, params, ins, outs)
 
@@ -220,9 +221,9 @@ def test_state_save_restore_replays_bit_for_bit(fmu_dir, model):
 
     drive(0, 150)  # past the alarm and mitigation for the controller, the covert onset for the attacker
     state = c.get_state()
-    first = drive(150, 60)
+    first = drive(150, 160)  # (past a block of the attacker's noise draws: step 256)
     c.set_state(state)
-    again = drive(150, 60)
+    again = drive(150, 160)
     assert np.array_equal(first, again)
     assert np.ptp(first, axis=0).max() > 0  # the replay is not trivially constant
     c.terminate()
