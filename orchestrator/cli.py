@@ -315,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--fmus")
     d.set_defaults(func=cmd_dbc)
     _add_remote_commands(sub)
+    from .cli_campaign import add_commands
+
+    add_commands(sub)
     return ap
 
 

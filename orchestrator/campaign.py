@@ -1,0 +1,214 @@
+"""Campaign files (TOML): a base scenario and sweep axes, expanded into runs.
+
+    [campaign]
+    name = "detectors"
+    scenario = "attack_free"        # base scenario: shipped name or path (its attacks are replaced)
+    stop = 20.0                     # [s] each run
+    [campaign.noise]                # deviations at noise level 1 (the [noise] keys of a scenario)
+    x = 0.01
+    [campaign.profile]              # the attack at magnitude 1: w = m (offset + amplitude sin(f t))
+    offset = [1.0, 0.25]
+    amplitude = [0.5, 0.125]
+    [sweep]                         # the runs: every combination of the axes
+    attack = ["none", "fdi", "covert"]
+    robot = ["f1", "f2"]
+    onset = {range = [13.0, 17.0, 2.0]}   # start, stop (excluded), step
+    magnitude = [0.5, 1.0]
+    noise = [0.0, 1.0]
+    seed = {range = [0, 5]}
+    [random]                        # optional: n seeded uniform draws per combination
+    n = 4
+    seed = 1
+    onset = [12.0, 18.0]
+    [score]                         # the detectors (orchestrator.scoring.ScoreConfig)
+    window = 20
+
+Axes: attack (none, fdi, covert), robot, onset [s], magnitude, frequency [rad/s], duration [s],
+noise (level: a factor on [campaign.noise]), seed (the noise seed). An attack-free run ignores
+robot, onset, magnitude, frequency and duration, a noise-free one the seed (one run per
+remaining combination). [random]: ``n`` draws per combination of the [sweep] axes, uniform
+in each [lo, hi] given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .core import checks
+from .core.errors import ScenarioError
+from .formation import robot_names, tree_parents
+from .scenario import Attack, NoiseConfig, Scenario, _noise, _pair, load_scenario, resolve
+
+AXES = ("attack", "robot", "onset", "magnitude", "frequency", "duration", "noise", "seed")
+ATTACK_AXES = ("robot", "onset", "magnitude", "frequency", "duration")
+DEFAULTS = {"attack": "fdi", "robot": "f1", "onset": 15.0, "magnitude": 1.0, "frequency": 0.0,
+            "duration": math.inf, "noise": 0.0, "seed": 0}
+MAX_RUNS = 1_000_000
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    path: Path
+    base: Scenario
+    stop: float
+    noise: NoiseConfig
+    offset: tuple
+    amplitude: tuple
+    runs: tuple  # dicts of axis values, in expansion order
+    score: dict
+    text: str
+
+    def scenario(self, run: dict) -> Scenario:
+        """The scenario of one run."""
+        attacks = ()
+        if run["attack"] != "none":
+            m, f = run["magnitude"], run["frequency"]
+            attacks = (Attack(robot=run["robot"], type=run["attack"], onset=run["onset"], duration=run["duration"],
+                              offset=(m * self.offset[0], m * self.offset[1]),
+                              amplitude=(m * self.amplitude[0], m * self.amplitude[1]) if f else (0.0, 0.0),
+                              frequency=(f, f)),)
+        noise = dataclasses.replace(self.noise.scaled(run["noise"]), seed=int(run["seed"]))
+        return self.base.replace(name=f"{self.name}-{run_id(self, run)}", attacks=attacks, noise=noise,
+                                 run={"stop": self.stop})
+
+
+def run_id(c: Campaign, run: dict) -> str:
+    """A run's name: a hash of what decides its numbers (base scenario, stop, noise, profile, axes)."""
+    key = json.dumps({"base": c.base.text, "stop": c.stop, "noise": dataclasses.asdict(c.noise),
+                      "profile": [c.offset, c.amplitude], "run": {k: run[k] for k in AXES}},
+                     sort_keys=True, default=str)
+    return hashlib.sha1(key.encode()).hexdigest()[:12]
+
+
+def _axis(name, value, where):
+    if isinstance(value, dict):
+        if set(value) != {"range"} or not isinstance(value["range"], list) or len(value["range"]) not in (2, 3):
+            raise ScenarioError(f"{where}: expected a list or {{range = [start, stop, step]}}, got {value!r}")
+        start, stop, *step = (checks.number(x, where) for x in value["range"])
+        step = step[0] if step else 1.0
+        if step <= 0 or (stop - start) / step > MAX_RUNS:
+            raise ScenarioError(f"{where}: range needs a positive step and at most {MAX_RUNS} values")
+        whole = all(isinstance(x, int) and not isinstance(x, bool) for x in value["range"])
+        value = [start + i * step for i in range(int(math.ceil((stop - start) / step - 1e-9)))]
+        value = [int(round(v)) for v in value] if whole else value
+    if not isinstance(value, list) or not value:
+        raise ScenarioError(f"{where}: expected a non-empty list of values")
+    return [_value(name, v, where) for v in value]
+
+
+def _value(name, v, where):
+    if name == "attack":
+        return checks.choice(v, where, ("none", "fdi", "covert"))
+    if name == "robot":
+        return checks.safe_name(v, where)
+    if name == "seed":
+        return checks.integer(v, where, 0, 2 ** 32 - 1)
+    lo = {"magnitude": -1e6, "frequency": 0.0, "duration": 0.0, "noise": 0.0, "onset": 0.0}[name]
+    return checks.number(v, where, lo, 1e9, lo_open=name == "duration", allow_inf=name == "duration")
+
+
+def _expand(path, sweep, rnd):
+    if not isinstance(sweep, dict):
+        raise ScenarioError(f"{path}: [sweep] must be a table of axes")
+    unknown = set(sweep) - set(AXES)
+    if unknown:
+        k = sorted(unknown)[0]
+        close = difflib.get_close_matches(k, AXES, n=1)
+        raise ScenarioError(f"{path}: [sweep] unknown axis '{k}'" + (f" (did you mean '{close[0]}'?)" if close else
+                                                                      f" (axes: {', '.join(AXES)})"))
+    axes = {k: _axis(k, v, f"{path}: [sweep] {k}") for k, v in sweep.items()}
+    spans, n, gen = {}, 1, None
+    if rnd:
+        n = checks.integer(rnd.get("n", 1), f"{path}: [random] n", 1, MAX_RUNS)
+        gen = np.random.default_rng(checks.integer(rnd.get("seed", 0), f"{path}: [random] seed", 0, 2 ** 32 - 1))
+        for k, v in rnd.items():
+            if k in ("n", "seed"):
+                continue
+            if k not in AXES or k in ("attack", "robot", "seed") or k in axes:
+                raise ScenarioError(f"{path}: [random] {k}: not a numeric axis, or also in [sweep]")
+            spans[k] = _pair(v, f"{path}: [random] {k}")
+    names = list(axes)
+    runs, seen = [], set()
+    for combo in itertools.product(*(axes[k] for k in names)):
+        # n draws per combination, in expansion order: the same file gives the same runs
+        draws = {k: [float(x) for x in gen.uniform(lo, hi, n)] for k, (lo, hi) in spans.items()} if spans else {}
+        for i in range(n):
+            run = {**DEFAULTS, **dict(zip(names, combo)), **{k: v[i] for k, v in draws.items()}}
+            if run["attack"] == "none":
+                run.update({k: DEFAULTS[k] for k in ATTACK_AXES})
+            if run["noise"] == 0:
+                run["seed"] = DEFAULTS["seed"]  # no noise: the seed changes nothing
+            key = json.dumps(run, sort_keys=True, default=str)
+            if key not in seen:
+                seen.add(key)
+                runs.append(run)
+        if len(runs) > MAX_RUNS:
+            raise ScenarioError(f"{path}: more than {MAX_RUNS} runs")
+    return runs
+
+
+CAMPAIGN_DIR = Path(__file__).resolve().parent / "campaigns"
+
+
+def load_campaign(path) -> Campaign:
+    """A campaign file, or the name of a shipped one (orchestrator/campaigns)."""
+    path = Path(path)
+    if not path.exists() and not path.suffix and (CAMPAIGN_DIR / f"{path}.toml").is_file():
+        path = CAMPAIGN_DIR / f"{path}.toml"
+    try:
+        text = path.read_text()
+        data = tomllib.loads(text)
+    except FileNotFoundError:
+        raise ScenarioError(f"campaign file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    extra = set(data) - {"campaign", "sweep", "random", "score"}
+    if extra:
+        raise ScenarioError(f"{path}: unknown table '{sorted(extra)[0]}' (campaign, sweep, random, score)")
+    c = data.get("campaign")
+    if not isinstance(c, dict) or "scenario" not in c:
+        raise ScenarioError(f"{path}: [campaign] with 'scenario' (the base scenario) is needed")
+    extra = set(c) - {"name", "scenario", "stop", "noise", "profile"}
+    if extra:
+        raise ScenarioError(f"{path}: [campaign] unknown key '{sorted(extra)[0]}'")
+    name = str(c["scenario"])
+    base = load_scenario(Path(name) if Path(name).is_absolute() else
+                         path.parent / name if name.endswith(".toml") else resolve(name))
+    stop = checks.number(c.get("stop", base.run.stop), f"{path}: [campaign] stop", 0.0, 1e9, lo_open=True)
+    prof = c.get("profile", {})
+    if not isinstance(prof, dict) or set(prof) - {"offset", "amplitude"}:
+        raise ScenarioError(f"{path}: [campaign.profile] takes offset and amplitude (pairs)")
+    from .scoring import ScoreConfig  # the score table is checked where it is used
+
+    score = checks.typed_table(ScoreConfig, data.get("score", {}), f"{path}: [score]")
+    runs = _expand(path, data.get("sweep", {}), data.get("random"))
+    f = base.formation
+    robots = robot_names(tree_parents(f.robots, f.topology, f.branching))
+    first = max(base.detector.arm_time, base.aux_detector.arm_time) + score.calibration
+    for run in runs:
+        if run["attack"] != "none" and run["onset"] < first:
+            raise ScenarioError(f"{path}: an onset at {run['onset']:g} s is before the detectors are armed and "
+                                f"calibrated ({first:g} s: arm time + [score] calibration)")
+        if run["attack"] != "none" and run["onset"] >= stop:
+            raise ScenarioError(f"{path}: an onset at {run['onset']:g} s is not before the stop ({stop:g} s)")
+        if run["attack"] != "none" and run["robot"] not in robots:
+            raise ScenarioError(f"{path}: [sweep] robot {run['robot']!r} is not a robot of {base.name} "
+                                f"({', '.join(robots)})")
+    return Campaign(name=checks.safe_name(c.get("name", path.stem), f"{path}: [campaign] name"), path=path, base=base,
+                    stop=stop, noise=_noise(path, c.get("noise", {})),
+                    offset=_pair(prof.get("offset", [1.0, 0.25]), f"{path}: [campaign.profile] offset"),
+                    amplitude=_pair(prof.get("amplitude", [0.5, 0.125]), f"{path}: [campaign.profile] amplitude"),
+                    runs=tuple(runs), score=dataclasses.asdict(score), text=text)

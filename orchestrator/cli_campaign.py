@@ -1,0 +1,76 @@
+"""``formation campaign`` and ``formation campaign-report`` (orchestrator.campaign_run,
+orchestrator.campaign_report)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from .core.errors import FormationError, RunInterrupted
+
+
+def _need_extras():
+    import importlib.util
+
+    missing = [m for m in ("distributed", "pyarrow") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise FormationError(f"campaigns need {' and '.join(missing)}: pip install 'formation-cosim[campaign]'")
+
+
+def cmd_campaign(args) -> int:
+    _need_extras()
+    from .campaign import load_campaign
+    from .campaign_run import finished, run_campaign
+
+    c = load_campaign(args.file)
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise FormationError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    if args.workers < 1:
+        raise FormationError(f"--workers {args.workers}: at least 1")
+    try:
+        totals = run_campaign(c, out, workers=args.workers, scheduler=args.scheduler, fmu_dir=args.fmus,
+                              retry_failed=args.retry_failed, progress=not args.quiet)
+    except (KeyboardInterrupt, RunInterrupted):
+        print(f"\nformation campaign: interrupted; {len(finished(out))} of {len(c.runs)} runs are in {out}/table "
+              "(run the same command again to run only the others)", file=sys.stderr)
+        raise
+    print(json.dumps(totals))
+    if not args.no_report:
+        from .campaign_report import write_report
+
+        print(f"report: {write_report(out)}")
+    return 0 if totals["failed_now"] == 0 else 1
+
+
+def cmd_campaign_report(args) -> int:
+    _need_extras()
+    from .campaign_report import write_report
+
+    if not (Path(args.dir) / "table").is_dir():
+        raise FormationError(f"{args.dir}: not a campaign folder (no table/)")
+    print(f"report: {write_report(Path(args.dir), max_fa_per_hour=args.max_fa_per_hour)}")
+    return 0
+
+
+def add_commands(sub) -> None:
+    c = sub.add_parser("campaign", help="run a campaign of scenarios on Dask and score the detectors")
+    c.add_argument("file", help="campaign file (TOML)")
+    c.add_argument("--out", required=True, help="campaign folder (table, series, report); a rerun continues it")
+    c.add_argument("--workers", type=int, default=2, help="worker processes of the local cluster (default 2)")
+    c.add_argument("--scheduler", help="address of an existing Dask scheduler (e.g. tcp://10.0.0.5:8786)")
+    c.add_argument("--fmus", help="folder of built FMUs (default: a cache built on first use)")
+    c.add_argument("--retry-failed", action="store_true", help="run the failed runs of the table again")
+    c.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    c.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=cmd_campaign)
+    r = sub.add_parser("campaign-report", help="score a campaign folder again and write its report")
+    r.add_argument("dir")
+    r.add_argument("--max-fa-per-hour", type=float, default=1.0, help="the operating point's false-alarm rate")
+    r.set_defaults(func=cmd_campaign_report)
