@@ -42,7 +42,7 @@ def _entries(out: Path, rows: list, kind: str, cfg: scoring.ScoreConfig):
             arm = r[f"{kind}_arm"]
             stats = scoring.statistics(t, res, arm, cfg)
             mon_from, clean_until, _ = scoring.window(t, arm, onset, cfg)
-            attacked = onset if first["attack"] != "none" and r["robot"] == first["robot"] else None
+            attacked = onset if first["attack"] != "none" and r["robot"] == first["attack_robot"] else None
             for d in DETECTORS:
                 ent[d].append((t, stats[d], mon_from, clean_until, attacked, cfg.delay_bound))
             if attacked is not None:

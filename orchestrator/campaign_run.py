@@ -43,13 +43,20 @@ def _summary_rows(res, system, sc, c: Campaign):
     return {r: {k2: v for k2, v in d.items() if not isinstance(v, dict | list)} for r, d in s["robots"].items()}
 
 
+def row_head(rid: str, run: dict) -> dict:
+    """The run's columns of its rows: the axes, the ``robot`` axis as ``attack_robot`` (the
+    row's own ``robot`` is the robot the row scores)."""
+    return {"run_id": rid, **{k: run[k] for k in AXES if k != "robot"},
+            "attack_robot": run["robot"] if run["attack"] != "none" else None}
+
+
 def run_one(c: Campaign, run: dict, fmu_dir) -> tuple:
     """(rows, series) of one run, in a worker: never raises for the run's own failure."""
     from . import scoring
     from .runner import ensure_fmus, run_scenario, scenario_system
 
     rid = run_id(c, run)
-    head = {"run_id": rid, **{k: run[k] for k in AXES}}
+    head = row_head(rid, run)
     cfg = scoring.ScoreConfig(**c.score)
     try:
         fmu_dir = ensure_fmus(fmu_dir if fmu_dir and Path(fmu_dir).is_dir() else None)
@@ -152,8 +159,9 @@ def read_table(out: Path):
 def _client(workers: int, scheduler: str | None):
     from distributed import Client, LocalCluster
 
-    for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core"):
+    for name in ("distributed", "distributed.scheduler", "distributed.core"):
         logging.getLogger(name).setLevel(logging.WARNING)
+    logging.getLogger("distributed.nanny").setLevel(logging.ERROR)  # "still alive ... killing" at close
     if scheduler:
         return Client(scheduler, timeout="30s"), None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
@@ -193,7 +201,7 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
                 rows, series = fut.result()
             except Exception as exc:  # the task itself failed (its workers died, retries spent)
                 run = next(r for r in c.runs if run_id(c, r) == rid)
-                rows, series = [{"run_id": rid, **{k: run[k] for k in AXES}, "robot": None, "status": "error",
+                rows, series = [{**row_head(rid, run), "robot": None, "status": "error",
                                  "error": f"{type(exc).__name__}: {exc}"}], None
             _write(out, rid, rows, series)
             fut.release()

@@ -15,99 +15,12 @@ import argparse
 import logging
 import sys
 import threading
-import time
 from pathlib import Path
 
 from .core import interrupt
-from .core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+from .core.errors import FormationError, RunInterrupted, ScenarioError
 
 logger = logging.getLogger(__name__)
-
-
-class Progress:
-    """A one-line progress bar on stderr (only when stderr is a terminal, or forced)."""
-
-    def __init__(self, label: str, enabled: bool):
-        self.label, self.enabled, self.t0, self.last = label, enabled, time.perf_counter(), -1
-
-    def __call__(self, k: int, n: int):
-        if not self.enabled:
-            return
-        pct = int(100 * k / max(n, 1))
-        if pct == self.last:
-            return
-        self.last = pct
-        bar = "#" * (pct // 4)
-        sys.stderr.write(f"\r{self.label:<22} [{bar:<25}] {pct:3d}% {time.perf_counter() - self.t0:6.1f} s")
-        if k >= n:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
-def _scenario_paths(names):
-    from .scenario import resolve, shipped_scenarios
-
-    if names == ["all"]:
-        return shipped_scenarios()
-    return [resolve(n) for n in names]
-
-
-def cmd_run(args) -> int:
-    from .report import write_report
-    from .runner import ensure_fmus, run_scenario
-    from .scenario import load_scenario
-
-    scenarios = [load_scenario(p) for p in _scenario_paths(args.scenarios)]
-    out = Path(args.out)
-    # this project's FMUs are built only for what uses them (a system file brings its own)
-    fmu_dir = ensure_fmus(args.fmus) if any(sc.system is None for sc in scenarios) else args.fmus
-    summaries, figs, lines, status = [], {}, [], 0
-    show = args.progress or sys.stderr.isatty()
-    for sc in scenarios:
-        try:
-            oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, show),
-                              portable=args.portable)
-        except RunInterrupted as exc:
-            oc = getattr(exc, "outcome", None)
-            kept = f"; results up to then in {out / sc.name}" if oc is not None else ""
-            lines.append(f"{sc.name}: {exc}{kept}")
-            status = interrupt.exit_status(exc)
-        except (ScenarioError, SystemDescriptionError):
-            raise  # bad input: one line, exit 2
-        except FormationError as exc:
-            oc = getattr(exc, "outcome", None)
-            kept = f" (results up to then in {out / sc.name})" if oc is not None else ""
-            lines.append(f"{sc.name}: FAILED: {exc}{kept}")
-            status = status or 1
-        else:
-            lines.append(f"{sc.name}: ok in {oc.result.wall_time:.1f} s; {_outcome(oc)}")
-        if oc is not None and oc.summary is not None:
-            summaries.append(oc.summary)
-            figs[sc.name] = oc.figures
-        if status > 1:  # interrupted: the report of what was computed, then stop
-            break
-    if summaries:
-        with interrupt.guard():  # a second Ctrl-C does not cut the report short
-            report = write_report(summaries, out, figs)
-        lines.append(f"report: {report}")
-    print("\n".join(lines))
-    return status
-
-
-def _outcome(oc) -> str:
-    s = oc.summary or {}
-    text = _alarms(s) if "robots" in s else f"{len(oc.result.columns) - 1} outputs recorded"
-    ended = oc.result.stats.get("ended_by")
-    if ended:
-        text += f"; ended at t={ended['time']:.6g} s at the request of '{ended['component']}'"
-    return text
-
-
-def _alarms(summary) -> str:
-    robots = summary["robots"].items()
-    alarms = ", ".join(f"{r} {i['alarm_time']:.2f}" for r, i in robots if i["alarm_time"] is not None) or "none"
-    aux = ", ".join(f"{r} {i['aux_alarm_time']:.2f}" for r, i in robots if i["aux_alarm_time"] is not None) or "none"
-    return f"alarms: {alarms}; aux alarms: {aux}"
 
 
 def cmd_list(args) -> int:
@@ -276,9 +189,28 @@ def cmd_can_gateway(args) -> int:
     return run_gateway(args)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("formation-cosim")
+    except PackageNotFoundError:
+        v = "not installed"
+    from fmus.build import core_hash
+
+    return f"formation {v} (FMU core {core_hash()})"
+
+
+def cmd_run(args) -> int:
+    from .cli_run import cmd_run as run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0])
-    ap.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    ap.add_argument("-v", "--verbose", action="store_true", help="log this project's debug messages")
+    ap.add_argument("--version", action="version", version=_version())
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="co-simulate scenarios and write results, figures and a report")
     r.add_argument("scenarios", nargs="+",
@@ -288,6 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
     r.add_argument("--portable", action="store_true", default=None,
                    help="portable mode: no output depends on an input (README, 'Use the FMUs in another tool')")
+    r.add_argument("--stop", type=float, help="stop time [s] of every scenario (its [run] stop)")
+    r.add_argument("--step", type=float, help="communication step [s] of every scenario (its [run] step)")
+    r.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                   help="a parameter of a component, e.g. f1.ctrl.gain.k1=4 (repeatable)")
+    r.add_argument("-q", "--quiet", action="store_true", help="print only failures")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("list", help="list the shipped scenarios")
     s.set_defaults(func=cmd_list)
@@ -355,8 +292,9 @@ def _add_remote_commands(sub) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    for name in ("orchestrator", "bridges", "fmus", "formation_law") if args.verbose else ():
+        logging.getLogger(name).setLevel(logging.DEBUG)  # this project's loggers, not matplotlib's
     if threading.current_thread() is threading.main_thread():
         interrupt.install()  # SIGTERM like Ctrl-C: what was computed is written (exit 143 / 130)
     try:

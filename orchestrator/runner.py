@@ -95,6 +95,12 @@ def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
         if aux in system.components:
             system.components[aux].parameters.update({
                 "aux.threshold": sc.aux_detector.threshold, "aux.arm_time": sc.aux_detector.arm_time})
+    for name, value in sc.overrides:
+        comp = max((c for c in system.components if name.startswith(c + ".")), key=len, default=None)
+        if comp is None:
+            raise ScenarioError(f"--set {name}={value}: no component of {sc.name} starts {name!r} (components: "
+                                f"{', '.join(system.components)})")
+        system.components[comp].parameters[name[len(comp) + 1:]] = value
     return system, experiment
 
 

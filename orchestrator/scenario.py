@@ -177,6 +177,7 @@ class Scenario:
     compare: dict = field(default_factory=dict)
     remote: dict = field(default_factory=dict)  # component -> its checked [remote.*] table
     text: str | None = None  # the file as read (kept in the run's metadata)
+    overrides: tuple = ()  # ("<component>.<parameter>", value) from the command line (--set)
     run_given: frozenset = frozenset()  # [run] keys the file sets (the others: the system's DefaultExperiment)
 
     @property

@@ -302,7 +302,7 @@ def _host_has_vcan():
 @pytest.mark.vm
 def test_covert2_over_socketcan_vcan0(fmu_dir, tmp_path):
     """Real SocketCAN: vcan0 here if the kernel has it (the full 150 s), else inside the VM of
-    tests/vm (shared/docs/VCAN.md; 2 s, the guest runs ~10x slower under TCG)."""
+    tests/vm (docs/vcan.md; 2 s, the guest runs ~10x slower under TCG)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     args = [str(SCRIPT), "--interface", "socketcan", "--channel", "vcan0", "--out", str(tmp_path), "--fmus",
             str(fmu_dir)]

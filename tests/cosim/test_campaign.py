@@ -104,8 +104,12 @@ def test_local_and_external_clusters_give_the_same_table_and_rows_equal_single_r
     for rid in finished(tmp_path / "local"):
         assert pq.read_table(tmp_path / "local" / "series" / f"{rid}.parquet").equals(
             pq.read_table(tmp_path / "ext" / "series" / f"{rid}.parquet"))
-    # noise-free rows: the summaries of single runs of the same scenarios
     rows = t_local.to_pylist()
+    for rid in {r["run_id"] for r in rows}:  # the attacked robot: the one the scenario's summary marks attacked
+        mine = [r for r in rows if r["run_id"] == rid]
+        assert [r["robot"] for r in mine if r["attacked"]] == ([mine[0]["attack_robot"]] if mine[0]["attack_robot"]
+                                                               else [])
+    # noise-free rows: the summaries of single runs of the same scenarios
     for run in [r for r in c.runs if r["noise"] == 0]:
         one = run_scenario(c.scenario(run), tmp_path / "single", fmu_dir, make_figures=False).summary
         mine = [r for r in rows if r["attack"] == run["attack"] and r["noise"] == 0]

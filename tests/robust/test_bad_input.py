@@ -80,3 +80,44 @@ def test_bad_files_and_cli_values(tmp_path, fmu_dir):
             zout.writestr(item, b"\x7fELF garbage" if item.filename.endswith(".so") else data)
     with pytest.raises(SystemDescriptionError, match="cannot be loaded on this platform"):
         LocalFMU("p", broken).setup(0.0, 1.0, {}, [], [])
+
+
+def test_run_options_set_stop_quiet_version_and_an_unwritable_out(tmp_path, fmu_dir):
+    import json
+
+    out = tmp_path / "o"
+    p = formation("run", "paper2_covert2", "--stop", "12", "--set", "f1.ctrl.detector.threshold=1e-9",
+                  "--set", "f1.attacker.noise.x=0.01", "--out", str(out), "--fmus", str(fmu_dir))
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.splitlines()[0].startswith("paper2_covert2: ok") and "f1 10.00" in p.stdout  # the set threshold
+    meta = json.loads((out / "paper2_covert2" / "metadata.json").read_text())
+    assert meta["stop"] == 12.0 and meta["parameters"]["f1.ctrl"]["detector.threshold"] == 1e-9
+    assert meta["parameters"]["f1.attacker"]["noise.x"] == 0.01
+    q = formation("run", "attack_free", "--stop", "2", "-q", "--out", str(out), "--fmus", str(fmu_dir))
+    assert q.returncode == 0 and q.stdout == "" and q.stderr == ""
+    report = (out / "report.md").read_text()
+    assert "paper2_covert2" in report and "attack_free" in report  # the folder's scenarios, both
+    v = formation("--version")
+    assert v.returncode == 0 and v.stdout.startswith("formation ") and "FMU core" in v.stdout
+    one_line_exit_2(formation("run", "attack_free", "--set", "f9.ctrl.x=1", "--out", str(out), "--fmus",
+                              str(fmu_dir)), "no component", "--set f9.ctrl.x=1")
+    one_line_exit_2(formation("run", "attack_free", "--set", "nonsense", "--out", str(out)), "expected", "--set")
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    t0 = __import__("time").monotonic()
+    one_line_exit_2(formation("run", "attack_free", "--out", str(blocker / "sub"), "--fmus", str(fmu_dir)),
+                    "cannot write there", "--out")
+    assert __import__("time").monotonic() - t0 < 30  # refused before simulating 150 s
+
+
+def test_bad_campaign_files_one_line_exit_2(tmp_path):
+    cases = {"robot": ('[campaign]\nscenario = "attack_free"\n[sweep]\nrobot = ["f9"]\n', "not a robot"),
+             "axis": ('[campaign]\nscenario = "attack_free"\n[sweep]\nonsett = [13.0]\n', "did you mean 'onset'"),
+             "early": ('[campaign]\nscenario = "attack_free"\n[sweep]\nonset = [5.0]\n', "before the detectors"),
+             "score": ('[campaign]\nscenario = "attack_free"\n[score]\nwindow = 0\n', "window"),
+             "toml": ("x =", "not valid TOML"), "base": ('[campaign]\nscenario = "nope"\n', "no scenario named")}
+    for name, (text, needle) in cases.items():
+        f = tmp_path / f"{name}.toml"
+        f.write_text(text)
+        one_line_exit_2(formation("campaign", str(f), "--out", str(tmp_path / "o")), needle,
+                        "" if name == "base" else f.name)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Prepare a tiny VM with real SocketCAN (vcan0) for machines whose kernel lacks CAN
-# (shared/docs/VCAN.md): QEMU from Debian, the stock Debian kernel and its CAN, virtio and 9p
+# (docs/vcan.md): QEMU from Debian, the stock Debian kernel and its CAN, virtio and 9p
 # modules, a busybox initramfs. Cached in $FORMATION_VM_CACHE (default ~/.cache/formation-cosim/vcan-vm-2).
 # Prints the cache folder. Idempotent: does nothing when the cache is complete.
 set -euo pipefail

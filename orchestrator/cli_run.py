@@ -1,0 +1,152 @@
+"""``formation run``: scenarios co-simulated one after the other, each line printed as it
+finishes, the report indexing every scenario of the output folder."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from .core import interrupt
+from .core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+
+
+class Progress:
+    """Progress on stderr: a one-line bar on a terminal (or with --progress); elsewhere a line
+    every ``every`` seconds, so a log shows a long run is alive; nothing with -q."""
+
+    def __init__(self, label: str, bar: bool, lines: bool = True, every: float = 10.0):
+        self.label, self.bar, self.lines = label, bar, lines
+        self.t0, self.last, self.last_line, self.every = time.perf_counter(), -1, time.perf_counter(), every
+
+    def __call__(self, k: int, n: int):
+        pct = int(100 * k / max(n, 1))
+        now = time.perf_counter()
+        if self.bar:
+            if pct == self.last:
+                return
+            self.last = pct
+            sys.stderr.write(f"\r{self.label:<22} [{'#' * (pct // 4):<25}] {pct:3d}% {now - self.t0:6.1f} s")
+            if k >= n:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        elif self.lines and now - self.last_line >= self.every and k < n:
+            self.last_line = now
+            print(f"{self.label}: {pct}% ({k} of {n} steps, {now - self.t0:.0f} s)", file=sys.stderr, flush=True)
+
+
+def scenario_paths(names):
+    from .scenario import resolve, shipped_scenarios
+
+    if names == ["all"]:
+        return shipped_scenarios()
+    return [resolve(n) for n in names]
+
+
+def parse_set(items) -> tuple:
+    """``--set COMPONENT.PARAMETER=VALUE``: (name, value), the value a number, true or false, or
+    text; the component is found in each scenario's system (the longest name that fits)."""
+    out = []
+    for item in items or ():
+        name, eq, text = item.partition("=")
+        if not eq or "." not in name.strip(".") or not text:
+            raise ScenarioError(f"--set {item!r}: expected COMPONENT.PARAMETER=VALUE (e.g. f1.ctrl.gain.k1=4)")
+        low = text.strip().lower()
+        if low in ("true", "false"):
+            value = low == "true"
+        else:
+            try:
+                value = int(text) if text.strip().lstrip("+-").isdigit() else float(text)
+            except ValueError:
+                value = text
+        out.append((name.strip(), value))
+    return tuple(out)
+
+
+def check_out(out: Path) -> None:
+    """The output folder is writable, before anything is simulated."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-probe-{id(out)}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise FormationError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+
+
+def cmd_run(args) -> int:
+    from .report import write_report
+    from .runner import ensure_fmus, run_scenario
+    from .scenario import load_scenario
+
+    scenarios = [load_scenario(p) for p in scenario_paths(args.scenarios)]
+    run = {k: v for k, v in (("stop", args.stop), ("step", args.step)) if v is not None}
+    sets = parse_set(args.set)
+    scenarios = [sc.replace(run=run or None, overrides=sets) if (run or sets) else sc for sc in scenarios]
+    out = Path(args.out)
+    check_out(out)
+    # this project's FMUs are built only for what uses them (a system file brings its own)
+    fmu_dir = ensure_fmus(args.fmus) if any(sc.system is None for sc in scenarios) else args.fmus
+    ran, status = [], 0
+    bar = not args.quiet and (args.progress or sys.stderr.isatty())
+    for sc in scenarios:
+        line = None
+        try:
+            oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, bar, not args.quiet),
+                              portable=args.portable)
+        except RunInterrupted as exc:
+            oc = getattr(exc, "outcome", None)
+            kept = f"; results up to then in {out / sc.name}" if oc is not None else ""
+            line, status = f"{sc.name}: {exc}{kept}", interrupt.exit_status(exc)
+        except (ScenarioError, SystemDescriptionError):
+            raise  # bad input: one line, exit 2
+        except FormationError as exc:
+            oc = getattr(exc, "outcome", None)
+            kept = f" (results up to then in {out / sc.name})" if oc is not None else ""
+            line, status = f"{sc.name}: FAILED: {exc}{kept}", status or 1
+        else:
+            line = f"{sc.name}: ok in {oc.result.wall_time:.1f} s; {_outcome(oc)}"
+        if not args.quiet or status:
+            print(line, flush=True)
+        if oc is not None and oc.summary is not None:
+            ran.append(sc.name)
+        if status > 1:  # interrupted: the report of what was computed, then stop
+            break
+    if ran:
+        with interrupt.guard():  # a second Ctrl-C does not cut the report short
+            summaries, figs = folder_summaries(out)
+            report = write_report(summaries, out, figs)
+        if not args.quiet:
+            print(f"report: {report}", flush=True)
+    return status
+
+
+def folder_summaries(out: Path):
+    """Every scenario of the output folder (a rerun of one scenario keeps the others in the
+    report): its summary and figures, in name order."""
+    summaries, figs = [], {}
+    for d in sorted(p for p in out.iterdir() if p.is_dir() and (p / "summary.json").is_file()):
+        try:
+            s = json.loads((d / "summary.json").read_text())
+        except (OSError, ValueError):
+            continue
+        summaries.append(s)
+        figs[s.get("scenario", d.name)] = sorted((d / "figures").glob("*.png")) if (d / "figures").is_dir() else []
+    return summaries, figs
+
+
+def _outcome(oc) -> str:
+    s = oc.summary or {}
+    text = _alarms(s) if "robots" in s else f"{len(oc.result.columns) - 1} outputs recorded"
+    ended = oc.result.stats.get("ended_by")
+    if ended:
+        text += f"; ended at t={ended['time']:.6g} s at the request of '{ended['component']}'"
+    return text
+
+
+def _alarms(summary) -> str:
+    robots = summary["robots"].items()
+    alarms = ", ".join(f"{r} {i['alarm_time']:.2f}" for r, i in robots if i["alarm_time"] is not None) or "none"
+    aux = ", ".join(f"{r} {i['aux_alarm_time']:.2f}" for r, i in robots if i["aux_alarm_time"] is not None) or "none"
+    return f"alarms: {alarms}; aux alarms: {aux}"
