@@ -176,7 +176,9 @@ def summarize(res, system, scenario) -> dict:
            "status": "ok" if res.error is None else "error",
            "error": None if res.error is None else str(res.error),
            "simulated_until": float(t[-1]) if len(t) else None,
-           "wall_time_s": round(res.wall_time, 3), "steps": res.steps, "robots": {}}
+           "wall_time_s": round(res.wall_time, 3), "steps": res.steps,
+           "detector": {"threshold": scenario.detector.threshold, "arm_time": arm},
+           "aux_detector": {"threshold": scenario.aux_detector.threshold, "arm_time": aux_arm}, "robots": {}}
     cart_th = _col(res, "cart.pose.theta")
     for r in robots_of(system):
         s = robot_series(res, system, r)
@@ -200,6 +202,8 @@ def summarize(res, system, scenario) -> dict:
             "residual_first_above_0.1": _first(t, (resid > 0.1) & (t >= arm)),
             "alarm_time": float(alarm) if alarm >= 0 else None,
             "aux_alarm_time": float(aux_alarm) if aux_alarm >= 0 else None,
+            "detection_delay": float(alarm) - a_on if a is not None and alarm >= a_on else None,
+            "aux_detection_delay": float(aux_alarm) - a_on if a is not None and aux_alarm >= a_on else None,
             "aux_residual_peak": _peak(t, aux, aux_arm),
             "mean_tracking_error_last_20s": float(np.mean(s["true_tracking_error"][last20])),
             "true_estimation_error_peak_after_onset": _peak(t, s["true_estimation_error"], a_on) if a_on else None,
@@ -209,5 +213,5 @@ def summarize(res, system, scenario) -> dict:
             "nn_weight_norm_end": float(res.column(f"{r}.ctrl.nn.w_norm")[-1]),
             "mitigation_active_end": bool(res.column(f"{r}.ctrl.mitigation.active")[-1]),
         }
-        out["robots"][r] = {k: (round(v, 9) if isinstance(v, float) else v) for k, v in info.items()}
+        out["robots"][r] = info  # full precision (a floor of 4e-12 is not 0)
     return out

@@ -1,4 +1,5 @@
-"""Figures like the thesis's (PNG) and a Markdown report over all scenarios of a run."""
+"""Figures like the thesis's (150 dpi PNG and SVG: thresholds, arming, alarms, attack windows,
+mitigation start, log scales without clamping) and a Markdown report over all scenarios."""
 
 from __future__ import annotations
 
@@ -33,37 +34,83 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     paths = []
 
     def save(fig, name):
-        p = out_dir / f"{name}.png"
         fig.tight_layout()
-        fig.savefig(p, dpi=90)
+        for ext in ("png", "svg"):  # 150 dpi PNG for the report, SVG for papers
+            fig.savefig(out_dir / f"{name}.{ext}", dpi=150)
         plt.close(fig)
-        paths.append(p)
+        paths.append(out_dir / f"{name}.png")
 
     def mark(ax):
-        for a in scenario.attacks:
-            ax.axvline(a.onset, color="k", ls=":", lw=0.8)
+        _mark_attacks(ax, scenario, float(t[-1]) if len(t) else 0.0)
 
     _trajectories(plt, res, robots, scenario, save)
+    styles = {r: (f"C{i % 10}", ("-", "--", "-.", ":")[(i // 10) % 4]) for i, r in enumerate(robots)}
 
-    def per_robot(key_fn, name, ylabel, log=False):
+    def per_robot(key_fn, name, ylabel, log=False, threshold=None, alarm=None, only=None):
         fig, ax = plt.subplots(figsize=(7, 3.6))
-        for r in robots:
-            y = key_fn(r)
-            (ax.semilogy if log else ax.plot)(t, np.maximum(y, 1e-16) if log else y, lw=1, label=r)
+        for r in robots if only is None else only:
+            y = np.asarray(key_fn(r), dtype=float)
+            color, ls = styles[r]
+            # log axes: exact zeros are not drawn (a gap, not a fake floor)
+            ax.plot(t, np.where(y > 0, y, np.nan) if log else y, color=color, ls=ls, lw=1, label=r)
+            at = alarm(r) if alarm else None
+            if at is not None and len(t):
+                k = min(int(np.searchsorted(t, at)), len(t) - 1)
+                ax.plot([t[k]], [y[k] if y[k] > 0 or not log else np.nanmax(np.where(y > 0, y, np.nan))], "v",
+                        color=color, ms=7, label=f"{r} alarm {at:.2f} s")
+        if log:
+            ax.set_yscale("log")
+        if threshold is not None:
+            ax.axhline(threshold, color="r", lw=0.9, ls="--", label=f"threshold {threshold:g}")
         mark(ax)
         ax.set_xlabel("t [s]")
         ax.set_ylabel(ylabel)
         ax.set_title(f"{scenario.name}: {name.replace('_', ' ')}")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7, ncol=2)
         save(fig, name)
 
-    per_robot(lambda r: series[r]["true_tracking_error"], "tracking_error_norms", "||e|| (true)")
-    per_robot(lambda r: res.column(f"{r}.ctrl.residual.norm"), "residual_norms", "||x_hat - y||", log=True)
-    per_robot(lambda r: res.column(f"{r}.aux.residual.norm"), "aux_residual_norms", "||Z_hat - Z||", log=True)
-    per_robot(lambda r: res.column(f"{r}.ctrl.nn.w_norm"), "nn_weight_norms", "||W_hat||_F")
+    per_robot(lambda r: series[r]["true_tracking_error"], "tracking_error_norms",
+              "||e|| (true; m, rad, m/s, rad/s mixed)", log=True)
+    per_robot(lambda r: res.column(f"{r}.ctrl.residual.norm"), "residual_norms", "||x_hat - y|| (mixed units)",
+              log=True, threshold=scenario.detector.threshold, alarm=_alarm_of(res, "ctrl.alarm_time"))
+    per_robot(lambda r: res.column(f"{r}.aux.residual.norm"), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
+              log=True, threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, "aux.alarm_time"))
+    learning = [r for r in robots if np.any(res.column(f"{r}.ctrl.nn.w_norm") != 0)]
+    per_robot(lambda r: res.column(f"{r}.ctrl.nn.w_norm"), "nn_weight_norms",
+              "||W_hat||_F" + ("" if learning else " (no mitigation: all zero)"), only=learning or robots[:1],
+              alarm=_mitigation_start(res) if scenario.mitigation.enable else None)
     if any(a.type == "covert" for a in scenario.attacks):
         _covert(plt, res, series, scenario, save, mark)
     return paths
+
+
+def _mark_attacks(ax, scenario, t_end: float):
+    """Attack windows shaded (the covert sensor replacement lighter), the arming time dashed."""
+    ax.axvline(scenario.detector.arm_time, color="grey", lw=0.8, ls="--", label="detectors armed")
+    for i, a in enumerate(scenario.attacks):
+        end = min(a.onset + a.duration, t_end) if np.isfinite(a.duration) else t_end
+        if a.onset < t_end:
+            ax.axvspan(a.onset, max(end, a.onset), color="r", alpha=0.12, lw=0,
+                       label="actuator attack" if i == 0 else None)
+        if a.type == "covert" and a.sensor_onset is not None and a.sensor_onset < t_end:
+            s_end = min(a.sensor_onset + a.sensor_duration, t_end) if np.isfinite(a.sensor_duration) else t_end
+            ax.axvspan(a.sensor_onset, s_end, color="orange", alpha=0.08, lw=0,
+                       label="sensors replaced" if i == 0 else None)
+
+
+def _alarm_of(res, col):
+    def at(r):
+        a = res.column(f"{r}.{col}")
+        return float(a[-1]) if len(a) and a[-1] >= 0 else None
+    return at
+
+
+def _mitigation_start(res):
+    def at(r):
+        m = res.column(f"{r}.ctrl.mitigation.active")
+        k = np.nonzero(m > 0.5)[0]
+        return float(res.time[k[0]]) if len(k) else None
+    return at
 
 
 MAX_GENERIC_FIGURES = 40  # components drawn for a system that is not a formation
@@ -102,7 +149,8 @@ def system_figures(res, system, scenario, out_dir) -> list[Path]:
         axes[0, 0].set_title(f"{scenario.name}: {comp}")
         fig.tight_layout()
         p = out_dir / f"{_file_name(comp)}.png"
-        fig.savefig(p, dpi=90)
+        fig.savefig(p, dpi=150)
+        fig.savefig(p.with_suffix(".svg"))
         plt.close(fig)
         paths.append(p)
     return paths
@@ -137,12 +185,13 @@ def _covert(plt, res, series, scenario, save, mark):
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for a in scenario.attacks:
         r = a.robot
-        ax.semilogy(t, np.maximum(res.column(f"{r}.ctrl.residual.norm"), 1e-16), lw=1,
-                    label=f"{r}: residual the robot sees")
-        ax.semilogy(t, np.maximum(series[r]["true_estimation_error"], 1e-16), lw=1,
-                    label=f"{r}: true estimation error")
+        seen, true = res.column(f"{r}.ctrl.residual.norm"), series[r]["true_estimation_error"]
+        ax.plot(t, np.where(seen > 0, seen, np.nan), lw=1, label=f"{r}: residual the robot sees")
+        ax.plot(t, np.where(true > 0, true, np.nan), lw=1, label=f"{r}: true estimation error")
+    ax.set_yscale("log")
     mark(ax)
     ax.set_xlabel("t [s]")
+    ax.set_ylabel("norm (mixed units)")
     ax.set_title(f"{scenario.name}: falsified vs true estimation error")
     ax.legend(fontsize=8)
     save(fig, "covert_estimation_error")

@@ -234,9 +234,30 @@ class Outcome:
     out_dir: Path
 
 
+def _revision():
+    """The project's git revision (``+dirty`` with local changes), or None outside a checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5)
+        if rev.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return rev.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 def _metadata(sc: Scenario, system, experiment, window) -> dict:
+    import datetime
+
     run = sc.run
-    return {"scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None,
+    return {"scenario": sc.name, "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "revision": _revision(), "command_line_parameters": [list(o) for o in sc.overrides],
+            "scenario_file": str(sc.path) if sc.path else None,
             "scenario_text": sc.text, "versions": _versions(),
             "step": window["step"], "start": window["start"], "stop": window["stop"], "ordering": run.ordering,
             "processes": run.processes, "record_interval": window["record_interval"],
