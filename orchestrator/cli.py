@@ -226,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=float, help="communication step [s] of every scenario (its [run] step)")
     r.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
                    help="a parameter of a component, e.g. f1.ctrl.gain.k1=4 (repeatable)")
+    r.add_argument("--format", choices=["csv", "parquet"], help="results.csv (default) or results.parquet")
     r.add_argument("-q", "--quiet", action="store_true", help="print only failures")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("list", help="list the shipped scenarios")

@@ -81,7 +81,7 @@ def cmd_run(args) -> int:
     from .scenario import load_scenario
 
     scenarios = [load_scenario(p) for p in scenario_paths(args.scenarios)]
-    run = {k: v for k, v in (("stop", args.stop), ("step", args.step)) if v is not None}
+    run = {k: v for k, v in (("stop", args.stop), ("step", args.step), ("format", args.format)) if v is not None}
     sets = parse_set(args.set)
     scenarios = [sc.replace(run=run or None, overrides=sets) if (run or sets) else sc for sc in scenarios]
     out = Path(args.out)

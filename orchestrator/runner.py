@@ -266,6 +266,25 @@ def _metadata(sc: Scenario, system, experiment, window) -> dict:
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
 
 
+def _write_parquet(res, path) -> None:
+    """results.parquet: the same columns, each field's unit and FMI type in its metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols, fields = [], []
+    for j, name in enumerate(res.columns):
+        ty = res.types[j] if res.types else "Real"
+        col = res.data[:, j]
+        arr = pa.array([str(x) for x in col]) if ty == "String" else pa.array(col.astype(float))
+        cols.append(arr)
+        fields.append(pa.field(name, arr.type, metadata={"unit": (res.units[j] if res.units else "") or "",
+                                                         "type": ty}))
+    try:
+        pq.write_table(pa.Table.from_arrays(cols, schema=pa.schema(fields)), path)
+    except OSError as exc:
+        raise ResultsError(f"{path}: cannot be written ({exc})") from None
+
+
 def _outputs(res, system, sc, meta, stage, make_figures):
     """metadata.json, summary.json and the figures of a run, into the staging folder."""
     meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
@@ -273,6 +292,10 @@ def _outputs(res, system, sc, meta, stage, make_figures):
     meta["error"] = None if res.error is None else str(res.error)
     meta["wall_time_s"] = res.wall_time
     meta["stats"] = res.stats
+    meta["units"] = dict(zip(res.columns, res.units)) if res.units else {}
+    if sc.run.format == "parquet":
+        _write_parquet(res, stage / "results.parquet")
+        (stage / "results.csv").unlink()  # the CSV was the journal while running
     write_json(stage / "metadata.json", meta)
     summary, figs = None, []
     formation = is_formation(system)
@@ -309,6 +332,11 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     """Run one scenario. What was computed is on disk before any error is raised (the error
     carries the :class:`Outcome` as ``outcome``); the folder is replaced whole (see
     :mod:`.results`)."""
+    if sc.run.format == "parquet":
+        import importlib.util
+
+        if importlib.util.find_spec("pyarrow") is None:
+            raise ScenarioError(f"{sc.name}: results as Parquet need pyarrow: pip install 'formation-cosim[campaign]'")
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
     system, experiment = scenario_system(sc, fmu_dir, portable)
     run, window = sc.run, run_window(sc, system, experiment)

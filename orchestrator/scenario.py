@@ -53,6 +53,7 @@ class RunConfig:
     record_interval: float = opt(0.05, real(0.0, 1e9, lo_open=True))
     record: str = opt("default", checks.one_of("default", "all", "detectors"))  # detectors: + residual vectors
     realtime: float | None = opt(None, real(0.0, 1e3, lo_open=True))  # None: as fast as possible
+    format: str = opt("csv", checks.one_of("csv", "parquet"))  # results.csv or results.parquet
     processes: int = opt(1, checks.whole(1, 64))  # > 1: whole robots in that many worker processes
 
 

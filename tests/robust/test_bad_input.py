@@ -97,6 +97,15 @@ def test_run_options_set_stop_quiet_version_and_an_unwritable_out(tmp_path, fmu_
     assert q.returncode == 0 and q.stdout == "" and q.stderr == ""
     report = (out / "report.md").read_text()
     assert "paper2_covert2" in report and "attack_free" in report  # the folder's scenarios, both
+    pq_run = formation("run", "attack_free", "--stop", "1", "--format", "parquet", "-q", "--out", str(tmp_path / "p"),
+                       "--fmus", str(fmu_dir))
+    assert pq_run.returncode == 0, pq_run.stderr[-2000:]
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "p" / "attack_free" / "results.parquet")
+    assert table.schema.field("f1.plant.pose.x").metadata[b"unit"] == b"m" and table.num_rows == 21
+    assert not (tmp_path / "p" / "attack_free" / "results.csv").exists()
+    assert meta["units"]["f1.plant.vel.v"] == "m/s"  # CSV: the units in metadata.json
     v = formation("--version")
     assert v.returncode == 0 and v.stdout.startswith("formation ") and "FMU core" in v.stdout
     one_line_exit_2(formation("run", "attack_free", "--set", "f9.ctrl.x=1", "--out", str(out), "--fmus",
