@@ -1,6 +1,7 @@
 """Campaign throughput with 1 and 2 Dask workers, measured in one run: the same runs (noisy
 FDI, covert and attack-free runs of the 3-robot formation), each campaign into a fresh folder,
-the local cluster's start included.
+the local cluster's start included, after a warm-up campaign (the first runs on a machine pay
+for the file caches).
 
     python benchmarks/bench_campaign.py [--runs 40] [--stop 16]
 """
@@ -50,6 +51,9 @@ def main():
         f = Path(td) / "bench.toml"
         f.write_text(FILE.format(stop=a.stop, seeds=max(1, a.runs // 4)))
         c = load_campaign(f)
+        warm = Path(td) / "warm.toml"  # the first runs on a machine pay for caches (FMU files, imports)
+        warm.write_text(FILE.format(stop=14.0, seeds=1))
+        run_campaign(load_campaign(warm), Path(td) / "warm", workers=2, fmu_dir=fmus, progress=False)
         for workers in (1, 2):
             t0 = time.perf_counter()
             totals = run_campaign(c, Path(td) / f"w{workers}", workers=workers, fmu_dir=fmus, progress=False)

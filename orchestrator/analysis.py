@@ -178,7 +178,8 @@ def summarize(res, system, scenario) -> dict:
            "simulated_until": float(t[-1]) if len(t) else None,
            "wall_time_s": round(res.wall_time, 3), "steps": res.steps,
            "detector": {"threshold": scenario.detector.threshold, "arm_time": arm},
-           "aux_detector": {"threshold": scenario.aux_detector.threshold, "arm_time": aux_arm}, "robots": {}}
+           "aux_detector": {"threshold": scenario.aux_detector.threshold, "arm_time": aux_arm},
+           "mitigation_delay": scenario.mitigation.delay if scenario.mitigation.enable else None, "robots": {}}
     cart_th = _col(res, "cart.pose.theta")
     for r in robots_of(system):
         s = robot_series(res, system, r)

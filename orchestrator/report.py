@@ -197,6 +197,52 @@ def _covert(plt, res, series, scenario, save, mark):
     save(fig, "covert_estimation_error")
 
 
+def _load_columns(folder: Path, names):
+    """Columns of a scenario folder's results (CSV or Parquet), or None."""
+    try:
+        if (folder / "results.parquet").is_file():
+            import pyarrow.parquet as pq
+
+            t = pq.read_table(folder / "results.parquet", columns=names)
+            return {n: t.column(n).to_numpy() for n in names}
+        header = (folder / "results.csv").open().readline().strip().split(",")
+        idx = [header.index(n) for n in names]
+        data = np.loadtxt(folder / "results.csv", delimiter=",", skiprows=1, usecols=idx, ndmin=2)
+        return {n: data[:, k] for k, n in enumerate(names)}
+    except (OSError, ValueError, KeyError, ImportError):
+        return None
+
+
+def _mitigation_figure(out_dir: Path, a: dict, b: dict):
+    """Mitigated (a) against unmitigated (b): each robot's tracking-error norm, from the two
+    scenario folders' results; None when either is missing."""
+    robots = list(a["robots"])
+    names = ["time"] + [f"{r}.ctrl.track.e_norm" for r in robots]
+    ra, rb = _load_columns(out_dir / a["scenario"], names), _load_columns(out_dir / b["scenario"], names)
+    if ra is None or rb is None:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for i, r in enumerate(robots):
+        for res, ls, what in ((ra, "-", "mitigated"), (rb, "--", "unmitigated")):
+            y = res[f"{r}.ctrl.track.e_norm"]
+            ax.plot(res["time"], np.where(y > 0, y, np.nan), ls, color=f"C{i % 10}", lw=1, label=f"{r}, {what}")
+    for i, info in enumerate(a["robots"].values()):
+        if info.get("alarm_time") is not None and a.get("mitigation_delay") is not None:
+            ax.axvline(info["alarm_time"] + a["mitigation_delay"], color=f"C{i % 10}", lw=0.7, ls=":")
+    ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("||e|| (observer's; m, rad, m/s, rad/s mixed)")
+    ax.set_title(f"{a['scenario']} (FLNN mitigation) vs {b['scenario']}")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path = out_dir / f"{a['scenario']}_vs_{b['scenario']}.png"
+    fig.savefig(path, dpi=150)
+    fig.savefig(path.with_suffix(".svg"))
+    plt.close(fig)
+    return path
+
+
 def _fmt(v, digits=3):
     if v is None:
         return "-"
@@ -235,6 +281,9 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
                 x, y = i["mean_tracking_error_last_20s"], b["robots"][r]["mean_tracking_error_last_20s"]
                 lines.append(f"| {a['scenario']} | {b['scenario']} | {r} | {x:.4g} | {y:.4g} | "
                              f"{100 * (1 - x / y):.1f} % |")
+            fig = _mitigation_figure(out_dir, a, b)
+            if fig is not None:
+                lines += ["", f"![{fig.stem}]({fig.name})", ""]
     for s in summaries:
         lines += ["", f"## {s['scenario']}: {s.get('title', '')}", "",
                   f"status: {s['status']}" + (f" ({s['error']})" if s["error"] else ""), ""]

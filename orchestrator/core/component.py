@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import weakref
 from pathlib import Path
 
 from fmpy.fmi2 import (
@@ -33,6 +34,29 @@ logger = logging.getLogger(__name__)
 # FMI callback structures handed to FMU instances: kept for the life of the process, since an
 # instance (or the library it lives in) may call its logger after the Python side let go of it
 _CALLBACKS: list = []
+
+
+_MEMORY: list = []
+
+
+def _memory_callbacks():
+    """calloc/free for every instance: one pair for the process (not a libc handle per instance)."""
+    if not _MEMORY:
+        libc = ctypes.CDLL(None)
+        libc.calloc.restype = ctypes.c_void_p
+        _MEMORY.extend([fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s)),
+                        fmi2CallbackFreeMemoryTYPE(lambda p: libc.free(ctypes.c_void_p(p)))])
+    return _MEMORY[0], _MEMORY[1]
+
+
+def _weak_logger(ref):
+    def log(env, instance, status, category, message):
+        comp = ref()
+        if comp is not None:
+            comp._logger(env, instance, status, category, message)
+        elif status >= 3:
+            logger.debug("a freed FMU instance logged: %s", message.decode("utf-8", "replace") if message else "")
+    return log
 
 
 class LocalFMU(Component):
@@ -99,11 +123,11 @@ class LocalFMU(Component):
                 f"component '{self.name}': no variable named {unknown[0]!r} in {Path(self.path).name} "
                 f"(parameters: {', '.join(n for n, v in self.variables.items() if v.causality == 'parameter')})")
         self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
-        libc = ctypes.CDLL(None)
-        libc.calloc.restype = ctypes.c_void_p
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s))
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: libc.free(ctypes.c_void_p(p)))
+        # the process keeps the callbacks (_CALLBACKS), not this component: the logger reaches
+        # it through a weak reference, so a run's components are freed with the run (a bound
+        # method here kept every component of every run alive: campaigns slowed down run by run)
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(_weak_logger(weakref.ref(self)))
+        self.callbacks.allocateMemory, self.callbacks.freeMemory = _memory_callbacks()
         addLoggerProxy(ctypes.byref(self.callbacks))  # formats the printf-style messages in C
         _CALLBACKS.append(self.callbacks)
         try:
