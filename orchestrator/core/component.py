@@ -15,48 +15,19 @@ from pathlib import Path
 
 from fmpy.fmi2 import (
     FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
 from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
+from .fmi_callbacks import _CALLBACKS, _memory_callbacks, _weak_logger
 from .fmi_io import groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
 from .protocol import Component, SupportsStats  # noqa: F401 (re-exported)
 from .safezip import display, extracted_once
 
 logger = logging.getLogger(__name__)
-
-
-# FMI callback structures handed to FMU instances: kept for the life of the process, since an
-# instance (or the library it lives in) may call its logger after the Python side let go of it
-_CALLBACKS: list = []
-
-
-_MEMORY: list = []
-
-
-def _memory_callbacks():
-    """calloc/free for every instance: one pair for the process (not a libc handle per instance)."""
-    if not _MEMORY:
-        libc = ctypes.CDLL(None)
-        libc.calloc.restype = ctypes.c_void_p
-        _MEMORY.extend([fmi2CallbackAllocateMemoryTYPE(lambda n, s: libc.calloc(n, s)),
-                        fmi2CallbackFreeMemoryTYPE(lambda p: libc.free(ctypes.c_void_p(p)))])
-    return _MEMORY[0], _MEMORY[1]
-
-
-def _weak_logger(ref):
-    def log(env, instance, status, category, message):
-        comp = ref()
-        if comp is not None:
-            comp._logger(env, instance, status, category, message)
-        elif status >= 3:
-            logger.debug("a freed FMU instance logged: %s", message.decode("utf-8", "replace") if message else "")
-    return log
 
 
 class LocalFMU(Component):
