@@ -157,4 +157,7 @@ def write_report(out: Path, max_fa_per_hour: float = 1.0) -> Path:
         lines.append("")
     lines += ["Figures: " + ", ".join(p.name for p in files), ""]
     (out / "report.md").write_text("\n".join(lines))
+    from .report_html import write_html
+
+    write_html(out / "report.md")
     return out / "report.md"

@@ -10,6 +10,7 @@ import numpy as np
 
 from .analysis import robot_series, robots_of
 from .core.results import write_text
+from .figdata import write_figure_data
 
 logger = logging.getLogger(__name__)
 
@@ -37,6 +38,7 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
         fig.tight_layout()
         for ext in ("png", "svg"):  # 150 dpi PNG for the report, SVG for papers
             fig.savefig(out_dir / f"{name}.{ext}", dpi=150)
+        write_figure_data(fig, out_dir / f"{name}.json")
         plt.close(fig)
         paths.append(out_dir / f"{name}.png")
 
@@ -46,7 +48,7 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     _trajectories(plt, res, robots, scenario, save)
     styles = {r: (f"C{i % 10}", ("-", "--", "-.", ":")[(i // 10) % 4]) for i, r in enumerate(robots)}
 
-    def per_robot(key_fn, name, ylabel, log=False, threshold=None, alarm=None, only=None):
+    def per_robot(key_fn, name, ylabel, log=False, threshold=None, alarm=None, only=None, what="alarm"):
         fig, ax = plt.subplots(figsize=(7, 3.6))
         for r in robots if only is None else only:
             y = np.asarray(key_fn(r), dtype=float)
@@ -54,10 +56,10 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
             # log axes: exact zeros are not drawn (a gap, not a fake floor)
             ax.plot(t, np.where(y > 0, y, np.nan) if log else y, color=color, ls=ls, lw=1, label=r)
             at = alarm(r) if alarm else None
-            if at is not None and len(t):
-                k = min(int(np.searchsorted(t, at)), len(t) - 1)
-                ax.plot([t[k]], [y[k] if y[k] > 0 or not log else np.nanmax(np.where(y > 0, y, np.nan))], "v",
-                        color=color, ms=7, label=f"{r} alarm {at:.2f} s")
+            if at is not None and len(t):  # at the alarm's own time (between recorded samples)
+                ya = float(np.interp(at, t, y))
+                ax.plot([at], [ya if ya > 0 or not log else float(np.nanmax(np.where(y > 0, y, np.nan)))], "v",
+                        color=color, ms=7, label=f"{r} {what} {at:.2f} s")
         if log:
             ax.set_yscale("log")
         if threshold is not None:
@@ -78,7 +80,7 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     learning = [r for r in robots if np.any(res.column(f"{r}.ctrl.nn.w_norm") != 0)]
     per_robot(lambda r: res.column(f"{r}.ctrl.nn.w_norm"), "nn_weight_norms",
               "||W_hat||_F" + ("" if learning else " (no mitigation: all zero)"), only=learning or robots[:1],
-              alarm=_mitigation_start(res) if scenario.mitigation.enable else None)
+              alarm=_mitigation_start(res) if scenario.mitigation.enable else None, what="mitigation on")
     if any(a.type == "covert" for a in scenario.attacks):
         _covert(plt, res, series, scenario, save, mark)
     return paths
@@ -195,6 +197,32 @@ def _covert(plt, res, series, scenario, save, mark):
     ax.set_title(f"{scenario.name}: falsified vs true estimation error")
     ax.legend(fontsize=8)
     save(fig, "covert_estimation_error")
+    _believed(plt, res, scenario, save)
+
+
+def _believed(plt, res, scenario, save):
+    """Under a covert attack: where the robot is against where its sensors say it is."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    t = res.time
+    ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=0.8, label="reference cart")
+    for i, a in enumerate(x for x in scenario.attacks if x.type == "covert"):
+        try:
+            bx, by = res.column(f"{a.robot}.attacker.sensor_out.x"), res.column(f"{a.robot}.attacker.sensor_out.y")
+        except KeyError:
+            continue
+        x, y = res.column(f"{a.robot}.plant.pose.x"), res.column(f"{a.robot}.plant.pose.y")
+        on = t >= (a.sensor_onset if a.sensor_onset is not None else a.onset)
+        ax.plot(x, y, "-", color=f"C{i}", lw=1.2, label=f"{a.robot}: true")
+        ax.plot(bx[on], by[on], ":", color=f"C{i}", lw=1.6, label=f"{a.robot}: what its sensors report")
+        if on.any():
+            k = int(np.argmax(on))
+            ax.plot([x[k]], [y[k]], "o", color=f"C{i}", label=f"{a.robot}: sensors replaced ({t[k]:.2f} s)")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.axis("equal")
+    ax.set_title(f"{scenario.name}: true vs believed trajectory")
+    ax.legend(fontsize=8)
+    save(fig, "covert_trajectory")
 
 
 def _load_columns(folder: Path, names):
@@ -303,4 +331,7 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
             lines.append(f"![{p.stem}]({p.relative_to(out_dir).as_posix()})")
     path = out_dir / "report.md"
     write_text(path, "\n".join(lines) + "\n")
+    from .report_html import write_html
+
+    write_html(path)  # report.html: the same, self-contained
     return path

@@ -174,9 +174,13 @@ def partitions(system, n: int) -> list:
 def _record(sc: Scenario, system):
     """What the master records: the formation's figures of merit, or for any other system
     (or ``[run] record = "all"``) every output."""
-    if sc.run.record == "detectors" and is_formation(system):
-        return default_record(system) + residual_record(system)
-    return default_record(system) if sc.run.record == "default" and is_formation(system) else "all"
+    if not is_formation(system) or sc.run.record == "all":
+        return "all"
+    rec = default_record(system) + (residual_record(system) if sc.run.record == "detectors" else [])
+    # under a covert attack, what the robot believes: the sensors the attacker reports
+    rec += [(f"{a.robot}.attacker", f"sensor_out.{c}") for a in sc.attacks if a.type == "covert"
+            for c in ("x", "y") if f"{a.robot}.attacker" in system.components]
+    return rec
 
 
 def component_plan(sc: Scenario, fmu_dir, name: str):

@@ -1,0 +1,49 @@
+"""What a figure shows, as data next to it (``<figure>.json``): per axes its title, labels,
+scales, every line (label, extent; short lines, i.e. thresholds, arming lines and alarm
+markers, in full) and the shaded spans, read from the drawn artists themselves, so a test or a
+reader checks the threshold's y or an alarm's x without reading pixels."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def figure_data(fig) -> dict:
+    axes = []
+    for ax in fig.axes:
+        lines = []
+        for ln in ax.get_lines():
+            x, y = np.asarray(ln.get_xdata(), dtype=float), np.asarray(ln.get_ydata(), dtype=float)
+            item = {"label": ln.get_label(), "points": int(len(x)), "linestyle": ln.get_linestyle(),
+                    "marker": str(ln.get_marker())}
+            if len(x) <= 2:
+                item["x"], item["y"] = [_num(v) for v in x], [_num(v) for v in y]
+            elif len(x):
+                fy = y[np.isfinite(y)]
+                item.update({"x_range": [_num(np.nanmin(x)), _num(np.nanmax(x))],
+                             "y_range": [_num(fy.min()), _num(fy.max())] if len(fy) else None})
+            lines.append(item)
+        spans = []
+        for p in ax.patches:  # axvspan: a Rectangle (x, width) or a Polygon, by matplotlib version
+            if hasattr(p, "get_width"):
+                x0, w = float(p.get_x()), float(p.get_width())
+                xs = [x0, x0 + w]
+            else:
+                xs = list(np.asarray(p.get_xy(), dtype=float)[:, 0])
+            spans.append({"label": p.get_label(), "x": [_num(min(xs)), _num(max(xs))]})
+        axes.append({"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
+                     "xscale": ax.get_xscale(), "yscale": ax.get_yscale(), "lines": lines, "spans": spans})
+    return {"axes": axes}
+
+
+def write_figure_data(fig, path) -> None:
+    with open(path, "w") as f:
+        json.dump(figure_data(fig), f, indent=1)

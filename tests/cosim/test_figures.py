@@ -1,0 +1,70 @@
+"""The figures read back as data (the JSON written from the drawn artists next to each figure):
+the threshold where the scenario sets it, alarm markers at the FMUs' alarm times, the arming
+line, the attack windows, log axes without a clamped floor; 150 dpi PNG, SVG; the
+self-contained HTML report."""
+
+import json
+import re
+import struct
+
+import pytest
+
+from orchestrator.report import write_report
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import load_scenario, resolve
+
+pytestmark = pytest.mark.cosim
+
+
+def _lines(fig_json, axes=0):
+    return json.loads(fig_json.read_text())["axes"][axes]
+
+
+def _png_size(path):
+    with open(path, "rb") as f:
+        head = f.read(24)
+    return struct.unpack(">II", head[16:24])
+
+
+def test_figures_show_thresholds_alarms_arming_and_attack_windows(fmu_dir, tmp_path):
+    sc = load_scenario(resolve("paper1_case3")).replace(run={"stop": 105.0})
+    oc = run_scenario(sc, tmp_path / "c3", fmu_dir)
+    figs = tmp_path / "c3" / "figures"
+    ax = _lines(figs / "residual_norms.json")
+    labels = {ln["label"]: ln for ln in ax["lines"]}
+    assert labels[f"threshold {sc.detector.threshold:g}"]["y"] == [sc.detector.threshold] * 2
+    assert labels["detectors armed"]["x"] == [sc.detector.arm_time] * 2
+    for r, info in oc.summary["robots"].items():
+        marker = next(ln for ln in ax["lines"] if ln["label"].startswith(f"{r} alarm "))
+        assert marker["x"] == [info["alarm_time"]] and marker["marker"] == "v"
+    assert ax["yscale"] == "log"
+    for ln in ax["lines"]:  # nothing drawn at or below zero: no clamped floor
+        assert ln.get("y_range") is None or ln["y_range"][0] > 0
+    spans = sorted(s["x"][0] for s in ax["spans"])
+    assert spans == sorted(a.onset for a in sc.attacks)
+    aux = {ln["label"]: ln for ln in _lines(figs / "aux_residual_norms.json")["lines"]}
+    assert aux[f"threshold {sc.aux_detector.threshold:g}"]["y"] == [sc.aux_detector.threshold] * 2
+    nn = _lines(figs / "nn_weight_norms.json")
+    starts = [ln for ln in nn["lines"] if " mitigation on " in ln["label"]]
+    assert starts and all(ln["x"][0] >= 85.0 for ln in starts)  # 5 s after the first alarm (80 s)
+    for name in ("residual_norms", "trajectories", "tracking_error_norms"):
+        assert _png_size(figs / f"{name}.png")[0] >= 1000 and (figs / f"{name}.svg").stat().st_size > 5000
+    assert "mixed" in ax["ylabel"]
+
+
+def test_covert_figures_and_the_html_report(fmu_dir, tmp_path):
+    sc = load_scenario(resolve("paper2_covert2")).replace(run={"stop": 85.0})
+    oc = run_scenario(sc, tmp_path / "cv", fmu_dir)
+    figs = tmp_path / "cv" / "figures"
+    traj = {ln["label"]: ln for ln in _lines(figs / "covert_trajectory.json")["lines"]}
+    assert "f1: true" in traj and "f1: what its sensors report" in traj
+    aux = _lines(figs / "aux_residual_norms.json")
+    marker = next(ln for ln in aux["lines"] if ln["label"].startswith("f1 alarm "))
+    assert marker["x"] == [oc.summary["robots"]["f1"]["aux_alarm_time"]]
+    cov = _lines(figs / "covert_estimation_error.json")
+    assert cov["ylabel"] and cov["yscale"] == "log"
+    report = write_report([oc.summary], tmp_path, {sc.name: oc.figures})
+    html = report.with_suffix(".html").read_text()
+    images = re.findall(r'<img [^>]*src="([^"]{0,40})', html)
+    assert len(images) == len(oc.figures) and all(s.startswith("data:image/png;base64,") for s in images)
+    assert "<table>" in html and "paper2_covert2" in html
