@@ -75,7 +75,17 @@ def cmd_validate(args) -> int:
     return 2 if bad else 0
 
 
+def _require(extra: str, *modules: str) -> None:
+    """One line naming the extra to install when a command needs what is not installed."""
+    import importlib.util
+
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise FormationError(f"this command needs {', '.join(missing)}: pip install 'formation-cosim[{extra}]'")
+
+
 def cmd_dbc(args) -> int:
+    _require("can", "can", "cantools")
     from bridges.can import layout_for, write_dbc
 
     from .core.component import describe_fmu
@@ -186,6 +196,7 @@ def cmd_serve(args) -> int:
 
 
 def cmd_can_gateway(args) -> int:
+    _require("hil", "can", "zenoh")
     from bridges.gateway import run_gateway
 
     return run_gateway(args)

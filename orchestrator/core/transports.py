@@ -42,6 +42,10 @@ class Transport:
 _REGISTRY: dict | None = None
 
 
+_MISSING: dict = {}  # transport -> the module it needs that is not installed
+EXTRAS = {"can": "can", "odrive": "can", "cia402": "can", "zenoh": "zenoh"}  # this package's own
+
+
 def available() -> dict[str, Transport]:
     """Every registered transport by name (entry points, loaded once)."""
     global _REGISTRY
@@ -50,6 +54,10 @@ def available() -> dict[str, Transport]:
         for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
             try:
                 t = ep.load()
+            except ModuleNotFoundError as exc:  # an extra not installed: said when it is asked for
+                _MISSING[ep.name] = exc.name or str(exc)
+                logger.debug("transport %r needs %s (not installed)", ep.name, exc.name)
+                continue
             except Exception as exc:  # a broken plugin must not take the others down
                 logger.warning("transport %r (%s) could not be loaded: %s: %s", ep.name, ep.value,
                                type(exc).__name__, exc)
@@ -66,10 +74,15 @@ def reset() -> None:
     """Forget the loaded registry (the next :func:`available` reads the entry points again)."""
     global _REGISTRY
     _REGISTRY = None
+    _MISSING.clear()
 
 
 def get(name, where: str, err=ScenarioError) -> Transport:
     transports = available()
+    if isinstance(name, str) and name in _MISSING:
+        extra = EXTRAS.get(name)
+        hint = f"pip install 'formation-cosim[{extra}]'" if extra else "install it"
+        raise err(f"{where}: transport {name!r} needs the Python package {_MISSING[name]!r}, not installed ({hint})")
     if not isinstance(name, str) or name not in transports:
         raise err(f"{where}: transport must be one of {', '.join(map(repr, transports)) or '(none installed)'}, "
                   f"got {name!r}")

@@ -48,3 +48,34 @@ def test_readme_quick_start_in_a_fresh_venv(tmp_path):
                            capture_output=True, text=True, timeout=1500)
     assert tests.returncode == 0, tests.stdout[-3000:] + tests.stderr[-3000:]
     assert re.search(r"\d+ passed", tests.stdout) and " failed" not in tests.stdout
+
+
+def test_core_install_runs_scenarios_and_names_the_extra_a_transport_needs(tmp_path):
+    """`pip install .` alone (no extras): co-simulation works; CAN and Zenoh say what to install."""
+    venv = tmp_path / "core"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    pip = subprocess.run([str(venv / "bin" / "pip"), "install", "-q", str(ROOT)], capture_output=True, text=True,
+                         timeout=1500)
+    assert pip.returncode == 0, pip.stderr[-3000:]
+    py = str(venv / "bin" / "python")
+    has = subprocess.run([py, "-c", "import importlib.util as u; print([m for m in ('can', 'zenoh', 'distributed') "
+                                    "if u.find_spec(m)])"], capture_output=True, text=True, timeout=120)
+    assert has.stdout.strip() == "[]", has.stdout  # the extras are not there
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("FORMATION_", "VIRTUAL_ENV", "PYTHONPATH"))}
+    env["FORMATION_FMU_CACHE"] = str(tmp_path / "fmu-cache")
+    fm = str(venv / "bin" / "formation")
+    ok = subprocess.run([fm, "run", "paper2_covert2", "--stop", "2", "--out", str(tmp_path / "o")], capture_output=True,
+                        text=True, env=env, timeout=900, cwd=tmp_path)
+    assert ok.returncode == 0 and "paper2_covert2: ok" in ok.stdout, ok.stdout + ok.stderr[-3000:]
+    assert "WARNING" not in ok.stderr, ok.stderr
+    sc = tmp_path / "can.toml"
+    sc.write_text('[run]\nstop = 1.0\n[remote."f1.ctrl"]\ntransport = "can"\n')
+    bad = subprocess.run([fm, "run", str(sc), "--out", str(tmp_path / "o")], capture_output=True, text=True, env=env,
+                         timeout=900, cwd=tmp_path)
+    err = bad.stderr.strip().splitlines()
+    assert bad.returncode == 2 and len(err) == 1 and "formation-cosim[can]" in err[0], bad.stderr
+    for cmd in (["dbc", "paper2_covert2", "f1.ctrl", "--out", str(tmp_path / "x.dbc")],
+                ["campaign", "detectors", "--out", str(tmp_path / "c")]):
+        p = subprocess.run([fm, *cmd], capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
+        assert p.returncode == 2 and "pip install 'formation-cosim[" in p.stderr and "Traceback" not in p.stderr, \
+            p.stderr
