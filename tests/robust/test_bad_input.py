@@ -132,3 +132,15 @@ def test_bad_campaign_files_one_line_exit_2(tmp_path):
         f.write_text(text)
         one_line_exit_2(formation("campaign", str(f), "--out", str(tmp_path / "o")), needle,
                         "" if name == "base" else f.name)
+
+
+def test_validate_takes_names_and_reports_every_bad_file_and_verbose_is_ours_only(tmp_path, fmu_dir):
+    bad1, bad2 = tmp_path / "a.toml", tmp_path / "b.toml"
+    bad1.write_text("[run]\nstop = -1.0\n")
+    bad2.write_text("[detector]\nthreshold = 'x'\n")
+    p = formation("validate", "--fmus", str(fmu_dir), "paper2_covert2", str(bad1), str(bad2))
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(err) == 2 and "a.toml" in err[0] and "b.toml" in err[1], p.stderr
+    assert "paper2_covert2: ok" in p.stdout
+    v = formation("-v", "run", "attack_free", "--stop", "1", "-q", "--out", str(tmp_path / "o"), "--fmus", str(fmu_dir))
+    assert v.returncode == 0 and "matplotlib" not in v.stderr and len(v.stderr) < 20000, v.stderr[-2000:]
