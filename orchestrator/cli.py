@@ -37,8 +37,6 @@ def cmd_export(args) -> int:
     from .runner import ensure_fmus, scenario_system
     from .scenario import load_scenario, resolve
 
-    if Path(args.out).suffix.lower() not in (".ssp", ".ssd"):
-        raise ScenarioError(f"export --out {args.out}: an .ssp package or an .ssd file (the name says which)")
     sc = load_scenario(resolve(args.scenario))
     system, _ = scenario_system(sc, ensure_fmus(args.fmus), args.portable)
     path = write_ssp(system, args.out, {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step})

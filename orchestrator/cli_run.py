@@ -65,14 +65,25 @@ def parse_set(items) -> tuple:
 
 
 def check_out(out: Path) -> None:
-    """The output folder is writable, before anything is simulated."""
+    """The output folder is writable, before anything is simulated; the folders this check
+    creates are removed again (bad input later leaves nothing behind)."""
+    created = []
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        for d in reversed([out, *out.parents]):
+            if not d.exists():
+                d.mkdir()
+                created.append(d)
         probe = out / f".write-probe-{id(out)}"
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
         raise FormationError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    finally:
+        for d in reversed(created):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
 
 
 def cmd_run(args) -> int:

@@ -46,8 +46,7 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
         _mark_attacks(ax, scenario, float(t[-1]) if len(t) else 0.0)
 
     _trajectories(plt, res, robots, scenario, save)
-    # colour and line style both differ: curves that coincide (the aux residuals) stay readable
-    styles = {r: (f"C{i % 10}", ("-", "--", "-.", ":")[i % 4]) for i, r in enumerate(robots)}
+    styles = {r: (f"C{i % 10}", ("-", "--", "-.", ":")[i % 4]) for i, r in enumerate(robots)}  # coinciding curves
 
     def per_robot(key_fn, name, ylabel, log=False, threshold=None, alarm=None, only=None, what="alarm"):
         fig, ax = plt.subplots(figsize=(7, 3.6))

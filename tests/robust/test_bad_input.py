@@ -111,7 +111,7 @@ def test_run_options_set_stop_quiet_version_and_an_unwritable_out(tmp_path, fmu_
     one_line_exit_2(formation("run", "attack_free", "--set", "f9.ctrl.x=1", "--out", str(out), "--fmus",
                               str(fmu_dir)), "no component", "--set f9.ctrl.x=1")
     one_line_exit_2(formation("run", "attack_free", "--set", "nonsense", "--out", str(out)), "expected", "--set")
-    one_line_exit_2(formation("export", "attack_free", "--out", str(tmp_path / "x.xml")), ".ssp package", "x.xml")
+    one_line_exit_2(formation("export", "attack_free", "--out", str(tmp_path / "x.xml")), "not .xml", "x.xml")
     assert not (tmp_path / "x.xml").exists()
     blocker = tmp_path / "file"
     blocker.write_text("")
