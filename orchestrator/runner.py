@@ -15,7 +15,7 @@ import numpy as np
 from fmus.names import CART, ROLES
 
 from .analysis import default_record, generic_summary, is_formation, leader_of, residual_record, robots_of, summarize
-from .core import checks
+from .core import checks, interrupt
 from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from .core.master import Master, Result
@@ -25,6 +25,8 @@ from .core.ssp import read_ssp
 from .core.transports import parse_options
 from .formation import formation_system, robot_names, tree_parents
 from .report import figures, system_figures
+from .run_files import revision as _revision
+from .run_files import write_parquet as _write_parquet
 from .scenario import Scenario
 
 logger = logging.getLogger(__name__)
@@ -238,23 +240,6 @@ class Outcome:
     out_dir: Path
 
 
-def _revision():
-    """The project's git revision (``+dirty`` with local changes), or None outside a checkout."""
-    import subprocess
-
-    root = Path(__file__).resolve().parents[1]
-    try:
-        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5)
-        if rev.returncode != 0:
-            return None
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return rev.stdout.strip() + ("+dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
 def _metadata(sc: Scenario, system, experiment, window) -> dict:
     import datetime
 
@@ -270,27 +255,30 @@ def _metadata(sc: Scenario, system, experiment, window) -> dict:
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
 
 
-def _write_parquet(res, path) -> None:
-    """results.parquet: the same columns, each field's unit and FMI type in its metadata."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    cols, fields = [], []
-    for j, name in enumerate(res.columns):
-        ty = res.types[j] if res.types else "Real"
-        col = res.data[:, j]
-        arr = pa.array([str(x) for x in col]) if ty == "String" else pa.array(col.astype(float))
-        cols.append(arr)
-        fields.append(pa.field(name, arr.type, metadata={"unit": (res.units[j] if res.units else "") or "",
-                                                         "type": ty}))
-    try:
-        pq.write_table(pa.Table.from_arrays(cols, schema=pa.schema(fields)), path)
-    except OSError as exc:
-        raise ResultsError(f"{path}: cannot be written ({exc})") from None
-
-
 def _outputs(res, system, sc, meta, stage, make_figures):
-    """metadata.json, summary.json and the figures of a run, into the staging folder."""
+    """metadata.json, summary.json and the figures of a run, into the staging folder. A
+    Ctrl-C or SIGTERM while the first two are written waits until they are (then the command
+    stops before the figures): what was computed is never left without its summary."""
+    with interrupt.guard():
+        summary = _write_records(res, system, sc, meta, stage)
+        got = interrupt.pending()
+    if got is not None:
+        stop = RunInterrupted(f"stopped by {interrupt.describe(got)}", got)
+        stop.stage = "records"
+        raise stop
+    figs = []
+    if make_figures and len(res.time) > 1:
+        try:
+            draw = figures if is_formation(system) else system_figures
+            figs = draw(res, system, sc, stage / "figures")
+        except (ResultsError, RunInterrupted):
+            raise  # an interrupt while drawing: the results are kept, the command stops
+        except Exception as exc:  # results and summary are kept; the figures are not essential
+            logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
+    return summary, figs
+
+
+def _write_records(res, system, sc, meta, stage) -> dict:
     meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
         res.error, RunInterrupted) else "error"
     meta["error"] = None if res.error is None else str(res.error)
@@ -301,27 +289,16 @@ def _outputs(res, system, sc, meta, stage, make_figures):
         _write_parquet(res, stage / "results.parquet")
         (stage / "results.csv").unlink()  # the CSV was the journal while running
     write_json(stage / "metadata.json", meta)
-    summary, figs = None, []
-    formation = is_formation(system)
     if len(res.time) <= 1:  # nothing to summarize but the outcome (the report still lists it)
         summary = {"scenario": sc.name, "title": sc.title, "status": meta["status"], "error": meta["error"],
                    "simulated_until": float(res.time[-1]) if len(res.time) else None}
-        write_json(stage / "summary.json", summary)
     else:
-        summary = summarize(res, system, sc) if formation else generic_summary(res, system, sc)
+        summary = summarize(res, system, sc) if is_formation(system) else generic_summary(res, system, sc)
         summary["status"] = meta["status"]
         summary["compare"] = sc.compare
         summary["stats"] = res.stats
-        write_json(stage / "summary.json", summary)
-        if make_figures:
-            try:
-                draw = figures if formation else system_figures
-                figs = draw(res, system, sc, stage / "figures")
-            except (ResultsError, RunInterrupted):
-                raise  # an interrupt while drawing: the results are kept, the command stops
-            except Exception as exc:  # results and summary are kept; the figures are not essential
-                logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
-    return summary, figs
+    write_json(stage / "summary.json", summary)
+    return summary
 
 
 def _read_summary(out_dir):
@@ -329,6 +306,10 @@ def _read_summary(out_dir):
         return json.loads((Path(out_dir) / "summary.json").read_text())
     except (OSError, ValueError):
         return None
+
+
+_WHEN = {"records": "after the run had finished (results and summary written, no figures)",
+         "": "while drawing the figures (the run had finished)"}
 
 
 def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
@@ -378,7 +359,7 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
             summary, figs = _outputs(res, system, sc, meta, stage, make_figures)
         except RunInterrupted as exc:  # while drawing: the results and summary are complete
             publish(stage, out_dir)
-            exc.args = (f"{exc} while drawing the figures (the run had finished)",)
+            exc.args = (f"{exc} {_WHEN.get(getattr(exc, 'stage', ''), _WHEN[''])}",)
             exc.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
             raise
         publish(stage, out_dir)

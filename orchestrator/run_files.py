@@ -1,0 +1,43 @@
+"""Files of a run beside results.csv: results.parquet and the revision in metadata.json."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .core.errors import ResultsError
+
+
+def write_parquet(res, path) -> None:
+    """results.parquet: the same columns, each field's unit and FMI type in its metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols, fields = [], []
+    for j, name in enumerate(res.columns):
+        ty = res.types[j] if res.types else "Real"
+        col = res.data[:, j]
+        arr = pa.array([str(x) for x in col]) if ty == "String" else pa.array(col.astype(float))
+        cols.append(arr)
+        fields.append(pa.field(name, arr.type, metadata={"unit": (res.units[j] if res.units else "") or "",
+                                                         "type": ty}))
+    try:
+        pq.write_table(pa.Table.from_arrays(cols, schema=pa.schema(fields)), path)
+    except OSError as exc:
+        raise ResultsError(f"{path}: cannot be written ({exc})") from None
+
+
+def revision():
+    """The project's git revision (``+dirty`` with local changes), or None outside a checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5)
+        if rev.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return rev.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
