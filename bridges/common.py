@@ -37,6 +37,22 @@ class BridgeProtocolError(ComponentError):
     """The remote side reported an error or answered against the protocol."""
 
 
+class BridgeNeverAnswered(BridgeTimeout):
+    """The other side never answered during start-up (``start_timeout``): not up, not on this
+    link, or a wrong address; told apart from a participant that stopped answering."""
+
+
+START_TIMEOUT = 30.0  # [s] default start_timeout: how long start-up waits for a separately started process
+RETRY_S = 0.25  # [s] start-up: the first request sent again this often until the other side answers
+
+
+def never_answered(component: str, t: float, what: str, where: str, start_timeout: float,
+                   hint: str = "is it running there?") -> BridgeNeverAnswered:
+    """The error of a start-up that timed out (one wording for every transport)."""
+    return BridgeNeverAnswered(component, t, f"{where} never answered {what} within start_timeout "
+                                             f"{start_timeout:g} s ({hint})")
+
+
 @dataclass
 class Counters:
     """Traffic statistics of one remote component (reported in the run summary)."""

@@ -266,8 +266,8 @@ class ZenohCanBus(can.BusABC):
             time.sleep(0.01)
         if float(wait) > 0 and self.last_alive is None:
             self.shutdown()
-            raise can.CanInitializationError(f"{self.channel_info}: no gateway heard (no heartbeat on {key}/alive) "
-                                             f"within {float(wait):g} s")
+            raise can.CanInitializationError(f"{self.channel_info}: the gateway never answered: no gateway heard (no "
+                                             f"heartbeat on {key}/alive) within {float(wait):g} s")
 
     def _declare_filters(self, filters):
         self._filters = filters

@@ -146,3 +146,44 @@ class Body:
         wr, wl = wheel_speeds(self.x[3], self.x[4], self.robot)
         return (wr / (2.0 * math.pi) * self.gear * self.direction[0],
                 wl / (2.0 * math.pi) * self.gear * self.direction[1])
+
+
+def serve_simulated_pair(kind: str, make, argv=None, default_nodes=(0, 1), extra=None) -> int:
+    """``python -m bridges.<drive>.sim``: a simulated drive pair in a process of its own, on a
+    real bus, until SIGINT or SIGTERM. ``make(bus, args)`` builds the pair (it has ``close()``);
+    ``extra(parser)`` adds the drive's own options. Prints ``<kind> sim: nodes R, L on I:C``
+    once the pair is on the bus (``--boot-delay``: after that many seconds, as a drive that is
+    powered later)."""
+    import argparse
+    import signal
+    import sys
+    import threading
+
+    import can
+
+    ap = argparse.ArgumentParser(description=f"Serve a simulated {kind} pair (and its robot) on a CAN bus")
+    ap.add_argument("--interface", default="socketcan")
+    ap.add_argument("--channel", default="vcan0")
+    ap.add_argument("--nodes", type=int, nargs=2, default=default_nodes, metavar=("RIGHT", "LEFT"))
+    ap.add_argument("--x0", type=float, nargs=5, default=(0.0, 0.0, 0.0, 0.0, 0.0))
+    ap.add_argument("--fault-at", type=float, help="inject a fault at this simulated time [s]")
+    ap.add_argument("--fault-node", type=int)
+    ap.add_argument("--boot-delay", type=float, default=0.0, help="seconds before the drives appear on the bus")
+    if extra is not None:
+        extra(ap)
+    args = ap.parse_args(argv)
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    if stop.wait(args.boot_delay):
+        return 0
+    try:
+        bus = can.Bus(interface=args.interface, channel=args.channel)
+    except Exception as exc:
+        print(f"{kind} sim: CAN bus {args.interface}:{args.channel} could not be opened: {exc}", file=sys.stderr)
+        return 2
+    sim = make(bus, args)
+    print(f"{kind} sim: nodes {args.nodes[0]}, {args.nodes[1]} on {args.interface}:{args.channel}", flush=True)
+    stop.wait()
+    sim.close()
+    return 0

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from orchestrator.core import checks
 from orchestrator.core.transports import Transport
 
+from ..common import START_TIMEOUT
 from .buses import RecordingBus, ReplayBus, open_bus
 from .dbc import layout_from_dbc, layout_to_dbc, write_dbc
 from .frames import (
@@ -79,7 +80,8 @@ class CanOptions:
     bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
     base_id: int | None = checks.opt(None, checks.can_base_id)  # default: 0x100 + 0x80 per CAN component
     mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
-    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] deadline of one exchange
+    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] deadline of one exchange, from the first answer on
+    start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a node still booting
     dbc: str | None = checks.opt(None, checks.text_value)  # a DBC to use instead of the generated layout
     signals: str = checks.opt("all", checks.one_of("all", "used"))
     record: str | None = checks.opt(None, checks.text_value)  # python-can log of the run's frames

@@ -11,8 +11,12 @@ from ..common import BridgeError
 # --- buses -----------------------------------------------------------------------------------
 
 
-def open_bus(interface: str, channel, **kw) -> can.BusABC:
-    """A python-can bus by interface name and channel (socketcan, udp_multicast, virtual, ...)."""
+def open_bus(interface: str, channel, start_timeout: float | None = None, **kw) -> can.BusABC:
+    """A python-can bus by interface name and channel (socketcan, udp_multicast, virtual, ...).
+    ``start_timeout``: on the ``zenoh`` interface (a rig's bus behind ``formation can-gateway``),
+    how long to wait for the gateway's first heartbeat unless ``wait`` is given."""
+    if interface == "zenoh" and start_timeout is not None:
+        kw.setdefault("wait", start_timeout)
     try:
         return can.Bus(interface=interface, channel=channel, **kw)
     except Exception as exc:

@@ -125,6 +125,10 @@ class CanNode(can.Listener):
                 self.counters.add("out_of_order")
             return
         if command == RESET:
+            if in_run and self.last is not None and self.last[:3] == (counter, step, RESET):
+                self.counters.add("duplicate")  # the master sends RESET again until it hears the answer
+                self._send_all(self.last[3])
+                return
             if in_run:  # a run is going on: only its own master's next exchange is honoured
                 self.counters.add("foreign")
                 return

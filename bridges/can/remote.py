@@ -12,7 +12,15 @@ import can
 from orchestrator.core.component import Component, describe_fmu
 from orchestrator.core.transports import parse_options
 
-from ..common import BridgeError, BridgeProtocolError, BridgeTimeout, Counters, RemoteInputs
+from ..common import (
+    RETRY_S,
+    BridgeError,
+    BridgeProtocolError,
+    BridgeTimeout,
+    Counters,
+    RemoteInputs,
+    never_answered,
+)
 from .buses import RecordingBus, ReplayBus, open_bus
 from .dbc import layout_from_dbc
 from .frames import (
@@ -50,7 +58,7 @@ class CanRemote(RemoteInputs, Component):
 
     def __init__(self, name: str, spec, system_name: str = "formation", bus=None, options=None):
         o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
-        self.name, self.mode, self.timeout = name, o.mode, o.timeout
+        self.name, self.mode, self.timeout, self.start_timeout = name, o.mode, o.timeout, o.start_timeout
         self.base_id = default_base_id(0) if o.base_id is None else o.base_id
         self.md, self.variables = describe_fmu(spec.source)
         self.dbc, self.signals = o.dbc, o.signals
@@ -66,7 +74,8 @@ class CanRemote(RemoteInputs, Component):
             self.bus = ReplayBus(r["replay"])
             self.where = f"replay {r['replay']}"
         else:
-            self.bus = open_bus(r.get("interface", "socketcan"), r.get("channel", "vcan0"), **r.get("bus", {}))
+            self.bus = open_bus(r.get("interface", "socketcan"), r.get("channel", "vcan0"),
+                                start_timeout=o.start_timeout, **r.get("bus", {}))
         if r.get("record"):
             self.bus = RecordingBus(self.bus, r["record"])
         self.t, self.k = 0.0, 0
@@ -96,11 +105,24 @@ class CanRemote(RemoteInputs, Component):
         self.start_time = start_time
         self.xseq = -1
         if self.mode == "lockstep":
-            self._exchange(RESET, 0, start_time, "reset")
+            self._exchange(RESET, 0, start_time, "reset", starting=True)
         else:
             self._latest = {}
             self._last_rx = time.perf_counter()
+            self._first_outputs(start_time)
         return None
+
+    def _first_outputs(self, t):
+        """Free-running start-up: every output frame seen once (the node may still be booting:
+        up to ``start_timeout``); from then on ``timeout`` applies."""
+        deadline = time.perf_counter() + self.start_timeout
+        while len(self._latest) < self.layout.out_frames():
+            if time.perf_counter() > deadline:
+                raise never_answered(self.name, t, f"with its output frames ({len(self._latest)}/"
+                                     f"{self.layout.out_frames()} seen)", f"the node on {self.where}",
+                                     self.start_timeout)
+            self._drain(block=0.05)
+        self._last_rx = time.perf_counter()
 
     def _send(self, arb, data):
         self.bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
@@ -126,7 +148,11 @@ class CanRemote(RemoteInputs, Component):
                                                 f"[{bytes(msg.data).hex()}] on {self.where} was not sent by this "
                                                 "master: another participant is driving the node; run stopped")
 
-    def _exchange(self, command, step, t, what):
+    def _exchange(self, command, step, t, what, starting=False):
+        """One exchange: input frames and CONTROL out, the output frames and STATUS back within
+        ``timeout``. ``starting``: the first exchange of a run, to a node that may still be
+        booting: the same frames (same counter) go out again every RETRY_S until it answers or
+        ``start_timeout`` passes."""
         lay = self.layout
         self.xseq += 1
         counter = self.xseq & 0xFF
@@ -136,18 +162,30 @@ class CanRemote(RemoteInputs, Component):
             frames = encode_values(lay.inputs, self.frame_values, counter)
         except ValueError as exc:
             raise BridgeProtocolError(self.name, t, f"{what}: input out of the DBC range: {exc}") from None
-        for j, data in enumerate(frames):
-            self._send(lay.base_id + IN_OFF + j, data)
         dt = self.h if command in (STEP, EVAL_STEP) else 0.0
-        self._send(lay.control_id, control_frame(command, counter, step, dt))
+        out = [(lay.base_id + IN_OFF + j, data) for j, data in enumerate(frames)]
+        out.append((lay.control_id, control_frame(command, counter, step, dt)))
+        for arb, data in out:
+            self._send(arb, data)
         got, accepted = set(), {}
-        deadline = time.perf_counter() + self.timeout
+        now = time.perf_counter()
+        deadline = now + (max(self.start_timeout, self.timeout) if starting else self.timeout)
+        resend = now + RETRY_S if starting else math.inf
         while True:
-            left = deadline - time.perf_counter()
-            if left <= 0:
+            now = time.perf_counter()
+            if now >= deadline:
+                if starting and not got:
+                    raise never_answered(self.name, t, what, f"the node on {self.where}", self.start_timeout)
                 raise BridgeTimeout(self.name, t, f"no answer to {what} (step {step}) on {self.where} within "
                                                   f"{self.timeout:g} s ({len(got)}/{lay.out_frames()} output frames)")
-            msg = self.bus.recv(timeout=left)
+            if now >= resend:
+                if got:  # it answers: from now on the exchange deadline holds
+                    deadline, resend = min(deadline, now + self.timeout), math.inf
+                else:
+                    for arb, data in out:
+                        self._send(arb, data)
+                    resend = now + RETRY_S
+            msg = self.bus.recv(timeout=max(0.0, min(deadline, resend) - now))
             if msg is not None and self._take(msg, counter, step, t, what, got, accepted):
                 self.counters.add("received")
                 self._answered = (counter, accepted)
@@ -260,10 +298,22 @@ class CanRemote(RemoteInputs, Component):
             raise BridgeProtocolError(self.name, t, f"input out of the DBC range: {exc}") from None
         for j, data in enumerate(frames):
             self._send(lay.base_id + IN_OFF + j, data)
+        self._drain()
+        now = time.perf_counter()
+        if len(self._latest) < lay.out_frames() or min(v[1] for v in self._latest.values()) < now - self.timeout:
+            oldest = min((v[1] for v in self._latest.values()), default=self._last_rx)
+            if now - oldest > self.timeout:
+                raise BridgeTimeout(self.name, t, f"no output frames on {self.where} for {now - oldest:.3g} s")
+
+    def _drain(self, block=0.0):
+        """Free-running: take every output frame received (waiting up to ``block`` s for the first)."""
+        lay = self.layout
+        wait = block
         while True:
-            msg = self.bus.recv(timeout=0.0)
+            msg = self.bus.recv(timeout=wait)
             if msg is None:
-                break
+                return
+            wait = 0.0
             off = msg.arbitration_id - lay.base_id
             if not (OUT_OFF <= off < OUT_OFF + lay.out_frames()):
                 continue
@@ -283,11 +333,6 @@ class CanRemote(RemoteInputs, Component):
             self._latest[j] = (c, time.perf_counter())
             self.all_out[2 * j: 2 * j + len(vals)] = vals
             self.counters.add("received")
-        now = time.perf_counter()
-        if len(self._latest) < lay.out_frames() or min(v[1] for v in self._latest.values()) < now - self.timeout:
-            oldest = min((v[1] for v in self._latest.values()), default=self._last_rx)
-            if now - oldest > self.timeout:
-                raise BridgeTimeout(self.name, t, f"no output frames on {self.where} for {now - oldest:.3g} s")
 
     def get_extra(self, names):
         flags = [s.variable for s in self.layout.flags]

@@ -31,7 +31,7 @@ from orchestrator.core.component import describe_fmu
 from orchestrator.core.transports import Transport, parse_options
 
 from ..can import open_bus
-from ..common import BridgeError, BridgeProtocolError, BridgeTimeout
+from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
 from ..wheelbase import WheelBase
 from .states import (
     DISABLE_VOLTAGE,
@@ -52,6 +52,13 @@ EDS = Path(__file__).with_name("drive.eds")
 CST = 10  # modes of operation: cyclic synchronous torque
 
 
+class _Quiet(logging.Filter):
+    """Drops canopen's report of an SDO transfer that timed out (start-up polls a booting drive)."""
+
+    def filter(self, record) -> bool:
+        return "aborted by client" not in record.getMessage()
+
+
 class CiA402Wheels(WheelBase):
     """The plant on two CiA 402 drives (options: :class:`CiA402Options`)."""
 
@@ -60,7 +67,8 @@ class CiA402Wheels(WheelBase):
         super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit)
         self.o, self.timeout = o, o.timeout
         self.where = f"{o.interface}:{o.channel}"
-        self.network = canopen.Network(bus or open_bus(o.interface, o.channel, **dict(o.bus)))
+        self.network = canopen.Network(bus or open_bus(o.interface, o.channel, start_timeout=o.start_timeout,
+                                                       **dict(o.bus)))
         self.network.connect()
         eds = str(o.eds or EDS)
         self.drives = {n: self.network.add_node(n, eds) for n in self.nodes}
@@ -99,7 +107,32 @@ class CiA402Wheels(WheelBase):
                                                              f"{self.timeout:g} s of controlword 0x{word:04x}")
             time.sleep(0.001)
 
+    def _boot(self):
+        """Each drive answers an SDO read of its device type (1000h) within ``start_timeout``:
+        a drive still booting is waited for (whether or not it sends boot-up or heartbeats)."""
+        deadline = time.perf_counter() + self.o.start_timeout
+        sdo_log = logging.getLogger("canopen.sdo.client")  # logs every unanswered try as an ERROR
+        quiet = _Quiet()
+        sdo_log.addFilter(quiet)
+        try:
+            for n, d in self.drives.items():
+                while True:
+                    try:
+                        d.sdo.upload(0x1000, 0)
+                        break
+                    except canopen.SdoCommunicationError:
+                        if time.perf_counter() > deadline:
+                            raise never_answered(self.name, self.t, "an SDO read of 1000h",
+                                                 f"CiA 402 node {n} ({self.side[n]} wheel) on {self.where}",
+                                                 self.o.start_timeout,
+                                                 "powered, on this bus, with this node id?") from None
+                    except canopen.SdoAbortedError:
+                        break  # it answers (an abort is an answer)
+        finally:
+            sdo_log.removeFilter(quiet)
+
     def _startup(self):
+        self._boot()
         self._armed = True
         try:
             for n, d in self.drives.items():
@@ -187,7 +220,8 @@ class CiA402Options:
     channel: str = checks.opt("vcan0", checks.text_value)
     bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
     node_ids: tuple = checks.opt((2, 3), checks.node_ids)  # right, left (CANopen node ids 1..127)
-    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s]
+    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] each step and each state change
+    start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a drive still booting
     eds: str | None = checks.opt(None, checks.text_value)  # the drives' EDS (default: the shipped one)
     gear_ratio: object = checks.opt(1.0, checks.per_wheel(0.0, 1e6))  # motor turns per wheel turn
     direction: object = checks.opt(1, checks.per_wheel_sign)

@@ -9,6 +9,7 @@ statusword's fault state and the error code 0x603F, and sends an EMCY."""
 from __future__ import annotations
 
 import struct
+import sys
 import threading
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import canopen
 
 from formation_law.params import RobotParams
 
-from ..wheelbase import Body
+from ..wheelbase import Body, serve_simulated_pair
 from .states import OPERATION_ENABLED, STATUS, SWITCH_ON_DISABLED, next_state
 
 EDS = Path(__file__).with_name("drive.eds")
@@ -124,3 +125,20 @@ class SimulatedCiA402Pair:
 
     def close(self):
         self.network.disconnect()
+
+
+def main(argv=None) -> int:
+    """``python -m bridges.cia402.sim --interface socketcan --channel vcan0``: the pair in a
+    process of its own (``--boot-delay 20``: it comes up 20 s later, with its boot-up message)."""
+    def make(bus, a):
+        pair = SimulatedCiA402Pair(bus, tuple(a.nodes), x0=tuple(a.x0), fault_at=a.fault_at, fault_node=a.fault_node)
+        for d in pair.drives.values():  # CiA 301 power-on: boot-up message, then pre-operational (heartbeat per 1017h)
+            d.node.nmt.send_command(0x81)
+            d.node.nmt.send_command(0x80)
+        return pair
+
+    return serve_simulated_pair("cia402", make, argv, (2, 3))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,8 +17,6 @@ own process (``--fault-at 3 --fault-node 1`` injects a DRV_FAULT at t = 3 s).
 
 from __future__ import annotations
 
-import argparse
-import signal
 import sys
 import threading
 import time
@@ -27,7 +25,7 @@ import can
 
 from formation_law.params import RobotParams
 
-from ..wheelbase import Body
+from ..wheelbase import Body, serve_simulated_pair
 from .cansimple import (
     CLEAR_ERRORS,
     CLOSED_LOOP,
@@ -189,30 +187,13 @@ class SimulatedODrivePair:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description="Serve a simulated ODrive pair (and its robot) on a CAN bus")
-    ap.add_argument("--interface", default="socketcan")
-    ap.add_argument("--channel", default="vcan0")
-    ap.add_argument("--nodes", type=int, nargs=2, default=(0, 1), metavar=("RIGHT", "LEFT"))
-    ap.add_argument("--firmware", default="0.6.10", choices=["0.6.10", "0.5.6"])
-    ap.add_argument("--encoder", default="cyclic", choices=["cyclic", "request"])
-    ap.add_argument("--x0", type=float, nargs=5, default=(0.0, 0.0, 0.0, 0.0, 0.0))
-    ap.add_argument("--fault-at", type=float, help="inject an axis error at this simulated time [s]")
-    ap.add_argument("--fault-node", type=int)
-    args = ap.parse_args(argv)
-    stop = threading.Event()
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda *_: stop.set())
-    try:
-        bus = can.Bus(interface=args.interface, channel=args.channel)
-    except Exception as exc:
-        print(f"odrive sim: CAN bus {args.interface}:{args.channel} could not be opened: {exc}", file=sys.stderr)
-        return 2
-    sim = SimulatedODrivePair(bus, tuple(args.nodes), x0=tuple(args.x0), firmware=args.firmware,
-                              encoder=args.encoder, fault_at=args.fault_at, fault_node=args.fault_node)
-    print(f"odrive sim: nodes {args.nodes[0]}, {args.nodes[1]} on {args.interface}:{args.channel}", flush=True)
-    stop.wait()
-    sim.close()
-    return 0
+    def extra(ap):
+        ap.add_argument("--firmware", default="0.6.10", choices=["0.6.10", "0.5.6"])
+        ap.add_argument("--encoder", default="cyclic", choices=["cyclic", "request"])
+
+    return serve_simulated_pair("odrive", lambda bus, a: SimulatedODrivePair(
+        bus, tuple(a.nodes), x0=tuple(a.x0), firmware=a.firmware, encoder=a.encoder, fault_at=a.fault_at,
+        fault_node=a.fault_node), argv, (0, 1), extra)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ from orchestrator.core.transports import Transport, parse_options
 
 from ..can import open_bus
 from ..can.buses import RecordingBus, ReplayBus
-from ..common import BridgeError, BridgeProtocolError, BridgeTimeout
+from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
 from ..wheelbase import WheelBase
 from .cansimple import (
     CLEAR_ERRORS,
@@ -66,7 +66,7 @@ class ODriveWheels(WheelBase):
             bus, self.where = ReplayBus(o.replay), f"replay {o.replay}"
         else:
             self.where = f"{o.interface}:{o.channel}"
-            bus = bus or open_bus(o.interface, o.channel, **dict(o.bus))
+            bus = bus or open_bus(o.interface, o.channel, start_timeout=o.start_timeout, **dict(o.bus))
         self.bus = RecordingBus(bus, o.record) if o.record else bus
         self.heartbeats = {n: 0 for n in self.nodes}
         self.state = {n: None for n in self.nodes}
@@ -107,21 +107,37 @@ class ODriveWheels(WheelBase):
             fresh[node] = self.wheel_speed(node, vel)
             self.counters.add("received")
 
-    def _wait(self, done, what, fresh=None, running=True):
-        deadline = time.perf_counter() + self.timeout
+    def _wait(self, done, what, fresh=None, running=True, limit=None):
+        limit = self.timeout if limit is None else limit
+        deadline = time.perf_counter() + limit
         fresh = fresh if fresh is not None else {}
         while not done():
             left = deadline - time.perf_counter()
             if left <= 0:
                 raise BridgeTimeout(self.name, self.t, f"no {what} from ODrive nodes {self.node_r}, {self.node_l} "
-                                                       f"on {self.where} within {self.timeout:g} s")
+                                                       f"on {self.where} within {limit:g} s")
             msg = self.bus.recv(timeout=left)
             if msg is not None:
                 self._handle(msg, fresh, running)
         return fresh
 
     # -- the sequence ------------------------------------------------------------------------
+    def _boot(self):
+        """Both drives heard (a heartbeat each, which ODrive sends from boot on, every 100 ms by
+        default) within ``start_timeout``: a drive still booting is waited for."""
+        before = dict(self.heartbeats)
+        try:
+            self._wait(lambda: all(self.heartbeats[n] > before[n] for n in self.nodes), "heartbeat", running=False,
+                       limit=self.o.start_timeout)
+        except BridgeTimeout:
+            silent = [n for n in self.nodes if self.heartbeats[n] == before[n]]
+            names = " and ".join(f"{n} ({self.side[n]} wheel)" for n in silent)
+            raise never_answered(self.name, self.t, "with a heartbeat", f"ODrive node{'s' * (len(silent) > 1)} "
+                                 f"{names} on {self.where}", self.o.start_timeout,
+                                 "powered, on this bus, with this node id?") from None
+
     def _startup(self):
+        self._boot()
         clear = {"Identify": 0} if self.codec.by_name[CLEAR_ERRORS].signals else {}
         self._armed = True
         for node in self.nodes:  # both axes set up, with a zero input, before either closes the loop
@@ -184,7 +200,8 @@ class ODriveOptions:
     channel: str = checks.opt("vcan0", checks.text_value)
     bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
     node_ids: tuple = checks.opt((0, 1), checks.node_ids)  # right, left
-    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s]
+    timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] each step, and closing the loop
+    start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a drive still booting
     firmware: str = checks.opt("0.6.10", checks.one_of(*FIRMWARES))  # which of ODrive's DBCs
     encoder: str = checks.opt("cyclic", checks.one_of("cyclic", "request"))  # estimates sent or asked for
     gear_ratio: object = checks.opt(1.0, checks.per_wheel(0.0, 1e6))  # motor turns per wheel turn

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from orchestrator.core import checks
 from orchestrator.core.transports import Transport
 
-from ..common import BridgeError, SampleLog
+from ..common import START_TIMEOUT, BridgeError, SampleLog
 from .protocol import (
     DESCRIBE,
     ERROR,
@@ -72,6 +72,7 @@ class ZenohOptions:
     system: str | None = checks.opt(None, checks.name_value)  # default: the system's name
     mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
     timeout: float = checks.opt(1.0, checks.positive(3600.0))  # [s] no valid answer: the run stops
+    start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a server still starting
     max_age: float | None = checks.opt(None, checks.positive(3600.0))  # [s] free-running: older samples count
     log: str | None = checks.opt(None, checks.text_value)  # CSV of every exchanged sample
     config: str | None = checks.opt(None, checks.text_value)  # Zenoh configuration file (TLS, ACL)

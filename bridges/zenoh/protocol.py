@@ -83,6 +83,8 @@ def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
         c.insert_json5("listen/endpoints", json.dumps(list(listen) if listen else [DEFAULT_LISTEN]))
     if connect or config_file is None:
         c.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    if config_file is None:  # a server not up yet is connected to within 1 s of its start (Zenoh's default: 4 s)
+        c.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}')
     exposed = [ep for ep in _config_list(c, "listen/endpoints") if not ep.startswith("tls/") and not is_loopback(ep)]
     if exposed:
         logger.warning("Zenoh listens on %s without TLS: anyone who reaches it can join the session (give a Zenoh "

@@ -15,12 +15,14 @@ from orchestrator.core.component import Component
 from orchestrator.core.transports import parse_options
 
 from ..common import (
+    RETRY_S,
     BridgeError,
     BridgeProtocolError,
     BridgeTimeout,
     Counters,
     RemoteInputs,
     SampleLog,
+    never_answered,
     variables_from_description,
 )
 from .protocol import (
@@ -80,17 +82,19 @@ class ZenohRemote(RemoteInputs, Component):
         self._querier = self.session.declare_querier(f"{self.key}/rpc", timeout=self.timeout,
                                                      target=zenoh.QueryTarget.ALL,
                                                      consolidation=zenoh.ConsolidationMode.NONE)
-        # first contact: the link to the server may still be coming up; retry until the timeout
-        deadline = time.monotonic() + max(self.timeout, 2.0)
+        # first contact: the server may still be starting, the link still coming up (Zenoh
+        # retries the connection by itself): DESCRIBE again until start_timeout
+        deadline = time.monotonic() + max(o.start_timeout, self.timeout)
         while True:
             try:
-                info = self._call(DESCRIBE, 0, 0.0, 0.0, [], "", what="describe", timeout_hint=True)
+                info = self._call(DESCRIBE, 0, 0.0, 0.0, [], "", what="describe")
                 break
             except BridgeTimeout:
                 if time.monotonic() > deadline:
                     self._close()
-                    raise
-                time.sleep(0.05)
+                    raise never_answered(self.name, 0.0, "describe", f"{self.where()}", o.start_timeout,
+                                         "is `formation serve` running there?") from None
+                time.sleep(RETRY_S)
         self.variables = variables_from_description(json.loads(info[1])["variables"])
         self._pub = None
         self._sub = None
@@ -102,7 +106,7 @@ class ZenohRemote(RemoteInputs, Component):
     def where(self) -> str:
         return f"{self.key}/rpc via {', '.join(self.connect) or 'scouting'}"
 
-    def _call(self, kind, step, t, dt, values, text="", what="", timeout_hint=False):
+    def _call(self, kind, step, t, dt, values, text="", what=""):
         if kind in (EVAL, STEP, EVAL_STEP, EVAL_THEN_STEP):
             self._extra_at = None  # extras brought by an exchange hold until the next one
         self.seq += 1
@@ -141,9 +145,7 @@ class ZenohRemote(RemoteInputs, Component):
         if got is None and refused is not None:
             raise BridgeProtocolError(self.name, t, refused)
         if got is None:
-            hint = " (is `formation serve` running there?)" if timeout_hint else ""
-            raise BridgeTimeout(self.name, t,
-                                f"no answer to {what} from {self.where()} within {self.timeout:g} s{hint}")
+            raise BridgeTimeout(self.name, t, f"no answer to {what} from {self.where()} within {self.timeout:g} s")
         if len(repliers) > 1:
             raise BridgeProtocolError(self.name, t, f"{what}: {len(repliers)} participants answer on {self.key}/rpc "
                                                     f"(Zenoh ids {', '.join(sorted(repliers))}); refusing to guess "
