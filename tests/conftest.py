@@ -1,20 +1,46 @@
 """Shared fixtures: FMUs built once per test session into a temporary folder."""
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 TIERS = ("unit", "fmu", "cosim", "generic", "bridges", "robust")
+_LOAD: list = []
+
+
+def pytest_configure(config):
+    """``FORMATION_TEST_LOAD=N``: N processes of this run keep N cores busy for the whole run
+    (the tests that start processes, VMs and networks are shown to pass on a loaded machine)."""
+    n = int(os.environ.get("FORMATION_TEST_LOAD", "0") or 0)
+    if n > 0 and not hasattr(config, "workerinput"):  # once per run, not per xdist worker
+        _LOAD.extend(subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n))
+
+
+def pytest_unconfigure(config):
+    while _LOAD:
+        p = _LOAD.pop()
+        p.kill()
+        p.wait()
 
 
 def pytest_collection_modifyitems(config, items):
     """Each test carries the marker of its tier (its folder): `pytest -m unit` runs the pure
-    math in seconds, `-m "not bridges and not robust"` skips the transports and the soak."""
+    math in seconds, `-m "not bridges and not robust"` skips the transports and the soak.
+
+    With pytest-xdist (`-n 2 --dist loadgroup`, what `.ci/run` runs) two groups stay on one
+    worker each: the tests of the VM (one VM at a time, a guest under emulation takes a core)
+    and the tests on `run_all` (every shipped scenario run once, not once per worker)."""
     for item in items:
         tier = Path(str(item.fspath)).parent.name
         if tier in TIERS:
             item.add_marker(getattr(pytest.mark, tier))
+        if item.get_closest_marker("vm"):
+            item.add_marker(pytest.mark.xdist_group("vm"))
+        elif "run_all" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("run_all"))
 
 
 @pytest.fixture(scope="session")

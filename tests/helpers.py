@@ -16,20 +16,74 @@ def load_results(path):
     return cols, {c: data[:, i] for i, c in enumerate(cols)}, data
 
 
-def start_server(args, timeout=60.0):
+class Output:
+    """The stdout of ``proc`` (piped, text), read by a thread as it comes (a full pipe never
+    blocks the process): ``lines`` so far, ``wait_for`` an observable ready state, ``all``
+    once the process has ended."""
+
+    def __init__(self, proc):
+        import threading
+
+        self.proc, self.lines = proc, []
+        self._cond = threading.Condition()
+        self._done = False
+        self._thread = threading.Thread(target=self._pump, daemon=True, name="output")
+        self._thread.start()
+
+    def _pump(self):
+        for line in self.proc.stdout:
+            with self._cond:
+                self.lines.append(line)
+                self._cond.notify_all()
+        with self._cond:
+            self._done = True
+            self._cond.notify_all()
+
+    def wait_for(self, ready, limit: float, what: str) -> str:
+        """The first line for which ``ready(line)`` holds, within ``limit`` s; else fails
+        naming ``what`` with the output so far (also when the process ends first)."""
+        deadline = time.monotonic() + limit
+        seen = 0
+        with self._cond:
+            while True:
+                for line in self.lines[seen:]:
+                    if ready(line):
+                        return line
+                seen = len(self.lines)
+                if self._done:
+                    raise AssertionError(f"{what}: ended (exit {self.proc.wait()}) before it was ready; output: "
+                                         f"{''.join(self.lines)[-3000:]}")
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"{what}: not ready within {limit:g} s; output: "
+                                         f"{''.join(self.lines)[-3000:]}")
+                self._cond.wait(left)
+
+    def all(self, timeout: float = 60.0) -> str:
+        """Everything it printed, once it has ended."""
+        self.proc.wait(timeout=timeout)
+        self._thread.join(timeout=timeout)
+        return "".join(self.lines)
+
+
+def wait_line(proc, ready, limit: float, what: str) -> Output:
+    """Start reading ``proc``'s stdout and wait for its ready line (see :class:`Output`)."""
+    out = Output(proc)
+    out.wait_for(ready, limit, what)
+    return out
+
+
+def start_server(args, timeout=120.0):
     """Start `formation serve ...` in a subprocess; return it once it printed 'ready'."""
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "serve", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + timeout
-    lines = []
-    for line in proc.stdout:
-        lines.append(line)
-        if line.strip() == "ready":
-            return proc
-        if time.monotonic() > deadline:
-            break
-    proc.kill()
-    raise RuntimeError("server did not start: " + "".join(lines))
+    try:
+        wait_line(proc, lambda ln: ln.strip() == "ready", timeout, f"formation serve {' '.join(args[:3])}")
+    except AssertionError:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc
 
 
 def stop_server(proc):
@@ -40,6 +94,22 @@ def stop_server(proc):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def last_time(folder, pattern: str) -> float:
+    """The time column of the last complete row of the results file matching ``pattern`` under
+    ``folder`` (a run in progress writes it as it goes); -inf while there is none."""
+    for path in sorted(folder.glob(pattern)) if folder.is_dir() else []:
+        try:
+            rows = path.read_text().splitlines()
+        except OSError:
+            continue
+        for line in reversed(rows[1:-1]):  # the last line may be half written
+            try:
+                return float(line.split(",", 1)[0])
+            except ValueError:
+                continue
+    return float("-inf")
 
 
 def valgrind_errors(stderr: str) -> list[str]:

@@ -68,11 +68,13 @@ def main():
                                  args.interface, "--channel", args.channel, "--scenario", "paper2_covert2",
                                  "--signals", "used", "--fmus", str(fmu_dir), "f1.ctrl=FollowerController"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
-        for line in proc.stdout:
-            if line.strip() == "ready":
-                break
-        else:
-            raise SystemExit("node did not start")
+        from tests.helpers import wait_line
+
+        try:
+            wait_line(proc, lambda ln: ln.strip() == "ready", 300, "the CAN node (formation serve --can)")
+        except AssertionError as exc:
+            proc.kill()
+            raise SystemExit(str(exc)) from None
     try:
         sc = scenario().replace(remote={"f1.ctrl": {"transport": "can", "interface": args.interface,
                                                     "channel": args.channel, "signals": "used",

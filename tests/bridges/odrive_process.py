@@ -25,6 +25,7 @@ def main():
     from orchestrator.formation import leader_pair_system
     from orchestrator.runner import ensure_fmus, make_components
     from tests.bridges.odrive_run import X0
+    from tests.helpers import Output
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--interface", default="socketcan")
@@ -50,14 +51,20 @@ def main():
 
     local = run()
     sim = subprocess.Popen([sys.executable, "-m", "bridges.odrive.sim", "--interface", args.interface, "--channel",
-                            args.channel, "--x0", *map(str, X0)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            args.channel, "--x0", *map(str, X0)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True, cwd=ROOT)
-    try:
-        assert "odrive sim: nodes" in sim.stdout.readline()
-        res = run({"transport": "odrive", "interface": args.interface, "channel": args.channel, "timeout": 2.0})
+    output = Output(sim)
+    try:  # no wait here: the master waits for the drives' heartbeats (start_timeout)
+        res = run({"transport": "odrive", "interface": args.interface, "channel": args.channel, "timeout": 2.0,
+                   "start_timeout": 120.0})
+    except Exception as exc:  # reported with what the drives printed
+        res = exc
     finally:
         sim.send_signal(signal.SIGTERM)
-        sim.communicate(timeout=10)
+        sim_out = output.all(timeout=10)
+    if isinstance(res, Exception):
+        print(json.dumps({"ok": False, "error": str(res), "sim_output": sim_out[-2000:]}))
+        return 1
     diff = float(np.abs(res.data[:, 1:3] - local.data[:, 1:3]).max())
     ok = res.error is None and diff < 1e-4 and sim.returncode == 0
     print(json.dumps({"ok": ok, "error": None if res.error is None else str(res.error), "max_abs_diff_pose": diff,

@@ -19,7 +19,8 @@ X0 = (-0.3, 0.2, 0.05, 0.0, 0.0)
 
 
 def run(fmu_dir, stop, record=None, firmware="0.6.10", encoder="cyclic", fault_at=None, fault_node=None,
-        stuck_idle=None, gear_ratio=1.0, direction=(1, 1), torque_limit=None, started=None, replay=None):
+        stuck_idle=None, gear_ratio=1.0, direction=(1, 1), torque_limit=None, started=None, replay=None,
+        progress=None):
     """(result or the setup error, the simulated pair, the recorded columns)."""
     import can
 
@@ -57,7 +58,7 @@ def run(fmu_dir, stop, record=None, firmware="0.6.10", encoder="cyclic", fault_a
             return exc, sim, m
         if started:
             started()
-        return m.run(), sim, m
+        return m.run(progress), sim, m
     finally:
         m.terminate()
         if sim:
@@ -78,7 +79,8 @@ def main():
     args = ap.parse_args()
     fmu_dir = ensure_fmus(args.fmus)
     res, sim, m = run(fmu_dir, args.stop, args.record, fault_at=args.fault_at,
-                      started=lambda: print("RUNNING", os.getpid(), flush=True))
+                      started=lambda: print("RUNNING", os.getpid(), flush=True),
+                      progress=lambda k, n: print("STEP", k, flush=True))  # every 100 steps
     err = res if isinstance(res, Exception) else res.error
     out = {"error": None if err is None else f"{type(err).__name__}: {err}",
            "steps": sim.steps, "t": sim.t, "states": {n: a.state for n, a in sim.axes.items()},

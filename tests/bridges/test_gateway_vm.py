@@ -29,17 +29,26 @@ from tests.helpers import free_port, load_results
 
 ROOT = Path(__file__).resolve().parents[2]
 STOP = float(os.environ.get("FORMATION_RIG_STOP", "20"))
+START_TIMEOUT = 300.0  # [s] the rig's node under emulation on a slow machine
 
 
 def _wait(what, cond, limit, vm):
+    """Poll ``cond`` (an observable state) until it holds; fail naming ``what`` after ``limit`` s."""
     t0 = time.monotonic()
     while not cond():
         if vm.poll() is not None:
             pytest.fail(f"the VM ended before {what}: {vm.communicate()[0][-3000:]}")
         if time.monotonic() - t0 > limit:
             pytest.fail(f"no {what} within {limit} s")
-        time.sleep(0.2)
+        time.sleep(0.05)
     return time.monotonic() - t0
+
+
+def _after_heartbeats(bus, n, vm):
+    """Wait for ``n`` more heartbeats of the gateway (each carries its counters)."""
+    for _ in range(n):
+        seen = bus.last_alive
+        _wait("a heartbeat of the rig's gateway", lambda seen=seen: bus.last_alive != seen, 30, vm)
 
 
 @pytest.mark.vm
@@ -63,13 +72,15 @@ def test_master_here_rig_in_the_vm_over_the_gateway(fmu_dir, tmp_path):
         _wait("logger at the gateway", lambda: bus.gateway_stats.get("clients", 0) >= 2 or logger.poll() is not None,
               60, vm)
         assert logger.poll() is None, logger.communicate()[0][-3000:]
-        remote = run_scenario(covert2(STOP, zenoh_spec(port, timeout=5.0)), tmp_path / "two", fmu_dir,
-                              make_figures=False)
-        time.sleep(1.0)
+        # the node in the rig may still be starting (under emulation it comes up seconds after
+        # the gateway): the master sends RESET again until it answers (start_timeout), as it
+        # would to a rig that is still booting
+        remote = run_scenario(covert2(STOP, zenoh_spec(port, timeout=5.0, start_timeout=START_TIMEOUT)),
+                              tmp_path / "two", fmu_dir, make_figures=False)
+        _after_heartbeats(bus, 3, vm)  # the rig's counters include the run's last frames
         logger.send_signal(signal.SIGINT)
         logger.communicate(timeout=30)
         assert remote.result.error is None
-        time.sleep(0.3)
         gateway = dict(bus.gateway_stats)  # the rig's counters, from its heartbeat
         # the rig goes silent: its gateway killed at t = 3 s of a second run
         sent = []

@@ -6,7 +6,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import can
@@ -15,6 +14,7 @@ import pytest
 
 from bridges.odrive.cansimple import CLOSED_LOOP, IDLE, SET_AXIS_STATE, SET_INPUT_TORQUE, CanSimple
 from tests.bridges.odrive_run import run
+from tests.helpers import wait_line
 
 HERE = Path(__file__).parent
 
@@ -93,12 +93,13 @@ def test_ctrl_c_mid_run_leaves_both_axes_idle_with_zero_torque(fmu_dir, tmp_path
     log = tmp_path / "run.log"
     p = subprocess.Popen([sys.executable, str(HERE / "odrive_run.py"), "--stop", "3600", "--record", str(log),
                           "--fmus", str(fmu_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = p.stdout.readline()
-        assert line.startswith("RUNNING"), line + p.stderr.read()
-        time.sleep(1.0)
+    try:  # mid-run: 100 steps done (the run's own progress line), whatever the machine's speed
+        output = wait_line(p, lambda ln: ln.startswith("STEP ") and int(ln.split()[1]) >= 100, 300,
+                           "the ODrive run's 100th step")
+        assert output.lines[0].startswith("RUNNING"), output.lines
         p.send_signal(signal.SIGINT)
-        out, err = p.communicate(timeout=60)
+        err = p.stderr.read()
+        out = output.all()
     finally:
         p.kill()
     assert p.returncode == 0, err[-2000:]

@@ -201,8 +201,17 @@ def test_impostor_present_before_setup_stops_the_run(fmu_dir, tmp_path):
         q.reply(q.key_expr, encode(m.kind, 0, m.seq, m.step, m.t, m.dt, [0.5] * 12, '{"variables": []}',
                                    session=m.session))
 
-    impostor = rogue.declare_queryable("formation/paper2_covert1/leader.ctrl/rpc", echo)
-    time.sleep(0.5)
+    key = "formation/paper2_covert1/leader.ctrl/rpc"
+    impostor = rogue.declare_queryable(key, echo)
+    # ready: a peer that joins as the master does hears both (observed, not slept on)
+    probe = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
+    hello = encode(SETUP, 0, 0, 0, 0.0, 0.0, [], "not json", session=1)
+    deadline = time.monotonic() + 30
+    while len({str(r.replier_id) for r in probe.get(key, payload=hello, timeout=2.0, target=zenoh.QueryTarget.ALL,
+                                                     consolidation=zenoh.ConsolidationMode.NONE)}) < 2:
+        assert time.monotonic() < deadline, "the impostor's queryable was not reachable within 30 s"
+        time.sleep(0.05)
+    probe.close()
     try:
         from bridges.common import BridgeProtocolError
 

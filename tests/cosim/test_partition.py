@@ -14,7 +14,7 @@ import pytest
 from orchestrator.core.partition import waves
 from orchestrator.runner import partitions, run_scenario, scenario_system
 from orchestrator.scenario import load_scenario
-from tests.helpers import load_results
+from tests.helpers import last_time, load_results
 
 SCENARIO = """
 name = "{name}"
@@ -94,11 +94,13 @@ def test_sigint_stops_every_worker_and_keeps_the_results(fmu_dir, tmp_path):
     f = tmp_path / "long.toml"
     f.write_text(SCENARIO.format(name="long", processes=2, stop=150.0, offset=0.5))
     p = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(f), "--out", str(tmp_path / "out"),
-                          "--fmus", str(fmu_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while not list((tmp_path / "out").glob(".long.partial-*/results.csv")) and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(2.0)
+                          "--fmus", str(fmu_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)  # its workers are in its session: counted below, no one else's
+    # mid-run: the partial results on disk past t = 1 s (observed, whatever the machine's speed)
+    deadline = time.monotonic() + 300
+    while last_time(tmp_path / "out", ".long.partial-*/results.csv") < 1.0:
+        assert time.monotonic() < deadline and p.poll() is None, "the run did not reach t = 1 s within 300 s"
+        time.sleep(0.1)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, (out, err)
@@ -107,5 +109,6 @@ def test_sigint_stops_every_worker_and_keeps_the_results(fmu_dir, tmp_path):
     _, c, _ = load_results(tmp_path / "out" / "long" / "results.csv")
     assert 0.5 < c["time"][-1] < 150.0
     # no worker left behind
-    left = subprocess.run(["pgrep", "-f", "multiprocessing.spawn"], capture_output=True, text=True).stdout.split()
+    ps = subprocess.run(["ps", "-s", str(p.pid), "-o", "pid=,stat=,args="], capture_output=True, text=True)
+    left = [ln for ln in ps.stdout.splitlines() if ln.split()[1][0] != "Z"]  # exited, not yet reaped by init: gone
     assert not left, left
