@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import threading
 import time
+import weakref
 
 import can
 
@@ -21,6 +23,36 @@ def open_bus(interface: str, channel, start_timeout: float | None = None, **kw) 
         return can.Bus(interface=interface, channel=channel, **kw)
     except Exception as exc:
         raise BridgeError(f"CAN bus {interface}:{channel} could not be opened: {exc}") from None
+
+
+_CLAIMS: dict = {}  # (interface, channel) -> {owner name: (weakref to the component, frozenset of ids)}
+_CLAIMS_LOCK = threading.Lock()
+
+
+def claim_ids(interface: str, channel, owner: str, component, ids) -> None:
+    """``owner`` (a component of this process) uses these 11-bit ids on ``interface:channel``:
+    refused in one line if another component of this process already uses one of them there
+    (two drives with one node id, a CAN component's block over a drive's ids, ...). The claim
+    ends with :func:`release_ids` or with the component."""
+    key, ids = (interface, str(channel)), frozenset(ids)
+    with _CLAIMS_LOCK:
+        claims = _CLAIMS.setdefault(key, {})
+        for other, (ref, theirs) in list(claims.items()):
+            if ref() is None:
+                del claims[other]
+                continue
+            both = sorted(ids & theirs)
+            if both and other != owner:
+                raise BridgeError(f"component '{owner}': CAN id{'s' * (len(both) > 1)} "
+                                  f"{', '.join(f'0x{i:03x}' for i in both[:4])}{' ...' * (len(both) > 4)} on "
+                                  f"{interface}:{channel} already used by component '{other}' (node ids or base_id "
+                                  "given twice?)")
+        claims[owner] = (weakref.ref(component), ids)
+
+
+def release_ids(interface: str, channel, owner: str) -> None:
+    with _CLAIMS_LOCK:
+        _CLAIMS.get((interface, str(channel)), {}).pop(owner, None)
 
 
 class ReplayBus(can.BusABC):

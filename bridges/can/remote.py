@@ -21,7 +21,7 @@ from ..common import (
     RemoteInputs,
     never_answered,
 )
-from .buses import RecordingBus, ReplayBus, open_bus
+from .buses import RecordingBus, ReplayBus, claim_ids, open_bus, release_ids
 from .dbc import layout_from_dbc
 from .frames import (
     BLOCK,
@@ -68,6 +68,18 @@ class CanRemote(RemoteInputs, Component):
         self._sent: dict = {}
         self._answered: tuple = (-1, {})  # counter and frames of the last exchange answered
         self.where = f"{r.get('interface', 'socketcan')}:{r.get('channel', 'vcan0')}"
+        self._claim = None if r.get("replay") or o.dbc or bus is not None else (o.interface, o.channel)
+        if self._claim:
+            claim_ids(*self._claim, name, self, range(self.base_id, self.base_id + BLOCK))
+        try:
+            self._open(bus, r, o)
+        except BaseException:
+            if self._claim:
+                release_ids(*self._claim, name)
+            raise
+        self.t, self.k = 0.0, 0
+
+    def _open(self, bus, r, o):
         if bus is not None:
             self.bus = bus
         elif r.get("replay"):
@@ -78,7 +90,6 @@ class CanRemote(RemoteInputs, Component):
                                 start_timeout=o.start_timeout, **r.get("bus", {}))
         if r.get("record"):
             self.bus = RecordingBus(self.bus, r["record"])
-        self.t, self.k = 0.0, 0
 
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
         if self.dbc:
@@ -339,6 +350,8 @@ class CanRemote(RemoteInputs, Component):
         return [self.flag_values[flags.index(n)] if n in flags else math.nan for n in names]
 
     def terminate(self):
+        if getattr(self, "_claim", None):
+            release_ids(*self._claim, self.name)
         bus, self.bus = getattr(self, "bus", None), None
         if bus is not None and self.mode == "lockstep" and getattr(self, "layout", None) is not None:
             try:  # the node may take a RESET from the next run at once

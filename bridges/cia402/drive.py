@@ -31,6 +31,7 @@ from orchestrator.core.component import describe_fmu
 from orchestrator.core.transports import Transport, parse_options
 
 from ..can import open_bus
+from ..can.buses import claim_ids, release_ids
 from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
 from ..wheelbase import WheelBase
 from .states import (
@@ -50,6 +51,7 @@ from .states import (
 logger = logging.getLogger(__name__)
 EDS = Path(__file__).with_name("drive.eds")
 CST = 10  # modes of operation: cyclic synchronous torque
+COB_FUNCTIONS = (0x080, 0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x480, 0x500, 0x580, 0x600, 0x700)  # + node id
 
 
 class _Quiet(logging.Filter):
@@ -67,8 +69,17 @@ class CiA402Wheels(WheelBase):
         super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit)
         self.o, self.timeout = o, o.timeout
         self.where = f"{o.interface}:{o.channel}"
-        self.network = canopen.Network(bus or open_bus(o.interface, o.channel, start_timeout=o.start_timeout,
-                                                       **dict(o.bus)))
+        # CiA 301's predefined connection set: EMCY, PDOs, SDO, NMT error control of each node
+        self._claim = None if bus is not None else (o.interface, o.channel)
+        if self._claim:
+            claim_ids(*self._claim, name, self, [f + n for n in self.nodes for f in COB_FUNCTIONS])
+        try:
+            bus = bus or open_bus(o.interface, o.channel, start_timeout=o.start_timeout, **dict(o.bus))
+        except BaseException:
+            if self._claim:
+                release_ids(*self._claim, name)
+            raise
+        self.network = canopen.Network(bus)
         self.network.connect()
         eds = str(o.eds or EDS)
         self.drives = {n: self.network.add_node(n, eds) for n in self.nodes}
@@ -104,7 +115,8 @@ class CiA402Wheels(WheelBase):
                 return
             if time.perf_counter() > deadline:
                 raise BridgeProtocolError(self.name, self.t, f"{self._drive(node, state)}: not {want} within "
-                                                             f"{self.timeout:g} s of controlword 0x{word:04x}")
+                                                             f"{self.timeout:g} s of controlword 0x{word:04x} "
+                                                             "(option timeout)")
             time.sleep(0.001)
 
     def _boot(self):
@@ -187,6 +199,8 @@ class CiA402Wheels(WheelBase):
         if self._closed:
             return
         self._closed = True
+        if self._claim:
+            release_ids(*self._claim, self.name)
         if self._armed:
             for n, d in self.drives.items():
                 try:
@@ -219,7 +233,7 @@ class CiA402Options:
     interface: str = checks.opt("socketcan", checks.text_value)
     channel: str = checks.opt("vcan0", checks.text_value)
     bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
-    node_ids: tuple = checks.opt((2, 3), checks.node_ids)  # right, left (CANopen node ids 1..127)
+    node_ids: tuple = checks.opt((2, 3), checks.canopen_node_ids)  # right, left (CANopen node ids 1..127)
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] each step and each state change
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a drive still booting
     eds: str | None = checks.opt(None, checks.text_value)  # the drives' EDS (default: the shipped one)

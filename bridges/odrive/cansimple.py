@@ -93,5 +93,7 @@ class CanSimple:
     def error_names(self, error: int) -> str:
         """The names of the bits set in an ODrive axis error (Heartbeat Axis_Error)."""
         sig = self.by_name[HEARTBEAT].get_signal_by_name("Axis_Error")
-        names = [str(v) for k, v in (sig.choices or {}).items() if k and error & k == k]
-        return "|".join(names) or f"0x{error:x}"
+        named = [(k, str(v)) for k, v in (sig.choices or {}).items() if k and error & k == k]
+        rest = error & ~sum({k for k, _ in named})
+        names = [n for _, n in named] + ([f"unnamed bits 0x{rest:x}"] if rest else [])
+        return f"0x{error:x} ({'|'.join(names)})" if error else "NONE"

@@ -30,7 +30,7 @@ from orchestrator.core.component import describe_fmu
 from orchestrator.core.transports import Transport, parse_options
 
 from ..can import open_bus
-from ..can.buses import RecordingBus, ReplayBus
+from ..can.buses import RecordingBus, ReplayBus, claim_ids, release_ids
 from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
 from ..wheelbase import WheelBase
 from .cansimple import (
@@ -62,11 +62,19 @@ class ODriveWheels(WheelBase):
         self.codec = CanSimple(o.firmware)
         self.node_r, self.node_l = o.node_ids
         self.timeout = o.timeout
-        if o.replay:
-            bus, self.where = ReplayBus(o.replay), f"replay {o.replay}"
-        else:
-            self.where = f"{o.interface}:{o.channel}"
-            bus = bus or open_bus(o.interface, o.channel, start_timeout=o.start_timeout, **dict(o.bus))
+        self._claim = None if o.replay or bus is not None else (o.interface, o.channel)
+        if self._claim:  # CANSimple: node id << 5 | command id
+            claim_ids(*self._claim, name, self, [n << 5 | c for n in self.nodes for c in range(32)])
+        try:
+            if o.replay:
+                bus, self.where = ReplayBus(o.replay), f"replay {o.replay}"
+            else:
+                self.where = f"{o.interface}:{o.channel}"
+                bus = bus or open_bus(o.interface, o.channel, start_timeout=o.start_timeout, **dict(o.bus))
+        except BaseException:
+            if self._claim:
+                release_ids(*self._claim, name)
+            raise
         self.bus = RecordingBus(bus, o.record) if o.record else bus
         self.heartbeats = {n: 0 for n in self.nodes}
         self.state = {n: None for n in self.nodes}
@@ -156,7 +164,8 @@ class ODriveWheels(WheelBase):
         except BridgeTimeout:
             bad = next(n for n in self.nodes if not (self.state[n] == CLOSED_LOOP and not self.error[n]))
             raise BridgeProtocolError(self.name, self.t, f"{self._axis(bad)}: not in CLOSED_LOOP_CONTROL "
-                                                         f"{self.timeout:g} s after it was requested") from None
+                                                         f"{self.timeout:g} s after it was requested (option "
+                                                         "timeout: a drive that takes longer needs more)") from None
 
     def _exchange(self, motor_torques):
         for node in self.nodes:
@@ -172,6 +181,8 @@ class ODriveWheels(WheelBase):
         if self._closed:
             return
         self._closed = True
+        if self._claim:
+            release_ids(*self._claim, self.name)
         if self._armed:  # zero torque to both, then both IDLE
             for command, sig in ((SET_INPUT_TORQUE, {"Input_Torque": 0.0}),
                                  (SET_AXIS_STATE, {"Axis_Requested_State": IDLE})):

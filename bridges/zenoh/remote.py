@@ -93,7 +93,8 @@ class ZenohRemote(RemoteInputs, Component):
                 if time.monotonic() > deadline:
                     self._close()
                     raise never_answered(self.name, 0.0, "describe", f"{self.where()}", o.start_timeout,
-                                         "is `formation serve` running there?") from None
+                                         "is `formation serve` running there, and does it let this master in: TLS, "
+                                         "access control?") from None
                 time.sleep(RETRY_S)
         self.variables = variables_from_description(json.loads(info[1])["variables"])
         self._pub = None

@@ -147,12 +147,22 @@ def can_base_id(v, where, err):
     return value
 
 
-def node_ids(v, where, err):
-    """Two ODrive node ids (right, left), each 0..63: a list or "0,1"."""
-    items = v.split(",") if isinstance(v, str) else v
-    if not isinstance(items, list | tuple) or len(items) != 2:
-        raise err(f"{where}: expected two ODrive node ids (right, left), got {v!r}")
-    return tuple(integer(x, where, 0, 63, err) for x in items)
+def _id_pair(what: str, lo: int, hi: int):
+    """A field check: two node ids (right, left) of one protocol, each lo..hi, different: a
+    list or "a,b"."""
+    def check(v, where, err):
+        items = v.split(",") if isinstance(v, str) else v
+        if not isinstance(items, list | tuple) or len(items) != 2:
+            raise err(f"{where}: expected two {what} node ids (right, left), got {v!r}")
+        ids = tuple(integer(x, where, lo, hi, err) for x in items)
+        if ids[0] == ids[1]:
+            raise err(f"{where}: the right and left wheel have the same {what} node id {ids[0]}")
+        return ids
+    return check
+
+
+node_ids = _id_pair("ODrive", 0, 63)  # CANSimple: 6-bit node id (arbitration id = node << 5 | command)
+canopen_node_ids = _id_pair("CANopen", 1, 127)  # CiA 301: 0 is the NMT broadcast address
 
 
 def per_wheel(lo: float, hi: float):

@@ -69,7 +69,7 @@ def test_a_drive_left_idle_stops_the_run_at_start_up(fmu_dir, tmp_path):
     err, sim, _ = run(fmu_dir, 10.0, log, stuck_idle=1)
     assert isinstance(err, Exception)
     assert "ODrive node 1 (left wheel)" in str(err) and "state IDLE" in str(err)
-    assert "not in CLOSED_LOOP_CONTROL" in str(err)
+    assert "not in CLOSED_LOOP_CONTROL" in str(err) and "option timeout" in str(err)
     assert all(a.state == IDLE and a.torque == 0.0 for a in sim.axes.values())
     assert len(sim.applied) <= 1  # at most the final zero-torque step: the robot never moved
     assert max(abs(t) for _, *ts in sim.applied for t in ts) == 0.0

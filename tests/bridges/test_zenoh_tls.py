@@ -77,8 +77,9 @@ def test_mutual_tls_run_equals_plain_and_a_peer_without_certificate_gets_nothing
         finally:
             peer.close()
         spec = ComponentSpec("leader.ctrl", str(fmu_dir / "LeaderController.fmu"), {},
-                             {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 1.0})
-        with pytest.raises(BridgeTimeout, match="no answer to describe"):
+                             {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 1.0,
+                              "start_timeout": 2.0})
+        with pytest.raises(BridgeTimeout, match="never answered describe"):
             ZenohRemote("leader.ctrl", spec, "paper2_covert1")
         assert server.hosts["leader.ctrl"].counters.foreign == 0
     finally:
@@ -101,16 +102,16 @@ def test_access_control_serves_only_the_named_master(certs, fmu_dir, tmp_path):
         sc = load_scenario(resolve("paper2_covert1"))
         sc = sc.replace(run={"stop": 2.0})
 
-        def remote(who):
+        def remote(who, **kw):
             return {"leader.ctrl": {"transport": "zenoh", "connect": [f"tls/127.0.0.1:{port}"], "timeout": 2.0,
-                                    "config": str(config_file(certs, who, [f"tcp/127.0.0.1:{free_port()}"]))}}
+                                    "config": str(config_file(certs, who, [f"tcp/127.0.0.1:{free_port()}"])), **kw}}
         sc = sc.replace(remote=remote("master"))
         allowed = run_scenario(sc, tmp_path / "master", fmu_dir, make_figures=False)
         sc = sc.replace(remote={})
         plain = run_scenario(sc, tmp_path / "plain", fmu_dir, make_figures=False)
         assert np.array_equal(allowed.result.data, plain.result.data)
-        sc = sc.replace(remote=remote("intruder"))
-        with pytest.raises(BridgeTimeout, match="no answer to describe"):
+        sc = sc.replace(remote=remote("intruder", start_timeout=2.0))  # never let in: never answered
+        with pytest.raises(BridgeTimeout, match="never answered describe"):
             run_scenario(sc, tmp_path / "intruder", fmu_dir, make_figures=False)
         # every request the server got is the master's (its stats are taken before its terminate)
         master_sent = allowed.result.stats["remote"]["leader.ctrl"]["sent"] + 1
