@@ -43,7 +43,16 @@ class BridgeNeverAnswered(BridgeTimeout):
 
 
 START_TIMEOUT = 30.0  # [s] default start_timeout: how long start-up waits for a separately started process
-RETRY_S = 0.25  # [s] start-up: the first request sent again this often until the other side answers
+RETRY_S = (0.25, 2.0)  # [s] start-up: the first request sent again after 0.25 s, then twice as late, at most 2 s
+
+
+def retry_gaps():
+    """The gaps between start-up requests to a side that has not answered yet: 0.25, 0.5, 1,
+    2, 2, ... s (quick to see a side come up, no flood of a slow one)."""
+    gap = RETRY_S[0]
+    while True:
+        yield gap
+        gap = min(2 * gap, RETRY_S[1])
 
 
 def never_answered(component: str, t: float, what: str, where: str, start_timeout: float,
@@ -69,6 +78,7 @@ class Counters:
     foreign: int = 0  # traffic of another session or participant, refused
     out_of_order: int = 0  # requests the component's state does not allow, refused
     saturated: int = 0  # ODrive: torque commands clipped to the axis's torque limit
+    resent: int = 0  # start-up requests sent again before the other side answered
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def add(self, name: str, n: int = 1) -> None:
@@ -78,7 +88,7 @@ class Counters:
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("sent", "received", "malformed", "unexpected_key", "stale", "duplicate",
                                                "stale_samples", "max_age_s", "out_of_range", "foreign",
-                                               "out_of_order")}
+                                               "out_of_order", "resent")}
 
 
 class SampleLog:

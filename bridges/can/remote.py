@@ -13,13 +13,13 @@ from orchestrator.core.component import Component, describe_fmu
 from orchestrator.core.transports import parse_options
 
 from ..common import (
-    RETRY_S,
     BridgeError,
     BridgeProtocolError,
     BridgeTimeout,
     Counters,
     RemoteInputs,
     never_answered,
+    retry_gaps,
 )
 from .buses import RecordingBus, ReplayBus, claim_ids, open_bus, release_ids
 from .dbc import layout_from_dbc
@@ -162,8 +162,8 @@ class CanRemote(RemoteInputs, Component):
     def _exchange(self, command, step, t, what, starting=False):
         """One exchange: input frames and CONTROL out, the output frames and STATUS back within
         ``timeout``. ``starting``: the first exchange of a run, to a node that may still be
-        booting: the same frames (same counter) go out again every RETRY_S until it answers or
-        ``start_timeout`` passes."""
+        booting: the same frames (same counter) go out again (:func:`retry_gaps`) until it
+        answers or ``start_timeout`` passes; its answers to those repeats count as duplicates."""
         lay = self.layout
         self.xseq += 1
         counter = self.xseq & 0xFF
@@ -181,7 +181,8 @@ class CanRemote(RemoteInputs, Component):
         got, accepted = set(), {}
         now = time.perf_counter()
         deadline = now + (max(self.start_timeout, self.timeout) if starting else self.timeout)
-        resend = now + RETRY_S if starting else math.inf
+        gaps = retry_gaps()
+        resend = now + next(gaps) if starting else math.inf
         while True:
             now = time.perf_counter()
             if now >= deadline:
@@ -195,7 +196,8 @@ class CanRemote(RemoteInputs, Component):
                 else:
                     for arb, data in out:
                         self._send(arb, data)
-                    resend = now + RETRY_S
+                    self.counters.add("resent")
+                    resend = now + next(gaps)
             msg = self.bus.recv(timeout=max(0.0, min(deadline, resend) - now))
             if msg is not None and self._take(msg, counter, step, t, what, got, accepted):
                 self.counters.add("received")
@@ -261,6 +263,9 @@ class CanRemote(RemoteInputs, Component):
         last_counter, last = self._answered
         if c == last_counter and last.get(arb, data) != data:
             self._conflict(arb, c, last[arb], data, t, what)
+        if c == last_counter and arb in last:  # the last answer again (a RESET sent again at start-up)
+            self.counters.add("duplicate")
+            return
         self.counters.add("stale")
 
     def _conflict(self, arb, counter, first, second, t, what):

@@ -15,7 +15,6 @@ from orchestrator.core.component import Component
 from orchestrator.core.transports import parse_options
 
 from ..common import (
-    RETRY_S,
     BridgeError,
     BridgeProtocolError,
     BridgeTimeout,
@@ -23,6 +22,7 @@ from ..common import (
     RemoteInputs,
     SampleLog,
     never_answered,
+    retry_gaps,
     variables_from_description,
 )
 from .protocol import (
@@ -85,6 +85,7 @@ class ZenohRemote(RemoteInputs, Component):
         # first contact: the server may still be starting, the link still coming up (Zenoh
         # retries the connection by itself): DESCRIBE again until start_timeout
         deadline = time.monotonic() + max(o.start_timeout, self.timeout)
+        gaps = retry_gaps()
         while True:
             try:
                 info = self._call(DESCRIBE, 0, 0.0, 0.0, [], "", what="describe")
@@ -95,7 +96,8 @@ class ZenohRemote(RemoteInputs, Component):
                     raise never_answered(self.name, 0.0, "describe", f"{self.where()}", o.start_timeout,
                                          "is `formation serve` running there, and does it let this master in: TLS, "
                                          "access control?") from None
-                time.sleep(RETRY_S)
+                self.counters.add("resent")
+                time.sleep(min(next(gaps), max(0.0, deadline - time.monotonic())))
         self.variables = variables_from_description(json.loads(info[1])["variables"])
         self._pub = None
         self._sub = None

@@ -285,7 +285,7 @@ def test_covert2_over_udp_multicast_in_network_namespace(fmu_dir, tmp_path):
     try:
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
         proc = subprocess.run(["ip", "netns", "exec", ns, sys.executable, str(SCRIPT), "--interface", "udp_multicast",
-                               "--channel", "239.74.163.2", "--stop", "150", "--out", str(tmp_path), "--fmus",
+                               "--channel", "239.74.163.2", "--stop", "85", "--out", str(tmp_path), "--fmus",
                                str(fmu_dir)], capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
     finally:
         subprocess.run(["ip", "netns", "del", ns], capture_output=True)

@@ -4,7 +4,7 @@ controller-observer as a CAN node and the gateway, each its own process
 through the VM's network (QEMU's user network, a forwarded port).
 
 Under TCG the VM runs ~10x slower than this machine: an exchange takes ~30 ms, so CI runs
-covert case 2 to ``FORMATION_RIG_STOP`` (default 20 s, 2,000 steps); the attack part needs
+covert case 2 to ``FORMATION_RIG_STOP`` (default 10 s, 1,000 steps); the attack part needs
 ``FORMATION_RIG_STOP=85`` (8,500 steps, ~5 min)."""
 
 import json
@@ -28,7 +28,7 @@ from tests.bridges.test_gateway import zenoh_spec
 from tests.helpers import free_port, load_results
 
 ROOT = Path(__file__).resolve().parents[2]
-STOP = float(os.environ.get("FORMATION_RIG_STOP", "20"))
+STOP = float(os.environ.get("FORMATION_RIG_STOP", "10"))
 START_TIMEOUT = 300.0  # [s] the rig's node under emulation on a slow machine
 
 

@@ -20,8 +20,9 @@ SHORT = ["attack_free", "paper1_case3", "paper2_covert1", "paper2_covert2"]
 @pytest.mark.parametrize("name", SHORT)
 def test_portable_export_in_libcosim_and_ecos_is_bit_identical(fmu_dir, name):
     # every attack and alarm of the shipped scenarios is over by 101 s: the attacked ones are
-    # compared up to 105 s here (scripts/hosts.py runs them whole), attack_free whole
-    stop = None if name == "attack_free" else 105.0
+    # compared up to 105 s here, attack_free 10 s past arming (scripts/hosts.py runs them whole;
+    # that this master raises no false alarm over the whole run is test_thesis's)
+    stop = 20.0 if name == "attack_free" else 105.0
     for run in compare(name, ["libcosim", "ecos"], fmu_dir, portable=True, stop=stop):
         assert run.steps_apart() == 0, (run.host, run.alarms, run.aux_alarms, run.ours)
         assert run.identical(), (run.host, run.pose_diff)
@@ -36,7 +37,7 @@ def test_portable_export_in_libcosim_and_ecos_is_bit_identical(fmu_dir, name):
 def test_portable_mode_in_fmpy_ssp_runner_and_a_container_alarms_within_one_step(fmu_dir, tmp_path, host, name):
     """Both start from zero inputs (not the outputs at the start): a start transient of a few
     centimetres, gone before arming; the alarms agree within one step."""
-    run, = compare(name, [host], fmu_dir, portable=True, stop=90.0, work=tmp_path)
+    run, = compare(name, [host], fmu_dir, portable=True, stop=20.0 if name == "attack_free" else 90.0, work=tmp_path)
     assert run.steps_apart() <= 1, (run.alarms, run.aux_alarms, run.ours)
     assert max(run.pose_diff.values()) < 0.1, run.pose_diff
 
