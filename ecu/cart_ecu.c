@@ -11,7 +11,8 @@
  * Protocol (as bridges/can/node.py): CONTROL (base+0x7E) carries command (1 reset,
  * 2 evaluate, 3 step, 4 terminate, 5 evaluate then step), exchange counter, step number k and
  * dt; the ECU answers its output frames (base+0x20+j, with the exchange counter) then STATUS
- * (base+0x7F). RESET only outside a run (never set up, terminated, or silent for 10 s);
+ * (base+0x7F). RESET only outside a run (never set up, terminated, or silent for 10 s), or
+ * the same RESET again (a master sends it until it hears the answer: answered the same);
  * EVALUATE/STEP only with the next counter; a repeated exchange is answered from the cache;
  * anything else is ignored.
  */
@@ -157,6 +158,11 @@ int main(int argc, char **argv) {
             continue;
         }
         if (cmd == 1) {  /* reset */
+            if (live && have_last && last_cmd == 1 && counter == last_counter && step == last_step) {
+                for (int i = 0; i < last.n; i++)  /* sent again until heard (start-up): the same answer */
+                    if (write(s, &last.f[i], sizeof last.f[i]) != (ssize_t)sizeof last.f[i]) perror("cart_ecu: write");
+                continue;
+            }
             if (live) { ignored++; continue; }
             c.x = c.y = c.th = 0.0;
             outputs(&last, &c, step * dt, counter, step, 0);

@@ -58,10 +58,10 @@ def main():
     fmu_dir = ensure_fmus(args.fmus)
     local = run(fmu_dir, args.stop)
     ecu = subprocess.Popen([args.ecu, args.channel], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert "serving the cart" in ecu.stdout.readline()
+    try:  # no wait for the ECU here: the master sends RESET again until it answers (start_timeout)
         remote = run(fmu_dir, args.stop, {"transport": "can", "interface": args.interface, "channel": args.channel,
-                                          "base_id": 0x100, "timeout": 2.0})
+                                          "base_id": 0x100, "timeout": 2.0,
+                                          "start_timeout": 120.0})
     finally:
         ecu.send_signal(signal.SIGTERM)
         out, err = ecu.communicate(timeout=10)
