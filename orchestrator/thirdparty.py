@@ -25,9 +25,56 @@ import numpy as np
 from .core.errors import FormationError
 
 
+def _isolated(host: str, fn, *args):
+    """``fn(*args)`` in a child process of its own (spawned): a third-party host that dies of
+    a signal (ecos was seen to segfault in its init once, in a long-lived test process) ends
+    in one error naming the host and the signal, never this process."""
+    import multiprocessing as mp
+    import signal
+
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(child, fn, args), name=f"formation {host}", daemon=True)
+    proc.start()
+    child.close()
+    try:
+        result = parent.recv()
+    except EOFError:
+        result = None
+    finally:
+        proc.join()
+        parent.close()
+    if proc.exitcode is not None and proc.exitcode < 0:
+        raise FormationError(f"{host} died of signal {signal.Signals(-proc.exitcode).name} running {args[0]} "
+                             "(a third-party host, in a process of its own)")
+    if result is None:
+        raise FormationError(f"{host} ended (exit {proc.exitcode}) without a result running {args[0]}")
+    ok, value = result
+    if not ok:
+        raise value
+    return value
+
+
+def _child(conn, fn, args):
+    import faulthandler
+
+    faulthandler.enable()  # a crash in the host prints where it happened
+    try:
+        conn.send((True, fn(*args)))
+    except Exception as exc:
+        conn.send((False, exc if isinstance(exc, FormationError) else FormationError(f"{type(exc).__name__}: {exc}")))
+    finally:
+        conn.close()
+
+
 def run_libcosim(ssp_path, step: float, stop: float, record: list) -> tuple[np.ndarray, np.ndarray]:
     """Simulate ``ssp_path`` in libcosim; returns (time, values) with one column per
-    (component, variable) of ``record``, sampled after every step (and at t = 0)."""
+    (component, variable) of ``record``, sampled after every step (and at t = 0). In a
+    process of its own (:func:`_isolated`)."""
+    return _isolated("libcosim", _run_libcosim, ssp_path, step, stop, record)
+
+
+def _run_libcosim(ssp_path, step, stop, record):
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
@@ -76,7 +123,12 @@ def run_ecos(ssp_path, step: float, stop: float, record: list,
              parameter_set: str = "default") -> tuple[np.ndarray, np.ndarray]:
     """Simulate ``ssp_path`` in ecos (``ecospy``): (time, values) sampled after every step,
     one column per (component, variable) of ``record``. ecos applies only the parameter set
-    named here (this project's export gives every component's set the name ``default``)."""
+    named here (this project's export gives every component's set the name ``default``). In
+    a process of its own (:func:`_isolated`)."""
+    return _isolated("ecos", _run_ecos, ssp_path, step, stop, record, parameter_set)
+
+
+def _run_ecos(ssp_path, step, stop, record, parameter_set):
     try:
         import ecospy  # noqa: F401
     except OSError:

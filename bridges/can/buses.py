@@ -66,14 +66,27 @@ class ReplayBus(can.BusABC):
         self._tx = [m for m in msgs if not m.is_rx]
         self._i = self._j = 0
         self.mismatched_tx = 0
+        self.skipped_repeats = 0  # recorded frames the master sent again (start-up): not sent by a replay
+        self._first: set = set()  # the frames sent before the first answer
         super().__init__(channel=None, **kw)
 
     def send(self, msg, timeout=None):
-        if self._j < len(self._tx):
-            rec = self._tx[self._j]
-            if rec.arbitration_id != msg.arbitration_id or bytes(rec.data) != bytes(msg.data):
-                self.mismatched_tx += 1
+        frame = (msg.arbitration_id, bytes(msg.data))
+        # a recorded frame identical to one of the first request's is a start-up repeat (the node
+        # was still booting): the replay answers at once, so its master does not repeat it
+        while self._j < len(self._tx) and self._key(self._tx[self._j]) != frame and \
+                self._key(self._tx[self._j]) in self._first:
+            self._j += 1
+            self.skipped_repeats += 1
+        if self._j < len(self._tx) and self._key(self._tx[self._j]) != frame:
+            self.mismatched_tx += 1
+        if self._i == 0:
+            self._first.add(frame)
         self._j += 1
+
+    @staticmethod
+    def _key(m):
+        return m.arbitration_id, bytes(m.data)
 
     def _recv_internal(self, timeout):
         if self._i >= len(self._rx):

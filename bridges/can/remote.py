@@ -374,5 +374,5 @@ class CanRemote(RemoteInputs, Component):
         d = {"transport": "can", "mode": self.mode, "bus": self.where, "exchanges": self.xseq + 1,
              **self.counters.as_dict()}
         if isinstance(getattr(self, "bus", None), ReplayBus):
-            d["mismatched_tx"] = self.bus.mismatched_tx
+            d["mismatched_tx"], d["skipped_repeats"] = self.bus.mismatched_tx, self.bus.skipped_repeats
         return d

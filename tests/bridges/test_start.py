@@ -76,3 +76,32 @@ class _Bus:
 
     def send(self, msg):
         self.sent.append((msg.arbitration_id, bytes(msg.data)))
+
+
+def test_a_node_that_boots_late_is_waited_for_and_the_recording_replays(fmu_dir, tmp_path):
+    """The node comes up 1.5 s after the master (a thread on a virtual bus): RESET goes out
+    again until it answers; the recording of that run, with the repeats in it, replays as the
+    run bit for bit, every frame the master sends compared, the repeats skipped."""
+    import threading
+
+    import numpy as np
+
+    from orchestrator.runner import run_scenario
+    from tests.bridges.test_can import can_spec, channel, covert2, serve_f1_ctrl
+
+    chan, log, box = channel(), tmp_path / "late.log", {}
+    starter = threading.Timer(1.5, lambda: box.update(server=serve_f1_ctrl(fmu_dir, "virtual", chan, 1.0)[0]))
+    starter.start()
+    try:
+        live = run_scenario(covert2(1.0, can_spec(chan, record=str(log), start_timeout=30.0)), tmp_path / "live",
+                            fmu_dir, make_figures=False)
+    finally:
+        starter.join()
+        box["server"].close()
+    st = live.result.stats["remote"]["f1.ctrl"]
+    assert live.result.error is None and st["resent"] >= 2 and st["stale"] == 0, st
+    again = run_scenario(covert2(1.0, can_spec(channel(), replay=str(log))), tmp_path / "again", fmu_dir,
+                         make_figures=False)
+    assert np.array_equal(again.result.data, live.result.data)
+    rs = again.result.stats["remote"]["f1.ctrl"]
+    assert rs["mismatched_tx"] == 0 and rs["skipped_repeats"] > 0, rs

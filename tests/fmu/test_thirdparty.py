@@ -108,3 +108,18 @@ def test_pair_in_fmu_container_runs_in_fmpy(fmu_dir, tmp_path, fmpy_pair):
         m.terminate()
     k = min(len(x), len(res2.time))
     np.testing.assert_allclose(res2.column(f"box.{xs}")[:k], x[:k], rtol=0, atol=1e-9)
+
+
+def _crash(path):
+    import os
+    import signal
+
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def test_a_third_party_host_that_dies_of_a_signal_is_one_error_not_our_crash():
+    from orchestrator.core.errors import FormationError
+    from orchestrator.thirdparty import _isolated
+
+    with pytest.raises(FormationError, match="ecos died of signal SIGSEGV running system.ssp"):
+        _isolated("ecos", _crash, "system.ssp")
