@@ -44,6 +44,10 @@ def main(argv=None) -> int:
         row = {"run": i, "exit": p.returncode, "wall_s": round(time.monotonic() - t0, 1), **counts,
                "failed_tests": re.findall(r"^FAILED (\S+)", p.stdout, re.M)}
         print(json.dumps(row), flush=True)
+        if p.returncode:  # the failures in full, for the record
+            log = Path(os.environ.get("TMPDIR", "/tmp")) / f"under_load_{i}.log"
+            log.write_text(p.stdout + p.stderr)
+            print(f"  failures of run {i}: {log}", flush=True)
         rows.append(row)
     ok = all(r["exit"] == 0 for r in rows)
     print(json.dumps({"ok": ok, "times": a.times, "load": a.load, "passed_runs": sum(r["exit"] == 0 for r in rows)}))

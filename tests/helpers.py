@@ -96,6 +96,22 @@ def stop_server(proc):
             proc.wait()
 
 
+def settled(path, quiet: float = 2.0, limit: float = 60.0) -> None:
+    """Wait until the file ``path`` (written by another process as frames arrive) has not grown
+    for ``quiet`` seconds; fails after ``limit`` seconds naming it."""
+    t0 = last_change = time.monotonic()
+    size = -1
+    while True:
+        now_size = path.stat().st_size if path.exists() else -1
+        now = time.monotonic()
+        if now_size != size:
+            size, last_change = now_size, now
+        elif now - last_change >= quiet:
+            return
+        assert now - t0 < limit, f"{path} still growing after {limit:g} s"
+        time.sleep(0.1)
+
+
 def last_time(folder, pattern: str) -> float:
     """The time column of the last complete row of the results file matching ``pattern`` under
     ``folder`` (a run in progress writes it as it goes); -inf while there is none."""

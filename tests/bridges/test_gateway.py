@@ -15,7 +15,7 @@ from bridges.common import BridgeTimeout
 from bridges.gateway import CanGateway, decode_frames, encode_frames
 from orchestrator.runner import run_scenario
 from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
-from tests.helpers import free_port, load_results
+from tests.helpers import free_port, load_results, settled
 
 
 def zenoh_spec(port, **kw):
@@ -99,7 +99,7 @@ def test_can_logger_records_the_rig_over_zenoh(fmu_dir, tmp_path, rig):
             time.sleep(0.05)
         assert gw.stats()["clients"] >= 1, p.stderr.read() if p.poll() is not None else "logger did not join"
         oc = run_scenario(covert2(2.0, zenoh_spec(port, timeout=2.0)), tmp_path / "run", fmu_dir, make_figures=False)
-        time.sleep(0.5)
+        settled(log)  # the logger has written what reached it (on a loaded machine frames trail the run)
     finally:
         p.send_signal(2)
         p.communicate(timeout=20)

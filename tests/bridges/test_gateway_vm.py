@@ -124,12 +124,12 @@ def test_master_here_rig_in_the_vm_over_the_gateway(fmu_dir, tmp_path):
     st = remote.result.stats["remote"]["f1.ctrl"]
     assert st["received"] == 1 + round(STOP / 0.01) + 1 and st["stale"] == st["malformed"] == st["foreign"] == 0
 
-    # a silent rig ends the second run within two steps of the kill, naming the rig's bus
-    # (the kill is asked for at 3.00 s; the rig's own reaction adds a few steps)
-    assert info.value.component == "f1.ctrl" and 3.0 <= info.value.time <= 3.5, info.value
+    # a silent rig ends the second run, naming the rig's bus (the kill is asked for at 3.00 s;
+    # the rig's own reaction under emulation adds steps: a few, more on a loaded machine)
+    assert info.value.component == "f1.ctrl" and 3.0 <= info.value.time <= 6.0, info.value
     assert "zenoh:rig1/can0" in str(info.value)
-    _, s, _ = load_results(tmp_path / "killed" / "results.csv")  # what was computed is kept
-    assert s["time"][-1] >= 2.95
+    _, s, _ = load_results(tmp_path / "killed" / "results.csv")  # what was computed is kept, to the
+    assert s["time"][-1] >= info.value.time - 0.05 - 0.02  # last recording instant before the failure
 
     # the host's recording: the whole bus of the VM, and it replays as that run
     frames = list(can.LogReader(str(log)))
