@@ -1,7 +1,7 @@
 """The tests that start processes, VMs and networks, N times in a row on a loaded machine:
 ``FORMATION_TEST_LOAD`` keeps the cores busy with processes of each run (tests/conftest.py).
 
-    python scripts/under_load.py [--times 5] [--load 2] [--workers 2] [-- pytest selection ...]
+    python scripts/under_load.py [--times 5] [--load 2] [--workers 2] [pytest selection and options ...]
 
 Default selection: the bridges tier (Zenoh, CAN, udp_multicast in network namespaces, the VM,
 drives, the gateway), the process-starting tests of the cosim and robust tiers. Prints one
@@ -30,8 +30,8 @@ def main(argv=None) -> int:
     ap.add_argument("--load", type=int, default=os.cpu_count() or 2, help="busy processes during each run")
     ap.add_argument("--workers", type=int, default=2, help="pytest-xdist workers (0: none)")
     ap.add_argument("selection", nargs="*", help="pytest arguments (default: the process-starting tests)")
-    a = ap.parse_args(argv)
-    sel = a.selection or SELECTION
+    a, extra = ap.parse_known_args(argv)  # pytest's own options (-k, -m, ...) pass through
+    sel = (a.selection + extra) or SELECTION
     xdist = ["-n", str(a.workers), "--dist", "loadgroup"] if a.workers else []
     env = {**os.environ, "FORMATION_TEST_LOAD": str(a.load)}
     rows = []

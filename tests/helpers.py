@@ -96,6 +96,27 @@ def stop_server(proc):
             proc.wait()
 
 
+def interrupt(proc, limit: float, what: str) -> str:
+    """Ctrl-C to ``proc`` and its end within ``limit`` s (its output returned). One that does
+    not end is made to print every thread's stack (SIGABRT: start it with ``-X faulthandler``)
+    and the test fails with that: a hang is shown where it is, not as a timeout."""
+    import signal
+
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=limit)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        try:
+            out, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+        raise AssertionError(f"{what} did not end within {limit:g} s of Ctrl-C; its stacks: "
+                             f"{((out or '') + (err or ''))[-6000:]}") from None
+    return (out or "") + (err or "")
+
+
 def settled(path, quiet: float = 2.0, limit: float = 60.0) -> None:
     """Wait until the file ``path`` (written by another process as frames arrive) has not grown
     for ``quiet`` seconds; fails after ``limit`` seconds naming it."""

@@ -15,7 +15,7 @@ from bridges.common import BridgeTimeout
 from bridges.gateway import CanGateway, decode_frames, encode_frames
 from orchestrator.runner import run_scenario
 from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
-from tests.helpers import free_port, load_results, settled
+from tests.helpers import free_port, interrupt, load_results, settled
 
 
 def zenoh_spec(port, **kw):
@@ -91,8 +91,9 @@ def test_can_logger_records_the_rig_over_zenoh(fmu_dir, tmp_path, rig):
     """python-can's own logger on the remote bus (``-i zenoh``), then the recording replays."""
     gw, port, _ = rig
     log = tmp_path / "rig.asc"
-    p = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "zenoh", "-c", f"rig1/can0@tcp/127.0.0.1:{port}",
-                          "-f", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "can.logger", "-i", "zenoh", "-c",
+                          f"rig1/can0@tcp/127.0.0.1:{port}", "-f", str(log)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 20
         while gw.stats()["clients"] < 1 and time.monotonic() < deadline:
@@ -101,8 +102,7 @@ def test_can_logger_records_the_rig_over_zenoh(fmu_dir, tmp_path, rig):
         oc = run_scenario(covert2(2.0, zenoh_spec(port, timeout=2.0)), tmp_path / "run", fmu_dir, make_figures=False)
         settled(log)  # the logger has written what reached it (on a loaded machine frames trail the run)
     finally:
-        p.send_signal(2)
-        p.communicate(timeout=20)
+        interrupt(p, 120, "python-can's logger on the rig's bus")
     frames = list(can.LogReader(str(log)))
     # the whole bus: the master's frames (inputs 0x100.., CONTROL 0x17E) and the node's answers
     ids = {m.arbitration_id for m in frames}

@@ -10,7 +10,6 @@ covert case 2 to ``FORMATION_RIG_STOP`` (default 10 s, 1,000 steps); the attack 
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -25,7 +24,7 @@ from orchestrator.runner import run_scenario
 from tests.bridges.gateway_rig import KILL_DATA, STOP_DATA, STOP_ID
 from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
 from tests.bridges.test_gateway import zenoh_spec
-from tests.helpers import free_port, load_results
+from tests.helpers import free_port, interrupt, load_results, settled
 
 ROOT = Path(__file__).resolve().parents[2]
 STOP = float(os.environ.get("FORMATION_RIG_STOP", "10"))
@@ -67,7 +66,8 @@ def test_master_here_rig_in_the_vm_over_the_gateway(fmu_dir, tmp_path):
         _wait("heartbeat of the rig's gateway", lambda: bus.last_alive is not None, 900, vm)
         # python-can's own logger on the rig's bus, from this machine
         log = tmp_path / "rig.asc"
-        logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "zenoh", "-c", where, "-f", str(log)],
+        logger = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "can.logger", "-i", "zenoh", "-c", where,
+                                   "-f", str(log)],
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         _wait("logger at the gateway", lambda: bus.gateway_stats.get("clients", 0) >= 2 or logger.poll() is not None,
               60, vm)
@@ -78,8 +78,8 @@ def test_master_here_rig_in_the_vm_over_the_gateway(fmu_dir, tmp_path):
         remote = run_scenario(covert2(STOP, zenoh_spec(port, timeout=5.0, start_timeout=START_TIMEOUT)),
                               tmp_path / "two", fmu_dir, make_figures=False)
         _after_heartbeats(bus, 3, vm)  # the rig's counters include the run's last frames
-        logger.send_signal(signal.SIGINT)
-        logger.communicate(timeout=30)
+        settled(log)  # and the logger has written what reached it
+        interrupt(logger, 120, "python-can's logger on the rig's bus")
         assert remote.result.error is None
         gateway = dict(bus.gateway_stats)  # the rig's counters, from its heartbeat
         # the rig goes silent: its gateway killed at t = 3 s of a second run
