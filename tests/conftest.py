@@ -1,6 +1,7 @@
 """Shared fixtures: FMUs built once per test session into a temporary folder."""
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,13 @@ _LOAD: list = []
 
 def pytest_configure(config):
     """``FORMATION_TEST_LOAD=N``: N processes of this run keep N cores busy for the whole run
-    (the tests that start processes, VMs and networks are shown to pass on a loaded machine)."""
+    (the tests that start processes, VMs and networks are shown to pass on a loaded machine).
+
+    A run started in the background by a shell without job control (``(pytest &)``) ignores
+    SIGINT, and so would every process a test starts: the tests that stop a process with
+    Ctrl-C would then wait for nothing. The tests' processes get the default Ctrl-C back."""
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     n = int(os.environ.get("FORMATION_TEST_LOAD", "0") or 0)
     if n > 0 and not hasattr(config, "workerinput"):  # once per run, not per xdist worker
         _LOAD.extend(subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n))
