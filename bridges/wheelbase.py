@@ -15,7 +15,9 @@ wheel's own inertia J_w and viscous friction b_w (zero by default).
 
 from __future__ import annotations
 
+import logging
 import math
+import time
 
 from formation_law.params import RobotParams
 from formation_law.robot import (
@@ -30,8 +32,13 @@ from formation_law.robot import (
     wheeled_derivative,
 )
 from orchestrator.core.component import Component
+from orchestrator.core.model import VarInfo
 
-from .common import Counters
+from .common import BridgeProtocolError, BridgeTimeout, Counters
+
+logger = logging.getLogger(__name__)
+AGES = ("drive.age_r", "drive.age_l")  # outputs: the age of the feedback each step used [s]
+CAN_ERR_BUSOFF = 0x40  # SocketCAN error frame class (linux/can/error.h): the controller is bus-off
 
 
 def robot_params(params: dict) -> RobotParams:
@@ -44,11 +51,116 @@ def pair(value) -> tuple:
     return tuple(value) if isinstance(value, list | tuple) else (value, value)
 
 
+class Feedback:
+    """Fresh feedback from drives that send on their own clock: per drive, the newest sample
+    and its age (the time of its arrival, from the bus's receive timestamp, to the step that
+    uses it); the checks of each step:
+
+    - a sample older than ``max_age`` is counted, with one warning per drive; ``stale_steps``
+      such steps in a row stop the run naming the drive;
+    - a drive with no heartbeat for two of its heartbeat periods stops the run naming it;
+    - CAN error frames are counted; one reporting bus-off stops the run naming the bus.
+    """
+
+    def __init__(self, owner: "WheelBase", max_age, stale_steps: int, heartbeat_s: float | None, clock=time.time):
+        self.owner, self.max_age, self.stale_steps, self.heartbeat_s = owner, max_age, stale_steps, heartbeat_s
+        self.clock = clock  # a replay's recorded time, else the wall clock
+        self.latest = {n: None for n in owner.nodes}  # node -> (value, receive time [s, time.time()])
+        self.heard = {n: None for n in owner.nodes}  # node -> the time of its last heartbeat
+        self.streak = {n: 0 for n in owner.nodes}
+        self.warned: set = set()
+        self.ages = {n: [] for n in owner.nodes}
+        self.fault: Exception | None = None  # set from a receive thread, raised by the step
+        self.error_frames = 0
+
+    def stamp(self, msg) -> float:
+        """When a frame arrived: the bus's receive timestamp (kernel time on SocketCAN and
+        udp_multicast; the recorded one in a replay), else now."""
+        ts = getattr(msg, "timestamp", 0.0) or 0.0
+        now = self.clock()
+        return ts if 0.0 < ts <= now + 1.0 else now
+
+    def sample(self, node, value, ts: float) -> None:
+        cur = self.latest[node]
+        if cur is None or ts >= cur[1]:
+            self.latest[node] = (value, ts)
+
+    def heartbeat(self, node, ts: float) -> None:
+        self.heard[node] = ts
+
+    def error_frame(self, msg, where: str) -> None:
+        self.error_frames += 1
+        if msg.arbitration_id & CAN_ERR_BUSOFF and self.fault is None:
+            self.fault = BridgeProtocolError(self.owner.name, self.owner.t, f"the CAN bus {where} is bus-off (an "
+                                                                            "error frame reported it): the run stops")
+
+    def reset(self) -> None:
+        """Start of the run: what came before (the start-up backlog) does not count as fresh."""
+        now = self.clock()
+        self.heard = {n: now for n in self.owner.nodes}
+
+    def check(self, t: float, h: float) -> dict:
+        """The ages of the samples this step uses; raises when the run must stop."""
+        if self.fault is not None:
+            raise self.fault
+        now, o = self.clock(), self.owner
+        if self.heartbeat_s:
+            for n, at in self.heard.items():
+                if at is not None and now - at > 2.0 * self.heartbeat_s:
+                    raise BridgeTimeout(o.name, t, f"{o.drive_name(n)}: no heartbeat for {now - at:.3g} s (its "
+                                                   f"period is {self.heartbeat_s * 1e3:g} ms): the drive is silent")
+        limit = self.max_age if self.max_age is not None else 2.0 * h
+        ages = {}
+        for n, cur in self.latest.items():
+            age = max(0.0, now - cur[1])
+            ages[n] = age
+            self.ages[n].append(age)
+            if age <= limit:
+                self.streak[n] = 0
+                continue
+            o.counters.add("stale_samples")
+            self.streak[n] += 1
+            if n not in self.warned:
+                self.warned.add(n)
+                logger.warning("%s: %s: feedback %.3g s old at t = %g s (max_age %g s): is the drive sending its "
+                               "estimates at the loop rate?", o.name, o.drive_name(n), age, t, limit)
+            if self.streak[n] >= self.stale_steps:
+                heard = self.heard.get(n)
+                if self.heartbeat_s and heard is not None and now - heard > self.heartbeat_s:
+                    raise BridgeTimeout(o.name, t, f"{o.drive_name(n)}: the drive is silent (no estimate for "
+                                                   f"{age:.3g} s, no heartbeat for {now - heard:.3g} s)")
+                raise BridgeTimeout(o.name, t, f"{o.drive_name(n)}: feedback older than max_age {limit:g} s for "
+                                               f"{self.streak[n]} steps in a row (option stale_steps): the run stops")
+        with o.counters.lock:
+            o.counters.max_age_s = max(o.counters.max_age_s, *ages.values())
+        return ages
+
+    def stats(self) -> dict:
+        out = {"error_frames": self.error_frames}
+        for n, a in self.ages.items():
+            if a:
+                s = sorted(a)
+                out[f"age_ms_{self.owner.side[n]}"] = {"p50": round(s[len(s) // 2] * 1e3, 3),
+                                                       "p99": round(s[min(len(s) - 1, int(0.99 * len(s)))] * 1e3, 3),
+                                                       "max": round(s[-1] * 1e3, 3)}
+        return out
+
+
 class WheelBase(Component):
     """A robot plant on two motor drivers (see the module doc)."""
 
-    def __init__(self, name, variables, nodes, gear_ratio=1.0, direction=1, torque_limit=math.inf):
+    def __init__(self, name, variables, nodes, gear_ratio=1.0, direction=1, torque_limit=math.inf,
+                 stall_torque=0.05, stall_time=2.0):
+        variables = dict(variables)
+        for i, n in enumerate(AGES):  # the feedback's age: outputs of this plant, none of the FMU's
+            variables[n] = VarInfo(n, "Real", "output", "continuous", "s",
+                                   f"age of the {('right', 'left')[i]} drive's feedback the step used", -1 - i, ())
         self.name, self.variables = name, variables
+        self.stall = (stall_torque, stall_time)
+        self.stalled = {}  # node -> how long its wheel has stood under torque
+        self.stall_warned: set = set()
+        self.ages = {n: 0.0 for n in nodes}
+        self.feedback: Feedback | None = None
         self.nodes = tuple(nodes)  # (right, left)
         self.side = dict(zip(self.nodes, ("right", "left")))
         self.gear = dict(zip(self.nodes, pair(gear_ratio)))
@@ -82,7 +194,8 @@ class WheelBase(Component):
         wr, wl = wheel_speeds(x[3], x[4], self.p)
         return {"pose.x": x[0], "pose.y": x[1], "pose.theta": x[2], "vel.v": x[3], "vel.w": x[4],
                 "acc.v_dot": self.acc[0], "acc.w_dot": self.acc[1], "sep.L": L, "sep.psi": psi,
-                "wheel.omega_r": wr, "wheel.omega_l": wl}
+                "wheel.omega_r": wr, "wheel.omega_l": wl, AGES[0]: self.ages[self.nodes[0]],
+                AGES[1]: self.ages[self.nodes[1]]}
 
     def get_outputs(self):
         vals = self._compute()
@@ -108,8 +221,11 @@ class WheelBase(Component):
         self.t = t
         tr, tl = wheel_torques(self.in_values.get("torque.tau_v", 0.0), self.in_values.get("torque.tau_w", 0.0),
                                self.p)
-        w = self._exchange({self.nodes[0]: self.motor_torque(self.nodes[0], tr),
-                            self.nodes[1]: self.motor_torque(self.nodes[1], tl)})
+        tm = {self.nodes[0]: self.motor_torque(self.nodes[0], tr), self.nodes[1]: self.motor_torque(self.nodes[1], tl)}
+        w = self._exchange(tm)
+        if self.feedback is not None:
+            self.ages = self.feedback.check(t, h)
+        self._plausible(tm, w, h)
         v_new, w_new = robot_velocity(w[self.nodes[0]], w[self.nodes[1]], self.p)
         x = self.x
         # pose: the kinematics of eq. (1) with the velocities at both ends of the step (trapezoid)
@@ -119,7 +235,25 @@ class WheelBase(Component):
         self.x = [x[0] + 0.5 * h * (k0[0] + k1[0]), x[1] + 0.5 * h * (k0[1] + k1[1]), x[2] + 0.5 * h * (x[4] + w_new),
                   v_new, w_new]
 
+    def _plausible(self, tm: dict, w: dict, h: float) -> None:
+        """A wheel that stands while its drive is commanded at least ``stall_torque`` [N m] for
+        ``stall_time`` [s]: one warning naming the drive (a drive that does not apply torque:
+        not in torque mode, disabled, or a stand-in that ignores torque)."""
+        lo, span = self.stall
+        for n in self.nodes:
+            if abs(tm[n]) >= lo and abs(w[n]) < 1e-3:
+                self.stalled[n] = self.stalled.get(n, 0.0) + h
+                if self.stalled[n] >= span and n not in self.stall_warned:
+                    self.stall_warned.add(n)
+                    logger.warning("%s: %s: commanded %.3g N m or more for %g s and its wheel did not move (is it "
+                                   "applying torque?)", self.name, self.drive_name(n), lo, span)
+            else:
+                self.stalled[n] = 0.0
+
     # -- a transport's part ------------------------------------------------------------------
+    def drive_name(self, node) -> str:
+        return f"drive {node} ({self.side[node]} wheel)"
+
     def _startup(self) -> None:
         raise NotImplementedError
 

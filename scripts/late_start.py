@@ -26,11 +26,11 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from scripts.netns import in_namespace  # noqa: E402
 SIDES = ("zenoh", "can", "gateway", "odrive", "cia402")
 GROUPS = {"can": "239.74.163.11", "gateway": "239.74.163.12", "odrive": "239.74.163.13", "cia402": "239.74.163.14"}
 X0 = (0.0, 0.0, 0.0, 0.0, 0.0)  # the simulated robot starts where the formation's leader does
@@ -54,8 +54,10 @@ def scenario(path: Path, side: str, port: int, stop: float, start_timeout: float
         comp, opts = "leader.plant", {"transport": side, "interface": "udp_multicast", "channel": GROUPS[side],
                                       "timeout": 2.0}
     opts["start_timeout"] = start_timeout
+    # drives run on their own clock: the run is paced to the wall clock, as with real drives
+    pace = ["realtime = 1.0"] if side in ("odrive", "cia402") else []
     lines = [f'name = "late_{side}"', f'title = "{side} side started after the master"', "", "[run]",
-             f"stop = {stop}", "", f'[remote."{comp}"]'] + [f"{k} = {_toml(v)}" for k, v in opts.items()]
+             f"stop = {stop}", *pace, "", f'[remote."{comp}"]'] + [f"{k} = {_toml(v)}" for k, v in opts.items()]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -122,20 +124,6 @@ def run_case(side, work: Path, fmus, delay, start_timeout, stop) -> dict:
     return res
 
 
-def in_namespace(argv) -> int:
-    """Run this script again inside a fresh network namespace (udp_multicast between processes)."""
-    ns = f"fl{uuid.uuid4().hex[:6]}"
-    setup = [["ip", "netns", "add", ns], ["ip", "-n", ns, "link", "set", "lo", "up"],
-             ["ip", "-n", ns, "link", "set", "lo", "multicast", "on"],
-             ["ip", "-n", ns, "route", "add", "224.0.0.0/4", "dev", "lo"]]
-    try:
-        for c in setup:
-            subprocess.run(c, check=True, capture_output=True)
-        return subprocess.call(["ip", "netns", "exec", ns, sys.executable, __file__, *argv, "--inside"])
-    finally:
-        subprocess.run(["ip", "netns", "del", ns], capture_output=True)
-
-
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -156,7 +144,7 @@ def main(argv=None) -> int:
         if os.geteuid() != 0 or shutil.which("ip") is None:
             print("late_start: the CAN sides run in a network namespace: needs root and iproute2", file=sys.stderr)
             return 2
-        return in_namespace(argv)
+        return in_namespace(__file__, argv)
     from orchestrator.runner import ensure_fmus
 
     fmus = str(ensure_fmus(a.fmus))

@@ -57,13 +57,23 @@ def release_ids(interface: str, channel, owner: str) -> None:
 
 class ReplayBus(can.BusABC):
     """Plays back the frames a recorded run received (python-can log: .log, .asc, ...); what is
-    sent is compared with what was sent then."""
+    sent is compared with what was sent then. A received frame is given only once the frames
+    recorded before it were sent (a master that drains its queue gets what it got then);
+    :meth:`now` is the recorded time of the last frame played."""
 
     def __init__(self, path, **kw):
         self.channel_info = f"replay of {path}"
         msgs = list(can.LogReader(str(path)))
         self._rx = [m for m in msgs if m.is_rx]
         self._tx = [m for m in msgs if not m.is_rx]
+        order = [m.is_rx for m in msgs]  # for each rx: how many tx frames the recording has before it
+        self._before, n_tx = [], 0
+        for is_rx in order:
+            if is_rx:
+                self._before.append(n_tx)
+            else:
+                n_tx += 1
+        self._now = msgs[0].timestamp if msgs else 0.0
         self._i = self._j = 0
         self.mismatched_tx = 0
         self.skipped_repeats = 0  # recorded frames the master sent again (start-up): not sent by a replay
@@ -82,17 +92,23 @@ class ReplayBus(can.BusABC):
             self.mismatched_tx += 1
         if self._i == 0:
             self._first.add(frame)
+        if self._j < len(self._tx):
+            self._now = max(self._now, self._tx[self._j].timestamp)
         self._j += 1
+
+    def now(self) -> float:
+        return self._now
 
     @staticmethod
     def _key(m):
         return m.arbitration_id, bytes(m.data)
 
     def _recv_internal(self, timeout):
-        if self._i >= len(self._rx):
+        if self._i >= len(self._rx) or (self._before[self._i] > self._j and self._j < len(self._tx)):
             return None, False
         m = self._rx[self._i]
         self._i += 1
+        self._now = max(self._now, m.timestamp)
         return m, False
 
     def shutdown(self):

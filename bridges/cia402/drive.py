@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import can
 import canopen
 
 from orchestrator.core import checks
@@ -33,7 +34,7 @@ from orchestrator.core.transports import Transport, parse_options
 from ..can import open_bus
 from ..can.buses import claim_ids, release_ids
 from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
-from ..wheelbase import WheelBase
+from ..wheelbase import Feedback, WheelBase, pair
 from .states import (
     DISABLE_VOLTAGE,
     ENABLE_OPERATION,
@@ -50,7 +51,21 @@ from .states import (
 
 logger = logging.getLogger(__name__)
 EDS = Path(__file__).with_name("drive.eds")
-CST = 10  # modes of operation: cyclic synchronous torque
+CST, TQ = 10, 4  # modes of operation: cyclic synchronous torque, profile torque
+MODE_NAMES = {CST: "cyclic synchronous torque", TQ: "profile torque"}
+CST_BIT, TQ_BIT = 1 << 9, 1 << 3  # 6502h supported drive modes
+MODE_BITS = ((1 << 0, "profile position (1)"), (1 << 1, "velocity (2)"), (1 << 2, "profile velocity (3)"),
+             (1 << 3, "profile torque (4)"), (1 << 5, "homing (6)"), (1 << 6, "interpolated position (7)"),
+             (1 << 7, "cyclic synchronous position (8)"), (1 << 8, "cyclic synchronous velocity (9)"),
+             (1 << 9, "cyclic synchronous torque (10)"))
+ABORT_CODES = {"fault": 1, "disable voltage": 2, "quick stop": 3}  # 6007h abort connection option codes
+MASTER_NODE = 127  # the default node id of this master's heartbeat (option master_node_id)
+MASTER_HEARTBEAT_LOSS = 0x8130  # EMCY: life guard or heartbeat error (CiA 301)
+EMCY_CLASSES = (((0x0000, 0x00FF), "error reset or no error"), ((0x1000, 0x1FFF), "generic error"),
+                ((0x2000, 0x2FFF), "current"), ((0x3000, 0x3FFF), "voltage"), ((0x4000, 0x4FFF), "temperature"),
+                ((0x5000, 0x5FFF), "device hardware"), ((0x6000, 0x6FFF), "device software"),
+                ((0x7000, 0x7FFF), "additional modules"), ((0x8000, 0x8FFF), "monitoring or communication"),
+                ((0x9000, 0x9FFF), "external error"), ((0xF000, 0xFEFF), "additional functions"))
 COB_FUNCTIONS = (0x080, 0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x480, 0x500, 0x580, 0x600, 0x700)  # + node id
 
 
@@ -66,13 +81,20 @@ class CiA402Wheels(WheelBase):
 
     def __init__(self, name: str, spec, system_name: str = "formation", bus=None, options=None):
         o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
-        super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit)
+        super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit,
+                         o.stall_torque, o.stall_time)
         self.o, self.timeout = o, o.timeout
         self.where = f"{o.interface}:{o.channel}"
+        eds = str(o.eds or EDS)
+        try:
+            od = canopen.import_od(eds)
+        except Exception as exc:
+            raise BridgeError(f"component '{name}': {eds}: not a readable EDS ({str(exc).splitlines()[0]})") from None
         # CiA 301's predefined connection set: EMCY, PDOs, SDO, NMT error control of each node
         self._claim = None if bus is not None else (o.interface, o.channel)
         if self._claim:
-            claim_ids(*self._claim, name, self, [f + n for n in self.nodes for f in COB_FUNCTIONS])
+            claim_ids(*self._claim, name, self, [f + n for n in self.nodes for f in COB_FUNCTIONS]
+                      + [0x700 + o.master_node_id])
         try:
             bus = bus or open_bus(o.interface, o.channel, start_timeout=o.start_timeout, **dict(o.bus))
         except BaseException:
@@ -81,29 +103,49 @@ class CiA402Wheels(WheelBase):
             raise
         self.network = canopen.Network(bus)
         self.network.connect()
-        eds = str(o.eds or EDS)
-        self.drives = {n: self.network.add_node(n, eds) for n in self.nodes}
+        self.network.notifier.add_listener(_ErrorFrames(self))
+        self.drives = {n: self.network.add_node(n, od) for n in self.nodes}
+        self.feedback = Feedback(self, o.max_age, o.stale_steps, o.heartbeat_ms / 1000.0 or None)
         self._fresh: dict = {}
         self._got = threading.Event()
         self._armed = self._closed = False
+        self.emcy: dict = {}  # node -> (code, register) of its last EMCY
+        self.restore: dict = {}  # node -> {(index, sub): raw value found at start-up}
+        self.mode = CST
+        self.sync_latency: list = []  # [s] SYNC sent -> both TPDOs received
+        self._hb_task = None
         for n, d in self.drives.items():
-            d.tpdo.read(from_od=True)
-            d.rpdo.read(from_od=True)
-            d.tpdo[1].add_callback(lambda m, n=n: self._on_tpdo(n, m))
+            d.emcy.add_callback(lambda e, n=n: self._on_emcy(n, e))
+            d.nmt.add_heartbeat_callback(lambda state, n=n: self.feedback.heartbeat(n, time.time()))
+
+    def drive_name(self, node) -> str:
+        return f"CiA 402 node {node} ({self.side[node]} wheel) on {self.where}"
+
+    def _on_emcy(self, node, e):
+        self.emcy[node] = (e.code, e.register)
+        if e.code and self._armed and self.feedback.fault is None:
+            self.feedback.fault = BridgeProtocolError(self.name, self.t, f"{self._drive(node, sdo=False)} "
+                                                                         "(EMCY: the run stops)")
 
     def _on_tpdo(self, node, pdo_map):
-        self._fresh[node] = (pdo_map["Statusword"].raw, pdo_map["Velocity actual value"].raw)
+        self._fresh[node] = (pdo_map[0x6041].raw, pdo_map[0x606C].raw, pdo_map.timestamp or time.time())
         if len(self._fresh) == len(self.nodes):
             self._got.set()
 
-    def _drive(self, node, state=None) -> str:
+    def _drive(self, node, state=None, sdo=True) -> str:
         d = self.drives[node]
-        try:
-            code = f"0x{d.sdo[0x603F].raw:04x}"
-        except Exception:
-            code = "unknown"
-        state = state or decode_status(d.sdo[0x6041].raw)
-        return f"CiA 402 node {node} ({self.side[node]} wheel) on {self.where}: {state}, error code {code}"
+        code = "unknown"
+        if sdo:
+            try:
+                code = f"0x{d.sdo[0x603F].raw:04x}" if 0x603F in d.object_dictionary else "unknown (no 603F)"
+                state = state or decode_status(d.sdo[0x6041].raw)
+            except Exception:
+                pass
+        text = f"{self.drive_name(node)}: {state or 'state unknown'}, error code {code}"
+        if node in self.emcy:
+            c, reg = self.emcy[node]
+            text += f", EMCY 0x{c:04x} ({emcy_name(c)}), error register 0x{reg:02x}"
+        return text
 
     def _to(self, node, word, want):
         d = self.drives[node]
@@ -143,20 +185,114 @@ class CiA402Wheels(WheelBase):
         finally:
             sdo_log.removeFilter(quiet)
 
+    def _refuse(self, node, what):
+        raise BridgeProtocolError(self.name, self.t, f"{self.drive_name(node)}: {what}")
+
+    def _mode(self, n, d) -> int:
+        """6502 (supported drive modes) read before 6060: cyclic synchronous torque, else
+        profile torque, else one line naming the modes the drive has."""
+        if 0x6502 not in d.object_dictionary:
+            return CST  # no 6502 to read: 6060 = 10 is written and checked on 6061
+        try:
+            bits = d.sdo[0x6502].raw
+        except canopen.SdoAbortedError:
+            return CST
+        if bits & CST_BIT:
+            return CST
+        if bits & TQ_BIT:
+            return TQ
+        modes = ", ".join(name for bit, name in MODE_BITS if bits & bit) or "none"
+        self._refuse(n, f"no torque mode: 6502 = 0x{bits:08x} says cyclic synchronous torque (10) and profile "
+                        f"torque (4) are not supported; it has: {modes}")
+
+    def _object(self, n, d, index, option, what):
+        """A value read from ``index`` if the drive has it, else from ``option``, else refused."""
+        given = self.o.__getattribute__(option)
+        if given is not None:
+            return dict(zip(self.nodes, pair(given)))[n], f"option {option}"
+        if index not in d.object_dictionary:
+            self._refuse(n, f"no {index:04X}h ({what}) in its EDS: give option {option}")
+        return None, None
+
+    def _map(self, n, d):
+        """RPDO1 = controlword, target torque; TPDO1 = statusword, velocity actual value (and
+        torque actual value where the drive has 6077), transmission type 1 (every SYNC), written
+        over SDO and read back."""
+        sync_rx = 1 if self.mode == CST else 255  # CST: applied at the next SYNC; profile torque: on arrival
+        want_rx = [0x6040, 0x6071]
+        want_tx = [0x6041, 0x606C] + ([0x6077] if 0x6077 in d.object_dictionary else [])
+        for idx in want_rx + want_tx:
+            if idx not in d.object_dictionary:
+                self._refuse(n, f"no {idx:04X}h in its EDS: it cannot be mapped to a PDO")
+        for pdos, want, trans in ((d.rpdo, want_rx, sync_rx), (d.tpdo, want_tx, 1)):
+            pdos.read()  # the drive's own mapping, over SDO
+            pm = pdos[1]
+            pm.clear()
+            for idx in want:
+                pm.add_variable(idx)
+            pm.trans_type = trans
+            pm.enabled = True
+            pm.save()
+        d.rpdo.read()
+        d.tpdo.read()  # read back
+        for pdos, want, trans in ((d.rpdo, want_rx, sync_rx), (d.tpdo, want_tx, 1)):
+            pm = pdos[1]
+            got = [v.od.index for v in pm.map]
+            if got != want or pm.trans_type != trans or not pm.enabled:
+                self._refuse(n, f"{'RPDO1' if pdos is d.rpdo else 'TPDO1'} read back as "
+                                f"{[hex(i) for i in got]}, transmission type {pm.trans_type}, "
+                                f"{'enabled' if pm.enabled else 'disabled'}: not as written")
+        d.tpdo[1].add_callback(lambda m, n=n: self._on_tpdo(n, m))
+
+    def _watch_master(self, n, d):
+        """The drive's heartbeat consumer (1016 sub 1) watches this master's heartbeat; 6007 says
+        what a lost master means; the drive's own heartbeat (1017) is watched here."""
+        o = self.o
+        if o.heartbeat_timeout > 0:
+            if 0x1016 not in d.object_dictionary:
+                logger.warning("%s: %s has no heartbeat consumer (1016): a master that dies leaves it running",
+                               self.name, self.drive_name(n))
+            else:
+                self.restore.setdefault(n, {})[(0x1016, 1)] = d.sdo[0x1016][1].raw
+                word = (o.master_node_id << 16) | int(round(o.heartbeat_timeout * 1000))
+                d.sdo[0x1016][1].raw = word
+                if d.sdo[0x1016][1].raw != word:
+                    self._refuse(n, "1016 sub 1 (heartbeat consumer) read back differently from what was written")
+            if 0x6007 not in d.object_dictionary:
+                logger.warning("%s: %s has no 6007 (abort connection option): what it does when the master is "
+                               "lost is its own default", self.name, self.drive_name(n))
+            else:
+                code = ABORT_CODES[o.on_master_loss]
+                self.restore.setdefault(n, {})[(0x6007, 0)] = d.sdo[0x6007].raw
+                d.sdo[0x6007].raw = code
+                if d.sdo[0x6007].raw != code:
+                    self._refuse(n, "6007 (abort connection option) read back differently from what was written")
+        if o.heartbeat_ms and 0x1017 in d.object_dictionary:
+            d.sdo[0x1017].raw = o.heartbeat_ms
+
     def _startup(self):
         self._boot()
+        o = self.o
+        if o.heartbeat_timeout > 0:  # this master's heartbeat, from before the drives watch it
+            period = o.heartbeat_timeout / 4.0
+            self._hb_task = self.network.send_periodic(0x700 + o.master_node_id, [0x05], period)
         self._armed = True
+        self.rated, self.increments = {}, {}
         try:
             for n, d in self.drives.items():
                 d.nmt.state = "PRE-OPERATIONAL"
-                d.sdo[0x6060].raw = CST
-                if d.sdo[0x6061].raw != CST:
-                    raise BridgeProtocolError(self.name, self.t, f"{self._drive(n)}: cyclic synchronous torque "
-                                                                 "(6060 = 10) not accepted")
+                self.mode = self._mode(n, d)
+                d.sdo[0x6060].raw = self.mode
+                if d.sdo[0x6061].raw != self.mode:
+                    self._refuse(n, f"{MODE_NAMES[self.mode]} (6060 = {self.mode}) not accepted (6061 reads "
+                                    f"{d.sdo[0x6061].raw})")
                 d.sdo[0x6071].raw = 0
-                self.rated = {**getattr(self, "rated", {}), n: d.sdo[0x6076].raw / 1000.0}  # N m
-                inc = d.sdo[0x608F][1].raw / d.sdo[0x608F][2].raw
-                self.increments = {**getattr(self, "increments", {}), n: inc}
+                rated, src = self._object(n, d, 0x6076, "rated_torque", "motor rated torque")
+                self.rated[n] = rated if rated is not None else d.sdo[0x6076].raw / 1000.0  # N m
+                inc, src = self._object(n, d, 0x608F, "encoder_resolution", "position encoder resolution")
+                self.increments[n] = inc if inc is not None else d.sdo[0x608F][1].raw / d.sdo[0x608F][2].raw
+                self._map(n, d)
+                self._watch_master(n, d)
                 if decode_status(d.sdo[0x6041].raw) == FAULT:
                     d.sdo[0x6040].raw = FAULT_RESET
                     self._to(n, DISABLE_VOLTAGE, SWITCH_ON_DISABLED)
@@ -165,8 +301,12 @@ class CiA402Wheels(WheelBase):
                     self._to(n, word, want)
             for d in self.drives.values():
                 d.nmt.state = "OPERATIONAL"
+        except canopen.SdoAbortedError as exc:
+            raise BridgeProtocolError(self.name, self.t, f"CiA 402 drives {self.nodes} on {self.where}: SDO abort "
+                                                         f"{exc}") from None
         except canopen.SdoCommunicationError as exc:
             raise BridgeTimeout(self.name, self.t, f"CiA 402 drives {self.nodes} on {self.where}: {exc}") from None
+        self.feedback.reset()
 
     def _exchange(self, motor_torques):
         self._fresh.clear()
@@ -176,26 +316,33 @@ class CiA402Wheels(WheelBase):
             if abs(pm) > 32767:
                 self.counters.add("saturated")
                 pm = math.copysign(32767, pm)
-            d.rpdo[1]["Controlword"].raw = ENABLE_OPERATION
-            d.rpdo[1]["Target torque"].raw = int(round(pm))
+            d.rpdo[1][0x6040].raw = ENABLE_OPERATION
+            d.rpdo[1][0x6071].raw = int(round(pm))
             d.rpdo[1].transmit()
             self.counters.add("sent")
+        sent = time.time()
         self.network.sync.transmit()
         if not self._got.wait(self.timeout):
+            if self.feedback.fault is not None:
+                raise self.feedback.fault
             raise BridgeTimeout(self.name, self.t, f"no TPDO from CiA 402 drives {self.nodes} on {self.where} "
                                                    f"within {self.timeout:g} s of SYNC")
         out = {}
-        for n, (sw, vel) in self._fresh.items():
+        fresh = dict(self._fresh)
+        self.sync_latency.append(max(0.0, max(ts for _, _, ts in fresh.values()) - sent))
+        for n, (sw, vel, ts) in fresh.items():
             state = decode_status(sw)
             if state != OPERATION_ENABLED:
                 raise BridgeProtocolError(self.name, self.t, f"{self._drive(n, state)} (the run stops)")
             out[n] = self.wheel_speed(n, vel / self.increments[n])
+            self.feedback.sample(n, out[n], ts)
             self.counters.add("received")
         return out
 
     def terminate(self):
         """Target torque 0 and disable voltage (a faulted drive reset first) to both drives, NMT
-        pre-operational, then the bus closes: both end in Switch On Disabled."""
+        pre-operational, the heartbeat consumer and 6007 as found, then the bus closes: both end
+        in Switch On Disabled."""
         if self._closed:
             return
         self._closed = True
@@ -208,21 +355,52 @@ class CiA402Wheels(WheelBase):
                         d.sdo[0x6040].raw = FAULT_RESET
                 except Exception:
                     logger.warning("%s: fault reset not done on CiA 402 node %s", self.name, n, exc_info=True)
-                for what, obj, attr, value in (("target torque 0", d.sdo[0x6071], "raw", 0),
-                                               ("disable voltage", d.sdo[0x6040], "raw", DISABLE_VOLTAGE),
-                                               ("NMT pre-operational", d.nmt, "state", "PRE-OPERATIONAL")):
+                steps = [("target torque 0", d.sdo[0x6071], "raw", 0),
+                         ("disable voltage", d.sdo[0x6040], "raw", DISABLE_VOLTAGE),
+                         ("NMT pre-operational", d.nmt, "state", "PRE-OPERATIONAL")]
+                for (index, sub), value in self.restore.get(n, {}).items():
+                    obj = d.sdo[index][sub] if sub else d.sdo[index]
+                    steps.append((f"{index:04X}h sub {sub} restored", obj, "raw", value))
+                for what, obj, attr, value in steps:
                     try:
                         setattr(obj, attr, value)
                     except Exception:
                         logger.warning("%s: %s not done on CiA 402 node %s", self.name, what, n, exc_info=True)
+        if self._hb_task is not None:
+            self._hb_task.stop()
         try:
             self.network.disconnect()
         except Exception:
             logger.debug("bus shutdown failed", exc_info=True)
 
     def stats(self) -> dict:
-        return {"transport": "cia402", "bus": self.where, **self.counters.as_dict(),
-                "saturated": self.counters.saturated}
+        out = {"transport": "cia402", "bus": self.where, "mode": MODE_NAMES.get(self.mode), **self.counters.as_dict(),
+               "saturated": self.counters.saturated, **self.feedback.stats()}
+        if self.sync_latency:
+            s = sorted(self.sync_latency)
+            out["sync_to_pdo_ms"] = {"p50": round(s[len(s) // 2] * 1e3, 3),
+                                     "p99": round(s[min(len(s) - 1, int(0.99 * len(s)))] * 1e3, 3),
+                                     "max": round(s[-1] * 1e3, 3)}
+        return out
+
+
+class _ErrorFrames(can.Listener):
+    """CAN error frames on the drives' bus (canopen ignores them): counted; bus-off stops the run."""
+
+    def __init__(self, owner):
+        self.owner = owner
+
+    def on_message_received(self, msg):
+        if msg.is_error_frame:
+            self.owner.feedback.error_frame(msg, self.owner.where)
+
+
+def emcy_name(code: int) -> str:
+    """CiA 301's name of an EMCY error code's class."""
+    for (lo, hi), name in EMCY_CLASSES:
+        if lo <= code <= hi:
+            return name
+    return "device specific" if code >= 0xFF00 else "unknown class"
 
 
 @dataclass(frozen=True)
@@ -237,6 +415,16 @@ class CiA402Options:
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] each step and each state change
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a drive still booting
     eds: str | None = checks.opt(None, checks.text_value)  # the drives' EDS (default: the shipped one)
+    rated_torque: object = checks.opt(None, checks.per_wheel(0.0, 1e6))  # [N m] for a drive without 6076
+    encoder_resolution: object = checks.opt(None, checks.per_wheel(0.0, 1e12))  # increments/rev, without 608F
+    master_node_id: int = checks.opt(127, checks.whole(1, 127))  # the node id of this master's heartbeat
+    heartbeat_timeout: float = checks.opt(0.2, checks.real(0.0, 60.0))  # [s] drives' consumer time (0: not set)
+    on_master_loss: str = checks.opt("quick stop", checks.one_of("quick stop", "disable voltage", "fault"))
+    heartbeat_ms: int = checks.opt(100, checks.whole(0, 60000))  # the drives' heartbeat (1017), watched
+    max_age: float | None = checks.opt(None, checks.positive(60.0))  # [s] feedback older is stale (2 loop periods)
+    stale_steps: int = checks.opt(10, checks.whole(1, 10 ** 9))
+    stall_torque: float = checks.opt(0.05, checks.real(0.0, 1e6))  # [N m] plausibility (see ODrive)
+    stall_time: float = checks.opt(2.0, checks.positive(1e6))
     gear_ratio: object = checks.opt(1.0, checks.per_wheel(0.0, 1e6))  # motor turns per wheel turn
     direction: object = checks.opt(1, checks.per_wheel_sign)
     torque_limit: object = checks.opt(math.inf, checks.per_wheel(0.0, math.inf))  # [N m] at the motor

@@ -20,6 +20,7 @@ FIRMWARES = ("0.6.10", "0.5.6")
 # the commands this project uses (CANSimple command ids are the DBC's Axis0 frame ids)
 HEARTBEAT, SET_AXIS_STATE, GET_ENCODER_ESTIMATES = "Heartbeat", "Set_Axis_State", "Get_Encoder_Estimates"
 SET_CONTROLLER_MODE, SET_INPUT_TORQUE, CLEAR_ERRORS = "Set_Controller_Mode", "Set_Input_Torque", "Clear_Errors"
+GET_VERSION, RX_SDO, TX_SDO = "Get_Version", "RxSdo", "TxSdo"  # firmware 0.6 only
 USED = (HEARTBEAT, SET_AXIS_STATE, GET_ENCODER_ESTIMATES, SET_CONTROLLER_MODE, SET_INPUT_TORQUE, CLEAR_ERRORS)
 
 # values of the DBC's choices (Axis_State, Control_Mode, Input_Mode)
@@ -89,6 +90,11 @@ class CanSimple:
     def state_name(self, state: int) -> str:
         sig = self.by_name[HEARTBEAT].get_signal_by_name("Axis_State")
         return str(sig.choices.get(state, state)) if sig.choices else str(state)
+
+    def error_bit(self, name: str) -> int:
+        """The Axis_Error bit the DBC names ``name`` (its value differs between firmwares)."""
+        sig = self.by_name[HEARTBEAT].get_signal_by_name("Axis_Error")
+        return next(k for k, v in sig.choices.items() if str(v) == name)
 
     def error_names(self, error: int) -> str:
         """The names of the bits set in an ODrive axis error (Heartbeat Axis_Error)."""

@@ -35,15 +35,16 @@ def run(fmu_dir, stop, record=None, firmware="0.6.10", encoder="cyclic", fault_a
     sim = None
     if replay:  # the recorded frames stand in for the drives
         s.components["plant"].remote = {"transport": "odrive", "replay": str(replay), "firmware": firmware,
+                                        "lockstep": True,
                                         **({"torque_limit": torque_limit} if torque_limit is not None else {})}
         comps["plant"] = ODriveWheels("plant", s.components["plant"])
     elif firmware:
         chan = f"odrive-{uuid.uuid4().hex[:8]}"
         sim = SimulatedODrivePair(can.Bus(interface="virtual", channel=chan), x0=X0, firmware=firmware,
                                   encoder=encoder, fault_at=fault_at, fault_node=fault_node, stuck_idle=stuck_idle,
-                                  gear_ratio=gear_ratio, direction=direction)
+                                  gear_ratio=gear_ratio, direction=direction, clock="lockstep")
         remote = {"transport": "odrive", "interface": "virtual", "channel": chan, "firmware": firmware,
-                  "encoder": encoder, "gear_ratio": gear_ratio, "direction": list(direction)}
+                  "encoder": encoder, "lockstep": True, "gear_ratio": gear_ratio, "direction": list(direction)}
         if torque_limit is not None:
             remote["torque_limit"] = torque_limit
         if record:

@@ -26,7 +26,7 @@ def run(fmu_dir, stop, drives=True, **sim_kw):
     sim = None
     if drives:
         chan = f"cia402-{uuid.uuid4().hex[:8]}"
-        sim = SimulatedCiA402Pair(can.Bus(interface="virtual", channel=chan), x0=X0, **sim_kw)
+        sim = SimulatedCiA402Pair(can.Bus(interface="virtual", channel=chan), x0=X0, clock="lockstep", **sim_kw)
         s.components["plant"].remote = {"transport": "cia402", "interface": "virtual", "channel": chan}
         comps["plant"] = CiA402Wheels("plant", s.components["plant"])
     m = Master(s, comps, 0.01, 0.0, stop, record=REC)
