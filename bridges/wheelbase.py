@@ -99,16 +99,21 @@ class Feedback:
         now = self.clock()
         self.heard = {n: now for n in self.owner.nodes}
 
-    def check(self, t: float, h: float) -> dict:
-        """The ages of the samples this step uses; raises when the run must stop."""
-        if self.fault is not None:
-            raise self.fault
+    def check_heartbeats(self, t: float) -> None:
+        """A drive with no heartbeat for two of its periods stops the run, named."""
         now, o = self.clock(), self.owner
         if self.heartbeat_s:
             for n, at in self.heard.items():
                 if at is not None and now - at > 2.0 * self.heartbeat_s:
                     raise BridgeTimeout(o.name, t, f"{o.drive_name(n)}: no heartbeat for {now - at:.3g} s (its "
                                                    f"period is {self.heartbeat_s * 1e3:g} ms): the drive is silent")
+
+    def check(self, t: float, h: float) -> dict:
+        """The ages of the samples this step uses; raises when the run must stop."""
+        if self.fault is not None:
+            raise self.fault
+        now, o = self.clock(), self.owner
+        self.check_heartbeats(t)
         limit = self.max_age if self.max_age is not None else 2.0 * h
         ages = {}
         for n, cur in self.latest.items():

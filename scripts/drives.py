@@ -208,7 +208,7 @@ def cia402_loss(frames):
             if code == MASTER_HEARTBEAT_LOSS and m.arbitration_id - 0x80 not in out:
                 out[m.arbitration_id - 0x80] = round(m.timestamp - hb[-1], 4)
     from bridges.cia402.drive import CiA402Options
-    return out, CiA402Options().master_heartbeat_ms * CiA402Options().consumer_factor / 1000.0
+    return out, CiA402Options().heartbeat_timeout
 
 
 def fault(drive, kind, a, work, fmus) -> dict:
@@ -232,7 +232,8 @@ def fault(drive, kind, a, work, fmus) -> dict:
            "simulated_until": until, "rows_kept": rows, "wall_s": round(wall, 2)}
     # stopped within two heartbeat periods (0.2 s) plus a step of the fault, results kept
     # the fault comes `at` s after closed loop, the run starts a little later (the FMUs' set-up)
-    res["ok"] = (proc.returncode == 1 and len(lines) == 1 and want in lines[0] and until is not None
+    res["ok"] = (proc.returncode == 1 and len(lines) == 1 and want in lines[0].split(" failed at ")[-1]
+                 and until is not None
                  and at - 1.0 <= until <= at + 0.5 and rows > 10)
     return res
 

@@ -322,11 +322,15 @@ class CiA402Wheels(WheelBase):
             self.counters.add("sent")
         sent = time.time()
         self.network.sync.transmit()
-        if not self._got.wait(self.timeout):
+        deadline = time.perf_counter() + self.timeout
+        while not self._got.wait(min(0.01, max(0.0, deadline - time.perf_counter()))):
+            self.feedback.check_heartbeats(self.t)  # a silent drive is named within two heartbeat periods
             if self.feedback.fault is not None:
                 raise self.feedback.fault
-            raise BridgeTimeout(self.name, self.t, f"no TPDO from CiA 402 drives {self.nodes} on {self.where} "
-                                                   f"within {self.timeout:g} s of SYNC")
+            if time.perf_counter() >= deadline:
+                missing = [self.drive_name(n) for n in self.nodes if n not in self._fresh]
+                raise BridgeTimeout(self.name, self.t, f"no TPDO from {' and '.join(missing)} within "
+                                                       f"{self.timeout:g} s of SYNC")
         out = {}
         fresh = dict(self._fresh)
         self.sync_latency.append(max(0.0, max(ts for _, _, ts in fresh.values()) - sent))
