@@ -48,6 +48,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group("vm"))
         elif "run_all" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.xdist_group("run_all"))
+        elif item.module.__name__.endswith("test_drives"):  # one run of scripts/drives.py for the module
+            item.add_marker(pytest.mark.xdist_group("drives"))
 
 
 @pytest.fixture(scope="session")

@@ -59,6 +59,8 @@ MODE_BITS = ((1 << 0, "profile position (1)"), (1 << 1, "velocity (2)"), (1 << 2
              (1 << 7, "cyclic synchronous position (8)"), (1 << 8, "cyclic synchronous velocity (9)"),
              (1 << 9, "cyclic synchronous torque (10)"))
 ABORT_CODES = {"fault": 1, "disable voltage": 2, "quick stop": 3}  # 6007h abort connection option codes
+REQUIRED = {0x6040: "controlword", 0x6041: "statusword", 0x6060: "modes of operation",
+            0x6061: "modes of operation display", 0x6071: "target torque", 0x606C: "velocity actual value"}
 MASTER_NODE = 127  # the default node id of this master's heartbeat (option master_node_id)
 MASTER_HEARTBEAT_LOSS = 0x8130  # EMCY: life guard or heartbeat error (CiA 301)
 EMCY_CLASSES = (((0x0000, 0x00FF), "error reset or no error"), ((0x1000, 0x1FFF), "generic error"),
@@ -280,6 +282,10 @@ class CiA402Wheels(WheelBase):
         self.rated, self.increments = {}, {}
         try:
             for n, d in self.drives.items():
+                missing = [f"{i:04X}h ({what})" for i, what in REQUIRED.items() if i not in d.object_dictionary]
+                if missing:
+                    self._refuse(n, f"no {', '.join(missing)} in its EDS: not a CiA 402 torque drive as this "
+                                    "transport drives it")
                 d.nmt.state = "PRE-OPERATIONAL"
                 self.mode = self._mode(n, d)
                 d.sdo[0x6060].raw = self.mode
@@ -355,13 +361,14 @@ class CiA402Wheels(WheelBase):
         if self._armed:
             for n, d in self.drives.items():
                 try:
-                    if decode_status(d.sdo[0x6041].raw) == FAULT:  # a faulted drive is reset, then disabled
+                    if 0x6041 in d.object_dictionary and decode_status(d.sdo[0x6041].raw) == FAULT:  # reset, disabled
                         d.sdo[0x6040].raw = FAULT_RESET
                 except Exception:
                     logger.warning("%s: fault reset not done on CiA 402 node %s", self.name, n, exc_info=True)
-                steps = [("target torque 0", d.sdo[0x6071], "raw", 0),
-                         ("disable voltage", d.sdo[0x6040], "raw", DISABLE_VOLTAGE),
-                         ("NMT pre-operational", d.nmt, "state", "PRE-OPERATIONAL")]
+                od = d.object_dictionary
+                steps = ([("target torque 0", d.sdo[0x6071], "raw", 0)] if 0x6071 in od else []) + \
+                        ([("disable voltage", d.sdo[0x6040], "raw", DISABLE_VOLTAGE)] if 0x6040 in od else []) + \
+                        [("NMT pre-operational", d.nmt, "state", "PRE-OPERATIONAL")]
                 for (index, sub), value in self.restore.get(n, {}).items():
                     obj = d.sdo[index][sub] if sub else d.sdo[index]
                     steps.append((f"{index:04X}h sub {sub} restored", obj, "raw", value))

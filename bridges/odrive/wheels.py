@@ -182,11 +182,11 @@ class ODriveWheels(WheelBase):
                                  f"{names} on {self.where}", self.o.start_timeout,
                                  "powered, on this bus, with this node id?") from None
 
-    def _read(self, node, path):
+    def _read(self, node, path, fresh=None):
         key = (node, self.endpoints.id(path))
         self.replies.pop(key, None)
         self._send(node, RX_SDO, Opcode=ep.READ, Endpoint_ID=key[1], Reserved=0, Value=0)
-        self._wait(lambda: key in self.replies, f"endpoint {path} (id {key[1]}) read", running=False)
+        self._wait(lambda: key in self.replies, f"endpoint {path} (id {key[1]}) read", fresh=fresh, running=False)
         return self.endpoints.decode(path, self.replies[key])
 
     def _write(self, node, path, value):
@@ -196,6 +196,11 @@ class ODriveWheels(WheelBase):
     def _configure(self):
         """Firmware 0.6: the version checked, the rates read, the watchdog set and read back."""
         o, eps = self.o, self.endpoints
+        if o.watchdog_timeout <= 0:  # no endpoint access at all (a stand-in without it, say)
+            logger.warning("%s: watchdog_timeout = 0: the drives' watchdogs are left as they are (a master that "
+                           "dies leaves the last torque applied unless they are set)", self.name)
+            self.hb_s = (o.heartbeat_rate_ms or 100) / 1000.0
+            return
         if eps is None:
             if o.watchdog_timeout > 0:
                 logger.warning("%s: ODrive firmware %s has no endpoint access over CAN: set axis.config.watchdog_"
@@ -226,9 +231,6 @@ class ODriveWheels(WheelBase):
             if o.encoder == "cyclic" and not o.lockstep and (enc == 0 or enc > 1000 * (o.max_age or 0.02)):
                 logger.warning("%s: %s sends its estimates every %s ms (encoder_msg_rate_ms): set it at the loop "
                                "period or below", self.name, self.drive_name(n), enc or "never (0)")
-        if o.watchdog_timeout <= 0:
-            logger.warning("%s: watchdog_timeout = 0: the drives' watchdogs are left as they are", self.name)
-            return
         for n in self.nodes:
             self.restore[n] = {p: self._read(n, p) for p in (ep.WATCHDOG_TIMEOUT, ep.ENABLE_WATCHDOG)}
             self._write(n, ep.WATCHDOG_TIMEOUT, o.watchdog_timeout)
@@ -240,7 +242,7 @@ class ODriveWheels(WheelBase):
                                                              f"{got:g} s, not as written ({o.watchdog_timeout:g} s)")
         self._arm_watchdog = bool(self.restore)
 
-    def _enable_watchdog(self):
+    def _enable_watchdog(self, fresh: dict):
         """The first step: the torque command just sent fed the watchdog; now it is enabled and
         read back (the master's setup of other components between closed loop and the first
         step is not fed: the watchdog starts with the run)."""
@@ -248,7 +250,7 @@ class ODriveWheels(WheelBase):
         for n in self.nodes:
             self._write(n, ep.ENABLE_WATCHDOG, True)
         for n in self.nodes:
-            if not self._read(n, ep.ENABLE_WATCHDOG):
+            if not self._read(n, ep.ENABLE_WATCHDOG, fresh):  # estimates arriving meanwhile count for the step
                 raise BridgeProtocolError(self.name, self.t, f"{self.drive_name(n)}: enable_watchdog read back "
                                                              "false after it was written true")
 
@@ -288,9 +290,9 @@ class ODriveWheels(WheelBase):
         if self.o.encoder == "request":
             for node in self.nodes:
                 self._send(node, GET_ENCODER_ESTIMATES, remote=True)
-        if self._arm_watchdog:
-            self._enable_watchdog()
         fresh: dict = {}
+        if self._arm_watchdog:
+            self._enable_watchdog(fresh)
         if self.o.encoder == "request" or self.o.lockstep:  # one estimate per drive after this command
             self._wait(lambda: len(fresh) == 2, "encoder estimates", fresh)
         while (msg := self.bus.recv(timeout=0.0)) is not None:  # drained: the newest sample counts

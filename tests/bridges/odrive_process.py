@@ -1,5 +1,6 @@
-"""The simulated ODrive pair served by another process (``python -m bridges.odrive.sim``) on
-a real bus, the leader's plant on it in this master, against the all-FMU run.
+"""The simulated ODrive pair served by another process (``python -m bridges.odrive.sim
+--lockstep``: the bit-exact comparison; the free-running pair is scripts/drives.py's) on a real
+bus, the leader's plant on it in this master, against the all-FMU run.
 
     python tests/bridges/odrive_process.py --interface socketcan --channel vcan0 --stop 10
 
@@ -51,11 +52,12 @@ def main():
 
     local = run()
     sim = subprocess.Popen([sys.executable, "-m", "bridges.odrive.sim", "--interface", args.interface, "--channel",
-                            args.channel, "--x0", *map(str, X0)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            args.channel, "--x0", *map(str, X0), "--lockstep"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True, cwd=ROOT)
     output = Output(sim)
     try:  # no wait here: the master waits for the drives' heartbeats (start_timeout)
         res = run({"transport": "odrive", "interface": args.interface, "channel": args.channel, "timeout": 2.0,
+                   "lockstep": True,
                    "start_timeout": 120.0})
     except Exception as exc:  # reported with what the drives printed
         res = exc
