@@ -117,7 +117,8 @@ def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
     finally:
         stop_all([sim])
     res = {"case": "fresh", "drive": drive, "scenario": base, "rate_ms": rate if drive == "odrive" else None,
-           "exit": proc.returncode, "error": (summary or {}).get("error") or proc.stderr.strip()[-300:] or None}
+           "exit": proc.returncode, "error": (summary or {}).get("error") if summary else proc.stderr.strip()[-300:],
+           "warnings": [ln for ln in proc.stderr.splitlines() if ln.startswith("WARNING")][:5]}
     if summary is None:
         return res | {"ok": False}
     st = summary["stats"]["remote"]["leader.plant"]
