@@ -166,6 +166,10 @@ class WheelBase(Component):
         self.stall_warned: set = set()
         self.ages = {n: 0.0 for n in nodes}
         self.feedback: Feedback | None = None
+        self.sample_at = "end"  # free-running feedback: read at the end of the step ("end") or at its call
+        self.guard = 0.002  # [s] "end": read this long before the end of the period (the master's own work)
+        self._epoch = None  # perf_counter time of simulated time 0 on the plant's own clock
+        self._end = None  # "end": the wall time (perf_counter) this step's feedback is read at
         self.nodes = tuple(nodes)  # (right, left)
         self.side = dict(zip(self.nodes, ("right", "left")))
         self.gear = dict(zip(self.nodes, pair(gear_ratio)))
@@ -227,6 +231,12 @@ class WheelBase(Component):
         tr, tl = wheel_torques(self.in_values.get("torque.tau_v", 0.0), self.in_values.get("torque.tau_w", 0.0),
                                self.p)
         tm = {self.nodes[0]: self.motor_torque(self.nodes[0], tr), self.nodes[1]: self.motor_torque(self.nodes[1], tl)}
+        if self.sample_at == "end":  # the step lasts its period on the wall clock, as the hardware does
+            # the plant's clock: the earliest a step was called (the master's pacer releases each
+            # step on its own clock; the work before this step delays the call, never advances it)
+            now = time.perf_counter()
+            self._epoch = now - t if self._epoch is None else min(self._epoch, now - t)
+            self._end = self._epoch + t + h - self.guard
         w = self._exchange(tm)
         if self.feedback is not None:
             self.ages = self.feedback.check(t, h)

@@ -133,7 +133,8 @@ def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
     ref_delay = ref_lead["detection_delay"] if base.startswith("paper1") else ref_lead["aux_detection_delay"]
     early = [r for r, i in summary["robots"].items() if (i["alarm_time"] is not None and i["alarm_time"] < onset)
              or (i["aux_alarm_time"] is not None and i["aux_alarm_time"] < onset)]
-    res |= {"ages_ms": ages, "stale_samples": st["stale_samples"], "overruns": summary["stats"].get("realtime", {}).get("overruns"),
+    overruns = summary["stats"].get("realtime", {}).get("overruns")
+    res |= {"ages_ms": ages, "stale_samples": st["stale_samples"], "overruns": overruns,
             "leader_pose_dev_vs_all_fmu_m": round(dev, 5),
             "leader_tracking_last20_m": round(lead["mean_tracking_error_last_20s"], 5),
             "all_fmu_tracking_last20_m": round(ref_lead["mean_tracking_error_last_20s"], 5),
@@ -199,7 +200,7 @@ def loss(drive, a, work, fmus) -> dict:
 
 def cia402_loss(frames):
     """CiA 402: the time from the master's last heartbeat to each drive's EMCY 8130h."""
-    from bridges.cia402.drive import MASTER_NODE, MASTER_HEARTBEAT_LOSS
+    from bridges.cia402.drive import MASTER_HEARTBEAT_LOSS, MASTER_NODE
 
     hb = [m.timestamp for m in frames if m.arbitration_id == 0x700 + MASTER_NODE]
     out = {}

@@ -31,6 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from scripts.netns import in_namespace  # noqa: E402
+
 SIDES = ("zenoh", "can", "gateway", "odrive", "cia402")
 GROUPS = {"can": "239.74.163.11", "gateway": "239.74.163.12", "odrive": "239.74.163.13", "cia402": "239.74.163.14"}
 X0 = (0.0, 0.0, 0.0, 0.0, 0.0)  # the simulated robot starts where the formation's leader does

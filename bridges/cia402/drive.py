@@ -35,6 +35,18 @@ from ..can import open_bus
 from ..can.buses import claim_ids, release_ids
 from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
 from ..wheelbase import Feedback, WheelBase, pair
+from .configure import map_pdos, watch_master
+from .objects import (
+    COB_FUNCTIONS,
+    CST,
+    CST_BIT,
+    MODE_BITS,
+    MODE_NAMES,
+    REQUIRED,
+    TQ,
+    TQ_BIT,
+    emcy_name,
+)
 from .states import (
     DISABLE_VOLTAGE,
     ENABLE_OPERATION,
@@ -51,26 +63,6 @@ from .states import (
 
 logger = logging.getLogger(__name__)
 EDS = Path(__file__).with_name("drive.eds")
-CST, TQ = 10, 4  # modes of operation: cyclic synchronous torque, profile torque
-MODE_NAMES = {CST: "cyclic synchronous torque", TQ: "profile torque"}
-CST_BIT, TQ_BIT = 1 << 9, 1 << 3  # 6502h supported drive modes
-MODE_BITS = ((1 << 0, "profile position (1)"), (1 << 1, "velocity (2)"), (1 << 2, "profile velocity (3)"),
-             (1 << 3, "profile torque (4)"), (1 << 5, "homing (6)"), (1 << 6, "interpolated position (7)"),
-             (1 << 7, "cyclic synchronous position (8)"), (1 << 8, "cyclic synchronous velocity (9)"),
-             (1 << 9, "cyclic synchronous torque (10)"))
-ABORT_CODES = {"fault": 1, "disable voltage": 2, "quick stop": 3}  # 6007h abort connection option codes
-REQUIRED = {0x6040: "controlword", 0x6041: "statusword", 0x6060: "modes of operation",
-            0x6061: "modes of operation display", 0x6071: "target torque", 0x606C: "velocity actual value"}
-MASTER_NODE = 127  # the default node id of this master's heartbeat (option master_node_id)
-MASTER_HEARTBEAT_LOSS = 0x8130  # EMCY: life guard or heartbeat error (CiA 301)
-EMCY_CLASSES = (((0x0000, 0x00FF), "error reset or no error"), ((0x1000, 0x1FFF), "generic error"),
-                ((0x2000, 0x2FFF), "current"), ((0x3000, 0x3FFF), "voltage"), ((0x4000, 0x4FFF), "temperature"),
-                ((0x5000, 0x5FFF), "device hardware"), ((0x6000, 0x6FFF), "device software"),
-                ((0x7000, 0x7FFF), "additional modules"), ((0x8000, 0x8FFF), "monitoring or communication"),
-                ((0x9000, 0x9FFF), "external error"), ((0xF000, 0xFEFF), "additional functions"))
-COB_FUNCTIONS = (0x080, 0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x480, 0x500, 0x580, 0x600, 0x700)  # + node id
-
-
 class _Quiet(logging.Filter):
     """Drops canopen's report of an SDO transfer that timed out (start-up polls a booting drive)."""
 
@@ -86,6 +78,7 @@ class CiA402Wheels(WheelBase):
         super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit,
                          o.stall_torque, o.stall_time)
         self.o, self.timeout = o, o.timeout
+        self.sample_at, self.guard = ("lockstep" if o.lockstep else o.sample_at), o.guard
         self.where = f"{o.interface}:{o.channel}"
         eds = str(o.eds or EDS)
         try:
@@ -216,62 +209,6 @@ class CiA402Wheels(WheelBase):
             self._refuse(n, f"no {index:04X}h ({what}) in its EDS: give option {option}")
         return None, None
 
-    def _map(self, n, d):
-        """RPDO1 = controlword, target torque; TPDO1 = statusword, velocity actual value (and
-        torque actual value where the drive has 6077), transmission type 1 (every SYNC), written
-        over SDO and read back."""
-        sync_rx = 1 if self.mode == CST else 255  # CST: applied at the next SYNC; profile torque: on arrival
-        want_rx = [0x6040, 0x6071]
-        want_tx = [0x6041, 0x606C] + ([0x6077] if 0x6077 in d.object_dictionary else [])
-        for idx in want_rx + want_tx:
-            if idx not in d.object_dictionary:
-                self._refuse(n, f"no {idx:04X}h in its EDS: it cannot be mapped to a PDO")
-        for pdos, want, trans in ((d.rpdo, want_rx, sync_rx), (d.tpdo, want_tx, 1)):
-            pdos.read()  # the drive's own mapping, over SDO
-            pm = pdos[1]
-            pm.clear()
-            for idx in want:
-                pm.add_variable(idx)
-            pm.trans_type = trans
-            pm.enabled = True
-            pm.save()
-        d.rpdo.read()
-        d.tpdo.read()  # read back
-        for pdos, want, trans in ((d.rpdo, want_rx, sync_rx), (d.tpdo, want_tx, 1)):
-            pm = pdos[1]
-            got = [v.od.index for v in pm.map]
-            if got != want or pm.trans_type != trans or not pm.enabled:
-                self._refuse(n, f"{'RPDO1' if pdos is d.rpdo else 'TPDO1'} read back as "
-                                f"{[hex(i) for i in got]}, transmission type {pm.trans_type}, "
-                                f"{'enabled' if pm.enabled else 'disabled'}: not as written")
-        d.tpdo[1].add_callback(lambda m, n=n: self._on_tpdo(n, m))
-
-    def _watch_master(self, n, d):
-        """The drive's heartbeat consumer (1016 sub 1) watches this master's heartbeat; 6007 says
-        what a lost master means; the drive's own heartbeat (1017) is watched here."""
-        o = self.o
-        if o.heartbeat_timeout > 0:
-            if 0x1016 not in d.object_dictionary:
-                logger.warning("%s: %s has no heartbeat consumer (1016): a master that dies leaves it running",
-                               self.name, self.drive_name(n))
-            else:
-                self.restore.setdefault(n, {})[(0x1016, 1)] = d.sdo[0x1016][1].raw
-                word = (o.master_node_id << 16) | int(round(o.heartbeat_timeout * 1000))
-                d.sdo[0x1016][1].raw = word
-                if d.sdo[0x1016][1].raw != word:
-                    self._refuse(n, "1016 sub 1 (heartbeat consumer) read back differently from what was written")
-            if 0x6007 not in d.object_dictionary:
-                logger.warning("%s: %s has no 6007 (abort connection option): what it does when the master is "
-                               "lost is its own default", self.name, self.drive_name(n))
-            else:
-                code = ABORT_CODES[o.on_master_loss]
-                self.restore.setdefault(n, {})[(0x6007, 0)] = d.sdo[0x6007].raw
-                d.sdo[0x6007].raw = code
-                if d.sdo[0x6007].raw != code:
-                    self._refuse(n, "6007 (abort connection option) read back differently from what was written")
-        if o.heartbeat_ms and 0x1017 in d.object_dictionary:
-            d.sdo[0x1017].raw = o.heartbeat_ms
-
     def _startup(self):
         self._boot()
         o = self.o
@@ -297,8 +234,8 @@ class CiA402Wheels(WheelBase):
                 self.rated[n] = rated if rated is not None else d.sdo[0x6076].raw / 1000.0  # N m
                 inc, src = self._object(n, d, 0x608F, "encoder_resolution", "position encoder resolution")
                 self.increments[n] = inc if inc is not None else d.sdo[0x608F][1].raw / d.sdo[0x608F][2].raw
-                self._map(n, d)
-                self._watch_master(n, d)
+                map_pdos(self, n, d)
+                watch_master(self, n, d)
                 if decode_status(d.sdo[0x6041].raw) == FAULT:
                     d.sdo[0x6040].raw = FAULT_RESET
                     self._to(n, DISABLE_VOLTAGE, SWITCH_ON_DISABLED)
@@ -314,18 +251,10 @@ class CiA402Wheels(WheelBase):
             raise BridgeTimeout(self.name, self.t, f"CiA 402 drives {self.nodes} on {self.where}: {exc}") from None
         self.feedback.reset()
 
-    def _exchange(self, motor_torques):
+    def _sync(self) -> dict:
+        """One SYNC; both TPDOs (node -> statusword, velocity, receive time)."""
         self._fresh.clear()
         self._got.clear()
-        for n, d in self.drives.items():
-            pm = motor_torques[n] / self.rated[n] * 1000.0
-            if abs(pm) > 32767:
-                self.counters.add("saturated")
-                pm = math.copysign(32767, pm)
-            d.rpdo[1][0x6040].raw = ENABLE_OPERATION
-            d.rpdo[1][0x6071].raw = int(round(pm))
-            d.rpdo[1].transmit()
-            self.counters.add("sent")
         sent = time.time()
         self.network.sync.transmit()
         deadline = time.perf_counter() + self.timeout
@@ -337,13 +266,30 @@ class CiA402Wheels(WheelBase):
                 missing = [self.drive_name(n) for n in self.nodes if n not in self._fresh]
                 raise BridgeTimeout(self.name, self.t, f"no TPDO from {' and '.join(missing)} within "
                                                        f"{self.timeout:g} s of SYNC")
-        out = {}
         fresh = dict(self._fresh)
         self.sync_latency.append(max(0.0, max(ts for _, _, ts in fresh.values()) - sent))
-        for n, (sw, vel, ts) in fresh.items():
+        for n, (sw, _, _) in fresh.items():
             state = decode_status(sw)
             if state != OPERATION_ENABLED:
                 raise BridgeProtocolError(self.name, self.t, f"{self._drive(n, state)} (the run stops)")
+        return fresh
+
+    def _exchange(self, motor_torques):
+        for n, d in self.drives.items():
+            pm = motor_torques[n] / self.rated[n] * 1000.0
+            if abs(pm) > 32767:
+                self.counters.add("saturated")
+                pm = math.copysign(32767, pm)
+            d.rpdo[1][0x6040].raw = ENABLE_OPERATION
+            d.rpdo[1][0x6071].raw = int(round(pm))
+            d.rpdo[1].transmit()
+            self.counters.add("sent")
+        fresh = self._sync()  # the targets latched (cyclic synchronous), the actual values of now
+        if self.sample_at == "end":  # the torque acts for the period, then a second SYNC samples its effect
+            time.sleep(max(0.0, self._end - time.perf_counter()))
+            fresh = self._sync()
+        out = {}
+        for n, (_, vel, ts) in fresh.items():
             out[n] = self.wheel_speed(n, vel / self.increments[n])
             self.feedback.sample(n, out[n], ts)
             self.counters.add("received")
@@ -406,14 +352,6 @@ class _ErrorFrames(can.Listener):
             self.owner.feedback.error_frame(msg, self.owner.where)
 
 
-def emcy_name(code: int) -> str:
-    """CiA 301's name of an EMCY error code's class."""
-    for (lo, hi), name in EMCY_CLASSES:
-        if lo <= code <= hi:
-            return name
-    return "device specific" if code >= 0xFF00 else "unknown class"
-
-
 @dataclass(frozen=True)
 class CiA402Options:
     """``[remote."<robot>.plant"]`` with ``transport = "cia402"``: the plant's wheels are two
@@ -436,6 +374,9 @@ class CiA402Options:
     stale_steps: int = checks.opt(10, checks.whole(1, 10 ** 9))
     stall_torque: float = checks.opt(0.05, checks.real(0.0, 1e6))  # [N m] plausibility (see ODrive)
     stall_time: float = checks.opt(2.0, checks.positive(1e6))
+    sample_at: str = checks.opt("end", checks.one_of("end", "start"))  # "end": a second SYNC ends each step
+    lockstep: bool = checks.opt(False, checks.flag)  # one SYNC per step, no wait (the lockstep simulated pair)
+    guard: float = checks.opt(0.004, checks.real(0.0, 1.0))  # [s] "end": the second SYNC this long before the end
     gear_ratio: object = checks.opt(1.0, checks.per_wheel(0.0, 1e6))  # motor turns per wheel turn
     direction: object = checks.opt(1, checks.per_wheel_sign)
     torque_limit: object = checks.opt(math.inf, checks.per_wheel(0.0, math.inf))  # [N m] at the motor

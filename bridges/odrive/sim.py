@@ -312,7 +312,7 @@ def main(argv=None) -> int:
         ap.add_argument("--encoder-rate-ms", type=int, default=10)
         ap.add_argument("--physics-hz", type=float, default=1000.0)
         ap.add_argument("--silent-at", type=float, help="the fault node falls silent this long after closed loop [s]")
-        ap.add_argument("--bus-off-at", type=float, help="an error frame reporting bus-off, this long after closed loop")
+        ap.add_argument("--bus-off-at", type=float, help="an error frame: bus-off, this long after closed loop")
 
     return serve_simulated_pair("odrive", lambda bus, a: SimulatedODrivePair(
         bus, tuple(a.nodes), x0=tuple(a.x0), firmware=a.firmware, encoder=a.encoder, fault_at=a.fault_at,

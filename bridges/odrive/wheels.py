@@ -53,14 +53,14 @@ from .cansimple import (
     GET_ENCODER_ESTIMATES,
     GET_VERSION,
     HEARTBEAT,
-    RX_SDO,
-    TX_SDO,
     IDLE,
     PASSTHROUGH,
+    RX_SDO,
     SET_AXIS_STATE,
     SET_CONTROLLER_MODE,
     SET_INPUT_TORQUE,
     TORQUE_CONTROL,
+    TX_SDO,
     CanSimple,
     CanSimpleError,
 )
@@ -76,6 +76,8 @@ class ODriveWheels(WheelBase):
         super().__init__(name, describe_fmu(spec.source)[1], o.node_ids, o.gear_ratio, o.direction, o.torque_limit,
                          o.stall_torque, o.stall_time)
         self.o = o
+        self.sample_at = "lockstep" if o.lockstep or o.replay else o.sample_at
+        self.guard = o.guard
         self.codec = CanSimple(o.firmware)
         try:
             self.endpoints = (ep.load(o.endpoints) if o.endpoints else ep.SHIPPED.get(o.firmware)) \
@@ -287,12 +289,18 @@ class ODriveWheels(WheelBase):
         self._pace()
         for node in self.nodes:
             self._send(node, SET_INPUT_TORQUE, Input_Torque=motor_torques[node])
-        if self.o.encoder == "request":
-            for node in self.nodes:
-                self._send(node, GET_ENCODER_ESTIMATES, remote=True)
         fresh: dict = {}
         if self._arm_watchdog:
             self._enable_watchdog(fresh)
+        if self.sample_at == "end":  # the torque acts for the period; what the drives send meanwhile is read
+            while (left := self._end - time.perf_counter()) > 0:
+                msg = self.bus.recv(timeout=left)
+                if msg is not None:
+                    self._handle(msg, fresh, True)
+            fresh.clear()
+        if self.o.encoder == "request":
+            for node in self.nodes:
+                self._send(node, GET_ENCODER_ESTIMATES, remote=True)
         if self.o.encoder == "request" or self.o.lockstep:  # one estimate per drive after this command
             self._wait(lambda: len(fresh) == 2, "encoder estimates", fresh)
         while (msg := self.bus.recv(timeout=0.0)) is not None:  # drained: the newest sample counts
@@ -305,7 +313,7 @@ class ODriveWheels(WheelBase):
     def _pace(self):
         """Drives on their own clock need a run paced to the wall clock (``realtime = 1``): one
         warning when 100 steps went by in less than half their simulated time."""
-        if self.o.lockstep:
+        if self.o.lockstep or self.sample_at == "end":  # lockstep, or a step that lasts its period
             return
         if self._wall0 is None:
             self._wall0 = (time.perf_counter(), self.t)
@@ -364,6 +372,8 @@ class ODriveOptions:
     firmware: str = checks.opt("0.6.10", checks.one_of(*FIRMWARES))  # which of ODrive's DBCs
     encoder: str = checks.opt("cyclic", checks.one_of("cyclic", "request"))  # estimates sent or asked for
     lockstep: bool = checks.opt(False, checks.flag)  # drives that answer each torque command (the lockstep sim)
+    sample_at: str = checks.opt("end", checks.one_of("end", "start"))  # feedback read at the end of the step
+    guard: float = checks.opt(0.002, checks.real(0.0, 1.0))  # [s] "end": read this long before the period ends
     max_age: float | None = checks.opt(None, checks.positive(60.0))  # [s] feedback older is stale (2 loop periods)
     stale_steps: int = checks.opt(10, checks.whole(1, 10 ** 9))  # stale steps in a row that stop the run
     heartbeat_rate_ms: int | None = checks.opt(None, checks.whole(1, 60000))  # the drives' (read from 0.6 drives)

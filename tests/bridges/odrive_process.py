@@ -52,8 +52,8 @@ def main():
 
     local = run()
     sim = subprocess.Popen([sys.executable, "-m", "bridges.odrive.sim", "--interface", args.interface, "--channel",
-                            args.channel, "--x0", *map(str, X0), "--lockstep"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                           text=True, cwd=ROOT)
+                            args.channel, "--x0", *map(str, X0), "--lockstep"], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     output = Output(sim)
     try:  # no wait here: the master waits for the drives' heartbeats (start_timeout)
         res = run({"transport": "odrive", "interface": args.interface, "channel": args.channel, "timeout": 2.0,

@@ -27,7 +27,8 @@ def run(fmu_dir, stop, drives=True, **sim_kw):
     if drives:
         chan = f"cia402-{uuid.uuid4().hex[:8]}"
         sim = SimulatedCiA402Pair(can.Bus(interface="virtual", channel=chan), x0=X0, clock="lockstep", **sim_kw)
-        s.components["plant"].remote = {"transport": "cia402", "interface": "virtual", "channel": chan}
+        s.components["plant"].remote = {"transport": "cia402", "interface": "virtual", "channel": chan,
+                                        "lockstep": True}
         comps["plant"] = CiA402Wheels("plant", s.components["plant"])
     m = Master(s, comps, 0.01, 0.0, stop, record=REC)
     try:

@@ -28,7 +28,7 @@ def start(fmu_dir, eds, stop=1.0, sim_kw=None, **remote):
     chan = f"eds-{uuid.uuid4().hex[:8]}"
     sim = SimulatedCiA402Pair(can.Bus(interface="virtual", channel=chan), eds=eds, clock="lockstep", **(sim_kw or {}))
     s.components["plant"].remote = {"transport": "cia402", "interface": "virtual", "channel": chan, "eds": str(eds),
-                                    **remote}
+                                    "lockstep": True, **remote}
     comps = {n: LocalFMU(n, c.source) for n, c in s.components.items()}
     comps["plant"] = plant = CiA402Wheels("plant", s.components["plant"])
     m = Master(s, comps, 0.01, 0.0, stop, record=[("plant", "pose.x")])
