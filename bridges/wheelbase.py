@@ -66,6 +66,7 @@ class Feedback:
         self.owner, self.max_age, self.stale_steps, self.heartbeat_s = owner, max_age, stale_steps, heartbeat_s
         self.clock = clock  # a replay's recorded time, else the wall clock
         self.latest = {n: None for n in owner.nodes}  # node -> (value, receive time [s, time.time()])
+        self.before = {n: None for n in owner.nodes}  # node -> the sample before the latest
         self.heard = {n: None for n in owner.nodes}  # node -> the time of its last heartbeat
         self.streak = {n: 0 for n in owner.nodes}
         self.warned: set = set()
@@ -83,7 +84,19 @@ class Feedback:
     def sample(self, node, value, ts: float) -> None:
         cur = self.latest[node]
         if cur is None or ts >= cur[1]:
+            if cur is not None and ts > cur[1]:
+                self.before[node] = cur
             self.latest[node] = (value, ts)
+
+    def value(self, node, extrapolate: bool):
+        """The newest sample; with ``extrapolate``, carried to now along the slope of the last two
+        samples (drives that send on their own clock: a sample up to one of their periods old,
+        a step with no new sample, are compensated to first order)."""
+        v, ts = self.latest[node]
+        prev = self.before[node]
+        if not extrapolate or prev is None or ts - prev[1] < 5e-4 or ts - prev[1] > 0.1:
+            return v
+        return v + (v - prev[0]) / (ts - prev[1]) * min(max(0.0, self.clock() - ts), ts - prev[1])
 
     def heartbeat(self, node, ts: float) -> None:
         self.heard[node] = ts

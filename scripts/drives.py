@@ -140,7 +140,8 @@ def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
             "all_fmu_tracking_last20_m": round(ref_lead["mean_tracking_error_last_20s"], 5),
             "residual_floor_before_onset": lead["residual_peak_before_onset"],
             "all_fmu_floor_before_onset": ref_lead["residual_peak_before_onset"], "false_alarms": early,
-            "alarm_delay_s": delay, "all_fmu_alarm_delay_s": ref_delay}
+            "alarm_delay_s": delay, "all_fmu_alarm_delay_s": ref_delay,
+            "leader_alarm_times": [lead["alarm_time"], lead["aux_alarm_time"]]}
     if drive == "cia402":
         res["sync_to_pdo_ms"] = st.get("sync_to_pdo_ms")
     res["ok"] = (summary["status"] == "ok" and worst < 2 * H * 1e3 and not early and delay is not None

@@ -308,7 +308,8 @@ class ODriveWheels(WheelBase):
         latest = self.feedback.latest
         if any(latest[n] is None for n in self.nodes):  # the first step: the first estimates
             self._wait(lambda: all(latest[n] is not None for n in self.nodes), "encoder estimates", fresh)
-        return {n: latest[n][0] for n in self.nodes}
+        carry = self.o.extrapolate and self.o.encoder == "cyclic" and self.sample_at != "lockstep"
+        return {n: self.feedback.value(n, carry) for n in self.nodes}
 
     def _pace(self):
         """Drives on their own clock need a run paced to the wall clock (``realtime = 1``): one
@@ -374,6 +375,7 @@ class ODriveOptions:
     lockstep: bool = checks.opt(False, checks.flag)  # drives that answer each torque command (the lockstep sim)
     sample_at: str = checks.opt("end", checks.one_of("end", "start"))  # feedback read at the end of the step
     guard: float = checks.opt(0.002, checks.real(0.0, 1.0))  # [s] "end": read this long before the period ends
+    extrapolate: bool = checks.opt(True, checks.flag)  # cyclic estimates carried to the read time (their slope)
     max_age: float | None = checks.opt(None, checks.positive(60.0))  # [s] feedback older is stale (2 loop periods)
     stale_steps: int = checks.opt(10, checks.whole(1, 10 ** 9))  # stale steps in a row that stop the run
     heartbeat_rate_ms: int | None = checks.opt(None, checks.whole(1, 60000))  # the drives' (read from 0.6 drives)
