@@ -88,15 +88,18 @@ class Feedback:
                 self.before[node] = cur
             self.latest[node] = (value, ts)
 
-    def value(self, node, extrapolate: bool):
-        """The newest sample; with ``extrapolate``, carried to now along the slope of the last two
-        samples (drives that send on their own clock: a sample up to one of their periods old,
-        a step with no new sample, are compensated to first order)."""
+    def value(self, node, extrapolate: bool, lead: float = 0.0):
+        """The newest sample; with ``extrapolate``, carried along the slope of the last two
+        samples to ``lead`` s after now: the instant the next torque goes out, where the step
+        that the co-simulation promises ends (a sample up to one drive period old, a step with
+        no new sample, the master's own work between read and next command: compensated to
+        first order, over at most one sample interval)."""
         v, ts = self.latest[node]
         prev = self.before[node]
         if not extrapolate or prev is None or ts - prev[1] < 5e-4 or ts - prev[1] > 0.1:
             return v
-        return v + (v - prev[0]) / (ts - prev[1]) * min(max(0.0, self.clock() - ts), ts - prev[1])
+        span = min(max(0.0, self.clock() + lead - ts), ts - prev[1])
+        return v + (v - prev[0]) / (ts - prev[1]) * span
 
     def heartbeat(self, node, ts: float) -> None:
         self.heard[node] = ts
@@ -183,6 +186,7 @@ class WheelBase(Component):
         self.guard = 0.002  # [s] "end": read this long before the end of the period (the master's own work)
         self._epoch = None  # perf_counter time of simulated time 0 on the plant's own clock
         self._end = None  # "end": the wall time (perf_counter) this step's feedback is read at
+        self.lead = 0.0  # [s] "end": from the read to when the next step's torque goes out (estimated)
         self.nodes = tuple(nodes)  # (right, left)
         self.side = dict(zip(self.nodes, ("right", "left")))
         self.gear = dict(zip(self.nodes, pair(gear_ratio)))
@@ -250,6 +254,7 @@ class WheelBase(Component):
             now = time.perf_counter()
             self._epoch = now - t if self._epoch is None else min(self._epoch, now - t)
             self._end = self._epoch + t + h - self.guard
+            self.lead = self.guard + (now - self._epoch - t)  # the read -> the next torque, as this step
         w = self._exchange(tm)
         if self.feedback is not None:
             self.ages = self.feedback.check(t, h)

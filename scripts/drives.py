@@ -107,8 +107,10 @@ def stop_all(procs):
 
 
 def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
-    extra = ["--encoder-rate-ms", str(rate)] if drive == "odrive" else []
-    scen = scenario(work / f"{base}_{drive}_{rate}.toml", base, a.stop, a.onset, remote_of(drive))
+    rtr = rate == "rtr"  # estimates asked for (RTR) at the read, not sent on the drive's clock
+    extra = (["--encoder", "request"] if rtr else ["--encoder-rate-ms", str(rate)]) if drive == "odrive" else []
+    remote = remote_of(drive, **({"encoder": "request"} if rtr else {}))
+    scen = scenario(work / f"{base}_{drive}_{rate}.toml", base, a.stop, a.onset, remote)
     sim = subprocess.Popen(sim_command(drive, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            cwd=ROOT)
     try:
@@ -141,7 +143,8 @@ def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
             "residual_floor_before_onset": lead["residual_peak_before_onset"],
             "all_fmu_floor_before_onset": ref_lead["residual_peak_before_onset"], "false_alarms": early,
             "alarm_delay_s": delay, "all_fmu_alarm_delay_s": ref_delay,
-            "leader_alarm_times": [lead["alarm_time"], lead["aux_alarm_time"]]}
+            "leader_alarm_times": [lead["alarm_time"], lead["aux_alarm_time"]],
+            "aux_peak_after_arm": lead["aux_residual_peak"], "all_fmu_aux_peak": ref_lead["aux_residual_peak"]}
     if drive == "cia402":
         res["sync_to_pdo_ms"] = st.get("sync_to_pdo_ms")
     res["ok"] = (summary["status"] == "ok" and worst < 2 * H * 1e3 and not early and delay is not None
@@ -248,7 +251,8 @@ def main(argv=None) -> int:
     ap.add_argument("--onset", type=float, help="move the attacks' onset here (default: the scenario's, 90 s)")
     ap.add_argument("--only", default="fresh,loss,faults")
     ap.add_argument("--drives", default="odrive")
-    ap.add_argument("--rates", default="10,2", help="ODrive encoder_msg_rate_ms values of the fresh runs")
+    ap.add_argument("--rates", default="10,2,rtr", help="ODrive encoder_msg_rate_ms values of the fresh runs "
+                                                       "(rtr: estimates asked for at the read)")
     ap.add_argument("--loss-after", type=float, default=4.0, help="wall seconds of run before the SIGKILL")
     ap.add_argument("--fmus")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
@@ -270,7 +274,8 @@ def main(argv=None) -> int:
             for base in ("paper1_case1", "paper2_covert1"):
                 ref = reference(base, a, work, fmus)
                 for drive in drives:
-                    for rate in ([int(r) for r in a.rates.split(",")] if drive == "odrive" else [None]):
+                    for rate in ([r if r == "rtr" else int(r) for r in a.rates.split(",")] if drive == "odrive"
+                                 else [None]):
                         rows.append(fresh(drive, base, rate, a, work, fmus, ref))
                         print(json.dumps(rows[-1]), flush=True)
         for drive in drives:

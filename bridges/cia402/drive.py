@@ -286,14 +286,15 @@ class CiA402Wheels(WheelBase):
             self.counters.add("sent")
         fresh = self._sync()  # the targets latched (cyclic synchronous), the actual values of now
         if self.sample_at == "end":  # the torque acts for the period, then a second SYNC samples its effect
+            for n, (_, vel, ts) in fresh.items():
+                self.feedback.sample(n, self.wheel_speed(n, vel / self.increments[n]), ts)
             time.sleep(max(0.0, self._end - time.perf_counter()))
             fresh = self._sync()
-        out = {}
         for n, (_, vel, ts) in fresh.items():
-            out[n] = self.wheel_speed(n, vel / self.increments[n])
-            self.feedback.sample(n, out[n], ts)
+            self.feedback.sample(n, self.wheel_speed(n, vel / self.increments[n]), ts)
             self.counters.add("received")
-        return out
+        carry = self.o.extrapolate and self.sample_at == "end"
+        return {n: self.feedback.value(n, carry, self.lead) for n in self.nodes}
 
     def terminate(self):
         """Target torque 0 and disable voltage (a faulted drive reset first) to both drives, NMT
@@ -376,6 +377,7 @@ class CiA402Options:
     stall_time: float = checks.opt(2.0, checks.positive(1e6))
     sample_at: str = checks.opt("end", checks.one_of("end", "start"))  # "end": a second SYNC ends each step
     lockstep: bool = checks.opt(False, checks.flag)  # one SYNC per step, no wait (the lockstep simulated pair)
+    extrapolate: bool = checks.opt(True, checks.flag)  # "end": carried to the next command along the slope
     guard: float = checks.opt(0.004, checks.real(0.0, 1.0))  # [s] "end": the second SYNC this long before the end
     gear_ratio: object = checks.opt(1.0, checks.per_wheel(0.0, 1e6))  # motor turns per wheel turn
     direction: object = checks.opt(1, checks.per_wheel_sign)

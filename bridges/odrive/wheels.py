@@ -309,7 +309,7 @@ class ODriveWheels(WheelBase):
         if any(latest[n] is None for n in self.nodes):  # the first step: the first estimates
             self._wait(lambda: all(latest[n] is not None for n in self.nodes), "encoder estimates", fresh)
         carry = self.o.extrapolate and self.o.encoder == "cyclic" and self.sample_at != "lockstep"
-        return {n: self.feedback.value(n, carry) for n in self.nodes}
+        return {n: self.feedback.value(n, carry, self.lead if self.sample_at == "end" else 0.0) for n in self.nodes}
 
     def _pace(self):
         """Drives on their own clock need a run paced to the wall clock (``realtime = 1``): one

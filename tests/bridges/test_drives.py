@@ -2,7 +2,8 @@
 free-running simulated ODrives and CiA 402 drives, each pair its own process on python-can
 udp_multicast in a network namespace, the master `formation run` paced to the wall clock.
 
-- fresh feedback: the FDI scenario (paper1_case1) and the covert one (paper2_covert1), attacks
+- fresh feedback (ODrive estimates every 2 ms, the rate the README asks for): the FDI scenario
+  (paper1_case1) and the covert one (paper2_covert1), attacks
   moved to t = 11 s, 14 s runs: the sample age stays under two loop periods (p99), no alarm
   before onset (the residual floor under half the threshold), the FDI alarm and the covert
   attack's aux alarm within 0.1 s of onset, tracking close to the all-FMU run;
@@ -10,8 +11,8 @@ udp_multicast in a network namespace, the master `formation run` paced to the wa
   (0.2 s), measured on a bus recording made by python-can's logger in another process;
 - faults: a drive that falls silent and a bus-off each stop the run with one line naming it.
 
-The full version (150 s, attacks at 90 s, estimates at 10 ms and 2 ms) is the script's
-default; its figures are in the README."""
+The full version (150 s, attacks at 90 s, estimates at 10 ms, 2 ms and on request) is the
+script's default; its figures are in the README."""
 
 import json
 import subprocess
@@ -31,7 +32,7 @@ def rows(fmu_dir):
     if not available():
         pytest.skip("udp_multicast between processes runs in a network namespace: needs root and iproute2")
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "drives.py"), "--stop", "14", "--onset", "11",
-                           "--rates", "10", "--drives", "odrive,cia402", "--fmus", str(fmu_dir)],
+                           "--rates", "2", "--drives", "odrive,cia402", "--fmus", str(fmu_dir)],
                           capture_output=True, text=True, timeout=1800, cwd=ROOT)
     out = [json.loads(ln) for ln in proc.stdout.splitlines() if ln.startswith("{")]
     assert out and "cases" in out[-1], proc.stdout[-3000:] + proc.stderr[-3000:]
