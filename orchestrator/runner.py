@@ -15,7 +15,7 @@ import numpy as np
 from fmus.names import CART, ROLES
 
 from .analysis import default_record, generic_summary, is_formation, leader_of, residual_record, robots_of, summarize
-from .core import checks, interrupt
+from .core import checks, interrupt, transports
 from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from .core.master import Master, Result
@@ -179,6 +179,11 @@ def _record(sc: Scenario, system):
     if not is_formation(system) or sc.run.record == "all":
         return "all"
     rec = default_record(system) + (residual_record(system) if sc.run.record == "detectors" else [])
+    # outputs a transport adds (the drives' feedback age, say): recorded where it serves a component
+    for name, spec in system.components.items():
+        kind = (spec.remote or {}).get("transport")
+        if kind in transports.available():
+            rec += [(name, v) for v in transports.available()[kind].outputs]
     # under a covert attack, what the robot believes: the sensors the attacker reports
     rec += [(f"{a.robot}.attacker", f"sensor_out.{c}") for a in sc.attacks if a.type == "covert"
             for c in ("x", "y") if f"{a.robot}.attacker" in system.components]

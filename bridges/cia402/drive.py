@@ -34,7 +34,7 @@ from orchestrator.core.transports import Transport, parse_options
 from ..can import open_bus
 from ..can.buses import claim_ids, release_ids
 from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
-from ..wheelbase import Feedback, WheelBase, pair
+from ..wheelbase import AGES, Feedback, WheelBase, pair
 from .configure import map_pdos, watch_master
 from .objects import (
     COB_FUNCTIONS,
@@ -387,4 +387,4 @@ class CiA402Options:
 TRANSPORT = Transport("cia402", CiA402Options,
                       lambda name, spec, system_name, options, index: CiA402Wheels(name, spec, system_name,
                                                                                    options=options),
-                      description="a robot plant whose wheel motors are CiA 402 drives on CANopen")
+                      description="a robot plant whose wheel motors are CiA 402 drives on CANopen", outputs=AGES)

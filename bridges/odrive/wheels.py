@@ -44,7 +44,7 @@ from orchestrator.core.transports import Transport, parse_options
 from ..can import open_bus
 from ..can.buses import RecordingBus, ReplayBus, claim_ids, release_ids
 from ..common import START_TIMEOUT, BridgeError, BridgeProtocolError, BridgeTimeout, never_answered
-from ..wheelbase import Feedback, WheelBase
+from ..wheelbase import AGES, Feedback, WheelBase
 from . import endpoints as ep
 from .cansimple import (
     CLEAR_ERRORS,
@@ -393,4 +393,4 @@ class ODriveOptions:
 TRANSPORT = Transport("odrive", ODriveOptions,
                       lambda name, spec, system_name, options, index: ODriveWheels(name, spec, system_name,
                                                                                    options=options),
-                      description="a robot plant whose wheel motors are ODrives on CAN (CANSimple)")
+                      description="a robot plant whose wheel motors are ODrives on CAN (CANSimple)", outputs=AGES)

@@ -37,6 +37,7 @@ class Transport:
     serve: Callable | None = None  # (hosts, args, plans) -> object with close()
     add_arguments: Callable | None = None  # (argparse argument group) -> None
     description: str = ""
+    outputs: tuple = ()  # outputs its components add to the FMU's (recorded by default with the formation's)
 
 
 _REGISTRY: dict | None = None
