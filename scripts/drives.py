@@ -204,7 +204,7 @@ def loss(drive, a, work, fmus) -> dict:
 
 def cia402_loss(frames):
     """CiA 402: the time from the master's last heartbeat to each drive's EMCY 8130h."""
-    from bridges.cia402.drive import MASTER_HEARTBEAT_LOSS, MASTER_NODE
+    from bridges.cia402.objects import MASTER_HEARTBEAT_LOSS, MASTER_NODE
 
     hb = [m.timestamp for m in frames if m.arbitration_id == 0x700 + MASTER_NODE]
     out = {}
