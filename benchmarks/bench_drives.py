@@ -85,7 +85,7 @@ def free_running(fmu_dir, duration, steps):
     for name, (res, cpu, wall) in rows.items():
         assert res.error is None, res.error
         st = res.stats.get("remote", {}).get("plant", {})
-        ages = " ".join(f"{k[8:]} {v['p50']:.2f}/{v['p99']:.2f}/{v['max']:.2f} ms" for k, v in st.items()
+        ages = " ".join(f"{k[7:]} {v['p50']:.2f}/{v['p99']:.2f}/{v['max']:.2f} ms" for k, v in st.items()
                         if k.startswith("age_ms_"))
         sync = st.get("sync_to_pdo_ms")
         print(f"  {name:44s} wall {wall:6.2f} s, CPU {cpu / steps * 1e6:6.0f} us/step"

@@ -3,7 +3,13 @@
 (:class:`SimulatedODrivePair`)."""
 
 from .cansimple import CanSimple, CanSimpleError
-from .sim import SimulatedODrivePair
 from .wheels import TRANSPORT, ODriveOptions, ODriveWheels
 
 __all__ = ["TRANSPORT", "CanSimple", "CanSimpleError", "ODriveOptions", "ODriveWheels", "SimulatedODrivePair"]
+
+
+def __getattr__(name):  # the simulated pair on first use: `python -m bridges.odrive.sim` runs it unimported
+    if name == "SimulatedODrivePair":
+        from .sim import SimulatedODrivePair
+        return SimulatedODrivePair
+    raise AttributeError(name)
