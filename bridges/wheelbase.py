@@ -93,12 +93,12 @@ class Feedback:
         samples to ``lead`` s after now: the instant the next torque goes out, where the step
         that the co-simulation promises ends (a sample up to one drive period old, a step with
         no new sample, the master's own work between read and next command: compensated to
-        first order, over at most one sample interval)."""
+        first order, over at most two sample intervals)."""
         v, ts = self.latest[node]
         prev = self.before[node]
         if not extrapolate or prev is None or ts - prev[1] < 5e-4 or ts - prev[1] > 0.1:
             return v
-        span = min(max(0.0, self.clock() + lead - ts), ts - prev[1])
+        span = min(max(0.0, self.clock() + lead - ts), 2.0 * (ts - prev[1]))
         return v + (v - prev[0]) / (ts - prev[1]) * span
 
     def heartbeat(self, node, ts: float) -> None:

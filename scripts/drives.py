@@ -109,6 +109,8 @@ def stop_all(procs):
 def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
     rtr = rate == "rtr"  # estimates asked for (RTR) at the read, not sent on the drive's clock
     extra = (["--encoder", "request"] if rtr else ["--encoder-rate-ms", str(rate)]) if drive == "odrive" else []
+    if drive == "odrive" and a.phase_ms is not None and not rtr:
+        extra += ["--encoder-phase-ms", str(a.phase_ms)]
     remote = remote_of(drive, **({"encoder": "request"} if rtr else {}))
     scen = scenario(work / f"{base}_{drive}_{rate}.toml", base, a.stop, a.onset, remote)
     sim = subprocess.Popen(sim_command(drive, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -253,6 +255,8 @@ def main(argv=None) -> int:
     ap.add_argument("--drives", default="odrive")
     ap.add_argument("--rates", default="10,2,rtr", help="ODrive encoder_msg_rate_ms values of the fresh runs "
                                                        "(rtr: estimates asked for at the read)")
+    ap.add_argument("--phase-ms", type=float, help="ODrive estimates this long after the first torque command "
+                                                   "(9: just after the master's read, the worst case)")
     ap.add_argument("--loss-after", type=float, default=4.0, help="wall seconds of run before the SIGKILL")
     ap.add_argument("--fmus")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)

@@ -104,7 +104,14 @@ class ReplayBus(can.BusABC):
         return m.arbitration_id, bytes(m.data)
 
     def _recv_internal(self, timeout):
-        if self._i >= len(self._rx) or (self._before[self._i] > self._j and self._j < len(self._tx)):
+        if self._i >= len(self._rx):
+            return None, False
+        # the recorded start-up repeats stand between the first request and its answer: the
+        # replay answers at once, so they are skipped (counted), not waited for
+        while self._before[self._i] > self._j < len(self._tx) and self._key(self._tx[self._j]) in self._first:
+            self._j += 1
+            self.skipped_repeats += 1
+        if self._before[self._i] > self._j < len(self._tx):
             return None, False
         m = self._rx[self._i]
         self._i += 1

@@ -88,7 +88,7 @@ class SimulatedODrivePair:
                  fault_at: float | None = None, fault_node: int | None = None, fault_error: int = DRV_FAULT,
                  stuck_idle: int | None = None, clock: str = "free", physics_hz: float = 1000.0,
                  heartbeat_rate_ms: int = 100, encoder_rate_ms: int = 10, silent_at: float | None = None,
-                 bus_off_at: float | None = None):
+                 bus_off_at: float | None = None, encoder_phase_ms: float | None = None):
         if clock not in ("free", "lockstep"):
             raise ValueError(f"clock: 'free' or 'lockstep', got {clock!r}")
         self.bus, self.codec, self.clock = bus, CanSimple(firmware), clock
@@ -109,6 +109,10 @@ class SimulatedODrivePair:
         self.applied: list = []  # lockstep, per step: (t, right motor torque, left motor torque) applied
         self.rejected = 0  # frames the DBC does not decode
         self.late_ticks = 0  # free-running: physics ticks run late (the process was not scheduled)
+        # the estimates' phase: this long after the first torque command in closed loop (tests of
+        # the worst case: an estimate just after the master reads); None: from the pair's start
+        self.encoder_phase = None if encoder_phase_ms is None else encoder_phase_ms / 1000.0
+        self._anchor = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._t0 = time.perf_counter()
@@ -180,6 +184,8 @@ class SimulatedODrivePair:
             self._endpoint(a, sig)
         elif name == SET_INPUT_TORQUE:
             a.torque = float(sig["Input_Torque"])
+            if self.encoder_phase is not None and a.state == CLOSED_LOOP:
+                self._anchor, self.encoder_phase = self.steps * self.dt + self.encoder_phase, None
             if self.clock == "lockstep":
                 self.pending[node] = a.torque
                 if len(self.pending) == len(self.axes):
@@ -248,6 +254,9 @@ class SimulatedODrivePair:
                         a.state = IDLE
                         self._heartbeats([a])  # the error shows at once
                 t = self.steps * self.dt
+                if self._anchor is not None:
+                    due_enc = {n: self._anchor for n in self.axes}
+                    self._anchor = None
                 for n, a in self.axes.items():
                     hb, enc = a.config[ep.HEARTBEAT_RATE] / 1000.0, a.config[ep.ENCODER_RATE] / 1000.0
                     if hb > 0 and t >= due_hb[n]:
@@ -311,6 +320,7 @@ def main(argv=None) -> int:
         ap.add_argument("--heartbeat-rate-ms", type=int, default=100)
         ap.add_argument("--encoder-rate-ms", type=int, default=10)
         ap.add_argument("--physics-hz", type=float, default=1000.0)
+        ap.add_argument("--encoder-phase-ms", type=float, help="estimates this long after the first torque command")
         ap.add_argument("--silent-at", type=float, help="the fault node falls silent this long after closed loop [s]")
         ap.add_argument("--bus-off-at", type=float, help="an error frame: bus-off, this long after closed loop")
 
@@ -318,7 +328,7 @@ def main(argv=None) -> int:
         bus, tuple(a.nodes), x0=tuple(a.x0), firmware=a.firmware, encoder=a.encoder, fault_at=a.fault_at,
         fault_node=a.fault_node, clock="lockstep" if a.lockstep else "free", physics_hz=a.physics_hz,
         heartbeat_rate_ms=a.heartbeat_rate_ms, encoder_rate_ms=a.encoder_rate_ms, silent_at=a.silent_at,
-        bus_off_at=a.bus_off_at), argv, (0, 1), extra)
+        bus_off_at=a.bus_off_at, encoder_phase_ms=a.encoder_phase_ms), argv, (0, 1), extra)
 
 
 if __name__ == "__main__":

@@ -41,9 +41,9 @@ def test_the_newest_sample_is_carried_along_the_slope_of_the_last_two_to_the_nex
     assert fb.value(0, False) == pytest.approx(2000.02)
     # v = 2 t exactly: carried to now + lead (2 ms) it is the ramp's value there
     assert fb.value(0, True, 0.002) == pytest.approx(2.0 * 1000.018, abs=1e-9)
-    # never carried further than one sample interval (a drive gone quiet is not invented)
+    # never carried further than two sample intervals (a drive gone quiet is not invented)
     clock.now = 1000.5
-    assert fb.value(0, True, 0.0) == pytest.approx(2.0 * 1000.020, abs=1e-9)
+    assert fb.value(0, True, 0.0) == pytest.approx(2.0 * 1000.030, abs=1e-9)
 
 
 def test_stale_samples_warn_once_per_drive_and_stop_the_run_after_stale_steps_in_a_row(caplog):
