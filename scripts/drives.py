@@ -111,7 +111,10 @@ def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
     extra = (["--encoder", "request"] if rtr else ["--encoder-rate-ms", str(rate)]) if drive == "odrive" else []
     if drive == "odrive" and a.phase_ms is not None and not rtr:
         extra += ["--encoder-phase-ms", str(a.phase_ms)]
-    remote = remote_of(drive, **({"encoder": "request"} if rtr else {}))
+    # the master-loss timeouts at 0.5 s here (the loss case checks the 0.2 s default): a loaded
+    # machine that stalls this master for 0.2 s must not end a run about freshness
+    loss_kw = {"watchdog_timeout": 0.5} if drive == "odrive" else {"heartbeat_timeout": 0.5}
+    remote = remote_of(drive, **({"encoder": "request"} if rtr else {}), **loss_kw)
     scen = scenario(work / f"{base}_{drive}_{rate}.toml", base, a.stop, a.onset, remote)
     sim = subprocess.Popen(sim_command(drive, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            cwd=ROOT)
@@ -123,7 +126,7 @@ def fresh(drive, base, rate, a, work, fmus, ref) -> dict:
     res = {"case": "fresh", "drive": drive, "scenario": base, "rate_ms": rate if drive == "odrive" else None,
            "exit": proc.returncode, "error": (summary or {}).get("error") if summary else proc.stderr.strip()[-300:],
            "warnings": [ln for ln in proc.stderr.splitlines() if ln.startswith("WARNING")][:5]}
-    if summary is None:
+    if summary is None or summary.get("status") != "ok" or "stats" not in summary:
         return res | {"ok": False}
     st = summary["stats"]["remote"]["leader.plant"]
     lead, ref_lead = summary["robots"]["leader"], ref["summary"]["robots"]["leader"]
