@@ -156,11 +156,11 @@ class SimulatedODrivePair:
             self._send(self.codec.encode(a.node, TX_SDO, Endpoint_ID=self.endpoints.id(path),
                                          Value=self.endpoints.encode(path, a.config[path])))
 
-    def _command(self, node: int, name: str, sig: dict, remote: bool):
+    def _command(self, node: int, name: str, sig: dict, remote: bool, arrived: float):
         a = self.axes[node]
         if a.silent:
             return
-        a.fed = time.perf_counter()  # every frame to the axis feeds its watchdog
+        a.fed = arrived  # every frame to the axis feeds its watchdog, from when it arrived
         if name == CLEAR_ERRORS:
             a.error = 0
         elif name == SET_CONTROLLER_MODE:
@@ -302,7 +302,10 @@ class SimulatedODrivePair:
         if name in (HEARTBEAT, TX_SDO) or (name in (GET_ENCODER_ESTIMATES, GET_VERSION) and not msg.is_remote_frame):
             return None  # what drives send, not receive
         with self._lock:
-            self._command(node, name, sig, msg.is_remote_frame)
+            # the frame's arrival (its receive timestamp) on this clock: a late reader is not a late frame
+            late = max(0.0, time.time() - msg.timestamp) if msg.timestamp else 0.0
+            arrived = time.perf_counter() - late
+            self._command(node, name, sig, msg.is_remote_frame, arrived)
         return name
 
     def close(self):

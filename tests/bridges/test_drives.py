@@ -15,6 +15,7 @@ The full version (150 s, attacks at 90 s, estimates at 10 ms, 2 ms and on reques
 script's default; its figures are in the README."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -31,6 +32,8 @@ H_MS = 10.0  # the scenarios' loop period [ms]
 def rows(fmu_dir):
     if not available():
         pytest.skip("udp_multicast between processes runs in a network namespace: needs root and iproute2")
+    if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:  # realtime: not beside other tests' load
+        pytest.skip("realtime drives run alone: python -m pytest tests/bridges/test_drives.py (.ci/run does)")
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "drives.py"), "--stop", "14", "--onset", "11",
                            "--rates", "2", "--drives", "odrive,cia402", "--fmus", str(fmu_dir)],
                           capture_output=True, text=True, timeout=1800, cwd=ROOT)
