@@ -54,6 +54,9 @@ def scenario(path: Path, side: str, port: int, stop: float, start_timeout: float
     else:
         comp, opts = "leader.plant", {"transport": side, "interface": "udp_multicast", "channel": GROUPS[side],
                                       "timeout": 2.0}
+        # start-up is what this shows: the drives' master-loss timeouts at 1 s, so that a master
+        # stalled by a loaded machine does not trip them mid-run
+        opts["watchdog_timeout" if side == "odrive" else "heartbeat_timeout"] = 1.0
     opts["start_timeout"] = start_timeout
     # drives run on their own clock: the run is paced to the wall clock, as with real drives
     pace = ["realtime = 1.0"] if side in ("odrive", "cia402") else []
