@@ -101,7 +101,8 @@ class CiA402Wheels(WheelBase):
         self.network.notifier.add_listener(_ErrorFrames(self))
         self.drives = {n: self.network.add_node(n, od) for n in self.nodes}
         # lockstep (the in-process simulated pair, run flat out): its heartbeats are not watched
-        self.feedback = Feedback(self, o.max_age, o.stale_steps, None if o.lockstep else o.heartbeat_ms / 1000.0 or None)
+        watch = None if o.lockstep else (o.heartbeat_ms / 1000.0 or None)
+        self.feedback = Feedback(self, o.max_age, o.stale_steps, watch)
         self._fresh: dict = {}
         self._got = threading.Event()
         self._armed = self._closed = False
