@@ -1,30 +1,46 @@
-"""Residual detectors scored on per-step residual series (arrays: steps x components).
+"""Residual detectors on per-step residual series (arrays: steps x components), and the
+statistics that set their thresholds for a stated false-alarm rate.
 
-- norm: ||r_k||, the thesis's detector (Paper I Corollary 1; Paper II for the aux residual);
-- chi-square: g_k = sum over the last ``window`` steps of q_j = (r_j - mu)' S^-1 (r_j - mu),
-  mu and S the residual's mean and covariance over an attack-free calibration interval; for
-  white Gaussian residuals g is chi-square with n * window degrees of freedom;
-- CUSUM: S_k = max(0, S_(k-1) + q_k - n - drift) (Page's one-sided CUSUM on q, whose mean is n
-  without an attack), ``drift`` the slack per step.
+The residuals of the formation are coloured (the aux residual's lag-1 autocorrelation is
+about 0.995) and carry a deterministic part that follows the formation's motion. A test that
+assumes white residuals is off by orders of magnitude, so the detectors here run on
+*innovations*:
 
-Each gives a statistic series; a threshold turns it into alarms, so thresholds are swept on
-stored statistics without rerunning anything (:func:`first_crossing`, :func:`upcrossings`).
+1. ``d_k = r_k - m_k``: the residual minus the mean trajectory ``m`` of attack-free
+   calibration runs of the same scenario (same motion, other noise seeds), which removes the
+   motion-driven part (:func:`deviations`).
+2. ``e_k = d_k - c - sum_i A_i d_(k-i)``: the one-step prediction error of a vector
+   autoregression VAR(p) fitted by least squares on the calibration deviations, its order
+   chosen by BIC (:func:`fit_whitener`); ``q_k = e_k' S^-1 e_k`` with ``S`` the innovations'
+   covariance is then close to iid chi-square(n) (:meth:`Whitener.q`).
+3. chi-square: ``g_k`` the sum of ``q`` over the last ``window`` steps; CUSUM:
+   ``S_k = max(0, S_(k-1) + q_k - n - drift)`` (Page's one-sided CUSUM).
+
+A false alarm is an upcrossing of the threshold (:func:`upcrossings`). The threshold for a
+false-alarm rate (per step) comes from the statistic's null distribution, q iid chi-square(n):
+for CUSUM the upcrossing rate is ``A exp(-theta h)`` with ``theta`` the positive root of
+``E exp(theta (q - n - drift)) = 1`` (Cramer-Lundberg; exact) and ``A`` measured by simulation
+at rates a simulation resolves; for the moving chi-square sum it is ``x P(chi2(n window) > h)``
+with ``x`` the extremal index (mean upcrossings per exceeding step), measured the same way
+(:func:`design_threshold`). The norm ``||r_k||`` (the thesis's detector) has no such model: its
+threshold is the level the calibration data cross at the design rate (:func:`empirical_threshold`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
 
-DETECTORS = ("norm", "chi2", "cusum")
+STATISTICS = ("norm", "chi2", "cusum")
 
 
 def calibrate(r, floor: float = 1e-24):
-    """(mean, covariance) of residual samples ``r`` (steps x n); the covariance floored at
-    ``floor`` times the identity plus 1e-9 of its largest variance (a noise-free residual is
-    round-off, its covariance near singular)."""
+    """(mean, covariance) of samples ``r`` (steps x n); the covariance floored at ``floor``
+    times the identity plus 1e-9 of its largest variance (a noise-free residual is round-off,
+    its covariance near singular)."""
     r = np.asarray(r, dtype=float)
     if r.ndim != 2 or len(r) < 2:
         raise ValueError(f"calibration needs at least 2 samples of a vector residual, got shape {r.shape}")
@@ -40,6 +56,86 @@ def whitened(r, mu, cov):
     return np.einsum("ij,ij->i", d @ np.linalg.inv(cov), d)
 
 
+def _lagged(d, p: int, start: int):
+    """Regressors [1, d_(k-1), ..., d_(k-p)] and targets d_k for k >= start (start >= p)."""
+    rows = len(d) - start
+    x = np.empty((rows, 1 + p * d.shape[1]))
+    x[:, 0] = 1.0
+    for i in range(1, p + 1):
+        x[:, 1 + (i - 1) * d.shape[1]:1 + i * d.shape[1]] = d[start - i:len(d) - i]
+    return x, d[start:]
+
+
+@dataclass(frozen=True)
+class Whitener:
+    """A VAR(p) prediction-error filter: ``d_k ~ c + sum_i A_i d_(k-i) + e_k``, e ~ (0, cov)."""
+
+    order: int
+    intercept: np.ndarray  # (n,)
+    coef: np.ndarray  # (n, p n): [A_1 ... A_p]
+    cov: np.ndarray  # (n, n) innovations' covariance (floored as in :func:`calibrate`)
+    bic: tuple  # BIC per order 0..max_order
+
+    def innovations(self, d):
+        """e_k for k >= p; the first p rows are zero (no prediction yet)."""
+        d = np.asarray(d, dtype=float)
+        e = np.zeros_like(d)
+        if len(d) > self.order:
+            x, y = _lagged(d, self.order, self.order)
+            e[self.order:] = y - x @ np.concatenate((self.intercept[:, None], self.coef), axis=1).T
+        return e
+
+    def q(self, d):
+        """e_k' cov^-1 e_k per step (zero for the first p steps)."""
+        return whitened(self.innovations(d), 0.0, self.cov)
+
+
+def fit_whitener(segments, max_order: int = 8) -> Whitener:
+    """VAR(p) fitted by least squares on every segment (steps x n, pooled, each segment's first
+    ``max_order`` steps only as lags), p in 0..max_order minimizing BIC =
+    log det S_p + log(N) (p n^2 + n) / N on the same N samples for every p."""
+    segs = [np.asarray(s, dtype=float) for s in segments if len(s) > max_order + 1]
+    if not segs:
+        raise ValueError(f"whitening needs a segment of more than {max_order + 1} steps")
+    n = segs[0].shape[1]
+    best, bics = None, []
+    for p in range(max_order + 1):
+        parts = [_lagged(s, p, max_order) for s in segs]
+        x, y = np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
+        beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+        _, cov = calibrate(y - x @ beta)
+        big = len(y)
+        bic = float(np.linalg.slogdet(cov)[1] + math.log(big) * (p * n * n + n) / big)
+        bics.append(bic)
+        if best is None or bic < best[0]:
+            best = (bic, p, beta, cov)
+    _, p, beta, cov = best
+    return Whitener(order=p, intercept=beta[0].copy(), coef=beta[1:].T.copy(), cov=cov, bic=tuple(bics))
+
+
+def deviations(r, mean_trajectory):
+    """``r`` minus the calibration runs' mean trajectory over r's steps (both from arming on)."""
+    r = np.asarray(r, dtype=float)
+    if len(mean_trajectory) < len(r):
+        raise ValueError(f"the calibration runs cover {len(mean_trajectory)} steps, the run {len(r)}")
+    return r - mean_trajectory[:len(r)]
+
+
+def leave_one_out(runs):
+    """Each calibration run's deviation from the mean of the *other* runs, scaled by
+    sqrt(1 - 1/K^2) to the spread a new run shows against the mean of all K (variance
+    (K+1)/K against K/(K-1) of the run's own), and the mean of all; runs cut to the shortest."""
+    k = min(len(x) for x in runs)
+    stack = np.stack([np.asarray(x, dtype=float)[:k] for x in runs])
+    total = stack.sum(axis=0)
+    mean = total / len(stack)
+    if len(stack) == 1:
+        return [stack[0] - mean], mean
+    k = len(stack)
+    scale = math.sqrt(1.0 - 1.0 / k ** 2)
+    return [(x - (total - x) / (k - 1)) * scale for x in stack], mean
+
+
 def norm_statistic(r):
     return np.sqrt(np.einsum("ij,ij->i", np.asarray(r, dtype=float), np.asarray(r, dtype=float)))
 
@@ -51,13 +147,11 @@ def chi2_statistic(q, window: int):
     return c[k] - c[np.maximum(k - int(window), 0)]
 
 
-def cusum_statistic(q, n: int, drift: float):
-    out = np.empty(len(q))
-    s, slack = 0.0, n + drift
-    for i, x in enumerate(q):
-        s = max(0.0, s + x - slack)
-        out[i] = s
-    return out
+def cusum_statistic(q, n: int, drift: float, start: float = 0.0):
+    """Page's CUSUM of ``q - n - drift`` from ``start``, by Lindley's formula
+    S_k = C_k - min(-start, min_(j<=k) C_j), C the cumulative sum."""
+    c = np.cumsum(np.asarray(q, dtype=float) - (n + drift))
+    return c - np.minimum(np.minimum.accumulate(c), -start) if len(c) else c
 
 
 def chi2_quantile(dof: float, p: float) -> float:
@@ -70,8 +164,8 @@ def chi2_quantile(dof: float, p: float) -> float:
 def first_crossing(t, s, threshold: float, t_from: float, t_to: float = math.inf):
     """First time in [t_from, t_to) with s > threshold, else None."""
     m = (t >= t_from) & (t < t_to) & (s > threshold)
-    i = int(np.argmax(m))
-    return float(t[i]) if m[i] else None
+    i = int(np.argmax(m)) if len(m) else 0
+    return float(t[i]) if len(m) and m[i] else None
 
 
 def upcrossings(s, thresholds):
@@ -86,8 +180,83 @@ def upcrossings(s, thresholds):
     return np.searchsorted(lo, thr, side="right") - np.searchsorted(hi, thr, side="right")
 
 
+def cusum_theta(n: int, drift: float) -> float:
+    """The positive root of E exp(theta (q - n - drift)) = 1 for q ~ chi-square(n):
+    -n/2 log(1 - 2 theta) = theta (n + drift), by bisection on (0, 1/2)."""
+    if drift <= 0:
+        raise ValueError("a CUSUM threshold for a false-alarm rate needs drift > 0")
+    f = lambda th: -0.5 * n * math.log1p(-2.0 * th) - th * (n + drift)  # noqa: E731
+    lo, hi = 1e-12, 0.5 - 1e-15
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _null_constant(stat: str, n: int, window: int, drift: float, steps: int, seed: int) -> float:
+    """The null model's constant, measured on ``steps`` simulated iid chi-square(n) q: for
+    CUSUM A = rate exp(theta h), for chi-square the extremal index rate / P(g > h), both at the
+    highest level with at least 200 upcrossings."""
+    from scipy import stats
+
+    q = np.random.default_rng(seed).chisquare(n, steps)
+    if stat == "cusum":
+        s, theta = cusum_statistic(q, n, drift), cusum_theta(n, drift)
+        levels = np.linspace(0.0, float(np.max(s)), 400)
+    else:
+        s = chi2_statistic(q, window)[window:]
+        levels = np.linspace(n * window, float(np.max(s)), 400)
+    counts = upcrossings(s, levels)
+    i = int(np.nonzero(counts >= 200)[0][-1])
+    rate = counts[i] / len(s)
+    if stat == "cusum":
+        return float(rate * math.exp(theta * levels[i]))
+    return float(rate / stats.chi2.sf(levels[i], n * window))
+
+
+def design_threshold(stat: str, n: int, rate_per_step: float, window: int = 20, drift: float = 2.0,
+                     steps: int = 4_000_000, seed: int = 0) -> float:
+    """The threshold whose upcrossing rate on whitened residuals (q iid chi-square(n)) is
+    ``rate_per_step``: chi-square h = isf(rate / x, n window), CUSUM h = log(A / rate) / theta."""
+    from scipy import stats
+
+    if not 0.0 < rate_per_step < 0.1:
+        raise ValueError(f"a design false-alarm rate of {rate_per_step} per step is outside (0, 0.1)")
+    k = _null_constant(stat, n, window, drift, steps, seed)
+    if stat == "cusum":
+        return max(0.0, math.log(k / rate_per_step) / cusum_theta(n, drift))
+    if stat == "chi2":
+        return float(stats.chi2.isf(min(rate_per_step / k, 0.5), n * window))
+    raise ValueError(f"no null model for statistic {stat!r}")
+
+
+def empirical_threshold(segments, rate_per_step: float) -> float:
+    """The lowest level h such that no level from h on is crossed upward (s > h after s <= h)
+    more than ``rate_per_step`` times per step over the calibration segments; their maximum
+    when they hold fewer than 1 / rate steps. Exact: the count changes only at the values of s."""
+    segs = [np.asarray(s, dtype=float) for s in segments if len(s)]
+    allowed = math.floor(rate_per_step * sum(len(s) for s in segs))
+    cand = np.unique(np.concatenate(segs))
+    counts = np.zeros(len(cand), dtype=np.int64)
+    for s in segs:
+        counts += upcrossings(s, cand)
+    worst_above = np.maximum.accumulate(counts[::-1])[::-1]
+    return float(cand[int(np.nonzero(worst_above <= allowed)[0][0])])
+
+
+def poisson_upper(count: int, exposure: float, confidence: float = 0.95) -> float:
+    """One-sided upper confidence bound on a Poisson rate after ``count`` events in
+    ``exposure`` (chi-square(2 count + 2) quantile / 2 / exposure; 3.0 / exposure at 0)."""
+    from scipy import stats
+
+    if exposure <= 0:
+        return math.inf
+    return float(stats.chi2.ppf(confidence, 2 * count + 2) / 2.0 / exposure)
+
+
 def statistics(r, calib_mask, window: int, drift: float):
-    """The three statistics of residual ``r`` calibrated on the steps ``calib_mask``."""
+    """The three statistics of residual ``r`` whitened by its mean and covariance over the
+    steps ``calib_mask`` only (the white-residual assumption; kept for the comparison)."""
     mu, cov = calibrate(np.asarray(r)[calib_mask])
     q = whitened(r, mu, cov)
     n = np.asarray(r).shape[1]
