@@ -32,6 +32,8 @@ robot = ["leader", "f1"]
 noise = [1.0]
 seed = {{range = [0, {seeds}]}}
 onset = [13.0]
+[calibration]
+runs = 2
 """
 
 

@@ -28,6 +28,7 @@ threshold is the level the calibration data cross at the design rate (:func:`emp
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from statistics import NormalDist
@@ -85,9 +86,44 @@ class Whitener:
             e[self.order:] = y - x @ np.concatenate((self.intercept[:, None], self.coef), axis=1).T
         return e
 
+    @property
+    def basis(self):
+        """Rows: the innovation directions that carry variance (eigenvalue above 1e-6 of the
+        largest), each scaled by 1/sqrt(eigenvalue). A residual whose components are exact
+        integrals of others (the aux system's positions of its velocities) has fewer."""
+        lam, vec = np.linalg.eigh(self.cov)
+        keep = lam > 1e-6 * lam[-1]
+        return (vec[:, keep] / np.sqrt(lam[keep])).T
+
+    @property
+    def rank(self) -> int:
+        return int(self.basis.shape[0])
+
     def q(self, d):
-        """e_k' cov^-1 e_k per step (zero for the first p steps)."""
-        return whitened(self.innovations(d), 0.0, self.cov)
+        """|B e_k|^2 per step, B the :attr:`basis` (chi-square(rank) for Gaussian e; zero for
+        the first p steps)."""
+        z = self.innovations(d) @ self.basis.T
+        return np.einsum("ij,ij->i", z, z)
+
+
+def _moving_mean(m, half_width: int):
+    c = np.concatenate(([0.0], np.cumsum(m)))
+    i = np.arange(len(m))
+    lo, hi = np.maximum(i - half_width, 0), np.minimum(i + half_width + 1, len(m))
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def time_scale(q_runs, rank: int, half_width: int, spike_width: int = 2):
+    """The calibration runs' mean of q at each step over the runs and +-``half_width`` steps,
+    divided by ``rank``: q / scale is about unit-mean where the noise's effect on the residual
+    follows the formation's motion. Where one run's mean over +-``spike_width`` steps, divided
+    by rank again, is larger, that is the scale: a manoeuvre at a fixed time of the scenario
+    whose heavy-tailed effect the noise sets (conservative). Runs cut to the shortest."""
+    k = min(len(x) for x in q_runs)
+    runs = [np.asarray(x, dtype=float)[:k] for x in q_runs]
+    spikes = np.max([_moving_mean(x, spike_width) for x in runs], axis=0)
+    env = np.maximum(_moving_mean(np.mean(runs, axis=0), half_width), spikes / max(rank, 1))
+    return np.maximum(env / max(rank, 1), 1e-12)
 
 
 def fit_whitener(segments, max_order: int = 8) -> Whitener:
@@ -214,6 +250,7 @@ def _null_constant(stat: str, n: int, window: int, drift: float, steps: int, see
     return float(rate / stats.chi2.sf(levels[i], n * window))
 
 
+@functools.lru_cache(maxsize=64)
 def design_threshold(stat: str, n: int, rate_per_step: float, window: int = 20, drift: float = 2.0,
                      steps: int = 4_000_000, seed: int = 0) -> float:
     """The threshold whose upcrossing rate on whitened residuals (q iid chi-square(n)) is

@@ -3,7 +3,8 @@
     [campaign]
     name = "detectors"
     scenario = "attack_free"        # base scenario: shipped name or path (its attacks are replaced)
-    stop = 20.0                     # [s] each run
+    stop = 20.0                     # [s] each attacked run
+    attack_free_stop = 150.0        # [s] each attack-free run (default: stop)
     [campaign.noise]                # deviations at noise level 1 (the [noise] keys of a scenario)
     x = 0.01
     [campaign.profile]              # the attack at magnitude 1: w = m (offset + amplitude sin(f t))
@@ -20,14 +21,20 @@
     n = 4
     seed = 1
     onset = [12.0, 18.0]
+    [calibration]                   # attack-free runs per noise level that set the thresholds
+    runs = 8                        # (one for noise 0); seeds seed, seed + 1, ... (default 1000000)
+    stop = 150.0                    # [s] (default: the longest run's stop)
     [score]                         # the detectors (orchestrator.scoring.ScoreConfig)
     window = 20
+    fa_per_hour = 1.0               # the design false-alarm rate per robot
 
 Axes: attack (none, fdi, covert), robot, onset [s], magnitude, frequency [rad/s], duration [s],
 noise (level: a factor on [campaign.noise]), seed (the noise seed). An attack-free run ignores
 robot, onset, magnitude, frequency and duration, a noise-free one the seed (one run per
 remaining combination). [random]: ``n`` draws per combination of the [sweep] axes, uniform
-in each [lo, hi] given.
+in each [lo, hi] given. The calibration runs are attack-free runs of the same base scenario
+at each noise level of the sweep, with seeds the sweep does not use: the detectors'
+thresholds come from them alone (orchestrator.scoring), never from the runs they score.
 """
 
 from __future__ import annotations
@@ -65,9 +72,13 @@ class Campaign:
     noise: NoiseConfig
     offset: tuple
     amplitude: tuple
-    runs: tuple  # dicts of axis values, in expansion order
+    runs: tuple  # dicts of axis values (and "stop"), in expansion order
     score: dict
     text: str
+    calibration_runs: tuple = ()  # attack-free runs (dicts as runs) that set the thresholds
+
+    def calibration_for(self, noise: float) -> list:
+        return [r for r in self.calibration_runs if r["noise"] == noise]
 
     def scenario(self, run: dict) -> Scenario:
         """The scenario of one run."""
@@ -80,12 +91,12 @@ class Campaign:
                               frequency=(f, f)),)
         noise = dataclasses.replace(self.noise.scaled(run["noise"]), seed=int(run["seed"]))
         return self.base.replace(name=f"{self.name}-{run_id(self, run)}", attacks=attacks, noise=noise,
-                                 run={"stop": self.stop})
+                                 run={"stop": run.get("stop", self.stop)})
 
 
 def run_id(c: Campaign, run: dict) -> str:
     """A run's name: a hash of what decides its numbers (base scenario, stop, noise, profile, axes)."""
-    key = json.dumps({"base": c.base.text, "stop": c.stop, "noise": dataclasses.asdict(c.noise),
+    key = json.dumps({"base": c.base.text, "stop": run.get("stop", c.stop), "noise": dataclasses.asdict(c.noise),
                       "profile": [c.offset, c.amplitude], "run": {k: run[k] for k in AXES}},
                      sort_keys=True, default=str)
     return hashlib.sha1(key.encode()).hexdigest()[:12]
@@ -175,19 +186,22 @@ def load_campaign(path) -> Campaign:
         raise ScenarioError(f"{path}: cannot be read ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    extra = set(data) - {"campaign", "sweep", "random", "score"}
+    extra = set(data) - {"campaign", "sweep", "random", "score", "calibration"}
     if extra:
-        raise ScenarioError(f"{path}: unknown table '{sorted(extra)[0]}' (campaign, sweep, random, score)")
+        raise ScenarioError(f"{path}: unknown table '{sorted(extra)[0]}' (campaign, sweep, random, calibration, "
+                            "score)")
     c = data.get("campaign")
     if not isinstance(c, dict) or "scenario" not in c:
         raise ScenarioError(f"{path}: [campaign] with 'scenario' (the base scenario) is needed")
-    extra = set(c) - {"name", "scenario", "stop", "noise", "profile"}
+    extra = set(c) - {"name", "scenario", "stop", "attack_free_stop", "noise", "profile"}
     if extra:
         raise ScenarioError(f"{path}: [campaign] unknown key '{sorted(extra)[0]}'")
     name = str(c["scenario"])
     base = load_scenario(Path(name) if Path(name).is_absolute() else
                          path.parent / name if name.endswith(".toml") else resolve(name))
     stop = checks.number(c.get("stop", base.run.stop), f"{path}: [campaign] stop", 0.0, 1e9, lo_open=True)
+    free_stop = checks.number(c.get("attack_free_stop", stop), f"{path}: [campaign] attack_free_stop", 0.0, 1e9,
+                              lo_open=True)
     prof = c.get("profile", {})
     if not isinstance(prof, dict) or set(prof) - {"offset", "amplitude"}:
         raise ScenarioError(f"{path}: [campaign.profile] takes offset and amplitude (pairs)")
@@ -197,11 +211,14 @@ def load_campaign(path) -> Campaign:
     runs = _expand(path, data.get("sweep", {}), data.get("random"))
     f = base.formation
     robots = robot_names(tree_parents(f.robots, f.topology, f.branching))
-    first = max(base.detector.arm_time, base.aux_detector.arm_time) + score.calibration
+    first = max(base.detector.arm_time, base.aux_detector.arm_time)
+    if max(stop, free_stop) <= first:
+        raise ScenarioError(f"{path}: the runs stop before the detectors are armed ({first:g} s)")
     for run in runs:
+        run["stop"] = stop if run["attack"] != "none" else free_stop
         if run["attack"] != "none" and run["onset"] < first:
-            raise ScenarioError(f"{path}: an onset at {run['onset']:g} s is before the detectors are armed and "
-                                f"calibrated ({first:g} s: arm time + [score] calibration)")
+            raise ScenarioError(f"{path}: an onset at {run['onset']:g} s is before the detectors are armed "
+                                f"({first:g} s)")
         if run["attack"] != "none" and run["onset"] >= stop:
             raise ScenarioError(f"{path}: an onset at {run['onset']:g} s is not before the stop ({stop:g} s)")
         if run["attack"] != "none" and run["robot"] not in robots:
@@ -211,4 +228,27 @@ def load_campaign(path) -> Campaign:
                     stop=stop, noise=_noise(path, c.get("noise", {})),
                     offset=_pair(prof.get("offset", [1.0, 0.25]), f"{path}: [campaign.profile] offset"),
                     amplitude=_pair(prof.get("amplitude", [0.5, 0.125]), f"{path}: [campaign.profile] amplitude"),
-                    runs=tuple(runs), score=dataclasses.asdict(score), text=text)
+                    runs=tuple(runs), score=dataclasses.asdict(score), text=text,
+                    calibration_runs=_calibration(path, data.get("calibration", {}), runs, max(stop, free_stop)))
+
+
+def _calibration(path, cal, runs, longest: float) -> tuple:
+    """The attack-free calibration runs of every noise level of ``runs``."""
+    if not isinstance(cal, dict) or set(cal) - {"runs", "stop", "seed"}:
+        raise ScenarioError(f"{path}: [calibration] takes runs, stop and seed")
+    k = checks.integer(cal.get("runs", 8), f"{path}: [calibration] runs", 2, 100_000)
+    cstop = checks.number(cal.get("stop", longest), f"{path}: [calibration] stop", 0.0, 1e9, lo_open=True)
+    if cstop < longest:
+        raise ScenarioError(f"{path}: [calibration] stop {cstop:g} s is shorter than the runs it calibrates "
+                            f"({longest:g} s)")
+    seed = checks.integer(cal.get("seed", 1_000_000), f"{path}: [calibration] seed", 0, 2 ** 32 - 1 - k)
+    used = {r["seed"] for r in runs}
+    out = []
+    for level in sorted({r["noise"] for r in runs}):
+        for i in range(1 if level == 0 else k):
+            if level and seed + i in used:
+                raise ScenarioError(f"{path}: [calibration] seed {seed + i} is also a seed of the sweep: the "
+                                    "thresholds must come from other runs than those they score")
+            out.append({**DEFAULTS, "attack": "none", "noise": level, "seed": 0 if level == 0 else seed + i,
+                        "stop": cstop, **{a: DEFAULTS[a] for a in ATTACK_AXES}})
+    return tuple(out)

@@ -1,9 +1,18 @@
-"""A campaign's report, re-scored from the stored residual series (no rerun): per residual
-(the observer's against FDI, the auxiliary one against covert attacks), noise level and
-detector, the ROC curve (detections within the delay bound vs false alarms per hour), the AUC
-(over the fraction of attack-free robot-runs with a false alarm), the detection delay against
-the false-alarm rate and against the attack magnitude; ``report.md``, ``report.json`` and the
-figures as PNG (150 dpi) and SVG."""
+"""A campaign's report, re-scored from the stored series (no rerun) with the table's own
+scoring path (:func:`orchestrator.campaign_run.score_robot`), the thresholds set again from
+the calibration runs' series. Per residual (the observer's against FDI, the auxiliary one
+against covert attacks), noise level and detector:
+
+- the attack-free hours, the false alarms counted at the design threshold and the one-sided
+  95 % upper bound on their rate (Poisson), and whether it supports the design rate;
+- the ROC curve (detected within the delay bound against false alarms per hour, the threshold
+  swept as a factor on each robot's design threshold), its AUC over the fraction of
+  attack-free robot-runs with a false alarm, the detection probability and median delay at the
+  design threshold, per attack magnitude, and the magnitude below which detection is no
+  longer certain (probability < 0.9);
+
+``report.md``, ``report.json`` and the figures as PNG (150 dpi), SVG and JSON (what they show).
+"""
 
 from __future__ import annotations
 
@@ -12,75 +21,169 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_law.detectors import DETECTORS
+from formation_law import detectors as det
 
 from . import scoring
-from .campaign_run import read_table
+from .campaign_run import arms, calibrate_models, kind_series, read_table, score_robot
 
 TARGET = {"obs": "fdi", "aux": "covert"}
 TITLE = {"obs": "observer residual, FDI attacks", "aux": "auxiliary residual, covert attacks"}
+CURVES = ("norm", "chi2", "cusum")  # statistics with an ROC curve (thesis: a point on norm's)
+COLOR = {"thesis": "#d62728", "norm": "#1f77b4", "chi2": "#2ca02c", "cusum": "#9467bd"}
+PD_CERTAIN = 0.9
 
 
-def _entries(out: Path, rows: list, kind: str, cfg: scoring.ScoreConfig):
-    """Per detector the sweep entries of every robot-run, and the attacked entries' magnitudes."""
+def _entries(out: Path, rows: list, kind: str, arm: float, models: dict, cfg):
+    """Per detector the sweep entries (statistic / design threshold) of every robot-run of the
+    kind's target attack or none, the attacked entries' magnitudes, and the rows re-scored."""
     import pyarrow.parquet as pq
 
     by_run: dict = {}
     for r in rows:
         if r["status"] == "ok" and r["attack"] in ("none", TARGET[kind]):
             by_run.setdefault(r["run_id"], []).append(r)
-    ent = {d: [] for d in DETECTORS}
-    mags = []
+    ent = {d: [] for d in scoring.DETECTORS}
+    mags, rescored = [], []
     for rid, rrows in sorted(by_run.items()):
         tab = pq.read_table(out / "series" / f"{rid}.parquet")
-        t = tab.column("time").to_numpy()
-        first = rrows[0]
-        onset = None if first["attack"] == "none" else float(first["onset"])
+        run = {"attack": rrows[0]["attack"], "onset": rrows[0]["onset"], "robot": rrows[0]["attack_robot"]}
+        clean = run["attack"] == "none"
         for r in rrows:
-            n = scoring.KINDS[kind][1]
-            res = np.column_stack([tab.column(f"{r['robot']}.{kind}[{i}]").to_numpy() for i in range(1, n + 1)])
-            arm = r[f"{kind}_arm"]
-            stats = scoring.statistics(t, res, arm, cfg)
-            mon_from, clean_until, _ = scoring.window(t, arm, onset, cfg)
-            attacked = onset if first["attack"] != "none" and r["robot"] == first["attack_robot"] else None
-            for d in DETECTORS:
-                ent[d].append((t, stats[d], mon_from, clean_until, attacked, cfg.delay_bound))
+            model = models[(r["robot"], kind)]
+            rescored.append((r, score_robot(tab, r["robot"], kind, arm, model, run, cfg)))
+            t, res = kind_series(tab, r["robot"], kind, arm)
+            stats = scoring.statistics(res, model, cfg)
+            attacked = None if clean or r["robot"] != run["robot"] else float(run["onset"])
+            until = np.inf if clean else float(run["onset"])
+            for d in scoring.DETECTORS:
+                s = stats[scoring.STATISTIC[d]] / max(model.thresholds[d], 1e-300)
+                ent[d].append((t, s, until, attacked, cfg.delay_bound))
             if attacked is not None:
-                mags.append(float(first["magnitude"]))
-    return ent, np.array(mags)
+                mags.append(float(rrows[0]["magnitude"]))
+    return ent, np.array(mags), rescored
 
 
-def analyse(out: Path, max_fa_per_hour: float = 1.0) -> dict:
-    table = read_table(out)
-    rows = table.to_pylist()
-    camp = json.loads((out / "campaign.json").read_text()) if (out / "campaign.json").is_file() else {}
+def _cell(curve, mags, cfg, fa_per_hour) -> dict:
+    """The numbers of one (kind, noise, detector): at the design threshold (factor 1)."""
+    i = int(np.nonzero(curve["grid"] == 1.0)[0][0])
+    hours = curve["hours"]
+    count = int(round(curve["fa_per_hour"][i] * hours)) if hours else 0
+    upper = det.poisson_upper(count, hours)
+    d = curve["delays"][:, i] if len(curve["delays"]) else np.zeros(0)
+    hit = d[np.isfinite(d) & (d <= cfg.delay_bound)]
+    per_mag = {}
+    for m in np.unique(mags):
+        dm = d[mags == m]
+        per_mag[float(m)] = float(np.mean(np.isfinite(dm) & (dm <= cfg.delay_bound)))
+    certain = None  # the smallest magnitude from which on every magnitude is detected with >= 0.9
+    for m in sorted(per_mag, reverse=True):
+        if per_mag[m] < PD_CERTAIN:
+            break
+        certain = m
+    return {"auc": scoring.auc(curve["fpr"], curve["tpr"]), "pd": float(curve["tpr"][i]) if len(d) else None,
+            "median_delay": float(np.median(hit)) if len(hit) else None, "hours": hours,
+            "false_alarms": count, "fa_per_hour": count / hours if hours else None, "fa_upper95": upper,
+            "supported": bool(upper <= fa_per_hour), "clean_runs": curve["clean_runs"],
+            "attacked_runs": curve["attacked_runs"], "pd_by_magnitude": per_mag, "certain_from_magnitude": certain,
+            "below_certain_at": max((m for m in per_mag if per_mag[m] < PD_CERTAIN), default=None)}
+
+
+def analyse(out: Path) -> tuple:
     from .campaign import load_campaign
 
+    out = Path(out)
     c = load_campaign(out / "campaign.toml")
     cfg = scoring.ScoreConfig(**c.score)
-    arms = {"obs": c.base.detector.arm_time, "aux": c.base.aux_detector.arm_time}
-    for r in rows:
-        r["obs_arm"], r["aux_arm"] = arms["obs"], arms["aux"]
-    result = {"campaign": c.name, "totals": camp, "rows": len(rows), "failed_runs": len(
-        {r["run_id"] for r in rows if r["status"] != "ok"}), "max_fa_per_hour": max_fa_per_hour, "kinds": {}}
+    rows = read_table(out).to_pylist()
+    models = calibrate_models(c, out / "calibration")
+    camp = json.loads((out / "campaign.json").read_text()) if (out / "campaign.json").is_file() else {}
+    result = {"campaign": c.name, "totals": camp, "rows": len(rows), "fa_per_hour": cfg.fa_per_hour,
+              "delay_bound": cfg.delay_bound, "failed_runs": len({r["run_id"] for r in rows if r["status"] != "ok"}),
+              "kinds": {}, "rescored_equal": True}
     curves = {}
-    for kind in ("obs", "aux"):
-        levels = sorted({r["noise"] for r in rows if r["status"] == "ok"})
+    for kind, arm in arms(c.base).items():
         result["kinds"][kind] = []
-        for level in levels:
-            ent, mags = _entries(out, [r for r in rows if r["noise"] == level], kind, cfg)
-            if not ent["norm"] or not any(e[4] is not None for e in ent["norm"]):
-                continue
-            for d in DETECTORS:
-                vals = [e[1][(e[0] >= e[2])] for e in ent[d]]
-                curve = scoring.sweep(ent[d], scoring.grid_for(vals))
-                op = scoring.operating_point(curve, max_fa_per_hour)
+        for level in sorted({r["noise"] for r in rows if r["status"] == "ok"}):
+            ent, mags, rescored = _entries(out, [r for r in rows if r["noise"] == level], kind, arm, models[level],
+                                           cfg)
+            result["rescored_equal"] &= all(all(_same(r.get(k), v) for k, v in new.items()) for r, new in rescored)
+            for d in scoring.DETECTORS:
+                curve = scoring.sweep(ent[d], scoring.FACTORS)
                 curves[(kind, level, d)] = (curve, mags)
-                result["kinds"][kind].append({"noise": level, "detector": d, "auc": scoring.auc(curve["fpr"],
-                                                                                                 curve["tpr"]),
-                                              **op, "hours": curve["hours"], "clean_runs": curve["clean_runs"],
-                                              "attacked_runs": curve["attacked_runs"]})
+                result["kinds"][kind].append({"noise": level, "detector": d, **_cell(curve, mags, cfg,
+                                                                                     cfg.fa_per_hour)})
+    result["claims"] = claims(result)
     return result, curves
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (np.isnan(a) and np.isnan(b))
+    return a == b
+
+
+def claims(result) -> dict:
+    """Which "at most fa_per_hour false alarms per hour per robot" claims the campaign supports
+    at 95 % (the upper bound at or below it), and which it does not, with why."""
+    fa = result["fa_per_hour"]
+    sup, not_sup = [], []
+    for kind, cells in result["kinds"].items():
+        for e in cells:
+            name = f"{kind} {e['detector']} at noise {e['noise']:g}"
+            if e["supported"]:
+                sup.append(name)
+            else:
+                why = (f"{e['false_alarms']} false alarms in {e['hours']:.2f} h" if e["false_alarms"] else
+                       f"only {e['hours']:.2f} attack-free hours (needs {det.poisson_upper(0, 1.0) / fa:.2f})")
+                not_sup.append(f"{name}: {why}, bound {e['fa_upper95']:.3g}/h")
+    return {"supported": sup, "not_supported": not_sup,
+            "line": f"false alarms <= {fa:g}/h per robot supported at 95 % for {len(sup)} of {len(sup) + len(not_sup)}"
+                    f" detector x residual x noise cells" + (f"; not for {', '.join(n.split(':')[0] for n in not_sup)}"
+                                                            if not_sup else "")}
+
+
+def _panel_roc(ax, curves, kind, lv, result):
+    for d in CURVES:
+        curve, _ = curves[(kind, lv, d)]
+        ax.plot(curve["fa_per_hour"], curve["tpr"], color=COLOR[d], label=d)
+        i = int(np.nonzero(curve["grid"] == 1.0)[0][0])
+        ax.plot([curve["fa_per_hour"][i]], [curve["tpr"][i]], "o", color=COLOR[d], label=f"{d}: design threshold")
+    th, _ = curves[(kind, lv, "thesis")]
+    i = int(np.nonzero(th["grid"] == 1.0)[0][0])
+    ax.plot([th["fa_per_hour"][i]], [th["tpr"][i]], "s", color=COLOR["thesis"], label="thesis threshold")
+    ax.axvline(result["fa_per_hour"], color="grey", lw=0.8, ls="--", label=f"design {result['fa_per_hour']:g}/h")
+    ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_xlabel("false alarms per hour per robot (attack-free)")
+    ax.set_ylabel(f"detected within {result['delay_bound']:g} s")
+    ax.set_ylim(-0.02, 1.02)
+
+
+def _panel_delay(ax, curves, kind, lv, result):
+    for d in CURVES:
+        curve, _ = curves[(kind, lv, d)]
+        dl = np.where(curve["delays"] <= result["delay_bound"], curve["delays"], np.nan)
+        med = np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in dl.T])
+        ax.plot(curve["fa_per_hour"], med, color=COLOR[d], label=d)
+        i = int(np.nonzero(curve["grid"] == 1.0)[0][0])
+        ax.plot([curve["fa_per_hour"][i]], [med[i]], "o", color=COLOR[d], label=f"{d}: design threshold")
+    ax.axvline(result["fa_per_hour"], color="grey", lw=0.8, ls="--", label=f"design {result['fa_per_hour']:g}/h")
+    ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_ylim(0.0, result["delay_bound"])
+    ax.set_xlabel("false alarms per hour per robot (attack-free)")
+    ax.set_ylabel("median delay of the detections [s]")
+
+
+def _panel_magnitude(ax, result, kind, lv):
+    for e in result["kinds"][kind]:
+        if e["noise"] == lv and e["pd_by_magnitude"]:
+            m = sorted(e["pd_by_magnitude"])
+            ax.plot(m, [e["pd_by_magnitude"][k] for k in m], "o-", color=COLOR[e["detector"]],
+                    label=f"{e['detector']} at its threshold")
+    ax.axhline(PD_CERTAIN, color="grey", lw=0.8, ls="--", label=f"Pd {PD_CERTAIN:g}")
+    ax.set_xscale("log")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("attack magnitude (factor on the profile)")
+    ax.set_ylabel(f"detected within {result['delay_bound']:g} s")
 
 
 def _figures(out: Path, result, curves) -> list:
@@ -89,72 +192,69 @@ def _figures(out: Path, result, curves) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .figdata import write_figure_data
+
     files = []
-    styles = {"norm": "-", "chi2": "--", "cusum": ":"}
-    for kind in ("obs", "aux"):
+    for kind in result["kinds"]:
         levels = sorted({lv for (k, lv, _) in curves if k == kind})
         if not levels:
             continue
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-        colors = plt.cm.viridis(np.linspace(0, 0.85, len(levels)))
-        for lv, col in zip(levels, colors):
-            for d in DETECTORS:
-                curve, mags = curves[(kind, lv, d)]
-                fa = curve["fa_per_hour"]
-                axes[0].plot(fa, curve["tpr"], styles[d], color=col, label=f"{d}, noise {lv:g}")
-                med = np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in curve["delays"].T])
-                axes[1].plot(fa, med, styles[d], color=col)
-                op = scoring.operating_point(curve, result["max_fa_per_hour"])
-                if op["threshold"] is not None and len(mags):
-                    i = int(np.nonzero(curve["grid"] == op["threshold"])[0][0])
-                    m_u = np.unique(mags)
-                    dm = [np.nanmedian(curve["delays"][mags == m, i]) if np.isfinite(curve["delays"][mags == m, i]
-                                                                                      ).any() else np.nan for m in m_u]
-                    axes[2].plot(m_u, dm, styles[d] + "o", color=col)
-        for ax in axes[:2]:
-            ax.set_xscale("symlog", linthresh=0.1)
-            ax.set_xlabel("false alarms per hour of attack-free operation")
-            ax.axvline(result["max_fa_per_hour"], color="grey", lw=0.8)
-            ax.grid(True, which="both", alpha=0.3)
-        axes[0].set_ylabel("detected within bound (fraction of attacked robot-runs)")
-        axes[1].set_ylabel("median detection delay [s]")
-        axes[2].set_xlabel("attack magnitude (factor on the profile)")
-        axes[2].set_ylabel(f"median delay [s] at <= {result['max_fa_per_hour']:g} false alarm/h")
-        axes[2].grid(True, alpha=0.3)
-        axes[0].legend(fontsize=7, ncol=2)
+        fig, axes = plt.subplots(len(levels), 3, figsize=(15, 4.2 * len(levels)), squeeze=False)
+        for row, lv in zip(axes, levels):
+            _panel_roc(row[0], curves, kind, lv, result)
+            _panel_delay(row[1], curves, kind, lv, result)
+            _panel_magnitude(row[2], result, kind, lv)
+            for ax, what in zip(row, ("ROC", "delay", "detection by magnitude")):
+                ax.set_title(f"{what}, noise {lv:g}")
+                ax.grid(True, which="both", alpha=0.3)
+                ax.legend(fontsize=7)
         fig.suptitle(f"{result['campaign']}: {TITLE[kind]}")
         fig.tight_layout()
         for ext in ("png", "svg"):
-            f = out / f"roc_{kind}.{ext}"
-            fig.savefig(f, dpi=150)
-            files.append(f)
+            fig.savefig(out / f"roc_{kind}.{ext}", dpi=150)
+            files.append(out / f"roc_{kind}.{ext}")
+        write_figure_data(fig, out / f"roc_{kind}.json")
+        files.append(out / f"roc_{kind}.json")
         plt.close(fig)
     return files
 
 
-def write_report(out: Path, max_fa_per_hour: float = 1.0) -> Path:
+def _fmt(x, fmt):
+    return "-" if x is None else format(x, fmt)
+
+
+def _table(kind, entries) -> list:
+    lines = [f"## {TITLE[kind]}", "", f"![ROC](roc_{kind}.png)", "",
+             "| noise | detector | attack-free h | false alarms | rate /h | 95 % bound /h | supported | AUC | Pd | "
+             "median delay [s] | Pd >= 0.9 from magnitude | attacked |", "|" + "---|" * 12]
+    for e in entries:
+        lines.append(f"| {e['noise']:g} | {e['detector']} | {e['hours']:.2f} | {e['false_alarms']} | "
+                     f"{_fmt(e['fa_per_hour'], '.3g')} | {e['fa_upper95']:.3g} | {'yes' if e['supported'] else 'no'} | "
+                     f"{e['auc']:.3f} | {_fmt(e['pd'], '.3f')} | {_fmt(e['median_delay'], '.3f')} | "
+                     f"{_fmt(e['certain_from_magnitude'], 'g')} | {e['attacked_runs']} |")
+    return lines + [""]
+
+
+def write_report(out: Path) -> Path:
     out = Path(out)
-    result, curves = analyse(out, max_fa_per_hour)
+    result, curves = analyse(out)
     files = _figures(out, result, curves)
     (out / "report.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     lines = [f"# Campaign {result['campaign']}", "",
-             f"{result['rows']} rows (runs x robots), {result['failed_runs']} failed runs. Detection: the statistic "
-             f"crosses its threshold within the delay bound after the onset; false alarms: crossings in the "
-             f"attack-free time after calibration. Operating point: the lowest threshold with at most "
-             f"{max_fa_per_hour:g} false alarm per hour.", ""]
+             f"{result['rows']} rows (runs x robots), {result['failed_runs']} failed runs. Thresholds: set for "
+             f"{result['fa_per_hour']:g} false alarm per hour per robot from the calibration runs alone "
+             f"(thresholds.json); `thesis` is the thesis's fixed threshold. Detection: the statistic crosses its "
+             f"threshold within {result['delay_bound']:g} s of the onset; false alarms: upcrossings in attack-free "
+             "time from arming on. The bound is the one-sided 95 % Poisson upper bound on the false-alarm rate.", "",
+             f"**Claims.** {result['claims']['line']}.", ""]
+    lines += [f"- not supported: {n}" for n in result["claims"]["not_supported"]] + [""]
+    fires = [e for k in result["kinds"].values() for e in k if e["detector"] == "thesis" and e["false_alarms"]]
+    if fires:
+        lines += ["**The thesis's fixed thresholds fire without an attack** at noise "
+                  + ", ".join(sorted({f"{e['noise']:g}" for e in fires})) + " (the noise alone reaches them).", ""]
     for kind, entries in result["kinds"].items():
-        if not entries:
-            continue
-        lines += [f"## {TITLE[kind]}", "", f"![ROC](roc_{kind}.png)", "",
-                  "| noise | detector | AUC | detected at op. point | median delay [s] | threshold | "
-                  "false alarms/h | attack-free hours | attacked |", "|---|---|---|---|---|---|---|---|---|"]
-        for e in entries:
-            def f(x, fmt):
-                return "-" if x is None else format(x, fmt)
-            lines.append(f"| {e['noise']:g} | {e['detector']} | {e['auc']:.3f} | {f(e['tpr'], '.3f')} | "
-                         f"{f(e['median_delay'], '.3f')} | {f(e['threshold'], '.4g')} | {f(e['fa_per_hour'], '.2f')}"
-                         f" | {e['hours']:.2f} | {e['attacked_runs']} |")
-        lines.append("")
+        if entries:
+            lines += _table(kind, entries)
     lines += ["Figures: " + ", ".join(p.name for p in files), ""]
     (out / "report.md").write_text("\n".join(lines))
     from .report_html import write_html

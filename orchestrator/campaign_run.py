@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import sys
 import tempfile
@@ -22,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .campaign import AXES, Campaign, run_id
+from . import scoring
+from .campaign import ATTACK_AXES, AXES, Campaign, run_id
 from .core.errors import FormationError
 
 logger = logging.getLogger(__name__)
@@ -44,15 +46,40 @@ def _summary_rows(res, system, sc, c: Campaign):
 
 
 def row_head(rid: str, run: dict) -> dict:
-    """The run's columns of its rows: the axes, the ``robot`` axis as ``attack_robot`` (the
-    row's own ``robot`` is the robot the row scores)."""
-    return {"run_id": rid, **{k: run[k] for k in AXES if k != "robot"},
-            "attack_robot": run["robot"] if run["attack"] != "none" else None}
+    """The run's columns of its rows: the axes (an attack-free run's attack axes null), the
+    ``robot`` axis as ``attack_robot`` (the row's own ``robot`` is the robot the row scores)."""
+    clean = run["attack"] == "none"
+    return {"run_id": rid, **{k: (None if clean and k in ATTACK_AXES else run[k]) for k in AXES if k != "robot"},
+            "stop": run.get("stop"), "attack_robot": None if clean else run["robot"]}
 
 
-def run_one(c: Campaign, run: dict, fmu_dir) -> tuple:
-    """(rows, series) of one run, in a worker: never raises for the run's own failure."""
-    from . import scoring
+def arms(sc) -> dict:
+    return {"obs": sc.detector.arm_time, "aux": sc.aux_detector.arm_time}
+
+
+def kind_series(series, robot: str, kind: str, arm: float):
+    """(t, residual) of one robot's residual from its arming on, out of a run's stored series
+    (a dict of arrays or a pyarrow table)."""
+    t = np.asarray(series["time"], dtype=float) if isinstance(series, dict) else series.column("time").to_numpy()
+    keep = t >= arm - 1e-9
+    return t[keep], scoring.series_residual(series, robot, kind)[keep]
+
+
+def score_robot(series, robot: str, kind: str, arm: float, model, run: dict, cfg) -> dict:
+    """The ``<kind>_*`` columns of one robot's row, from the run's stored series: the one
+    scoring path of the table, the report and the re-scoring test."""
+    t, r = kind_series(series, robot, kind, arm)
+    clean = run["attack"] == "none"
+    onset = None if clean else float(run["onset"])
+    attacked = onset if not clean and robot == run["robot"] else None
+    sc = scoring.score_series(t, r, model, attacked, math.inf if clean else onset, cfg)
+    return {f"{kind}_{k}": v for k, v in sc.items()}
+
+
+def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
+    """(rows, series) of one run, in a worker: never raises for the run's own failure.
+    ``models`` ({(robot, kind): scoring.Model} of the run's noise level) score it; without
+    them it is a calibration run (its series only)."""
     from .runner import ensure_fmus, run_scenario, scenario_system
 
     rid = run_id(c, run)
@@ -66,29 +93,57 @@ def run_one(c: Campaign, run: dict, fmu_dir) -> tuple:
             res = run_scenario(sc, Path(td) / rid, fmu_dir, make_figures=False).result
         system, _ = scenario_system(sc, fmu_dir)
         summaries = _summary_rows(res, system, sc, c)
-        t = res.time
-        onset = None if run["attack"] == "none" else float(run["onset"])
-        keep = t >= min(sc.detector.arm_time, sc.aux_detector.arm_time)
-        series = {"time": t[keep]}
-        rows = []
-        for robot, summ in summaries.items():
-            row = {**head, "robot": robot, "status": "ok", "error": None, **summ}
-            for kind, (arm, thr) in {"obs": (sc.detector.arm_time, sc.detector.threshold),
-                                     "aux": (sc.aux_detector.arm_time, sc.aux_detector.threshold)}.items():
+        keep = res.time >= min(arms(sc).values()) - 1e-9
+        series = {"time": res.time[keep]}
+        for robot in summaries:
+            for kind in scoring.KINDS:
                 r = scoring.residuals(res, robot, kind)
                 for i in range(r.shape[1]):
                     series[f"{robot}.{kind}[{i + 1}]"] = r[keep, i]
-                stats = scoring.statistics(t, r, arm, cfg)
-                mon_from, clean_until, monitored = scoring.window(t, arm, onset, cfg)
-                attacked = onset if run["attack"] != "none" and robot == run["robot"] else None
-                sc_ = scoring.score(t, stats, scoring.thresholds(r.shape[1], thr, cfg), mon_from, clean_until,
-                                    attacked, cfg)
-                row[f"{kind}_monitored_s"] = monitored
-                row.update({f"{kind}_{k}": v for k, v in sc_.items()})
+        rows = []
+        for robot, summ in summaries.items():
+            row = {**head, "robot": robot, "status": "ok", "error": None, **summ}
+            if models is not None:
+                for kind, arm in arms(sc).items():
+                    row.update(score_robot(series, robot, kind, arm, models[(robot, kind)], run, cfg))
             rows.append(row)
         return rows, series
     except (FormationError, ValueError, OSError) as exc:
         return [{**head, "robot": None, "status": "error", "error": f"{type(exc).__name__}: {exc}"}], None
+
+
+def calibrate_models(c: Campaign, cal_dir: Path) -> dict:
+    """{noise: {(robot, kind): scoring.Model}} from the calibration runs' stored series."""
+    import pyarrow.parquet as pq
+
+    cfg = scoring.ScoreConfig(**c.score)
+    sc = c.base
+    longest = max(r["stop"] for r in c.runs)
+    models = {}
+    for level in sorted({r["noise"] for r in c.runs}):
+        tabs = [pq.read_table(cal_dir / "series" / f"{run_id(c, r)}.parquet") for r in c.calibration_for(level)]
+        robots = [k.split(".")[0] for k in tabs[0].column_names if k.endswith(".obs[1]")]
+        models[level] = {}
+        for robot in robots:
+            for kind, arm in arms(sc).items():
+                rs = [kind_series(tab, robot, kind, arm)[1] for tab in tabs]
+                thesis = sc.detector.threshold if kind == "obs" else sc.aux_detector.threshold
+                steps = int(round((longest - arm) / sc.run.step)) + 2
+                models[level][(robot, kind)] = scoring.calibrate(rs, sc.run.step, thesis, cfg, steps)
+    return models
+
+
+def thresholds_record(c: Campaign, models: dict) -> dict:
+    """thresholds.json: per noise level, robot and residual what calibration set, and from what."""
+    out = {"fa_per_hour": c.score["fa_per_hour"], "levels": []}
+    for level, per in models.items():
+        runs = c.calibration_for(level)
+        out["levels"].append({"noise": level, "calibration_runs": [run_id(c, r) for r in runs],
+                              "seeds": [r["seed"] for r in runs], "stop": runs[0]["stop"], "robots": {
+            f"{robot}.{kind}": {"thresholds": m.thresholds, "whitening_order": m.whitener.order, "rank": m.whitener.rank,
+                                "calibration_hours": m.hours, "calibration_runs": m.runs,
+                                "calibration_crossings": m.crossings} for (robot, kind), m in per.items()}})
+    return out
 
 
 class Progress:
@@ -169,11 +224,65 @@ def _client(workers: int, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = None, fmu_dir=None,
-                 retry_failed: bool = False, progress: bool = True) -> dict:
-    """Run what is missing from ``out``'s table; returns the totals (also in campaign.json)."""
+def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) -> tuple:
+    """Run ``runs`` on the cluster, writing each into ``out`` as it finishes: (ran, failed).
+    ``models``: per noise level the scattered models that score the runs (None: calibration)."""
     from distributed import as_completed
 
+    by_id = {run_id(c, r): r for r in runs}
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    queue = iter(runs)
+    pending = as_completed()
+
+    def submit(run):
+        m = None if models is None else models[run["noise"]]
+        pending.add(client.submit(run_one, c, run, fmu_dir, m, key=f"run-{run_id(c, run)}", retries=2))
+
+    for run in (next(queue, None) for _ in range(IN_FLIGHT_PER_WORKER * n_workers)):
+        if run is not None:
+            submit(run)
+    ran = failed = 0
+    for fut in pending:
+        rid = fut.key[4:]
+        try:
+            rows, series = fut.result()
+        except Exception as exc:  # the task itself failed (its workers died, retries spent)
+            rows, series = [{**row_head(rid, by_id[rid]), "robot": None, "status": "error",
+                             "error": f"{type(exc).__name__}: {exc}"}], None
+        _write(out, rid, rows, series)
+        fut.release()
+        ran += 1
+        failed += rows[0]["status"] != "ok"
+        if bar:
+            bar.update()
+        nxt = next(queue, None)
+        if nxt is not None:
+            submit(nxt)
+    return ran, failed
+
+
+def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar) -> dict:
+    """The calibration runs (run where missing), then the models they give (thresholds.json)."""
+    cal = out / "calibration"
+    for d in ("table", "series"):
+        (cal / d).mkdir(parents=True, exist_ok=True)
+    done = finished(cal, retry_failed=True)
+    todo = [r for r in c.calibration_runs if run_id(c, r) not in done]
+    if todo:
+        _execute(client, c, todo, cal, fmu_dir, None, bar)
+    bad = [r for r in read_table(cal).to_pylist() if r["status"] != "ok"]
+    if bad:
+        raise FormationError(f"calibration run {bad[0]['run_id']} failed ({bad[0]['error']}): the thresholds "
+                             f"cannot be set; {cal}/table has the others")
+    models = calibrate_models(c, cal)
+    (out / "thresholds.json").write_text(json.dumps(thresholds_record(c, models), indent=2) + "\n")
+    return models
+
+
+def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = None, fmu_dir=None,
+                 retry_failed: bool = False, progress: bool = True) -> dict:
+    """Run what is missing from ``out``'s table (the calibration runs first: they set the
+    thresholds that score the others); returns the totals (also in campaign.json)."""
     from .runner import ensure_fmus
 
     out = Path(out)
@@ -183,35 +292,17 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
     fmu_dir = str(ensure_fmus(fmu_dir))  # built once here, not by every worker
     done = finished(out, retry_failed)
     todo = [r for r in c.runs if run_id(c, r) not in done]
-    bar = Progress(len(c.runs), len(c.runs) - len(todo)) if progress else None
+    cal_todo = len(c.calibration_runs) - len(finished(out / "calibration", True)) if (out / "calibration").is_dir() \
+        else len(c.calibration_runs)
+    total = len(c.runs) + len(c.calibration_runs)
+    bar = Progress(total, total - len(todo) - cal_todo) if progress else None
     t0, ran, failed = time.monotonic(), 0, 0
     client, cluster = _client(workers, scheduler) if todo else (None, None)
     try:
-        if client is None:
-            return _finish(c, out, ran, failed, t0, workers, scheduler)
-        n_workers = max(1, len(client.scheduler_info().get("workers", {})) or workers)
-        queue = iter(todo)
-        pending = as_completed()
-        for run in (next(queue, None) for _ in range(IN_FLIGHT_PER_WORKER * n_workers)):
-            if run is not None:
-                pending.add(client.submit(run_one, c, run, fmu_dir, key=f"run-{run_id(c, run)}", retries=2))
-        for fut in pending:
-            rid = fut.key[4:]
-            try:
-                rows, series = fut.result()
-            except Exception as exc:  # the task itself failed (its workers died, retries spent)
-                run = next(r for r in c.runs if run_id(c, r) == rid)
-                rows, series = [{**row_head(rid, run), "robot": None, "status": "error",
-                                 "error": f"{type(exc).__name__}: {exc}"}], None
-            _write(out, rid, rows, series)
-            fut.release()
-            ran += 1
-            failed += rows[0]["status"] != "ok"
-            if bar:
-                bar.update()
-            nxt = next(queue, None)
-            if nxt is not None:
-                pending.add(client.submit(run_one, c, nxt, fmu_dir, key=f"run-{run_id(c, nxt)}", retries=2))
+        if client is not None:
+            models = _calibrated(client, c, out, fmu_dir, bar)
+            scattered = {lv: client.scatter([m], broadcast=True)[0] for lv, m in models.items()}
+            ran, failed = _execute(client, c, todo, out, fmu_dir, scattered, bar)
     finally:
         if client is not None:
             client.close()

@@ -43,19 +43,24 @@ def cmd_campaign(args) -> int:
         raise
     print(json.dumps(totals))
     if not args.no_report:
-        from .campaign_report import write_report
-
-        print(f"report: {write_report(out)}")
+        _report(out)
     return 0 if totals["failed_now"] == 0 else 1
+
+
+def _report(out: Path) -> None:
+    from .campaign_report import write_report
+
+    path = write_report(out)
+    claims = json.loads((out / "report.json").read_text())["claims"]
+    print(f"report: {path}\nclaims: {claims['line']}")
 
 
 def cmd_campaign_report(args) -> int:
     _need_extras()
-    from .campaign_report import write_report
-
-    if not (Path(args.dir) / "table").is_dir():
-        raise FormationError(f"{args.dir}: not a campaign folder (no table/)")
-    print(f"report: {write_report(Path(args.dir), max_fa_per_hour=args.max_fa_per_hour)}")
+    d = Path(args.dir)
+    if not (d / "table").is_dir() or not (d / "calibration" / "table").is_dir():
+        raise FormationError(f"{args.dir}: not a campaign folder (no table/ or calibration/table/)")
+    _report(d)
     return 0
 
 
@@ -71,6 +76,5 @@ def add_commands(sub) -> None:
     c.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=cmd_campaign)
     r = sub.add_parser("campaign-report", help="score a campaign folder again and write its report")
-    r.add_argument("dir")
-    r.add_argument("--max-fa-per-hour", type=float, default=1.0, help="the operating point's false-alarm rate")
+    r.add_argument("dir", help="a campaign folder (the --out of formation campaign)")
     r.set_defaults(func=cmd_campaign_report)

@@ -1,11 +1,21 @@
-"""Detectors scored on one run's per-step residuals, and thresholds swept over many runs.
+"""The one scoring path of the detectors: calibration on attack-free runs, statistics and
+scores of a run's stored residual series, threshold sweeps over many runs.
 
-For each robot and residual (``obs``: the observer's x_hat - y, 5 components; ``aux``: the
-auxiliary Z_hat - Z, 4 components) the three statistics of :mod:`formation_law.detectors` are
-computed, calibrated on [arm, arm + calibration) of that run (attack-free by construction:
-campaign onsets come later). From arm + calibration on the robot is monitored: before the
-run's attack onset (the whole run when it has none) every alarm is false; a robot under attack
-is detected when its statistic crosses the threshold within ``delay_bound`` of the onset.
+Per robot and residual (``obs``: the observer's x_hat - y, 5 components; ``aux``: the
+auxiliary Z_hat - Z, 4 components), from the residual's arming on:
+
+- ``thesis``: ||r|| against the scenario's fixed threshold (the thesis's detector);
+- ``norm``: ||r|| against the level that attack-free calibration runs cross at the design
+  false-alarm rate (:func:`formation_law.detectors.empirical_threshold`);
+- ``chi2`` and ``cusum``: on the innovations of r (the calibration runs' mean trajectory
+  removed, then a VAR whitening filter fitted on them), thresholds from the null model for the
+  design rate (:func:`formation_law.detectors.design_threshold`).
+
+The design rate is ``fa_per_hour`` false alarms per hour per robot. :func:`calibrate` builds a
+:class:`Model` from the calibration runs of one noise level; :func:`score_series` scores one
+robot of one run: the campaign's table, its report and the re-scoring test all call it on the
+same series. Before a run's attack onset (the whole run without one) every alarm is false; the
+attacked robot is detected when its statistic crosses the threshold within ``delay_bound``.
 """
 
 from __future__ import annotations
@@ -19,6 +29,8 @@ from formation_law import detectors as det
 from .core import checks
 
 KINDS = {"obs": ("ctrl", 5), "aux": ("aux", 4)}
+DETECTORS = ("thesis", "norm", "chi2", "cusum")
+STATISTIC = {"thesis": "norm", "norm": "norm", "chi2": "chi2", "cusum": "cusum"}
 
 
 @dataclass(frozen=True)
@@ -26,11 +38,15 @@ class ScoreConfig:
     """``[score]`` of a campaign file."""
 
     window: int = checks.opt(20, checks.whole(1, 100_000))  # [steps] chi-square window
-    drift: float = checks.opt(2.0, checks.real(0.0, 1e9))  # CUSUM slack per step beyond the mean n
-    calibration: float = checks.opt(2.0, checks.real(0.0, 1e9, lo_open=True))  # [s] after arming
+    drift: float = checks.opt(2.0, checks.real(0.0, 1e9, lo_open=True))  # CUSUM slack per step beyond n
     delay_bound: float = checks.opt(2.0, checks.real(0.0, 1e9, lo_open=True))  # [s] a detection counts
-    chi2_alpha: float = checks.opt(1e-4, checks.real(0.0, 0.5, lo_open=True))  # per-step, the row's threshold
-    cusum_threshold: float = checks.opt(200.0, checks.real(0.0, 1e12, lo_open=True))
+    fa_per_hour: float = checks.opt(1.0, checks.real(0.0, 1e6, lo_open=True))  # design false alarms/h/robot
+    max_order: int = checks.opt(8, checks.whole(0, 50))  # the whitening VAR's largest order (BIC chooses)
+    scale_window: float = checks.opt(0.5, checks.real(0.0, 1e6))  # [s] half width of the time-varying scale
+
+
+def rate_per_step(cfg: ScoreConfig, dt: float) -> float:
+    return cfg.fa_per_hour * dt / 3600.0
 
 
 def residuals(res, robot: str, kind: str):
@@ -40,58 +56,93 @@ def residuals(res, robot: str, kind: str):
     return res.data[:, [idx[f"{robot}.{comp}.residual[{i}]"] for i in range(1, n + 1)]].astype(float)
 
 
-def statistics(t, r, arm: float, cfg: ScoreConfig) -> dict:
-    calib = (t >= arm) & (t < arm + cfg.calibration)
-    if calib.sum() < 2:
-        raise ValueError(f"no calibration samples in [{arm}, {arm + cfg.calibration}) s")
-    return det.statistics(r, calib, cfg.window, cfg.drift)
+def series_residual(tab, robot: str, kind: str):
+    """(steps x n) residual of ``robot`` from a stored series table (pyarrow or dict of arrays)."""
+    col = (lambda k: np.asarray(tab[k], dtype=float)) if isinstance(tab, dict) else \
+        (lambda k: tab.column(k).to_numpy())
+    return np.column_stack([col(f"{robot}.{kind}[{i}]") for i in range(1, KINDS[kind][1] + 1)])
 
 
-def thresholds(n: int, norm_threshold: float, cfg: ScoreConfig) -> dict:
-    return {"norm": norm_threshold, "chi2": det.chi2_quantile(n * cfg.window, 1.0 - cfg.chi2_alpha),
-            "cusum": cfg.cusum_threshold}
+@dataclass(frozen=True)
+class Model:
+    """What calibration found for one robot's residual at one noise level."""
+
+    mean: np.ndarray  # (steps x n) the calibration runs' mean residual from arming on
+    whitener: det.Whitener
+    scale: np.ndarray  # (steps,) the calibration runs' mean q per step (det.time_scale)
+    thresholds: dict  # detector -> threshold
+    runs: int  # calibration runs
+    hours: float  # calibration time
+    crossings: dict  # detector -> upcrossings of its threshold in the calibration runs
 
 
-def score(t, stats: dict, thr: dict, mon_from: float, clean_until: float, onset, cfg: ScoreConfig) -> dict:
-    """Per detector: false alarms in [mon_from, clean_until), detection delay after ``onset``
-    (None: not attacked), detected within the bound."""
-    out = {}
-    seg = (t >= mon_from) & (t < clean_until)
-    for d in det.DETECTORS:
-        s = stats[d]
-        out[f"{d}_threshold"] = float(thr[d])
-        out[f"{d}_false_alarms"] = int(det.upcrossings(s[seg], [thr[d]])[0]) if seg.any() else 0
+def statistics(r, model: Model, cfg: ScoreConfig) -> dict:
+    """norm, chi2 and cusum series of residual ``r`` (from arming on)."""
+    q = model.whitener.q(det.deviations(r, model.mean)) / model.scale[:len(r)]
+    return {"norm": det.norm_statistic(r), "chi2": det.chi2_statistic(q, cfg.window),
+            "cusum": det.cusum_statistic(q, model.whitener.rank, cfg.drift)}
+
+
+def calibrate(residuals_, dt: float, thesis_threshold: float, cfg: ScoreConfig, steps: int | None = None) -> Model:
+    """A :class:`Model` from attack-free runs' residuals (each steps x n from arming on);
+    ``steps``: the longest run it will score (the mean trajectory kept that long)."""
+    rs = [np.asarray(r, dtype=float) for r in residuals_]
+    loo, mean = det.leave_one_out(rs)
+    w = det.fit_whitener(loo, cfg.max_order)
+    n, rate = w.rank, rate_per_step(cfg, dt)
+    qs = [w.q(d) for d in loo]
+    scale = det.time_scale(qs, n, int(round(cfg.scale_window / dt)))
+    thr = {"thesis": float(thesis_threshold),
+           "norm": det.empirical_threshold([det.norm_statistic(r) for r in rs], rate),
+           "chi2": det.design_threshold("chi2", n, rate, cfg.window, cfg.drift),
+           "cusum": det.design_threshold("cusum", n, rate, cfg.window, cfg.drift)}
+    crossings = {d: 0 for d in DETECTORS}
+    for q, r in zip(qs, rs):
+        q = q / scale[:len(q)]
+        st = {"norm": det.norm_statistic(r), "chi2": det.chi2_statistic(q, cfg.window),
+              "cusum": det.cusum_statistic(q, n, cfg.drift)}
+        for d in DETECTORS:
+            crossings[d] += int(det.upcrossings(st[STATISTIC[d]], [thr[d]])[0])
+    cut = slice(0, steps) if steps else slice(None)
+    return Model(mean[cut], w, scale[cut], thr, len(rs), sum(len(r) for r in rs) * dt / 3600.0, crossings)
+
+
+def score_series(t, r, model: Model, onset, clean_until: float, cfg: ScoreConfig) -> dict:
+    """One robot of one run, from its series (``t`` from arming on): per detector its
+    threshold, the false alarms in [t_0, clean_until), the delay after ``onset`` (None: the
+    robot is not attacked) and whether it is within the bound; the monitored seconds."""
+    stats = statistics(r, model, cfg)
+    seg = t < clean_until
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    out = {"monitored_s": float(seg.sum() * dt)}
+    for d in DETECTORS:
+        s, h = stats[STATISTIC[d]], model.thresholds[d]
+        out[f"{d}_threshold"] = float(h)
+        out[f"{d}_false_alarms"] = int(det.upcrossings(s[seg], [h])[0]) if seg.any() else 0
         if onset is None:
             out[f"{d}_delay"], out[f"{d}_detected"] = None, None
         else:
-            tc = det.first_crossing(t, s, thr[d], onset)
+            tc = det.first_crossing(t, s, h, onset)
             out[f"{d}_delay"] = None if tc is None else tc - onset
             out[f"{d}_detected"] = tc is not None and tc - onset <= cfg.delay_bound
     return out
 
 
-def window(t, arm: float, onset, cfg: ScoreConfig):
-    """(mon_from, clean_until, monitored seconds) of one robot of a run."""
-    mon_from = arm + cfg.calibration
-    clean_until = onset if onset is not None else float(t[-1]) + 1e-9
-    return mon_from, clean_until, max(0.0, min(clean_until, float(t[-1])) - mon_from)
-
-
 def sweep(entries, grid) -> dict:
-    """Thresholds ``grid`` swept over ``entries`` (t, s, mon_from, clean_until, onset or None
-    for an attack-free robot-run, delay bound): false alarms per hour of attack-free time, the
-    fraction of attack-free robot-runs with a false alarm, the fraction of attacked ones detected
-    within the bound, and the detection delays (NaN: not detected)."""
+    """Threshold factors ``grid`` swept over ``entries`` (t, s / its threshold, clean_until,
+    onset or None for an attack-free robot-run, delay bound): false alarms per hour of
+    attack-free time, the fraction of attack-free robot-runs with a false alarm, the fraction
+    of attacked ones detected within the bound, and the detection delays (NaN: none)."""
     grid = np.asarray(grid, dtype=float)
     fa, runs_fa, hours, n_clean = np.zeros(len(grid)), np.zeros(len(grid)), 0.0, 0
     detected, delays = [], []
-    for t, s, mon_from, clean_until, onset, bound in entries:
-        seg = (t >= mon_from) & (t < clean_until)
+    for t, s, clean_until, onset, bound in entries:
+        seg = t < clean_until
         if seg.any():
             c = det.upcrossings(s[seg], grid)
             fa += c
             runs_fa += c > 0
-            hours += (min(clean_until, t[-1]) - mon_from) / 3600.0
+            hours += seg.sum() * (t[1] - t[0]) / 3600.0
             n_clean += 1
         if onset is not None:
             after = t >= onset
@@ -118,32 +169,9 @@ def auc(fpr, tpr) -> float:
     return float(np.sum((x[1:] - x[:-1]) * (y[1:] + y[:-1]) / 2.0))
 
 
-def operating_point(curve, max_fa_per_hour: float = 1.0) -> dict:
-    """The lowest threshold from which on every threshold has at most ``max_fa_per_hour`` false
-    alarms per hour: its TPR and the median delay of its detections."""
-    fa = np.nan_to_num(curve["fa_per_hour"], nan=np.inf)
-    worst_above = np.maximum.accumulate(fa[::-1])[::-1]  # (a higher threshold can cross more often)
-    ok = np.nonzero(worst_above <= max_fa_per_hour)[0]
-    if not len(ok):
-        return {"threshold": None, "tpr": None, "median_delay": None, "fa_per_hour": None}
-    i = int(ok[0])
-    d = curve["delays"][:, i] if len(curve["delays"]) else np.zeros(0)
-    hit = d[np.isfinite(d)]
-    return {"threshold": float(curve["grid"][i]), "tpr": float(curve["tpr"][i]),
-            "median_delay": float(np.median(hit)) if len(hit) else None,
-            "fa_per_hour": float(curve["fa_per_hour"][i])}
+FACTORS = np.concatenate(([0.0], np.geomspace(1e-3, 1e3, 241)))  # threshold factors swept
+FACTORS[np.argmin(np.abs(FACTORS - 1.0))] = 1.0  # the design threshold itself
 
 
-def grid_for(values, n: int = 300):
-    """Thresholds spanning the statistics seen: log-spaced between the smallest positive value
-    and just above the largest."""
-    v = np.concatenate([np.asarray(x, dtype=float).ravel() for x in values]) if values else np.zeros(1)
-    v = v[np.isfinite(v) & (v > 0)]
-    if not len(v):
-        return np.array([0.0])
-    lo, hi = max(float(v.min()), 1e-300), float(v.max()) * 1.0001
-    return np.concatenate(([0.0], np.geomspace(lo, hi, n))) if hi > lo else np.array([0.0, hi])
-
-
-__all__ = ["ScoreConfig", "residuals", "statistics", "thresholds", "score", "window", "sweep", "auc",
-           "operating_point", "grid_for"]
+__all__ = ["ScoreConfig", "Model", "DETECTORS", "STATISTIC", "KINDS", "residuals", "series_residual",
+           "statistics", "calibrate", "score_series", "sweep", "auc", "rate_per_step", "FACTORS"]

@@ -10,7 +10,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -42,6 +41,8 @@ robot = ["f1"]
 onset = [12.5]
 noise = [0.0, 1.0]
 seed = {{range = [0, {seeds}]}}
+[calibration]
+runs = 2
 """
 
 
@@ -174,31 +175,114 @@ def test_ctrl_c_then_a_rerun_executes_only_the_missing_runs(fmu_dir, tmp_path):
     assert totals["ran_now"] == n - done and totals["in_table"] == n and totals["rows"] == 3 * n
 
 
-def test_report_sweeps_thresholds_from_the_stored_series(fmu_dir, tmp_path):
+SCORED = """
+[campaign]
+name = "scored"
+scenario = "attack_free"
+stop = 16.0
+attack_free_stop = 30.0
+[campaign.noise]
+x = 0.005
+y = 0.005
+theta = 0.002
+v = 0.005
+w = 0.005
+L = 0.005
+psi = 0.002
+tau_v = 0.05
+tau_w = 0.01
+[sweep]
+attack = ["none", "fdi", "covert"]
+robot = ["f1"]
+onset = [12.5]
+magnitude = [0.5]
+noise = [0.1, 1.0]
+seed = {range = [0, 2]}
+[calibration]
+runs = 8
+stop = 30.0
+"""
+
+
+@pytest.fixture(scope="module")
+def scored(fmu_dir, tmp_path_factory):
+    """A small campaign at a tenth of the shipped noise and at the shipped noise, with its report."""
     from orchestrator.cli import main
 
-    f = campaign_file(tmp_path, stop=14.0, seeds=2)
-    out = tmp_path / "r"
-    assert main(["campaign", str(f), "--out", str(out), "--fmus", str(fmu_dir), "--workers", "2", "-q"]) == 0
-    rep = json.loads((out / "report.json").read_text())
-    for kind in ("obs", "aux"):
-        entries = {(e["noise"], e["detector"]): e for e in rep["kinds"][kind]}
-        assert set(entries) == {(lv, d) for lv in (0.0, 1.0) for d in ("norm", "chi2", "cusum")}
-        for e in entries.values():
-            assert 0.0 <= e["auc"] <= 1.0 and e["attacked_runs"] == (1 if e["noise"] == 0 else 2)
-        assert entries[(0.0, "norm")]["auc"] == 1.0  # noise-free: the thesis's detectors separate
-    for name in ("roc_obs.png", "roc_obs.svg", "roc_aux.png", "roc_aux.svg", "report.md"):
-        assert (out / name).stat().st_size > 1000
-    # the row's norm score equals a sweep of the stored series at the row's threshold
-    rows = [r for r in read_table(out).to_pylist() if r["noise"] == 1.0 and r["attack"] == "fdi"
-            and r["robot"] == "f1"]
-    from orchestrator import scoring
+    d = tmp_path_factory.mktemp("scored")
+    (d / "scored.toml").write_text(SCORED)
+    out = d / "out"
+    assert main(["campaign", str(d / "scored.toml"), "--out", str(out), "--fmus", str(fmu_dir), "--workers", "2",
+                 "-q"]) == 0
+    return out
 
-    cfg = scoring.ScoreConfig()
+
+def test_the_table_rescored_from_the_stored_series_is_the_table(scored):
+    """runs.parquet against the series re-scored by a path of its own: the calibration models
+    rebuilt from calibration/series, every row's columns recomputed and compared exactly."""
+    from orchestrator import scoring
+    from orchestrator.campaign_run import calibrate_models, score_robot
+
+    c = load_campaign(scored / "campaign.toml")
+    models = calibrate_models(c, scored / "calibration")
+    cfg = scoring.ScoreConfig(**c.score)
+    rows = pq.read_table(scored / "runs.parquet").to_pylist()
+    assert len(rows) == 3 * len(c.runs) and all(r["status"] == "ok" for r in rows)
+    compared = 0
     for r in rows:
-        s = pq.read_table(out / "series" / f"{r['run_id']}.parquet")
-        t = s.column("time").to_numpy()
-        res = np.column_stack([s.column(f"f1.obs[{i}]").to_numpy() for i in range(1, 6)])
-        st = scoring.statistics(t, res, 10.0, cfg)
-        curve = scoring.sweep([(t, st["norm"], 12.0, 12.5, 12.5, cfg.delay_bound)], [r["obs_norm_threshold"]])
-        assert curve["delays"][0, 0] == pytest.approx(r["obs_norm_delay"], abs=1e-9)
+        tab = pq.read_table(scored / "series" / f"{r['run_id']}.parquet")
+        run = {"attack": r["attack"], "onset": r["onset"], "robot": r["attack_robot"]}
+        for kind in scoring.KINDS:
+            new = score_robot(tab, r["robot"], kind, 10.0, models[r["noise"]][(r["robot"], kind)], run, cfg)
+            assert {k: r[k] for k in new} == new, (r["run_id"], r["robot"], kind)
+            compared += len(new)
+    assert compared == len(rows) * 2 * (1 + 4 * len(scoring.DETECTORS))
+    # the series start at arming: no score sees the start transient
+    t = pq.read_table(scored / "series" / f"{rows[0]['run_id']}.parquet").column("time").to_numpy()
+    assert t[0] == pytest.approx(10.0)
+    # attack-free rows carry no attack parameters
+    for r in rows:
+        if r["attack"] == "none":
+            assert r["onset"] is None and r["magnitude"] is None and r["attack_robot"] is None
+
+
+def test_scored_detectors_no_false_alarm_and_every_attack_detected(scored):
+    """At a tenth of the shipped noise and at the shipped noise: every attacked robot detected
+    within the bound by every calibrated detector on its residual, and the false alarms of the
+    attack-free time counted (the thesis's fixed threshold fires at the shipped noise)."""
+    rows = pq.read_table(scored / "runs.parquet").to_pylist()
+    target = {"fdi": "obs", "covert": "aux"}
+    for r in rows:
+        if r["attack"] != "none" and r["robot"] == r["attack_robot"]:
+            for d in ("norm", "chi2", "cusum"):
+                assert r[f"{target[r['attack']]}_{d}_detected"], (r["run_id"], r["attack"], d)
+    rep = json.loads((scored / "report.json").read_text())
+    assert rep["rescored_equal"]
+    cells = {(k, e["noise"], e["detector"]): e for k, v in rep["kinds"].items() for e in v}
+    assert cells[("obs", 1.0, "thesis")]["false_alarms"] > 100  # the noise alone reaches 0.01
+    fa = {key: e["false_alarms"] for key, e in cells.items() if key[2] != "thesis"}
+    # none at a tenth of the noise, none on the observer residual; at the shipped noise the aux
+    # chi2 and CUSUM see f2's manoeuvres at 11.8 s and 29.4 s (heavy-tailed, 8 calibration
+    # runs do not bound them): at most 2 each in these 0.04 h
+    assert all(n == 0 for (k, lv, _), n in fa.items() if lv == 0.1 or k == "obs"), fa
+    assert all(n <= 2 for n in fa.values()), fa
+    for e in cells.values():  # the bound: 3.0 / T with none seen, more with some
+        assert e["fa_upper95"] >= 2.99 / e["hours"] and not e["supported"]  # 0.04 h supports nothing
+    assert "supported at 95 % for 0 of 16" in rep["claims"]["line"]
+
+
+def test_report_figures_read_back_from_their_json(scored):
+    for kind in ("obs", "aux"):
+        fig = json.loads((scored / f"roc_{kind}.json").read_text())
+        assert len(fig["axes"]) == 6  # 2 noise levels x (ROC, delay, magnitude)
+        for ax in fig["axes"]:
+            labels = [ln["label"] for ln in ax["lines"]]
+            assert labels and not any(lb.startswith("_") for lb in labels[:3])  # a legend's worth of labels
+        roc, delay = fig["axes"][0], fig["axes"][1]
+        assert {"norm", "chi2", "cusum", "thesis threshold", "design 1/h"} <= {ln["label"] for ln in roc["lines"]}
+        assert {"norm: design threshold", "chi2: design threshold"} <= {ln["label"] for ln in roc["lines"]}
+        design = next(ln for ln in roc["lines"] if ln["label"] == "design 1/h")
+        assert design["x"] == [1.0, 1.0]
+        assert "delay" in delay["ylabel"]
+    for name in ("roc_obs.png", "roc_obs.svg", "roc_aux.png", "roc_aux.svg", "report.md", "thresholds.json"):
+        assert (scored / name).stat().st_size > 500
