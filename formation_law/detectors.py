@@ -113,17 +113,29 @@ def _moving_mean(m, half_width: int):
     return (c[hi] - c[lo]) / (hi - lo)
 
 
-def time_scale(q_runs, rank: int, half_width: int, spike_width: int = 2):
+def _moving_max(m, half_width: int):
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    pad = np.concatenate((np.full(half_width, -np.inf), m, np.full(half_width, -np.inf)))
+    return sliding_window_view(pad, 2 * half_width + 1).max(axis=1)
+
+
+def time_scale(q_runs, rank: int, half_width: int, spike_width: int = 5, spike_ratio: float = 3.0):
     """The calibration runs' mean of q at each step over the runs and +-``half_width`` steps,
     divided by ``rank``: q / scale is about unit-mean where the noise's effect on the residual
-    follows the formation's motion. Where one run's mean over +-``spike_width`` steps, divided
-    by rank again, is larger, that is the scale: a manoeuvre at a fixed time of the scenario
-    whose heavy-tailed effect the noise sets (conservative). Runs cut to the shortest."""
+    follows the formation's motion. Where a velocity of the robot crosses zero, the sign of its
+    friction term chatters with the noise: rare large q at a fixed time of the scenario, which
+    a mean over a few runs does not see. There the scale is the runs' largest q within
+    +-``spike_width`` steps over the chi-square(rank) quantile that N = runs (2 spike_width + 1)
+    samples reach (1/N), where that is ``spike_ratio`` times the mean's. Runs cut to the shortest."""
+    from scipy import stats
+
     k = min(len(x) for x in q_runs)
-    runs = [np.asarray(x, dtype=float)[:k] for x in q_runs]
-    spikes = np.max([_moving_mean(x, spike_width) for x in runs], axis=0)
-    env = np.maximum(_moving_mean(np.mean(runs, axis=0), half_width), spikes / max(rank, 1))
-    return np.maximum(env / max(rank, 1), 1e-12)
+    runs = np.array([np.asarray(x, dtype=float)[:k] for x in q_runs])
+    wide = _moving_mean(runs.mean(axis=0), half_width) / max(rank, 1)
+    n = len(runs) * (2 * spike_width + 1)
+    peak = _moving_max(runs.max(axis=0), spike_width) / stats.chi2.isf(1.0 / n, max(rank, 1))
+    return np.maximum(np.where(peak > spike_ratio * wide, peak, wide), 1e-12)
 
 
 def fit_whitener(segments, max_order: int = 8) -> Whitener:
@@ -216,28 +228,49 @@ def upcrossings(s, thresholds):
     return np.searchsorted(lo, thr, side="right") - np.searchsorted(hi, thr, side="right")
 
 
-def cusum_theta(n: int, drift: float) -> float:
-    """The positive root of E exp(theta (q - n - drift)) = 1 for q ~ chi-square(n):
-    -n/2 log(1 - 2 theta) = theta (n + drift), by bisection on (0, 1/2)."""
+def clip_level(rank: int, tail: float) -> float:
+    """The level q is clipped at: the chi-square(rank) quantile a step exceeds with
+    probability ``tail`` (no clipping for 0). One heavy-tailed step then cannot raise an
+    alarm on its own; a sustained attack still raises q at every step."""
+    from scipy import stats
+
+    return float(stats.chi2.isf(tail, rank)) if tail > 0 else math.inf
+
+
+def cusum_theta(n: int, drift: float, clip: float = math.inf) -> float:
+    """The positive root of E exp(theta (min(q, clip) - n - drift)) = 1 for q ~ chi-square(n),
+    with E exp(theta min(q, c)) = (1 - 2 theta)^(-n/2) F(c (1 - 2 theta)) + e^(theta c) (1 - F(c)),
+    F the chi-square(n) distribution; by bisection on (0, 1/2)."""
+    from scipy import stats
+
     if drift <= 0:
         raise ValueError("a CUSUM threshold for a false-alarm rate needs drift > 0")
-    f = lambda th: -0.5 * n * math.log1p(-2.0 * th) - th * (n + drift)  # noqa: E731
-    lo, hi = 1e-12, 0.5 - 1e-15
-    for _ in range(200):
+
+    def f(th):
+        log_head = -0.5 * n * math.log1p(-2.0 * th)
+        if math.isinf(clip):
+            return log_head - th * (n + drift)
+        mgf = math.exp(log_head) * stats.chi2.cdf(clip * (1 - 2 * th), n) + math.exp(th * clip) * stats.chi2.sf(clip, n)
+        return math.log(mgf) - th * (n + drift)
+
+    lo, hi = 1e-12, 0.5 - 1e-9
+    if f(hi) < 0:
+        raise ValueError(f"q clipped at {clip:g} hardly exceeds n + drift = {n + drift:g}: clip less")
+    for _ in range(100):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
     return 0.5 * (lo + hi)
 
 
-def _null_constant(stat: str, n: int, window: int, drift: float, steps: int, seed: int) -> float:
-    """The null model's constant, measured on ``steps`` simulated iid chi-square(n) q: for
-    CUSUM A = rate exp(theta h), for chi-square the extremal index rate / P(g > h), both at the
-    highest level with at least 200 upcrossings."""
+def _null_constant(stat: str, n: int, window: int, drift: float, steps: int, seed: int, clip: float) -> float:
+    """The null model's constant, measured on ``steps`` simulated iid chi-square(n) q (clipped
+    at ``clip``): for CUSUM A = rate exp(theta h), for chi-square the extremal index
+    rate / P(g > h), both at the highest level with at least 200 upcrossings."""
     from scipy import stats
 
-    q = np.random.default_rng(seed).chisquare(n, steps)
+    q = np.minimum(np.random.default_rng(seed).chisquare(n, steps), clip)
     if stat == "cusum":
-        s, theta = cusum_statistic(q, n, drift), cusum_theta(n, drift)
+        s, theta = cusum_statistic(q, n, drift), cusum_theta(n, drift, clip)
         levels = np.linspace(0.0, float(np.max(s)), 400)
     else:
         s = chi2_statistic(q, window)[window:]
@@ -252,16 +285,17 @@ def _null_constant(stat: str, n: int, window: int, drift: float, steps: int, see
 
 @functools.lru_cache(maxsize=64)
 def design_threshold(stat: str, n: int, rate_per_step: float, window: int = 20, drift: float = 2.0,
-                     steps: int = 4_000_000, seed: int = 0) -> float:
-    """The threshold whose upcrossing rate on whitened residuals (q iid chi-square(n)) is
-    ``rate_per_step``: chi-square h = isf(rate / x, n window), CUSUM h = log(A / rate) / theta."""
+                     clip: float = math.inf, steps: int = 4_000_000, seed: int = 0) -> float:
+    """The threshold whose upcrossing rate on whitened residuals (q iid chi-square(n), clipped
+    at ``clip``) is ``rate_per_step``: chi-square h = isf(rate / x, n window), CUSUM
+    h = log(A / rate) / theta."""
     from scipy import stats
 
     if not 0.0 < rate_per_step < 0.1:
         raise ValueError(f"a design false-alarm rate of {rate_per_step} per step is outside (0, 0.1)")
-    k = _null_constant(stat, n, window, drift, steps, seed)
+    k = _null_constant(stat, n, window, drift, steps, seed, clip)
     if stat == "cusum":
-        return max(0.0, math.log(k / rate_per_step) / cusum_theta(n, drift))
+        return max(0.0, math.log(k / rate_per_step) / cusum_theta(n, drift, clip))
     if stat == "chi2":
         return float(stats.chi2.isf(min(rate_per_step / k, 0.5), n * window))
     raise ValueError(f"no null model for statistic {stat!r}")

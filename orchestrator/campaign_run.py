@@ -12,6 +12,7 @@ and robot) and ``DIR/campaign.json`` the totals.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -76,6 +77,44 @@ def score_robot(series, robot: str, kind: str, arm: float, model, run: dict, cfg
     return {f"{kind}_{k}": v for k, v in sc.items()}
 
 
+def score_key(c: Campaign) -> str:
+    """What a row's scores depend on besides its series: the [score] settings, the calibration
+    runs and the scoring method's version. A row with another key is re-scored."""
+    key = json.dumps({"score": c.score, "calibration": [run_id(c, r) for r in c.calibration_runs],
+                      "version": scoring.VERSION}, sort_keys=True, default=str)
+    return hashlib.sha1(key.encode()).hexdigest()[:12]
+
+
+def _scored_rows(c: Campaign, rows: list, series, run: dict, models) -> list:
+    cfg = scoring.ScoreConfig(**c.score)
+    key = score_key(c)
+    out = []
+    for row in rows:
+        row = {**row, "score_key": key}
+        for kind, arm in arms(c.base).items():
+            row.update(score_robot(series, row["robot"], kind, arm, models[(row["robot"], kind)], run, cfg))
+        out.append(row)
+    return out
+
+
+def rescore(c: Campaign, out: Path, models: dict) -> int:
+    """Re-score from their stored series the table's runs scored under another key (other
+    [score] settings or calibration runs, an older scoring method): no co-simulation is run
+    again. Returns how many runs were re-scored."""
+    import pyarrow.parquet as pq
+
+    key, by_id, n = score_key(c), {run_id(c, r): r for r in c.runs}, 0
+    for f in sorted((out / "table").glob("*.parquet")):
+        rows = pq.read_table(f).to_pylist()
+        if f.stem not in by_id or rows[0]["status"] != "ok" or rows[0].get("score_key") == key:
+            continue
+        run = by_id[f.stem]
+        series = pq.read_table(out / "series" / f"{f.stem}.parquet")
+        _write(out, f.stem, _scored_rows(c, rows, series, run, models[run["noise"]]), None)
+        n += 1
+    return n
+
+
 def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
     """(rows, series) of one run, in a worker: never raises for the run's own failure.
     ``models`` ({(robot, kind): scoring.Model} of the run's noise level) score it; without
@@ -84,7 +123,6 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
 
     rid = run_id(c, run)
     head = row_head(rid, run)
-    cfg = scoring.ScoreConfig(**c.score)
     try:
         fmu_dir = ensure_fmus(fmu_dir if fmu_dir and Path(fmu_dir).is_dir() else None)
         sc = c.scenario(run)
@@ -100,14 +138,8 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
                 r = scoring.residuals(res, robot, kind)
                 for i in range(r.shape[1]):
                     series[f"{robot}.{kind}[{i + 1}]"] = r[keep, i]
-        rows = []
-        for robot, summ in summaries.items():
-            row = {**head, "robot": robot, "status": "ok", "error": None, **summ}
-            if models is not None:
-                for kind, arm in arms(sc).items():
-                    row.update(score_robot(series, robot, kind, arm, models[(robot, kind)], run, cfg))
-            rows.append(row)
-        return rows, series
+        rows = [{**head, "robot": robot, "status": "ok", "error": None, **summ} for robot, summ in summaries.items()]
+        return (rows if models is None else _scored_rows(c, rows, series, run, models)), series
     except (FormationError, ValueError, OSError) as exc:
         return [{**head, "robot": None, "status": "error", "error": f"{type(exc).__name__}: {exc}"}], None
 
@@ -140,8 +172,8 @@ def thresholds_record(c: Campaign, models: dict) -> dict:
         runs = c.calibration_for(level)
         out["levels"].append({"noise": level, "calibration_runs": [run_id(c, r) for r in runs],
                               "seeds": [r["seed"] for r in runs], "stop": runs[0]["stop"], "robots": {
-            f"{robot}.{kind}": {"thresholds": m.thresholds, "whitening_order": m.whitener.order, "rank": m.whitener.rank,
-                                "calibration_hours": m.hours, "calibration_runs": m.runs,
+            f"{robot}.{kind}": {"thresholds": m.thresholds, "whitening_order": m.whitener.order,
+                                "rank": m.whitener.rank, "calibration_hours": m.hours, "calibration_runs": m.runs,
                                 "calibration_crossings": m.crossings} for (robot, kind), m in per.items()}})
     return out
 
@@ -297,10 +329,11 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
     total = len(c.runs) + len(c.calibration_runs)
     bar = Progress(total, total - len(todo) - cal_todo) if progress else None
     t0, ran, failed = time.monotonic(), 0, 0
-    client, cluster = _client(workers, scheduler) if todo else (None, None)
+    client, cluster = _client(workers, scheduler) if todo or cal_todo else (None, None)
     try:
-        if client is not None:
-            models = _calibrated(client, c, out, fmu_dir, bar)
+        models = _calibrated(client, c, out, fmu_dir, bar)
+        rescored = rescore(c, out, models)
+        if todo:
             scattered = {lv: client.scatter([m], broadcast=True)[0] for lv, m in models.items()}
             ran, failed = _execute(client, c, todo, out, fmu_dir, scattered, bar)
     finally:
@@ -310,15 +343,15 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
             cluster.close()
         if bar:
             bar.update(0, final=True)
-    return _finish(c, out, ran, failed, t0, workers, scheduler)
+    return _finish(c, out, ran, failed, t0, workers, scheduler, rescored)
 
 
-def _finish(c, out, ran, failed, t0, workers, scheduler) -> dict:
+def _finish(c, out, ran, failed, t0, workers, scheduler, rescored: int = 0) -> dict:
     import pyarrow.parquet as pq
 
     table = read_table(out)
     pq.write_table(table, out / "runs.parquet")
-    totals = {"campaign": c.name, "runs": len(c.runs), "ran_now": ran, "failed_now": failed,
+    totals = {"campaign": c.name, "runs": len(c.runs), "ran_now": ran, "failed_now": failed, "rescored_now": rescored,
               "in_table": len(finished(out)), "rows": table.num_rows, "wall_time_s": round(time.monotonic() - t0, 3),
               "workers": workers if scheduler is None else scheduler}
     (out / "campaign.json").write_text(json.dumps(totals, indent=2) + "\n")

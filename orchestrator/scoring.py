@@ -28,6 +28,7 @@ from formation_law import detectors as det
 
 from .core import checks
 
+VERSION = 1  # of the scoring method: rows scored by another version are re-scored from their series
 KINDS = {"obs": ("ctrl", 5), "aux": ("aux", 4)}
 DETECTORS = ("thesis", "norm", "chi2", "cusum")
 STATISTIC = {"thesis": "norm", "norm": "norm", "chi2": "chi2", "cusum": "cusum"}
@@ -43,6 +44,7 @@ class ScoreConfig:
     fa_per_hour: float = checks.opt(1.0, checks.real(0.0, 1e6, lo_open=True))  # design false alarms/h/robot
     max_order: int = checks.opt(8, checks.whole(0, 50))  # the whitening VAR's largest order (BIC chooses)
     scale_window: float = checks.opt(0.5, checks.real(0.0, 1e6))  # [s] half width of the time-varying scale
+    clip_tail: float = checks.opt(1e-5, checks.real(0.0, 0.1))  # q clipped at its null quantile (0: none)
 
 
 def rate_per_step(cfg: ScoreConfig, dt: float) -> float:
@@ -70,6 +72,7 @@ class Model:
     mean: np.ndarray  # (steps x n) the calibration runs' mean residual from arming on
     whitener: det.Whitener
     scale: np.ndarray  # (steps,) the calibration runs' mean q per step (det.time_scale)
+    clip: float  # q / scale clipped there (det.clip_level)
     thresholds: dict  # detector -> threshold
     runs: int  # calibration runs
     hours: float  # calibration time
@@ -78,7 +81,7 @@ class Model:
 
 def statistics(r, model: Model, cfg: ScoreConfig) -> dict:
     """norm, chi2 and cusum series of residual ``r`` (from arming on)."""
-    q = model.whitener.q(det.deviations(r, model.mean)) / model.scale[:len(r)]
+    q = np.minimum(model.whitener.q(det.deviations(r, model.mean)) / model.scale[:len(r)], model.clip)
     return {"norm": det.norm_statistic(r), "chi2": det.chi2_statistic(q, cfg.window),
             "cusum": det.cusum_statistic(q, model.whitener.rank, cfg.drift)}
 
@@ -92,19 +95,20 @@ def calibrate(residuals_, dt: float, thesis_threshold: float, cfg: ScoreConfig, 
     n, rate = w.rank, rate_per_step(cfg, dt)
     qs = [w.q(d) for d in loo]
     scale = det.time_scale(qs, n, int(round(cfg.scale_window / dt)))
+    clip = det.clip_level(n, cfg.clip_tail)
     thr = {"thesis": float(thesis_threshold),
            "norm": det.empirical_threshold([det.norm_statistic(r) for r in rs], rate),
-           "chi2": det.design_threshold("chi2", n, rate, cfg.window, cfg.drift),
-           "cusum": det.design_threshold("cusum", n, rate, cfg.window, cfg.drift)}
+           "chi2": det.design_threshold("chi2", n, rate, cfg.window, cfg.drift, clip),
+           "cusum": det.design_threshold("cusum", n, rate, cfg.window, cfg.drift, clip)}
     crossings = {d: 0 for d in DETECTORS}
     for q, r in zip(qs, rs):
-        q = q / scale[:len(q)]
+        q = np.minimum(q / scale[:len(q)], clip)
         st = {"norm": det.norm_statistic(r), "chi2": det.chi2_statistic(q, cfg.window),
               "cusum": det.cusum_statistic(q, n, cfg.drift)}
         for d in DETECTORS:
             crossings[d] += int(det.upcrossings(st[STATISTIC[d]], [thr[d]])[0])
     cut = slice(0, steps) if steps else slice(None)
-    return Model(mean[cut], w, scale[cut], thr, len(rs), sum(len(r) for r in rs) * dt / 3600.0, crossings)
+    return Model(mean[cut], w, scale[cut], clip, thr, len(rs), sum(len(r) for r in rs) * dt / 3600.0, crossings)
 
 
 def score_series(t, r, model: Model, onset, clean_until: float, cfg: ScoreConfig) -> dict:

@@ -22,6 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+def f(x, fmt: str) -> str:
+    return "-" if x is None else format(x, fmt)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="campaign folder")
@@ -55,7 +59,6 @@ def main(argv=None) -> int:
           f"{'95%/h':>7} {'ok':>3} {'Pd>=0.9 from':>12} {'Pd<0.9 at':>9}")
     for kind, cells in rep["kinds"].items():
         for e in cells:
-            f = (lambda x, fmt: "-" if x is None else format(x, fmt))
             print(f"{kind:8} {e['noise']:5g} {e['detector']:8} {e['auc']:6.3f} {f(e['pd'], '6.3f')} "
                   f"{f(e['median_delay'], '6.3f')} {e['false_alarms']:4d} {f(e['fa_per_hour'], '7.3f')} "
                   f"{e['fa_upper95']:7.3f} {'yes' if e['supported'] else 'no':>3} "

@@ -286,3 +286,26 @@ def test_report_figures_read_back_from_their_json(scored):
         assert "delay" in delay["ylabel"]
     for name in ("roc_obs.png", "roc_obs.svg", "roc_aux.png", "roc_aux.svg", "report.md", "thresholds.json"):
         assert (scored / name).stat().st_size > 500
+
+
+def test_changed_score_settings_rescore_the_table_without_a_rerun(scored, fmu_dir, tmp_path):
+    """A rerun with other [score] settings runs no co-simulation: every row is re-scored from
+    its series under the new settings (its score_key changes), and matches a fresh score."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(scored, out)
+    old = {(r["run_id"], r["robot"]): r for r in pq.read_table(out / "runs.parquet").to_pylist()}
+    f = tmp_path / "scored.toml"
+    f.write_text(SCORED + "[score]\nfa_per_hour = 100.0\n")
+    c = load_campaign(f)
+    totals = run_campaign(c, out, workers=1, fmu_dir=fmu_dir, progress=False)
+    assert totals["ran_now"] == 0 and totals["rescored_now"] == len(c.runs)
+    new = {(r["run_id"], r["robot"]): r for r in pq.read_table(out / "runs.parquet").to_pylist()}
+    assert new.keys() == old.keys()
+    for k, r in new.items():
+        assert r["score_key"] != old[k]["score_key"]
+        assert r["aux_cusum_threshold"] < old[k]["aux_cusum_threshold"]  # 100/h: a lower threshold
+        assert r["obs_thesis_threshold"] == old[k]["obs_thesis_threshold"]
+    again = run_campaign(c, out, workers=1, fmu_dir=fmu_dir, progress=False)
+    assert again["rescored_now"] == 0

@@ -38,15 +38,15 @@ def _runs(kind: str, count: int, seed: int):
     return out
 
 
-def _rates(kind: str):
+def _rates(kind: str, clip: float = math.inf):
     cal, mean = det.leave_one_out(_runs(kind, CAL_RUNS, 1))
     w = det.fit_whitener(cal)
-    hc = det.design_threshold("chi2", N, RATE, WINDOW, DRIFT)
-    hs = det.design_threshold("cusum", N, RATE, WINDOW, DRIFT)
+    hc = det.design_threshold("chi2", N, RATE, WINDOW, DRIFT, clip)
+    hs = det.design_threshold("cusum", N, RATE, WINDOW, DRIFT, clip)
     counts, old, steps = np.zeros(2), np.zeros(2), 0
     old_chi2 = det.chi2_quantile(N * WINDOW, 1.0 - RATE)  # the white-residual method at the same rate
     for r in _runs(kind, EVAL_RUNS, 2):
-        q = w.q(det.deviations(r, mean))[w.order:]
+        q = np.minimum(w.q(det.deviations(r, mean))[w.order:], clip)
         counts += [det.upcrossings(det.chi2_statistic(q, WINDOW)[WINDOW:], [hc])[0],
                    det.upcrossings(det.cusum_statistic(q, N, DRIFT), [hs])[0]]
         st = det.statistics(r, np.arange(STEPS) < 200, WINDOW, DRIFT)
@@ -55,9 +55,11 @@ def _rates(kind: str):
     return w, counts / steps, old / steps
 
 
-@pytest.mark.parametrize("kind", ["white", "ar1", "drift"])
-def test_whitened_detectors_meet_their_design_false_alarm_rate(kind):
-    w, rates, old = _rates(kind)
+@pytest.mark.parametrize("kind,clip", [("white", math.inf), ("ar1", math.inf), ("drift", math.inf),
+                                       ("ar1", det.clip_level(N, 1e-3))])
+def test_whitened_detectors_meet_their_design_false_alarm_rate(kind, clip):
+    """(the last case clips q at its 1e-3 tail, far harder than the 1e-5 the campaigns use)"""
+    w, rates, old = _rates(kind, clip)
     assert (w.order == 0) if kind == "white" else (w.order >= 1)
     for name, rate in zip(("chi2", "cusum"), rates):
         assert RATE / 2 <= rate <= 2 * RATE, f"{kind} {name}: {rate:.3g} per step against a design {RATE:g}"
@@ -102,6 +104,17 @@ def test_cusum_theta_solves_its_equation_and_lindley_equals_the_recursion():
         s = max(0.0, s + x - 7.0)
         ref.append(s)
     np.testing.assert_allclose(det.cusum_statistic(q, 5, 2.0), ref, atol=1e-9)
+
+
+def test_clipped_cusum_theta_solves_its_equation():
+    q = np.random.default_rng(1).chisquare(4, 4_000_000)
+    for clip in (12.0, 15.0, math.inf):
+        th = det.cusum_theta(4, 2.0, clip)
+        m = np.mean(np.exp(th * (np.minimum(q, clip) - 6.0)))
+        assert abs(m - 1.0) < 0.01, (clip, th, m)
+    assert det.cusum_theta(4, 2.0, 12.0) > det.cusum_theta(4, 2.0)  # clipped: a lighter tail
+    with pytest.raises(ValueError, match="clip less"):
+        det.cusum_theta(4, 2.0, 7.0)
 
 
 def test_poisson_upper_bound():
