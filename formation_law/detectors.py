@@ -16,19 +16,12 @@ assumes white residuals is off by orders of magnitude, so the detectors here run
 3. chi-square: ``g_k`` the sum of ``q`` over the last ``window`` steps; CUSUM:
    ``S_k = max(0, S_(k-1) + q_k - n - drift)`` (Page's one-sided CUSUM).
 
-A false alarm is an upcrossing of the threshold (:func:`upcrossings`). The threshold for a
-false-alarm rate (per step) comes from the statistic's null distribution, q iid chi-square(n):
-for CUSUM the upcrossing rate is ``A exp(-theta h)`` with ``theta`` the positive root of
-``E exp(theta (q - n - drift)) = 1`` (Cramer-Lundberg; exact) and ``A`` measured by simulation
-at rates a simulation resolves; for the moving chi-square sum it is ``x P(chi2(n window) > h)``
-with ``x`` the extremal index (mean upcrossings per exceeding step), measured the same way
-(:func:`design_threshold`). The norm ``||r_k||`` (the thesis's detector) has no such model: its
-threshold is the level the calibration data cross at the design rate (:func:`empirical_threshold`).
+A false alarm is an upcrossing of the threshold (:func:`upcrossings`); the thresholds for a
+false-alarm rate are in :mod:`formation_law.thresholds`.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from statistics import NormalDist
@@ -138,6 +131,16 @@ def time_scale(q_runs, rank: int, half_width: int, spike_width: int = 5, spike_r
     return np.maximum(np.where(peak > spike_ratio * wide, peak, wide), 1e-12)
 
 
+def scaled_out_of_sample(q_runs, rank: int, half_width: int, clip: float):
+    """Each calibration run's q divided by the scale of the *other* runs and clipped: what a new
+    run's q looks like to the detectors (a run's own large values would inflate its own scale
+    and hide its tail). Needs 2 runs or more; with one, its own scale."""
+    if len(q_runs) < 2:
+        return [np.minimum(q / time_scale(q_runs, rank, half_width)[:len(q)], clip) for q in q_runs]
+    return [np.minimum(q / time_scale(q_runs[:j] + q_runs[j + 1:], rank, half_width)[:len(q)], clip)
+            for j, q in enumerate(q_runs)]
+
+
 def fit_whitener(segments, max_order: int = 8) -> Whitener:
     """VAR(p) fitted by least squares on every segment (steps x n, pooled, each segment's first
     ``max_order`` steps only as lags), p in 0..max_order minimizing BIC =
@@ -226,103 +229,6 @@ def upcrossings(s, thresholds):
     lo, hi = np.sort(lo[up]), np.sort(s[up])
     # count of k with lo_k <= thr minus those with hi_k <= thr: lo_k <= thr < hi_k
     return np.searchsorted(lo, thr, side="right") - np.searchsorted(hi, thr, side="right")
-
-
-def clip_level(rank: int, tail: float) -> float:
-    """The level q is clipped at: the chi-square(rank) quantile a step exceeds with
-    probability ``tail`` (no clipping for 0). One heavy-tailed step then cannot raise an
-    alarm on its own; a sustained attack still raises q at every step."""
-    from scipy import stats
-
-    return float(stats.chi2.isf(tail, rank)) if tail > 0 else math.inf
-
-
-def cusum_theta(n: int, drift: float, clip: float = math.inf) -> float:
-    """The positive root of E exp(theta (min(q, clip) - n - drift)) = 1 for q ~ chi-square(n),
-    with E exp(theta min(q, c)) = (1 - 2 theta)^(-n/2) F(c (1 - 2 theta)) + e^(theta c) (1 - F(c)),
-    F the chi-square(n) distribution; by bisection on (0, 1/2)."""
-    from scipy import stats
-
-    if drift <= 0:
-        raise ValueError("a CUSUM threshold for a false-alarm rate needs drift > 0")
-
-    def f(th):
-        log_head = -0.5 * n * math.log1p(-2.0 * th)
-        if math.isinf(clip):
-            return log_head - th * (n + drift)
-        mgf = math.exp(log_head) * stats.chi2.cdf(clip * (1 - 2 * th), n) + math.exp(th * clip) * stats.chi2.sf(clip, n)
-        return math.log(mgf) - th * (n + drift)
-
-    lo, hi = 1e-12, 0.5 - 1e-9
-    if f(hi) < 0:
-        raise ValueError(f"q clipped at {clip:g} hardly exceeds n + drift = {n + drift:g}: clip less")
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def _null_constant(stat: str, n: int, window: int, drift: float, steps: int, seed: int, clip: float) -> float:
-    """The null model's constant, measured on ``steps`` simulated iid chi-square(n) q (clipped
-    at ``clip``): for CUSUM A = rate exp(theta h), for chi-square the extremal index
-    rate / P(g > h), both at the highest level with at least 200 upcrossings."""
-    from scipy import stats
-
-    q = np.minimum(np.random.default_rng(seed).chisquare(n, steps), clip)
-    if stat == "cusum":
-        s, theta = cusum_statistic(q, n, drift), cusum_theta(n, drift, clip)
-        levels = np.linspace(0.0, float(np.max(s)), 400)
-    else:
-        s = chi2_statistic(q, window)[window:]
-        levels = np.linspace(n * window, float(np.max(s)), 400)
-    counts = upcrossings(s, levels)
-    i = int(np.nonzero(counts >= 200)[0][-1])
-    rate = counts[i] / len(s)
-    if stat == "cusum":
-        return float(rate * math.exp(theta * levels[i]))
-    return float(rate / stats.chi2.sf(levels[i], n * window))
-
-
-@functools.lru_cache(maxsize=64)
-def design_threshold(stat: str, n: int, rate_per_step: float, window: int = 20, drift: float = 2.0,
-                     clip: float = math.inf, steps: int = 4_000_000, seed: int = 0) -> float:
-    """The threshold whose upcrossing rate on whitened residuals (q iid chi-square(n), clipped
-    at ``clip``) is ``rate_per_step``: chi-square h = isf(rate / x, n window), CUSUM
-    h = log(A / rate) / theta."""
-    from scipy import stats
-
-    if not 0.0 < rate_per_step < 0.1:
-        raise ValueError(f"a design false-alarm rate of {rate_per_step} per step is outside (0, 0.1)")
-    k = _null_constant(stat, n, window, drift, steps, seed, clip)
-    if stat == "cusum":
-        return max(0.0, math.log(k / rate_per_step) / cusum_theta(n, drift, clip))
-    if stat == "chi2":
-        return float(stats.chi2.isf(min(rate_per_step / k, 0.5), n * window))
-    raise ValueError(f"no null model for statistic {stat!r}")
-
-
-def empirical_threshold(segments, rate_per_step: float) -> float:
-    """The lowest level h such that no level from h on is crossed upward (s > h after s <= h)
-    more than ``rate_per_step`` times per step over the calibration segments; their maximum
-    when they hold fewer than 1 / rate steps. Exact: the count changes only at the values of s."""
-    segs = [np.asarray(s, dtype=float) for s in segments if len(s)]
-    allowed = math.floor(rate_per_step * sum(len(s) for s in segs))
-    cand = np.unique(np.concatenate(segs))
-    counts = np.zeros(len(cand), dtype=np.int64)
-    for s in segs:
-        counts += upcrossings(s, cand)
-    worst_above = np.maximum.accumulate(counts[::-1])[::-1]
-    return float(cand[int(np.nonzero(worst_above <= allowed)[0][0])])
-
-
-def poisson_upper(count: int, exposure: float, confidence: float = 0.95) -> float:
-    """One-sided upper confidence bound on a Poisson rate after ``count`` events in
-    ``exposure`` (chi-square(2 count + 2) quantile / 2 / exposure; 3.0 / exposure at 0)."""
-    from scipy import stats
-
-    if exposure <= 0:
-        return math.inf
-    return float(stats.chi2.ppf(confidence, 2 * count + 2) / 2.0 / exposure)
 
 
 def statistics(r, calib_mask, window: int, drift: float):

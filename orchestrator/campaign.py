@@ -26,7 +26,7 @@
     stop = 150.0                    # [s] (default: the longest run's stop)
     [score]                         # the detectors (orchestrator.scoring.ScoreConfig)
     window = 20
-    fa_per_hour = 1.0               # the design false-alarm rate per robot
+    fa_per_hour = 1.0               # the claim: at most this many false alarms per hour per robot
 
 Axes: attack (none, fdi, covert), robot, onset [s], magnitude, frequency [rad/s], duration [s],
 noise (level: a factor on [campaign.noise]), seed (the noise seed). An attack-free run ignores

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_law import detectors as det
+from formation_law import thresholds as th
 
 from . import scoring
 from .campaign_run import arms, calibrate_models, kind_series, read_table, score_robot
@@ -68,7 +68,7 @@ def _cell(curve, mags, cfg, fa_per_hour) -> dict:
     i = int(np.nonzero(curve["grid"] == 1.0)[0][0])
     hours = curve["hours"]
     count = int(round(curve["fa_per_hour"][i] * hours)) if hours else 0
-    upper = det.poisson_upper(count, hours)
+    upper = th.poisson_upper(count, hours)
     d = curve["delays"][:, i] if len(curve["delays"]) else np.zeros(0)
     hit = d[np.isfinite(d) & (d <= cfg.delay_bound)]
     per_mag = {}
@@ -98,6 +98,7 @@ def analyse(out: Path) -> tuple:
     models = calibrate_models(c, out / "calibration")
     camp = json.loads((out / "campaign.json").read_text()) if (out / "campaign.json").is_file() else {}
     result = {"campaign": c.name, "totals": camp, "rows": len(rows), "fa_per_hour": cfg.fa_per_hour,
+              "design_fa_per_hour": cfg.fa_per_hour * cfg.design_factor,
               "delay_bound": cfg.delay_bound, "failed_runs": len({r["run_id"] for r in rows if r["status"] != "ok"}),
               "kinds": {}, "rescored_equal": True}
     curves = {}
@@ -134,7 +135,7 @@ def claims(result) -> dict:
                 sup.append(name)
             else:
                 why = (f"{e['false_alarms']} false alarms in {e['hours']:.2f} h" if e["false_alarms"] else
-                       f"only {e['hours']:.2f} attack-free hours (needs {det.poisson_upper(0, 1.0) / fa:.2f})")
+                       f"only {e['hours']:.2f} attack-free hours (needs {th.poisson_upper(0, 1.0) / fa:.2f})")
                 not_sup.append(f"{name}: {why}, bound {e['fa_upper95']:.3g}/h")
     return {"supported": sup, "not_supported": not_sup,
             "line": f"false alarms <= {fa:g}/h per robot supported at 95 % for {len(sup)} of {len(sup) + len(not_sup)}"
@@ -151,9 +152,7 @@ def _panel_roc(ax, curves, kind, lv, result):
     th, _ = curves[(kind, lv, "thesis")]
     i = int(np.nonzero(th["grid"] == 1.0)[0][0])
     ax.plot([th["fa_per_hour"][i]], [th["tpr"][i]], "s", color=COLOR["thesis"], label="thesis threshold")
-    ax.axvline(result["fa_per_hour"], color="grey", lw=0.8, ls="--", label=f"design {result['fa_per_hour']:g}/h")
-    ax.set_xscale("symlog", linthresh=0.1)
-    ax.set_xlabel("false alarms per hour per robot (attack-free)")
+    _rate_axis(ax, result)
     ax.set_ylabel(f"detected within {result['delay_bound']:g} s")
     ax.set_ylim(-0.02, 1.02)
 
@@ -166,11 +165,19 @@ def _panel_delay(ax, curves, kind, lv, result):
         ax.plot(curve["fa_per_hour"], med, color=COLOR[d], label=d)
         i = int(np.nonzero(curve["grid"] == 1.0)[0][0])
         ax.plot([curve["fa_per_hour"][i]], [med[i]], "o", color=COLOR[d], label=f"{d}: design threshold")
-    ax.axvline(result["fa_per_hour"], color="grey", lw=0.8, ls="--", label=f"design {result['fa_per_hour']:g}/h")
-    ax.set_xscale("symlog", linthresh=0.1)
+    _rate_axis(ax, result)
     ax.set_ylim(0.0, result["delay_bound"])
-    ax.set_xlabel("false alarms per hour per robot (attack-free)")
     ax.set_ylabel("median delay of the detections [s]")
+
+
+def _rate_axis(ax, result):
+    """False alarms per hour: 0 to the largest, linear up to 0.01; the claim and the design rate."""
+    ax.axvline(result["fa_per_hour"], color="grey", lw=0.8, ls="--", label=f"claim {result['fa_per_hour']:g}/h")
+    ax.axvline(result["design_fa_per_hour"], color="grey", lw=0.8, ls=":",
+               label=f"design {result['design_fa_per_hour']:g}/h")
+    ax.set_xscale("symlog", linthresh=0.01)
+    ax.set_xlim(left=0.0)
+    ax.set_xlabel("false alarms per hour per robot (attack-free)")
 
 
 def _panel_magnitude(ax, result, kind, lv):
@@ -181,6 +188,10 @@ def _panel_magnitude(ax, result, kind, lv):
                     label=f"{e['detector']} at its threshold")
     ax.axhline(PD_CERTAIN, color="grey", lw=0.8, ls="--", label=f"Pd {PD_CERTAIN:g}")
     ax.set_xscale("log")
+    mags = sorted({m for e in result["kinds"][kind] if e["noise"] == lv for m in e["pd_by_magnitude"]})
+    if mags:
+        ax.set_xticks(mags, [f"{m:g}" for m in mags])
+        ax.minorticks_off()
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("attack magnitude (factor on the profile)")
     ax.set_ylabel(f"detected within {result['delay_bound']:g} s")
@@ -242,8 +253,9 @@ def write_report(out: Path) -> Path:
     (out / "report.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     lines = [f"# Campaign {result['campaign']}", "",
              f"{result['rows']} rows (runs x robots), {result['failed_runs']} failed runs. Thresholds: set for "
-             f"{result['fa_per_hour']:g} false alarm per hour per robot from the calibration runs alone "
-             f"(thresholds.json); `thesis` is the thesis's fixed threshold. Detection: the statistic crosses its "
+             f"{result['design_fa_per_hour']:g} false alarm per hour per robot from the calibration runs alone "
+             f"(thresholds.json), for the claim of at most {result['fa_per_hour']:g}; `thesis` is the thesis's fixed "
+             "threshold. Detection: the statistic crosses its "
              f"threshold within {result['delay_bound']:g} s of the onset; false alarms: upcrossings in attack-free "
              "time from arming on. The bound is the one-sided 95 % Poisson upper bound on the false-alarm rate.", "",
              f"**Claims.** {result['claims']['line']}.", ""]

@@ -8,10 +8,12 @@ auxiliary Z_hat - Z, 4 components), from the residual's arming on:
 - ``norm``: ||r|| against the level that attack-free calibration runs cross at the design
   false-alarm rate (:func:`formation_law.detectors.empirical_threshold`);
 - ``chi2`` and ``cusum``: on the innovations of r (the calibration runs' mean trajectory
-  removed, then a VAR whitening filter fitted on them), thresholds from the null model for the
-  design rate (:func:`formation_law.detectors.design_threshold`).
+  removed, a VAR whitening filter fitted on them, a time-varying scale, clipping), thresholds
+  for the design rate with q drawn from the calibration runs' own whitened residuals
+  (:func:`formation_law.detectors.bootstrap_threshold`).
 
-The design rate is ``fa_per_hour`` false alarms per hour per robot. :func:`calibrate` builds a
+The claim is at most ``fa_per_hour`` false alarms per hour per robot; the thresholds are set for
+``design_factor`` times that, so that a few attack-free hours can support the claim. :func:`calibrate` builds a
 :class:`Model` from the calibration runs of one noise level; :func:`score_series` scores one
 robot of one run: the campaign's table, its report and the re-scoring test all call it on the
 same series. Before a run's attack onset (the whole run without one) every alarm is false; the
@@ -25,10 +27,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_law import detectors as det
+from formation_law import thresholds as th
 
 from .core import checks
 
-VERSION = 1  # of the scoring method: rows scored by another version are re-scored from their series
+VERSION = 4  # of the scoring method: rows scored by another version are re-scored from their series
 KINDS = {"obs": ("ctrl", 5), "aux": ("aux", 4)}
 DETECTORS = ("thesis", "norm", "chi2", "cusum")
 STATISTIC = {"thesis": "norm", "norm": "norm", "chi2": "chi2", "cusum": "cusum"}
@@ -41,14 +44,17 @@ class ScoreConfig:
     window: int = checks.opt(20, checks.whole(1, 100_000))  # [steps] chi-square window
     drift: float = checks.opt(2.0, checks.real(0.0, 1e9, lo_open=True))  # CUSUM slack per step beyond n
     delay_bound: float = checks.opt(2.0, checks.real(0.0, 1e9, lo_open=True))  # [s] a detection counts
-    fa_per_hour: float = checks.opt(1.0, checks.real(0.0, 1e6, lo_open=True))  # design false alarms/h/robot
+    fa_per_hour: float = checks.opt(1.0, checks.real(0.0, 1e6, lo_open=True))  # the claim: false alarms/h/robot
+    design_factor: float = checks.opt(0.05, checks.real(0.0, 1.0, lo_open=True))  # thresholds for this x the claim
     max_order: int = checks.opt(8, checks.whole(0, 50))  # the whitening VAR's largest order (BIC chooses)
     scale_window: float = checks.opt(0.5, checks.real(0.0, 1e6))  # [s] half width of the time-varying scale
     clip_tail: float = checks.opt(1e-5, checks.real(0.0, 0.1))  # q clipped at its null quantile (0: none)
 
 
 def rate_per_step(cfg: ScoreConfig, dt: float) -> float:
-    return cfg.fa_per_hour * dt / 3600.0
+    """The design false-alarm rate per step: ``design_factor`` x the claimed ``fa_per_hour``, so
+    that a campaign of a few attack-free hours sees none and supports the claim at 95 %."""
+    return cfg.fa_per_hour * cfg.design_factor * dt / 3600.0
 
 
 def residuals(res, robot: str, kind: str):
@@ -72,7 +78,7 @@ class Model:
     mean: np.ndarray  # (steps x n) the calibration runs' mean residual from arming on
     whitener: det.Whitener
     scale: np.ndarray  # (steps,) the calibration runs' mean q per step (det.time_scale)
-    clip: float  # q / scale clipped there (det.clip_level)
+    clip: float  # q / scale clipped there (th.clip_level)
     thresholds: dict  # detector -> threshold
     runs: int  # calibration runs
     hours: float  # calibration time
@@ -95,14 +101,15 @@ def calibrate(residuals_, dt: float, thesis_threshold: float, cfg: ScoreConfig, 
     n, rate = w.rank, rate_per_step(cfg, dt)
     qs = [w.q(d) for d in loo]
     scale = det.time_scale(qs, n, int(round(cfg.scale_window / dt)))
-    clip = det.clip_level(n, cfg.clip_tail)
+    clip = th.clip_level(n, cfg.clip_tail)
+    qs = det.scaled_out_of_sample(qs, n, int(round(cfg.scale_window / dt)), clip)
+    pooled = [q[w.order:] for q in qs]
     thr = {"thesis": float(thesis_threshold),
-           "norm": det.empirical_threshold([det.norm_statistic(r) for r in rs], rate),
-           "chi2": det.design_threshold("chi2", n, rate, cfg.window, cfg.drift, clip),
-           "cusum": det.design_threshold("cusum", n, rate, cfg.window, cfg.drift, clip)}
+           "norm": th.empirical_threshold([det.norm_statistic(r) for r in rs], rate),
+           "chi2": th.bootstrap_threshold("chi2", pooled, n, rate, cfg.window, cfg.drift, clip),
+           "cusum": th.bootstrap_threshold("cusum", pooled, n, rate, cfg.window, cfg.drift, clip)}
     crossings = {d: 0 for d in DETECTORS}
     for q, r in zip(qs, rs):
-        q = np.minimum(q / scale[:len(q)], clip)
         st = {"norm": det.norm_statistic(r), "chi2": det.chi2_statistic(q, cfg.window),
               "cusum": det.cusum_statistic(q, n, cfg.drift)}
         for d in DETECTORS:

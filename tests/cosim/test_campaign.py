@@ -206,14 +206,19 @@ stop = 30.0
 
 @pytest.fixture(scope="module")
 def scored(fmu_dir, tmp_path_factory):
-    """A small campaign at a tenth of the shipped noise and at the shipped noise, with its report."""
-    from orchestrator.cli import main
-
+    """A small campaign at a tenth of the shipped noise and at the shipped noise, with its
+    report: the short version of scripts/detector_campaign.py, run by that script."""
     d = tmp_path_factory.mktemp("scored")
     (d / "scored.toml").write_text(SCORED)
     out = d / "out"
-    assert main(["campaign", str(d / "scored.toml"), "--out", str(out), "--fmus", str(fmu_dir), "--workers", "2",
-                 "-q"]) == 0
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "detector_campaign.py"), "--campaign",
+                        str(d / "scored.toml"), "--out", str(out), "--fmus", str(fmu_dir), "--workers", "2"],
+                       capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    lines = p.stdout.splitlines()
+    assert lines[0].startswith("scored: 12 runs + 16 calibration runs") and "0 failed" in lines[0], lines
+    assert lines[1] == "attack-free robot-hours per noise level: 0.1: 0.04 h, 1: 0.04 h", lines
+    assert len([ln for ln in lines if ln.startswith(("obs ", "aux "))]) == 16 and lines[-1].startswith("claims: ")
     return out
 
 
@@ -237,6 +242,11 @@ def test_the_table_rescored_from_the_stored_series_is_the_table(scored):
             assert {k: r[k] for k in new} == new, (r["run_id"], r["robot"], kind)
             compared += len(new)
     assert compared == len(rows) * 2 * (1 + 4 * len(scoring.DETECTORS))
+    # the thesis detector scored from the series is the FMU's own detector (its alarm time in
+    # the single-run summary fields of the row), wherever the FMU's alarm came after the onset
+    pairs = [(r["obs_thesis_delay"], r["detection_delay"]) for r in rows if r["detection_delay"] is not None]
+    pairs += [(r["aux_thesis_delay"], r["aux_detection_delay"]) for r in rows if r["aux_detection_delay"] is not None]
+    assert pairs and all(a == pytest.approx(b, abs=1e-9) for a, b in pairs), pairs
     # the series start at arming: no score sees the start transient
     t = pq.read_table(scored / "series" / f"{rows[0]['run_id']}.parquet").column("time").to_numpy()
     assert t[0] == pytest.approx(10.0)
@@ -279,10 +289,12 @@ def test_report_figures_read_back_from_their_json(scored):
             labels = [ln["label"] for ln in ax["lines"]]
             assert labels and not any(lb.startswith("_") for lb in labels[:3])  # a legend's worth of labels
         roc, delay = fig["axes"][0], fig["axes"][1]
-        assert {"norm", "chi2", "cusum", "thesis threshold", "design 1/h"} <= {ln["label"] for ln in roc["lines"]}
+        assert {"norm", "chi2", "cusum", "thesis threshold", "claim 1/h", "design 0.05/h"} <= {
+            ln["label"] for ln in roc["lines"]}
         assert {"norm: design threshold", "chi2: design threshold"} <= {ln["label"] for ln in roc["lines"]}
-        design = next(ln for ln in roc["lines"] if ln["label"] == "design 1/h")
-        assert design["x"] == [1.0, 1.0]
+        claim = next(ln for ln in roc["lines"] if ln["label"] == "claim 1/h")
+        assert claim["x"] == [1.0, 1.0]
+        assert all(ax["xlabel"].startswith("false alarms per hour") for ax in (roc, delay))
         assert "delay" in delay["ylabel"]
     for name in ("roc_obs.png", "roc_obs.svg", "roc_aux.png", "roc_aux.svg", "report.md", "thresholds.json"):
         assert (scored / name).stat().st_size > 500
