@@ -134,9 +134,10 @@ def bootstrap_threshold(stat: str, samples, n: int, rate_per_step: float, window
         raise ValueError(f"a design false-alarm rate of {rate_per_step} per step is outside (0, 0.1)")
     runs = [np.minimum(np.asarray(x, dtype=float), clip) for x in (samples if isinstance(samples, list) else
                                                                     [samples])]
+    block = min(block, max(len(x) for x in runs))  # short runs: blocks as long as they are
     runs = [x for x in runs if len(x) >= block]
-    if not runs:
-        raise ValueError(f"the calibration has no run of {block} steps to draw from")
+    if block < max(window, 2):
+        raise ValueError(f"the calibration runs are {block} steps long from arming, fewer than the window ({window})")
     q = np.concatenate(runs)
     sim = _blocks(runs, steps, block, np.random.default_rng(seed))
     if stat == "cusum":
@@ -151,6 +152,8 @@ def bootstrap_threshold(stat: str, samples, n: int, rate_per_step: float, window
     counts = upcrossings(s, levels)
     target = rate_per_step * len(s)
     ok = np.nonzero(counts >= 200)[0]
+    if not len(ok):  # a residual without noise (q about 0): above anything it reaches by one step's worth
+        return float(np.max(s)) + (n * window if stat == "chi2" else n + drift)
     i = int(ok[-1])
     if stat == "cusum":
         return max(0.0, float(levels[i] + math.log(counts[i] / target) / theta))

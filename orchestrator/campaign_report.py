@@ -25,6 +25,7 @@ from formation_law import thresholds as th
 
 from . import scoring
 from .campaign_run import arms, calibrate_models, kind_series, read_table, score_robot
+from .core.errors import FormationError
 
 TARGET = {"obs": "fdi", "aux": "covert"}
 TITLE = {"obs": "observer residual, FDI attacks", "aux": "auxiliary residual, covert attacks"}
@@ -80,7 +81,8 @@ def _cell(curve, mags, cfg, fa_per_hour) -> dict:
         if per_mag[m] < PD_CERTAIN:
             break
         certain = m
-    return {"auc": scoring.auc(curve["fpr"], curve["tpr"]), "pd": float(curve["tpr"][i]) if len(d) else None,
+    auc = scoring.auc(curve["fpr"], curve["tpr"]) if curve["attacked_runs"] and curve["clean_runs"] else None
+    return {"auc": auc, "pd": float(curve["tpr"][i]) if len(d) else None,
             "median_delay": float(np.median(hit)) if len(hit) else None, "hours": hours,
             "false_alarms": count, "fa_per_hour": count / hours if hours else None, "fa_upper95": upper,
             "supported": bool(upper <= fa_per_hour), "clean_runs": curve["clean_runs"],
@@ -95,7 +97,10 @@ def analyse(out: Path) -> tuple:
     c = load_campaign(out / "campaign.toml")
     cfg = scoring.ScoreConfig(**c.score)
     rows = read_table(out).to_pylist()
-    models = calibrate_models(c, out / "calibration")
+    try:
+        models = calibrate_models(c, out / "calibration")
+    except (ValueError, OSError) as exc:
+        raise FormationError(f"{out}: the calibration runs cannot set the thresholds ({exc})") from None
     camp = json.loads((out / "campaign.json").read_text()) if (out / "campaign.json").is_file() else {}
     result = {"campaign": c.name, "totals": camp, "rows": len(rows), "fa_per_hour": cfg.fa_per_hour,
               "design_fa_per_hour": cfg.fa_per_hour * cfg.design_factor,
@@ -241,7 +246,7 @@ def _table(kind, entries) -> list:
     for e in entries:
         lines.append(f"| {e['noise']:g} | {e['detector']} | {e['hours']:.2f} | {e['false_alarms']} | "
                      f"{_fmt(e['fa_per_hour'], '.3g')} | {e['fa_upper95']:.3g} | {'yes' if e['supported'] else 'no'} | "
-                     f"{e['auc']:.3f} | {_fmt(e['pd'], '.3f')} | {_fmt(e['median_delay'], '.3f')} | "
+                     f"{_fmt(e['auc'], '.3f')} | {_fmt(e['pd'], '.3f')} | {_fmt(e['median_delay'], '.3f')} | "
                      f"{_fmt(e['certain_from_magnitude'], 'g')} | {e['attacked_runs']} |")
     return lines + [""]
 

@@ -306,7 +306,10 @@ def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar) -> dict:
     if bad:
         raise FormationError(f"calibration run {bad[0]['run_id']} failed ({bad[0]['error']}): the thresholds "
                              f"cannot be set; {cal}/table has the others")
-    models = calibrate_models(c, cal)
+    try:
+        models = calibrate_models(c, cal)
+    except ValueError as exc:
+        raise FormationError(f"{c.path}: the calibration runs cannot set the thresholds ({exc})") from None
     (out / "thresholds.json").write_text(json.dumps(thresholds_record(c, models), indent=2) + "\n")
     return models
 

@@ -59,7 +59,7 @@ def main(argv=None) -> int:
           f"{'95%/h':>7} {'ok':>3} {'Pd>=0.9 from':>12} {'Pd<0.9 at':>9}")
     for kind, cells in rep["kinds"].items():
         for e in cells:
-            print(f"{kind:8} {e['noise']:5g} {e['detector']:8} {e['auc']:6.3f} {f(e['pd'], '6.3f')} "
+            print(f"{kind:8} {e['noise']:5g} {e['detector']:8} {f(e['auc'], '6.3f')} {f(e['pd'], '6.3f')} "
                   f"{f(e['median_delay'], '6.3f')} {e['false_alarms']:4d} {f(e['fa_per_hour'], '7.3f')} "
                   f"{e['fa_upper95']:7.3f} {'yes' if e['supported'] else 'no':>3} "
                   f"{f(e['certain_from_magnitude'], '12g')} {f(e['below_certain_at'], '9g')}")
