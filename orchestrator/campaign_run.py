@@ -261,6 +261,8 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) ->
     ``models``: per noise level the scattered models that score the runs (None: calibration)."""
     from distributed import as_completed
 
+    prefix = "run" if models is not None else "calibration"
+
     by_id = {run_id(c, r): r for r in runs}
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     queue = iter(runs)
@@ -268,14 +270,15 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) ->
 
     def submit(run):
         m = None if models is None else models[run["noise"]]
-        pending.add(client.submit(run_one, c, run, fmu_dir, m, key=f"run-{run_id(c, run)}", retries=2))
+        # calibration and scored runs apart: a noise-free calibration run is the scored one's twin
+        pending.add(client.submit(run_one, c, run, fmu_dir, m, key=f"{prefix}-{run_id(c, run)}", retries=2))
 
     for run in (next(queue, None) for _ in range(IN_FLIGHT_PER_WORKER * n_workers)):
         if run is not None:
             submit(run)
     ran = failed = 0
     for fut in pending:
-        rid = fut.key[4:]
+        rid = fut.key[len(prefix) + 1:]
         try:
             rows, series = fut.result()
         except Exception as exc:  # the task itself failed (its workers died, retries spent)

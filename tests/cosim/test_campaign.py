@@ -147,7 +147,8 @@ def test_a_worker_killed_mid_campaign_has_its_runs_retried(fmu_dir, tmp_path):
         _stop(*workers, sched)
     assert workers[0].returncode == -signal.SIGKILL
     t = read_table(out)
-    assert totals["failed_now"] == 0 and totals["in_table"] == len(c.runs)
+    errors = [r["error"] for r in t.to_pylist() if r["status"] != "ok"]
+    assert totals["failed_now"] == 0 and totals["in_table"] == len(c.runs), errors
     keys = list(zip(t.column("run_id").to_pylist(), t.column("robot").to_pylist()))
     assert len(keys) == len(set(keys)) == 3 * len(c.runs)
 
