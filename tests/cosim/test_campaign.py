@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -21,20 +22,16 @@ from tests.helpers import free_port
 pytestmark = pytest.mark.cosim
 ROOT = Path(__file__).resolve().parents[2]
 
+# the shipped deviations at noise level 1, from the shipped campaign (written once)
+NOISE = "[campaign.noise]\n" + "\n".join(f"{k} = {v}" for k, v in tomllib.loads(
+    (ROOT / "orchestrator" / "campaigns" / "detectors.toml").read_text())["campaign"]["noise"].items())
+
 SMALL = """
 [campaign]
 name = "small"
 scenario = "attack_free"
 stop = {stop}
-[campaign.noise]
-x = 0.005
-y = 0.005
-theta = 0.002
-v = 0.005
-w = 0.005
-L = 0.005
-psi = 0.002
-tau_v = 0.05
+{noise}
 [sweep]
 attack = ["none", "fdi", "covert"]
 robot = ["f1"]
@@ -48,7 +45,7 @@ runs = 2
 
 def campaign_file(tmp_path, stop=14.0, seeds=3):
     f = tmp_path / "small.toml"
-    f.write_text(SMALL.format(stop=stop, seeds=seeds))
+    f.write_text(SMALL.format(stop=stop, seeds=seeds, noise=NOISE))
     return f
 
 
@@ -182,27 +179,18 @@ name = "scored"
 scenario = "attack_free"
 stop = 16.0
 attack_free_stop = 30.0
-[campaign.noise]
-x = 0.005
-y = 0.005
-theta = 0.002
-v = 0.005
-w = 0.005
-L = 0.005
-psi = 0.002
-tau_v = 0.05
-tau_w = 0.01
+{noise}
 [sweep]
 attack = ["none", "fdi", "covert"]
 robot = ["f1"]
 onset = [12.5]
 magnitude = [0.5]
 noise = [0.1, 1.0]
-seed = {range = [0, 2]}
+seed = {{range = [0, 2]}}
 [calibration]
 runs = 8
 stop = 30.0
-"""
+""".format(noise=NOISE)
 
 
 @pytest.fixture(scope="module")
