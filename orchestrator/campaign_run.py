@@ -256,9 +256,18 @@ def _client(workers: int, scheduler: str | None):
     return Client(cluster), cluster
 
 
+def _cut(models: dict, seconds: float, c: Campaign) -> dict:
+    """The models with their per-step arrays cut to ``seconds`` after arming (and a step)."""
+    import dataclasses
+
+    k = int(round(seconds / c.base.run.step)) + 2
+    return {key: dataclasses.replace(m, mean=m.mean[:k], scale=m.scale[:k]) for key, m in models.items()}
+
+
 def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) -> tuple:
     """Run ``runs`` on the cluster, writing each into ``out`` as it finishes: (ran, failed).
-    ``models``: per noise level the scattered models that score the runs (None: calibration)."""
+    ``models``: per noise level the models that score the runs (None: calibration), sent with
+    each task cut to the run's own steps (scattered data dies with the worker that holds it)."""
     from distributed import as_completed
 
     prefix = "run" if models is not None else "calibration"
@@ -269,7 +278,7 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) ->
     pending = as_completed()
 
     def submit(run):
-        m = None if models is None else models[run["noise"]]
+        m = None if models is None else _cut(models[run["noise"]], run["stop"] - min(arms(c.base).values()), c)
         # calibration and scored runs apart: a noise-free calibration run is the scored one's twin
         pending.add(client.submit(run_one, c, run, fmu_dir, m, key=f"{prefix}-{run_id(c, run)}", retries=2))
 
@@ -340,8 +349,7 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
         models = _calibrated(client, c, out, fmu_dir, bar)
         rescored = rescore(c, out, models)
         if todo:
-            scattered = {lv: client.scatter([m], broadcast=True)[0] for lv, m in models.items()}
-            ran, failed = _execute(client, c, todo, out, fmu_dir, scattered, bar)
+            ran, failed = _execute(client, c, todo, out, fmu_dir, models, bar)
     finally:
         if client is not None:
             client.close()
