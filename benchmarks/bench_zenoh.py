@@ -126,11 +126,66 @@ def pair_run(fmu_dir, remote: str | None, steps=3000, realtime=None, pipelined=T
     return res
 
 
+_BEFORE = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+from benchmarks.bench_zenoh import pair_run
+from pathlib import Path
+res = pair_run(Path(sys.argv[2]), "process", pipelined=True)
+print(res.wall_time, res.stats["remote"]["ctrl"]["sent"])
+"""
+
+
+def before_and_after(fmu_dir, rev: str, rounds: int = 3):
+    """The per-step cost of the served controller with the code of ``rev`` (a git worktree)
+    and with this checkout, alternated in one run; and what the checksums cost per step."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from bridges.integrity import crc32c
+    from bridges.zenoh import EVAL_THEN_STEP, encode
+
+    root = Path(__file__).resolve().parents[1]
+    tree = Path(tempfile.mkdtemp(prefix="bench_before_")) / "tree"
+    subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev], check=True,
+                   capture_output=True)
+    try:
+        before, after = [], []
+        for _ in range(rounds):
+            out = subprocess.run([sys.executable, "-c", _BEFORE, str(tree), str(fmu_dir)], check=True,
+                                 capture_output=True, text=True, cwd=tree).stdout.split()
+            before.append(float(out[0]) / 3000)
+            after.append(pair_run(fmu_dir, "process", pipelined=True).wall_time / 3000)
+    finally:
+        subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    b, a = float(np.median(before)), float(np.median(after))
+    request = encode(EVAL_THEN_STEP, 0, 7, 7, 0.07, 0.01, [0.1] * 5)
+    reply = encode(EVAL_THEN_STEP, 0, 7, 7, 0.07, 0.01, [0.1] * 12)
+    n = 20000
+    t = time.perf_counter()
+    for _ in range(n):  # seal and check of the request and of the reply: 4 CRCs per exchange
+        crc32c(request), crc32c(request), crc32c(reply), crc32c(reply)
+    crc = (time.perf_counter() - t) / n
+    print(f"integrity: {rev} (no checksums, no retries) against this checkout, served controller, pipelined, "
+          f"{rounds} rounds alternated")
+    print(f"  before {b * 1e3:7.3f} ms/step, after {a * 1e3:7.3f} ms/step: x{a / b:5.3f} "
+          f"({(a - b) * 1e6:+6.1f} us/step; rounds {', '.join(f'{x * 1e3:.3f}' for x in before)} / "
+          f"{', '.join(f'{x * 1e3:.3f}' for x in after)} ms)")
+    print(f"  the 4 CRC-32C of an exchange ({len(request)} + {len(reply)} bytes): {crc * 1e6:6.2f} us/step "
+          f"({crc / a * 100:5.2f} % of a step); a retry costs nothing until a request goes unanswered")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--pace-seconds", type=float, default=60.0)
+    ap.add_argument("--before", metavar="REV", help="also time the served controller with the code of this git "
+                                                    "revision, alternated with this checkout")
     args = ap.parse_args()
     fmu_dir = ensure_fmus()
+    if args.before:
+        before_and_after(fmu_dir, args.before)
     lat, lat_in = raw_rtt(), raw_rtt(other_process=False)
     rtt, rtt_in = np.percentile(lat, 50), np.percentile(lat_in, 50)
     print("raw Zenoh query/reply round trip, loopback, 12 float64 payload, 5000 queries")

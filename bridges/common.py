@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -79,16 +80,54 @@ class Counters:
     out_of_order: int = 0  # requests the component's state does not allow, refused
     saturated: int = 0  # ODrive: torque commands clipped to the axis's torque limit
     resent: int = 0  # start-up requests sent again before the other side answered
+    corrupt: int = 0  # messages that failed their checksum (bridges.integrity), dropped
+    retried: int = 0  # lockstep requests sent again (same sequence number): no valid answer within `retry`
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    owner: str = field(default="", repr=False, compare=False)  # named in the log lines
 
     def add(self, name: str, n: int = 1) -> None:
         with self.lock:
             setattr(self, name, getattr(self, name) + n)
 
+    def reject(self, name: str, what: str, reason) -> None:
+        """A message refused and counted under ``name`` (malformed, corrupt); logged: the first
+        5 of each kind, then every 1000th (a flood does not fill the log)."""
+        with self.lock:
+            n = getattr(self, name) + 1
+            setattr(self, name, n)
+        if n <= 5 or n % 1000 == 0:
+            warn_later("%s: %s message %s dropped (%s; %d so far)", self.owner or "bridge", name, what, reason, n)
+
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("sent", "received", "malformed", "unexpected_key", "stale", "duplicate",
                                                "stale_samples", "max_age_s", "out_of_range", "foreign",
-                                               "out_of_order", "resent")}
+                                               "out_of_order", "resent", "corrupt", "retried")}
+
+
+_LATER: queue.SimpleQueue = queue.SimpleQueue()
+_LATER_THREAD: list = []
+
+
+def warn_later(msg: str, *args) -> None:
+    """A warning logged by a thread of its own, from Zenoh and CAN callbacks. Its arguments are
+    turned into text here: an exception kept in a log record keeps its traceback's frames
+    alive, and with them the Zenoh query being answered, whose get then never ends."""
+    _LATER.put((msg, tuple(a if isinstance(a, int | float | str) else str(a) for a in args)))
+    if not _LATER_THREAD:
+        with _LATER_LOCK:
+            if not _LATER_THREAD:
+                th = threading.Thread(target=_log_later, daemon=True, name="bridge warnings")
+                _LATER_THREAD.append(th)
+                th.start()
+
+
+def _log_later() -> None:
+    while True:
+        msg, args = _LATER.get()
+        logger.warning(msg, *args)
+
+
+_LATER_LOCK = threading.Lock()
 
 
 class SampleLog:
@@ -132,7 +171,8 @@ class HostedComponent:
 
     def __init__(self, name: str, component, log: SampleLog | None = None, lease: float = 10.0):
         self.name, self.component, self.log = name, component, log
-        self.counters = Counters()
+        self.counters = Counters(owner=name)
+        self.exchange_lock = threading.Lock()  # one exchange at a time: a repeat waits, then gets the cached reply
         self.last_seq = -1
         self.last_reply = None
         self.inputs: list = []
@@ -176,7 +216,7 @@ class HostedComponent:
                     self.counters.add("foreign")
                     raise BridgeStateError(f"{self.name}: setup refused: bound to another master's session, active "
                                            f"{idle:.1f} s ago (lease {self.lease:g} s)")
-                logger.warning("%s: session silent for %.1f s (lease %g s): a new master takes it over", self.name,
+                warn_later("%s: session silent for %.1f s (lease %g s): a new master takes it over", self.name,
                                idle, self.lease)
             if self.state == "ready":
                 self.state = "idle"
@@ -259,7 +299,7 @@ class HostedComponent:
             self._pending_step = None
             self.component.step(t, dt)
         except Exception as exc:
-            logger.warning("%s: the step from t=%g failed after its answer: %s", self.name, t, exc)
+            warn_later("%s: the step from t=%g failed after its answer: %s", self.name, t, exc)
             self.deferred_error = f"the step from t={t:g} failed: {exc}"
         finally:
             self.lock.release()

@@ -28,7 +28,6 @@ import json
 import logging
 import queue
 import random
-import struct
 import threading
 import time
 
@@ -36,80 +35,15 @@ import can
 import zenoh
 
 from .common import BridgeError
+from .integrity import Corrupt, seal, unseal
+from .zcan import SeqCheck, count_corrupt, decode_frames, decode_sample, encode_frames  # noqa: F401 (re-exported)
 from .zenoh.protocol import acquire_session, release_session
 
 logger = logging.getLogger(__name__)
 
-MAGIC, VERSION = b"ZCAN", 2
-HEAD = struct.Struct("<4sBIIIH")  # magic, version, sender, seq, origin, count
-FRAME = struct.Struct("<dIBBB")  # timestamp, arbitration id, flags, dlc, data length
-EXT, RTR, ERR, FD, BRS, ESI = 1, 2, 4, 8, 16, 32
 MAX_BATCH = 64
 ALIVE_S = 0.1
 FLUSH_S = 0.0  # extra wait of the flusher for more frames (0: until the sender lets it run)
-
-
-def encode_frames(sender: int, seq: int, msgs, origin: int = 0) -> bytes:
-    """A sample of ``msgs``; ``origin``: the client whose frames these are (0: the bus's)."""
-    out = [HEAD.pack(MAGIC, VERSION, sender, seq, origin, len(msgs))]
-    for m in msgs:
-        flags = ((EXT if m.is_extended_id else 0) | (RTR if m.is_remote_frame else 0) | (ERR if m.is_error_frame else 0)
-                 | (FD if m.is_fd else 0) | (BRS if m.bitrate_switch else 0) | (ESI if m.error_state_indicator else 0))
-        data = bytes(m.data or b"")
-        out.append(FRAME.pack(float(m.timestamp or 0.0), m.arbitration_id, flags, m.dlc, len(data)))
-        out.append(data)
-    return b"".join(out)
-
-
-def decode_frames(buf: bytes) -> tuple[int, int, list]:
-    """(sender, seq, [can.Message]); ValueError for anything else (:func:`decode_sample` also
-    gives the origin)."""
-    sender, seq, _, msgs = decode_sample(buf)
-    return sender, seq, msgs
-
-
-def decode_sample(buf: bytes) -> tuple[int, int, int, list]:
-    """(sender, seq, origin, [can.Message]); ValueError for anything else."""
-    if len(buf) < HEAD.size:
-        raise ValueError(f"{len(buf)} bytes: not a ZCAN sample")
-    magic, version, sender, seq, origin, count = HEAD.unpack_from(buf)
-    if magic != MAGIC or version != VERSION:
-        raise ValueError(f"not a ZCAN v{VERSION} sample ({magic!r} v{version})")
-    off, msgs = HEAD.size, []
-    for _ in range(count):
-        if off + FRAME.size > len(buf):
-            raise ValueError("truncated ZCAN sample")
-        ts, arb, flags, dlc, n = FRAME.unpack_from(buf, off)
-        off += FRAME.size
-        if n > 64 or off + n > len(buf):
-            raise ValueError("truncated ZCAN frame data")
-        data = buf[off:off + n]
-        off += n
-        msgs.append(can.Message(timestamp=ts, arbitration_id=arb, is_extended_id=bool(flags & EXT),
-                                is_remote_frame=bool(flags & RTR), is_error_frame=bool(flags & ERR),
-                                is_fd=bool(flags & FD), bitrate_switch=bool(flags & BRS),
-                                error_state_indicator=bool(flags & ESI), dlc=dlc, data=data, check=False))
-    if off != len(buf):
-        raise ValueError(f"{len(buf) - off} bytes after the frames")
-    return sender, seq, origin, msgs
-
-
-class SeqCheck:
-    """Sequence numbers per sender: gaps counted as lost, older numbers as reordered."""
-
-    def __init__(self):
-        self.last: dict = {}
-        self.lost = self.reordered = 0
-
-    def accept(self, sender: int, seq: int) -> bool:
-        prev = self.last.get(sender)
-        if prev is not None:
-            if seq <= prev:
-                self.reordered += 1
-                return False
-            self.lost += seq - prev - 1
-        self.last[sender] = seq
-        return True
 
 
 def _match(msg, filters) -> bool:
@@ -139,7 +73,7 @@ class CanGateway:
         self.seq = 0
         self._seq_lock = threading.Lock()
         self.filters: dict = {}  # client -> list of filters
-        self.rx_frames = self.tx_frames = self.refused = self.malformed = 0
+        self.rx_frames = self.tx_frames = self.refused = self.malformed = self.corrupt = 0
         self.check = SeqCheck()
         self._stop = threading.Event()
         self._pub = self.session.declare_publisher(f"{key}/bus")
@@ -157,9 +91,11 @@ class CanGateway:
             self.filters.pop(client, None)
             return
         try:
-            flt = json.loads(sample.payload.to_bytes())
+            flt = json.loads(bytes(unseal(sample.payload.to_bytes())))
             self.filters[client] = [{"can_id": int(f["can_id"]), "can_mask": int(f["can_mask"]),
                                      **({"extended": bool(f["extended"])} if "extended" in f else {})} for f in flt]
+        except Corrupt as exc:
+            self.corrupt = count_corrupt(self.corrupt, "filters", exc)
         except Exception:
             self.malformed += 1
 
@@ -170,6 +106,9 @@ class CanGateway:
     def _on_send(self, sample):
         try:
             sender, seq, msgs = decode_frames(sample.payload.to_bytes())
+        except Corrupt as exc:
+            self.corrupt = count_corrupt(self.corrupt, "frames to send", exc)
+            return
         except ValueError:
             self.malformed += 1
             return
@@ -214,11 +153,12 @@ class CanGateway:
 
     def _heartbeat(self):
         while not self._stop.wait(ALIVE_S):
-            self._alive.put(json.dumps(self.stats()).encode())
+            self._alive.put(seal(json.dumps(self.stats()).encode()))
 
     def stats(self) -> dict:
         return {"bus_to_zenoh": self.rx_frames, "zenoh_to_bus": self.tx_frames, "refused": self.refused,
-                "malformed": self.malformed, "lost": self.check.lost, "reordered": self.check.reordered,
+                "malformed": self.malformed, "corrupt": self.corrupt, "lost": self.check.lost,
+                "reordered": self.check.reordered,
                 "clients": len(self.filters)}
 
     def close(self):
@@ -246,7 +186,7 @@ class ZenohCanBus(can.BusABC):
         self.sender = random.getrandbits(32)
         self.seq = 0
         self.check = SeqCheck()
-        self.malformed = 0
+        self.malformed = self.corrupt = 0
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self.session = acquire_session(list(listen or ["tcp/127.0.0.1:0"]), connect, config)
         self._client = f"{self.sender:08x}"
@@ -273,7 +213,7 @@ class ZenohCanBus(can.BusABC):
         self._filters = filters
         flt = [{"can_id": f["can_id"], "can_mask": f["can_mask"],
                 **({"extended": f["extended"]} if "extended" in f else {})} for f in (filters or [])]
-        self.session.put(f"{self.key}/filters/{self._client}", json.dumps(flt).encode())
+        self.session.put(f"{self.key}/filters/{self._client}", seal(json.dumps(flt).encode()))
 
     def _apply_filters(self, filters):
         super()._apply_filters(filters)
@@ -289,13 +229,18 @@ class ZenohCanBus(can.BusABC):
             self._wake.set()
         self.last_alive = now
         try:
-            self.gateway_stats = json.loads(sample.payload.to_bytes())
+            self.gateway_stats = json.loads(bytes(unseal(sample.payload.to_bytes())))
+        except Corrupt as exc:
+            self.corrupt = count_corrupt(self.corrupt, "heartbeat", exc)
         except ValueError:
             self.malformed += 1
 
     def _on_bus(self, sample):
         try:
             sender, seq, origin, msgs = decode_sample(sample.payload.to_bytes())
+        except Corrupt as exc:
+            self.corrupt = count_corrupt(self.corrupt, "bus frames", exc)
+            return
         except ValueError:
             self.malformed += 1
             return
@@ -343,7 +288,8 @@ class ZenohCanBus(can.BusABC):
             return None, False
 
     def stats(self) -> dict:
-        return {"lost": self.check.lost, "reordered": self.check.reordered, "malformed": self.malformed}
+        return {"lost": self.check.lost, "reordered": self.check.reordered, "malformed": self.malformed,
+                "corrupt": self.corrupt}
 
     def shutdown(self):
         self._flush()

@@ -14,7 +14,9 @@
  * (base+0x7F). RESET only outside a run (never set up, terminated, or silent for 10 s), or
  * the same RESET again (a master sends it until it hears the answer: answered the same);
  * EVALUATE/STEP only with the next counter; a repeated exchange is answered from the cache;
- * anything else is ignored.
+ * anything else is ignored. STATUS carries two CRC-8/SAE-J1850 (bridges/integrity.py): of the
+ * CONTROL frame acted on (the cart has no input frames), and of the output frames' data and
+ * STATUS's first 6 bytes: a frame changed on the way stops the master's run.
  */
 #include <linux/can.h>
 #include <linux/can/raw.h>
@@ -83,8 +85,18 @@ static void put(struct answer *a, canid_t id, const uint8_t *data) {
     memcpy(f->data, data, 8);
 }
 
-/* the output frames at time t, then STATUS */
-static void outputs(struct answer *a, const struct cart *c, double t, uint8_t counter, uint32_t step, int status) {
+/* CRC-8/SAE-J1850: poly 0x1D, init 0xFF, final xor 0xFF (check value 0x4B); reg: the register */
+static uint8_t crc8_update(uint8_t reg, const uint8_t *p, size_t n) {
+    while (n--) {
+        reg ^= *p++;
+        for (int b = 0; b < 8; b++) reg = (reg & 0x80) ? (uint8_t)((reg << 1) ^ 0x1D) : (uint8_t)(reg << 1);
+    }
+    return reg;
+}
+
+/* the output frames at time t, then STATUS; ctl: the CONTROL frame's data acted on */
+static void outputs(struct answer *a, const struct cart *c, double t, uint8_t counter, uint32_t step, int status,
+                    const uint8_t *ctl) {
     uint8_t d[8];
     a->n = 0;
     if (status == 0) {
@@ -104,8 +116,12 @@ static void outputs(struct answer *a, const struct cart *c, double t, uint8_t co
         cart_cart_out_3_pack(d, &m3, 8);
         put(a, CART_CART_OUT_3_FRAME_ID, d);
     }
+    uint8_t out_reg = 0xFF;
+    for (int i = 0; i < a->n; i++) out_reg = crc8_update(out_reg, a->f[i].data, 8);
     struct cart_cart_status_t st = {.cart_status_status = (uint8_t)status, .cart_status_counter = counter,
-                                    .cart_status_step = step};
+                                    .cart_status_step = step, .cart_status_crc_in = crc8_update(0xFF, ctl, 8) ^ 0xFF};
+    cart_cart_status_pack(d, &st, 8);
+    st.cart_status_crc_out = crc8_update(out_reg, d, 6) ^ 0xFF;
     cart_cart_status_pack(d, &st, 8);
     put(a, CART_CART_STATUS_FRAME_ID, d);
 }
@@ -165,7 +181,7 @@ int main(int argc, char **argv) {
             }
             if (live) { ignored++; continue; }
             c.x = c.y = c.th = 0.0;
-            outputs(&last, &c, step * dt, counter, step, 0);
+            outputs(&last, &c, step * dt, counter, step, 0, f.data);
             in_run = 1;
         } else if (cmd == 2 || cmd == 3 || cmd == 5) {
             if (have_last && counter == last_counter && step == last_step && cmd == last_cmd) {
@@ -177,12 +193,12 @@ int main(int argc, char **argv) {
             if (h > 0.0) dt = h;
             double t = step * dt;
             if (cmd == 2) {
-                outputs(&last, &c, t, counter, step, 0);
+                outputs(&last, &c, t, counter, step, 0, f.data);
             } else if (cmd == 3) {
                 cart_step(&c, t, dt);
-                outputs(&last, &c, t + dt, counter, step, 0);
+                outputs(&last, &c, t + dt, counter, step, 0, f.data);
             } else {  /* the evaluation at t, then the step */
-                outputs(&last, &c, t, counter, step, 0);
+                outputs(&last, &c, t, counter, step, 0, f.data);
                 cart_step(&c, t, dt);
             }
         } else { ignored++; continue; }

@@ -12,7 +12,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import os
 import sys
 import threading
 from pathlib import Path
@@ -190,6 +192,8 @@ def cmd_serve(args) -> int:
         pass
     finally:
         server.close()
+        for name, counts in (server.stats() if hasattr(server, "stats") else {}).items():
+            print(f"served {name}: {json.dumps(counts)}", file=sys.stderr, flush=True)  # traffic, bad messages
     return 0
 
 
@@ -237,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a parameter of a component, e.g. f1.ctrl.gain.k1=4 (repeatable)")
     r.add_argument("--format", choices=["csv", "parquet"], help="results.csv (default) or results.parquet")
     r.add_argument("-q", "--quiet", action="store_true", help="print only failures")
+    r.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("list", help="list the shipped scenarios")
     s.set_defaults(func=cmd_list)
@@ -250,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check scenario or system files")
     v.add_argument("files", nargs="+")
     v.add_argument("--fmus")
+    v.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("build-fmus", help="build all FMUs into a folder")
     b.add_argument("--out", required=True)
@@ -302,8 +308,15 @@ def _add_remote_commands(sub) -> None:
     g.set_defaults(func=cmd_can_gateway)
 
 
+SSP_PATH_HELP = "a folder outside the package an SSP may also name files in (repeatable)"
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "ssp_path", None):
+        from .core.ssp_read import SEARCH_ENV
+
+        os.environ[SEARCH_ENV] = os.pathsep.join([*args.ssp_path, *filter(None, [os.environ.get(SEARCH_ENV)])])
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     for name in ("orchestrator", "bridges", "fmus", "formation_law") if args.verbose else ():
         logging.getLogger(name).setLevel(logging.DEBUG)  # this project's loggers, not matplotlib's

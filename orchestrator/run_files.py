@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import platform
+from importlib import metadata
 from pathlib import Path
 
 from .core.errors import ResultsError
@@ -41,3 +43,17 @@ def revision():
         return rev.stdout.strip() + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return None
+
+
+def versions() -> dict:
+    """The versions of Python, this project, its FMI packages and the FMUs' core (metadata.json)."""
+    out = {"python": platform.python_version()}
+    for pkg in ("formation-cosim", "fmpy", "pythonfmu", "numpy"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    from fmus.build import core_hash
+
+    out["fmu_core"] = core_hash()
+    return out

@@ -5,9 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import os
-import platform
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -20,12 +18,22 @@ from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from .core.master import Master, Result
 from .core.partition import PartitionedMaster
-from .core.results import ResultsWriter, discard, publish, staging_dir, write_json
+from .core.protocol import terminate_all
+from .core.results import (
+    FiguresNotWritten,
+    ResultsWriter,
+    discard,
+    figures_not_written,
+    publish,
+    staging_dir,
+    write_json,
+)
 from .core.ssp import read_ssp
 from .core.transports import parse_options
 from .formation import formation_system, robot_names, tree_parents
 from .report import figures, system_figures
 from .run_files import revision as _revision
+from .run_files import versions as _versions
 from .run_files import write_parquet as _write_parquet
 from .scenario import Scenario
 
@@ -217,23 +225,9 @@ def make_components(system) -> dict:
             else:
                 comps[name] = LocalFMU(name, spec.source)
     except BaseException:
-        for c in comps.values():
-            c.terminate()
+        terminate_all(comps.values())
         raise
     return comps
-
-
-def _versions() -> dict:
-    out = {"python": platform.python_version()}
-    for pkg in ("formation-cosim", "fmpy", "pythonfmu", "numpy"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = None
-    from fmus.build import core_hash
-
-    out["fmu_core"] = core_hash()
-    return out
 
 
 @dataclass
@@ -276,11 +270,15 @@ def _outputs(res, system, sc, meta, stage, make_figures):
         try:
             draw = figures if is_formation(system) else system_figures
             figs = draw(res, system, sc, stage / "figures")
-        except (ResultsError, RunInterrupted):
+        except RunInterrupted:
             raise  # an interrupt while drawing: the results are kept, the command stops
+        except OSError as exc:  # a full disk: the results are kept, the scenario is not "ok"
+            raise figures_not_written(exc, stage, meta, summary) from None
         except Exception as exc:  # results and summary are kept; the figures are not essential
             logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
     return summary, figs
+
+
 
 
 def _write_records(res, system, sc, meta, stage) -> dict:
@@ -317,6 +315,35 @@ _WHEN = {"records": "after the run had finished (results and summary written, no
          "": "while drawing the figures (the run had finished)"}
 
 
+def _master(system, components, processes: int, kw: dict):
+    if processes > 1 and components is None:
+        return PartitionedMaster(system, partitions(system, processes), **kw)
+    comps = components or make_components(system)
+    try:
+        return Master(system, comps, **kw)
+    except BaseException:
+        terminate_all(comps.values())
+        raise
+
+
+def _run_into(master, stage: Path, progress) -> Result:
+    """Set up, run with the rows written into ``stage/results.csv`` as they come, terminate."""
+    writer = ResultsWriter(stage / "results.csv", master.columns, master.column_types)
+    try:
+        try:
+            master.setup()
+            return master.run(progress, sink=writer)
+        except (SystemDescriptionError, ScenarioError):
+            raise  # bad input (an FMU that does not load, a parameter it lacks): not a run
+        except FormationError as exc:  # failed or stopped during setup: nothing computed
+            return Result(master.columns, np.zeros((0, len(master.columns))), exc)
+    finally:
+        try:
+            writer.close()  # the results first: a terminate may wait on a link that is gone
+        finally:
+            master.terminate()
+
+
 def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
                  components=None, portable: bool | None = None) -> Outcome:
     """Run one scenario. What was computed is on disk before any error is raised (the error
@@ -333,31 +360,11 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     out_dir = Path(out_dir)
     kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,
               record=_record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
-    if run.processes > 1 and components is None:
-        master = PartitionedMaster(system, partitions(system, run.processes), **kw)
-    else:
-        comps = components or make_components(system)
-        try:
-            master = Master(system, comps, **kw)
-        except BaseException:
-            for c in comps.values():
-                c.terminate()
-            raise
+    master = _master(system, components, run.processes, kw)
     meta = _metadata(sc, system, experiment, window)
     stage = staging_dir(out_dir)
     try:
-        writer = ResultsWriter(stage / "results.csv", master.columns, master.column_types)
-        try:
-            try:
-                master.setup()
-                res = master.run(progress, sink=writer)
-            except (SystemDescriptionError, ScenarioError):
-                raise  # bad input (an FMU that does not load, a parameter it lacks): not a run
-            except FormationError as exc:  # failed or stopped during setup: nothing computed
-                res = Result(master.columns, np.zeros((0, len(master.columns))), exc)
-        finally:
-            master.terminate()
-            writer.close()
+        res = _run_into(master, stage, progress)
         if isinstance(res.error, ResultsError):
             raise res.error
         try:
@@ -367,7 +374,16 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
             exc.args = (f"{exc} {_WHEN.get(getattr(exc, 'stage', ''), _WHEN[''])}",)
             exc.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
             raise
+        except FiguresNotWritten as exc:  # the results are kept, published with status "error"
+            publish(stage, out_dir)
+            err = ResultsError(f"{out_dir}: {exc}")
+            err.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
+            raise err from None
         publish(stage, out_dir)
+    except ResultsError as exc:  # named for the user's folder, never the staging folder
+        discard(stage)
+        exc.args = tuple(str(a).replace(str(stage), str(out_dir)) for a in exc.args) or exc.args
+        raise
     except BaseException:
         discard(stage)
         raise

@@ -18,7 +18,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.robust.bad_inputs import BAD_SCENARIOS  # noqa: E402
+from tests.robust.bad_inputs import (  # noqa: E402
+    BAD_SCENARIOS,
+    DIVERGING_CHAIN,
+    OUTSIDE,
+    broken_library,
+    fmu_folder_with,
+    no_binaries,
+    ssp_file,
+)
 
 SSD_NS = 'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"'
 
@@ -61,6 +69,19 @@ def file_cases(work: Path, fmus: Path) -> dict:
         (work / f"{name}.toml").write_text(f'name = "{name}"\nsystem = "{name}/SystemStructure.ssd"\n[run]\n'
                                            'stop = 0.1\n')
     assert md
+    elsewhere = work / "elsewhere"
+    elsewhere.mkdir()
+    shutil.copy(fmus / "ReferenceCart.fmu", elsewhere)
+    ssp_file(work / "outside.ssp", fmus, {"cart": "ReferenceCart"},
+             sources={"cart": OUTSIDE + str(elsewhere / "ReferenceCart.fmu").lstrip("/")})
+    ssp_file(work / "passwd.ssp", fmus, {"cart": "ReferenceCart"}, sources={"cart": OUTSIDE + "etc/passwd"})
+    ssp_file(work / "dangling.ssp", fmus, {"cart": "ReferenceCart", "ctrl": "LeaderController"},
+             connections=[(("cart", "pose.x"), ("ctrl", "y.nonexistent"))])
+    fmu_folder_with(fmus, work / "fmus_nobin", "RobotPlant", no_binaries)
+    fmu_folder_with(fmus, work / "fmus_broken", "RobotPlant", broken_library)
+    (work / "notes.txt").write_text("hello")
+    (work / "garbage.dbc").write_text("hello\n")
+    (work / "chain10.toml").write_text(DIVERGING_CHAIN[0])
     return {
         "binary file as scenario": ["validate", str(work / "binary.toml")],
         "run x.ssp (not a scenario)": ["run", str(work / "not_zip.ssp"), "--out", str(work / "o")],
@@ -72,7 +93,29 @@ def file_cases(work: Path, fmus: Path) -> dict:
         "dbc --base-id zz": ["dbc", "paper2_covert2", "f1.ctrl", "--out", str(work / "x.dbc"), "--base-id", "zz"],
         "serve --listen garbage": ["serve", "--zenoh", "--listen", "garbage", "leader.ctrl=LeaderController"],
         "serve --rate -1": ["serve", "--zenoh", "--rate", "-1", "leader.ctrl=LeaderController"],
+        # round 3: what an SSP may read, files named as the user gave them
+        "SSP source outside the package": ["run", str(work / "outside.ssp"), "--out", str(work / "o")],
+        "SSP source ../../etc/passwd": ["validate", str(work / "passwd.ssp")],
+        "SSP connection to a missing input": ["validate", str(work / "dangling.ssp")],
+        "--fmus with an FMU without binaries": ["run", "attack_free", "--stop", "0.1", "--fmus",
+                                                str(work / "fmus_nobin"), "--out", str(work / "o")],
+        "--fmus with a broken .so": ["run", "attack_free", "--stop", "0.1", "--fmus", str(work / "fmus_broken"),
+                                     "--out", str(work / "o")],
+        "serve --can --dbc notes.txt": ["serve", "--can", "--interface", "virtual", "--channel", "b", "--dbc",
+                                        str(work / "notes.txt"), "leader.ctrl=LeaderController"],
+        "serve --can --dbc garbage.dbc": ["serve", "--can", "--interface", "virtual", "--channel", "b", "--dbc",
+                                          str(work / "garbage.dbc"), "leader.ctrl=LeaderController"],
     }
+
+
+# the file (or component) each case's one line must name: never a temporary or staging folder
+NAMES = {"SSP source outside the package": "outside.ssp!SystemStructure.ssd: component 'cart'",
+         "SSP source ../../etc/passwd": "passwd.ssp!SystemStructure.ssd: component 'cart'",
+         "SSP connection to a missing input": "dangling.ssp!SystemStructure.ssd",
+         "--fmus with an FMU without binaries": "fmus_nobin/RobotPlant.fmu",
+         "--fmus with a broken .so": "fmus_broken/RobotPlant.fmu",
+         "serve --can --dbc notes.txt": "notes.txt", "serve --can --dbc garbage.dbc": "garbage.dbc",
+         "FMU without binaries": "RobotPlant.fmu", "FMU with a broken .so": "RobotPlant.fmu"}
 
 
 def main(argv=None) -> int:
@@ -95,7 +138,8 @@ def main(argv=None) -> int:
         cases[f"validate {name} (`{line}`)"] = (["validate", *fmu_args, str(f)], needle, f)
         cases[f"run {name}"] = (["run", str(f), "--out", str(work / "out"), *fmu_args], needle, f)
     for name, cli in file_cases(work, fmus).items():
-        cases[name] = (cli + (fmu_args if cli[0] in ("dbc", "serve") else []), "", None)
+        cases[name] = (cli + (fmu_args if cli[0] in ("dbc", "serve") or cli[0] == "validate" and "--fmus" not in cli
+                              else []), NAMES.get(name, ""), None)
     # earlier results that a refused run must leave alone
     sentinel = work / "out" / "sentinel.txt"
     sentinel.parent.mkdir(parents=True, exist_ok=True)
@@ -108,7 +152,8 @@ def main(argv=None) -> int:
         crash = int(p.returncode < 0 or p.returncode in (134, 139))
         silent = int(p.returncode == 0)
         lost = int(not sentinel.is_file() or sentinel.read_text() != "earlier results\n")
-        one_line = p.returncode == 2 and len(err) == 1 and needle in err[0]
+        one_line = (p.returncode == 2 and len(err) == 1 and needle in err[0] and "formation_fmu_" not in err[0]
+                    and ".partial-" not in err[0])
         totals = [a + b for a, b in zip(totals, (tb, crash, silent, lost))]
         rows.append(f"| {name} | {p.returncode} | {'yes' if one_line else 'NO'} | {tb} | {crash} | {silent} | {lost} |")
     print("| bad input | exit | one line | tracebacks | crashes | silently accepted | data lost |")

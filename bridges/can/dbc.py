@@ -61,7 +61,11 @@ def layout_to_dbc(layout: CanLayout, node: str, cycle_time_ms: int | None = None
     msgs.append(Message(layout.status_id, st, 8, [
         Signal(f"{st}_status", 0, 8, minimum=0, maximum=1, comment="0 ok, 1 error"),
         Signal(f"{st}_counter", 8, 8, minimum=0, maximum=255, comment="exchange number mod 256"),
-        Signal(f"{st}_step", 16, 32, minimum=0, maximum=2 ** 32 - 1, comment="step number k")],
+        Signal(f"{st}_step", 16, 32, minimum=0, maximum=2 ** 32 - 1, comment="step number k"),
+        Signal(f"{st}_crc_in", 48, 8, minimum=0, maximum=255,
+               comment="CRC-8/SAE-J1850 of the data of the input frames and CONTROL the node acted on"),
+        Signal(f"{st}_crc_out", 56, 8, minimum=0, maximum=255,
+               comment="CRC-8/SAE-J1850 of the data of the output frames, flags and this frame's bytes 0-5")],
         senders=[node_name]))
     return Database(messages=msgs, nodes=[Node("master"), Node(node_name)])
 
@@ -78,7 +82,11 @@ def layout_from_dbc(path, variables: dict) -> CanLayout:
     """Read a layout back from a DBC written by :func:`write_dbc` (users may edit ids)."""
     import cantools
 
-    db = cantools.database.load_file(str(path), strict=True)
+    try:
+        db = cantools.database.load_file(str(path), strict=True)
+    except Exception as exc:  # not a DBC/ARXML/KCD/SYM/CDD, or one cantools cannot parse
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BridgeError(f"{path}: not a usable CAN database (DBC, ARXML, KCD, SYM, CDD): {detail}") from None
     ins, outs, base = [], [], None
     for m in sorted(db.messages, key=lambda m: m.frame_id):
         for s in m.signals:

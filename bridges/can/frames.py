@@ -8,6 +8,7 @@ import struct
 from dataclasses import dataclass, field
 
 from ..common import BridgeError
+from ..integrity import crc8_update
 
 # unit -> (scale = quantization, physical limit): raw range of 28 bits signed is +-134217727
 SCALES = {
@@ -133,9 +134,12 @@ def decode_frame(specs, j, data):
     return out, counter
 
 
-# CONTROL: command, exchange counter, step number, dt [0.1 ms]; STATUS: status, counter, step
+# CONTROL: command, exchange counter, step number, dt [0.1 ms]; STATUS: status, counter, step,
+# CRC-8 of the input frames and CONTROL the node received, CRC-8 of its output frames, flags
+# and the STATUS's first 6 bytes (:func:`exchange_crc`)
 CONTROL = struct.Struct("<BBIH")
-STATUS = struct.Struct("<BBIxx")
+STATUS = struct.Struct("<BBIBB")
+STATUS_HEAD = struct.Struct("<BBI")
 DT_SCALE = 1e-4  # [s] per unit of CONTROL's dt
 
 
@@ -149,13 +153,27 @@ def read_control(data: bytes) -> tuple[int, int, int, float]:
     return command, counter, step, dt_raw * DT_SCALE
 
 
-def status_frame(status: int, counter: int, step: int) -> bytes:
-    return STATUS.pack(status, counter & 0xFF, step & 0xFFFFFFFF)
+def exchange_crc(frames) -> int:
+    """CRC-8/SAE-J1850 over the data of ``frames`` (bytes each) in order: the input frames and
+    CONTROL of an exchange (``crc_in``), or its output frames, flags frame and STATUS head
+    (``crc_out``)."""
+    reg = 0xFF
+    for data in frames:
+        reg = crc8_update(data, reg)
+    return reg ^ 0xFF
 
 
-def read_status(data: bytes) -> tuple[int, int, int]:
-    """(status, counter, step) of a STATUS frame."""
+def status_frame(status: int, counter: int, step: int, received=(), answered=()) -> bytes:
+    """STATUS of an exchange: ``received``, the data of the input frames and CONTROL the node
+    acted on; ``answered``, the data of the output (and flags) frames it sends before this."""
+    head = STATUS_HEAD.pack(status, counter & 0xFF, step & 0xFFFFFFFF)
+    return head + bytes((exchange_crc(received), exchange_crc([*answered, head])))
+
+
+def read_status(data: bytes) -> tuple[int, int, int, int, int]:
+    """(status, counter, step, crc_in, crc_out) of a STATUS frame."""
     return STATUS.unpack(data)
+
 
 
 def default_base_id(index: int) -> int:

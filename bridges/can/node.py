@@ -49,6 +49,8 @@ class CanNode(can.Listener):
         self.free_running, self.rate = free_running, rate
         self.inputs = [0.0] * len(layout.inputs)
         self.in_counters = [-1] * layout.in_frames()
+        self.in_raw = [bytes(8)] * layout.in_frames()  # as received: the STATUS's CRC-8 covers them
+        self.control_raw = bytes(8)
         self.counters = host.counters
         self.last = None  # (counter, step, command, frames) of the last answer
         self.lease = lease
@@ -68,8 +70,14 @@ class CanNode(can.Listener):
             vals = flags if flags is not None else self.host.component.get_extra([s.variable for s in lay.flags])
             bits = sum(int(bool(v)) << i for i, v in enumerate(vals))
             out.append((lay.flags_id, bits.to_bytes(8, "little")))
-        out.append((lay.status_id, status_frame(status, counter, step)))
+        out.append((lay.status_id, status_frame(status, counter, step, self._received(), [d for _, d in out])))
         return out
+
+    def _received(self) -> list:
+        return [*self.in_raw, self.control_raw]
+
+    def _error(self, counter, step) -> list:
+        return [(self.layout.status_id, status_frame(1, counter, step, self._received()))]
 
     def _send_all(self, frames):
         for arb, data in frames:
@@ -99,7 +107,8 @@ class CanNode(can.Listener):
         if off < OUT_OFF:
             self._input(off - IN_OFF, bytes(msg.data))
         else:
-            self._control(*read_control(bytes(msg.data)))
+            self.control_raw = bytes(msg.data)
+            self._control(*read_control(self.control_raw))
 
     def _input(self, j, data):
         lay = self.layout
@@ -113,6 +122,7 @@ class CanNode(can.Listener):
             return
         self.inputs[2 * j: 2 * j + len(vals)] = vals
         self.in_counters[j] = c
+        self.in_raw[j] = data
         self.counters.add("received")
 
     def _control(self, command, counter, step, dt):
@@ -137,7 +147,7 @@ class CanNode(can.Listener):
                 frames = self._frames(out, counter, step)
             except Exception:
                 logger.exception("CAN node %s: reset failed", self.host.name)
-                frames = [(self.layout.status_id, status_frame(1, counter, step))]
+                frames = self._error(counter, step)
             self._last_seen = time.monotonic()
             self.last = (counter, step, command, frames)
             self._send_all(frames)
@@ -159,7 +169,7 @@ class CanNode(can.Listener):
 
     def _exchange(self, command, counter, step, dt):
         """The node's answer to an EVALUATE or STEP: output frames and STATUS (or an error)."""
-        status_error = [(self.layout.status_id, status_frame(1, counter, step))]
+        status_error = self._error(counter, step)
         if any(c != counter for c in self.in_counters):
             self.counters.add("stale")  # an input frame of this exchange is missing: answer an error
             return status_error
@@ -208,6 +218,10 @@ class CanServer:
             th.start()
         self.notifier = can.Notifier(bus, list(nodes), timeout=0.1)
 
+    def stats(self) -> dict:
+        """The traffic counters of every node (printed by `formation serve` at exit)."""
+        return {n.host.name: n.counters.as_dict() for n in self.nodes}
+
     def close(self):
         for n in self.nodes:
             n._stop.set()
@@ -222,21 +236,24 @@ class CanServer:
 def serve_can(hosts: dict, args, plans: dict | None = None) -> CanServer:
     """`formation serve --can`: the instances as CAN nodes on --interface/--channel, id blocks
     0x100, 0x180, ... in the order given (the master's default for its CAN components)."""
-    bus = open_bus(args.interface, args.channel)
-    nodes = []
     plans = plans or {}
+    layouts = {}  # every layout read before the bus is opened: a bad --dbc leaves no bus behind
     for i, (name, comp) in enumerate(hosts.items()):
         base = default_base_id(i)
-        params, ins, outs = plans.get(name, ({}, None, None))
+        _, ins, outs = plans.get(name, ({}, None, None))
         if args.dbc:
-            layout = layout_from_dbc(args.dbc, comp.variables)
+            layouts[name] = layout_from_dbc(args.dbc, comp.variables)
         elif args.signals == "used":
             if name not in plans:
                 raise BridgeError("serve --can --signals used needs --scenario")
-            layout = layout_for(comp.variables, base, ins, outs)
+            layouts[name] = layout_for(comp.variables, base, ins, outs)
         else:
-            layout = layout_for(comp.variables, base)
-        nodes.append(CanNode(HostedComponent(name, comp), layout, bus, parameters=params,
+            layouts[name] = layout_for(comp.variables, base)
+    bus = open_bus(args.interface, args.channel)
+    nodes = []
+    for name, comp in hosts.items():
+        layout = layouts[name]
+        nodes.append(CanNode(HostedComponent(name, comp), layout, bus, parameters=plans.get(name, ({},))[0],
                              free_running=args.free_running, rate=args.rate))
         print(f"serving {name} as CAN node, ids 0x{layout.base_id:03x}-0x{layout.base_id + BLOCK - 1:03x} on "
               f"{args.interface}:{args.channel}", flush=True)

@@ -39,6 +39,7 @@ from .frames import (
     decode_frame,
     default_base_id,
     encode_values,
+    exchange_crc,
     layout_for,
     read_status,
 )
@@ -178,6 +179,7 @@ class CanRemote(RemoteInputs, Component):
         out.append((lay.control_id, control_frame(command, counter, step, dt)))
         for arb, data in out:
             self._send(arb, data)
+        self._sent_data, self._flags_raw = [data for _, data in out], None  # what the STATUS's CRC-8 covers
         got, accepted = set(), {}
         now = time.perf_counter()
         deadline = now + (max(self.start_timeout, self.timeout) if starting else self.timeout)
@@ -222,18 +224,24 @@ class CanRemote(RemoteInputs, Component):
             return False
         data = bytes(msg.data)
         if off == STATUS_OFF:
-            status, c, s_step = read_status(data)
+            status, c, s_step, crc_in, crc_out = read_status(data)
             if c != counter or s_step != (step & 0xFFFFFFFF):
                 self._stale(arb, data, c, t, what)
                 return False
             self._same_answer(arb, data, accepted, counter, t, what)
+            if crc_in != exchange_crc(self._sent_data):
+                self._corrupt(t, what, "the input frames and CONTROL the node received differ from those sent")
             if status != 0:
                 raise BridgeProtocolError(self.name, t, f"{what}: the node reported an error (status {status})")
             if len(got) < n_out:
                 raise BridgeProtocolError(self.name, t, f"{what}: status before {n_out - len(got)} of "
                                                         f"{n_out} output frames (frames lost)")
+            answered = [accepted[lay.base_id + OUT_OFF + j] for j in range(n_out)]
+            if crc_out != exchange_crc([*answered, *([self._flags_raw] if lay.flags else []), data[:6]]):
+                self._corrupt(t, what, "the output frames received differ from those the node sent")
             return True
         if off == FLAGS_OFF:
+            self._flags_raw = data
             bits = int.from_bytes(data, "little")
             self.flag_values = [float((bits >> i) & 1) for i in range(len(lay.flags))]
             return False
@@ -252,6 +260,11 @@ class CanRemote(RemoteInputs, Component):
         got.add(j)
         self.all_out[2 * j: 2 * j + len(vals)] = vals
         return False
+
+    def _corrupt(self, t, what, which):
+        self.counters.add("corrupt")
+        raise BridgeProtocolError(self.name, t, f"{what}: CAN link {self.where}: STATUS CRC-8 check failed: {which} "
+                                                "(a frame changed on the way); run stopped")
 
     # CAN frames have no sender: a participant answering for the node shows as a second,
     # different answer to one exchange (in it, or late, after the master moved on)

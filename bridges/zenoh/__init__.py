@@ -10,9 +10,11 @@ Key expressions (``<prefix>`` = ``formation/<system>/<instance>``, e.g.
 | ``<prefix>/out`` | server publishes | free-running: the outputs, at the server's own rate |
 | ``<prefix>/var/<variable>`` | server publishes | free-running: each output alone (float64 LE), for other tools |
 
-Messages are binary, little-endian: header ``<2sBBBIQQddH`` = magic ``b"FC"``, version 2, kind,
+Messages are binary, little-endian: header ``<2sBBBIQQddH`` = magic ``b"FC"``, version 3, kind,
 status, sequence number, session id, step number, t, dt, n; then n float64 values; then
-optional UTF-8 text (JSON for describe/setup, the error for an error status).
+optional UTF-8 text (JSON for describe/setup, the error for an error status); then a CRC-32C
+of all of it (:mod:`bridges.integrity`). A lockstep request without a valid answer within
+``retry`` is sent again with the same sequence number (the server answers it from its cache).
 
 A lockstep session is bound to one master: the master draws a random 64-bit session id at
 SETUP; the server then serves only requests carrying it (others get an ERROR reply and are
@@ -72,10 +74,15 @@ class ZenohOptions:
     system: str | None = checks.opt(None, checks.name_value)  # default: the system's name
     mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
     timeout: float = checks.opt(1.0, checks.positive(3600.0))  # [s] no valid answer: the run stops
+    retry: float = checks.opt(0.2, checks.positive(3600.0))  # [s] no valid answer: the same request sent again
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a server still starting
     max_age: float | None = checks.opt(None, checks.positive(3600.0))  # [s] free-running: older samples count
     log: str | None = checks.opt(None, checks.text_value)  # CSV of every exchanged sample
     config: str | None = checks.opt(None, checks.text_value)  # Zenoh configuration file (TLS, ACL)
+    # lockstep: the session's credentials (up to 16 hex digits; default: drawn at random per run):
+    # a master restarted with the same one takes its component over at once, without waiting for
+    # the server's lease of the dead master's session
+    session: str | None = checks.opt(None, checks.text_value)
     # lockstep: the server answers with the outputs at t and steps after answering, while the
     # master goes on (false: it steps first and answers with the outputs after the step too)
     pipelined: bool = checks.opt(True, checks.flag)

@@ -13,19 +13,26 @@ import zenoh
 from orchestrator.core.checks import is_loopback
 
 from ..common import BridgeError
+from ..integrity import Corrupt, seal, unseal
 
 logger = logging.getLogger(__name__)
 
 HDR = struct.Struct("<2sBBBIQQddH")
-MAGIC, VERSION = b"FC", 2
+MAGIC, VERSION = b"FC", 3  # 3: every message ends in a CRC-32C (bridges.integrity)
 DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA, EVAL_STEP, EVAL_THEN_STEP = 1, 2, 3, 4, 5, 6, 7, 8, 9
-OK, ERROR, MALFORMED, STALE = 0, 1, 2, 3
+OK, ERROR, MALFORMED, STALE, CORRUPT = 0, 1, 2, 3, 4  # CORRUPT: the request failed its checksum
 KINDS = {DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA, EVAL_STEP, EVAL_THEN_STEP}
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
 
 class Malformed(ValueError):
-    pass
+    counter = "malformed"  # the Counters field a rejected message is counted in
+
+
+class Corrupted(Malformed, Corrupt):
+    """A message whose CRC-32C does not match: changed on the way."""
+
+    counter = "corrupt"
 
 
 class Message(NamedTuple):
@@ -42,13 +49,17 @@ class Message(NamedTuple):
 
 def encode(kind, status, seq, step, t, dt, values=(), text: str = "", session: int = 0) -> bytes:
     n = len(values)
-    return (HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, session & 0xFFFFFFFFFFFFFFFF,
-                     step & 0xFFFFFFFFFFFFFFFF, t, dt, n)
-            + struct.pack(f"<{n}d", *values) + text.encode())
+    return seal(HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, session & 0xFFFFFFFFFFFFFFFF,
+                         step & 0xFFFFFFFFFFFFFFFF, t, dt, n)
+                + struct.pack(f"<{n}d", *values) + text.encode())
 
 
 def decode(buf: bytes) -> Message:
-    """The message in ``buf``; raises :class:`Malformed`."""
+    """The message in ``buf``; raises :class:`Malformed` (:class:`Corrupted`: checksum)."""
+    try:
+        buf = unseal(buf)
+    except Corrupt as exc:
+        raise Corrupted(str(exc)) from None
     if len(buf) < HDR.size:
         raise Malformed(f"{len(buf)} bytes, shorter than the {HDR.size}-byte header")
     magic, version, kind, status, seq, session, step, t, dt, n = HDR.unpack_from(buf)
@@ -60,7 +71,7 @@ def decode(buf: bytes) -> Message:
     if len(buf) < end:
         raise Malformed(f"{len(buf)} bytes for {n} values (need {end})")
     values = list(struct.unpack_from(f"<{n}d", buf, HDR.size))
-    text = buf[end:].decode("utf-8", "replace")
+    text = bytes(buf[end:]).decode("utf-8", "replace")
     return Message(kind, status, seq, step, t, dt, values, text, session)
 
 
@@ -140,8 +151,17 @@ def release_session(session) -> None:
                 entry[1] -= 1
                 if entry[1] <= 0:
                     del _SESSIONS[key]
-                    session.close()
+                    close_session(session, ", ".join(key[0] + key[1]))
                 return
+
+
+def close_session(session, where: str = "") -> None:
+    """Close a Zenoh session; a close that fails (``close operation timed out`` after a long
+    stall) is logged, never raised: the run's results do not depend on it."""
+    try:
+        session.close()
+    except Exception as exc:
+        logger.warning("Zenoh session%s did not close cleanly: %s", f" on {where}" if where else "", exc)
 
 
 def accept_sample(payload: bytes, session: int, n_values: int, last_seq, counters) -> Message | None:
@@ -149,8 +169,8 @@ def accept_sample(payload: bytes, session: int, n_values: int, last_seq, counter
     (None: the first), else None with the reason counted (malformed, foreign, duplicate, stale)."""
     try:
         m = decode(payload)
-    except Malformed:
-        counters.add("malformed")
+    except Malformed as exc:
+        counters.reject(exc.counter, "sample", exc)
         return None
     if m.session != session:
         counters.add("foreign")

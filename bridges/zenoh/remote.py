@@ -26,6 +26,7 @@ from ..common import (
     variables_from_description,
 )
 from .protocol import (
+    CORRUPT,
     DEFAULT_LISTEN,
     DESCRIBE,
     EVAL,
@@ -55,6 +56,19 @@ logger = logging.getLogger(__name__)
 # --- master side ---------------------------------------------------------------------------
 
 
+def _credentials(text, name) -> int | None:
+    """The ``session`` option: a nonzero 64-bit number in hex, or None (drawn per run)."""
+    if text is None:
+        return None
+    try:
+        value = int(text, 16)
+    except ValueError:
+        value = -1
+    if not 0 < value < 2**64:
+        raise BridgeError(f"component '{name}' remote: session must be 1 to 16 hex digits, not zero ({text!r})")
+    return value
+
+
 class ZenohRemote(RemoteInputs, Component):
     """A component served over Zenoh, behind the same protocol as a local FMU
     (options: :class:`ZenohOptions`, from ``spec.remote`` unless given)."""
@@ -63,6 +77,7 @@ class ZenohRemote(RemoteInputs, Component):
                  options: ZenohOptions | None = None):
         o = options or parse_options(spec.remote or {}, f"component '{name}'", BridgeError)[1]
         self.name, self.mode, self.timeout, self.max_age = name, o.mode, o.timeout, o.max_age
+        self.retry = min(o.retry, o.timeout)
         self.pipelined = o.pipelined
         self.key = o.key or f"formation/{o.system or system_name}/{name}"
         self.connect = list(o.connect)
@@ -71,15 +86,16 @@ class ZenohRemote(RemoteInputs, Component):
         self.session = session or acquire_session(list(o.listen) or ([] if o.config else [DEFAULT_LISTEN]),
                                                   self.connect, o.config)
         self.log = SampleLog(o.log) if o.log else None
-        self.counters = Counters()
+        self.counters = Counters(owner=name)
         self.seq = 0
         self.t = 0.0
         self.k = 0
         self.session_id = 0  # drawn at setup
+        self.credentials = _credentials(o.session, name)
         self.server_id = None  # Zenoh id of the server bound at setup
         # every queryable on the key answers (a rogue one cannot hide the server); we pick the
         # valid reply
-        self._querier = self.session.declare_querier(f"{self.key}/rpc", timeout=self.timeout,
+        self._querier = self.session.declare_querier(f"{self.key}/rpc", timeout=self.retry,
                                                      target=zenoh.QueryTarget.ALL,
                                                      consolidation=zenoh.ConsolidationMode.NONE)
         # first contact: the server may still be starting, the link still coming up (Zenoh
@@ -110,15 +126,49 @@ class ZenohRemote(RemoteInputs, Component):
         return f"{self.key}/rpc via {', '.join(self.connect) or 'scouting'}"
 
     def _call(self, kind, step, t, dt, values, text="", what=""):
+        """One request, answered once: sent again with the same sequence number (the server
+        answers a repeat from its cache, so nothing is stepped twice) after ``retry`` seconds
+        without a valid answer, or at once when every answer failed its checksum, until
+        ``timeout``."""
         if kind in (EVAL, STEP, EVAL_STEP, EVAL_THEN_STEP):
             self._extra_at = None  # extras brought by an exchange hold until the next one
         self.seq += 1
         seq = self.seq
         msg = encode(kind, OK, seq, step, t, dt, values, text, session=self.session_id)
-        self.counters.add("sent")
         if self.log is not None:
             self.log.write("tx", self.name, what or str(kind), seq, step, t, values)
-        got, repliers, refused = None, set(), None
+        deadline = time.monotonic() + self.timeout
+        tries = 0
+        while True:
+            tries += 1
+            self.counters.add("sent")
+            asked = time.monotonic()
+            got, refused, garbled = self._ask(msg, kind, seq, t, what)
+            if got is not None:
+                break
+            if refused is not None:
+                raise BridgeProtocolError(self.name, t, refused)
+            now = time.monotonic()
+            if now >= deadline:
+                raise BridgeTimeout(self.name, t, f"no valid answer to {what} from {self.where()} within "
+                                                  f"{self.timeout:g} s (sent {tries} times; {self._bad_counts()})")
+            if not garbled:  # no route yet (a link coming back), no answer: again after the retry interval
+                time.sleep(max(0.0, min(asked + self.retry, deadline) - now))
+            self.counters.add("retried")
+        self.counters.add("received")
+        if self.log is not None:
+            self.log.write("rx", self.name, what or str(kind), seq, step, t, got[0])
+        return got
+
+    def _bad_counts(self) -> str:
+        c = self.counters
+        return f"{c.corrupt} corrupt, {c.malformed} malformed, {c.foreign} foreign replies so far"
+
+    def _ask(self, msg, kind, seq, t, what):
+        """One round of the querier: (values, text, replier) of the valid reply or None, the
+        server's refusal or None, and whether a reply was garbled on the way (the request is
+        then sent again at once)."""
+        got, repliers, refused, garbled = None, set(), None, False
         for reply in self._querier.get(payload=msg):
             if reply.ok is None:
                 continue
@@ -128,8 +178,12 @@ class ZenohRemote(RemoteInputs, Component):
                 continue
             try:
                 m = decode(reply.ok.payload.to_bytes())
-            except Malformed:
-                self.counters.add("malformed")
+            except Malformed as exc:
+                self.counters.reject(exc.counter, f"reply to {what}", exc)
+                garbled = True
+                continue
+            if m.status == CORRUPT:  # our request failed the server's checksum: sent again
+                garbled = True
                 continue
             if m.seq != seq or m.kind != kind or m.session != self.session_id:
                 self.counters.add("stale" if m.seq < seq else "foreign")
@@ -145,25 +199,18 @@ class ZenohRemote(RemoteInputs, Component):
             got = (m.values, m.text, replier)
             if kind == EVAL_THEN_STEP:  # the server steps after answering: no wait for its end
                 break
-        if got is None and refused is not None:
-            raise BridgeProtocolError(self.name, t, refused)
-        if got is None:
-            raise BridgeTimeout(self.name, t, f"no answer to {what} from {self.where()} within {self.timeout:g} s")
         if len(repliers) > 1:
             raise BridgeProtocolError(self.name, t, f"{what}: {len(repliers)} participants answer on {self.key}/rpc "
                                                     f"(Zenoh ids {', '.join(sorted(repliers))}); refusing to guess "
                                                     "which one is the server")
-        self.counters.add("received")
-        if self.log is not None:
-            self.log.write("rx", self.name, what or str(kind), seq, step, t, got[0])
-        return got
+        return got, (refused if got is None else None), garbled
 
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
         self.t, self.k = start_time, 0
         self.inputs, self.outputs = list(inputs), list(outputs)
         self.in_values = [0.0] * len(inputs)
         req = {"start": start_time, "stop": stop_time, "parameters": parameters, "inputs": inputs, "outputs": outputs}
-        self.session_id = secrets.randbits(64) | 1
+        self.session_id = self.credentials or secrets.randbits(64) | 1
         self.server_id = None
         self.out_values, _, self.server_id = self._call(SETUP, 0, start_time, 0.0, [], json.dumps(req), what="setup")
         if len(self.out_values) != len(outputs):

@@ -10,8 +10,9 @@ import time
 
 import zenoh
 
-from ..common import BridgeError, BridgeStateError, HostedComponent, SampleLog
+from ..common import BridgeError, BridgeStateError, HostedComponent, SampleLog, warn_later
 from .protocol import (
+    CORRUPT,
     DEFAULT_LISTEN,
     DESCRIBE,
     ERROR,
@@ -30,6 +31,7 @@ from .protocol import (
     Message,
     _as_list,
     accept_sample,
+    close_session,
     decode,
     encode,
     zenoh_config,
@@ -91,14 +93,15 @@ class ZenohServer:
                 buf = query.payload.to_bytes() if query.payload is not None else b""
                 try:
                     m = decode(buf)
-                except Malformed as exc:
-                    host.counters.add("malformed")
-                    self._reply(query, DESCRIBE, MALFORMED, 0, 0, 0.0, 0.0, text=str(exc))
+                except Malformed as exc:  # a corrupt request: the master sends it again at once
+                    host.counters.reject(exc.counter, "request", exc)
+                    self._reply(query, DESCRIBE, CORRUPT if exc.counter == "corrupt" else MALFORMED, 0, 0, 0.0, 0.0,
+                                text=str(exc))
                     return
                 host.counters.add("received")
                 self._dispatch(query, name, host, m)
             except BaseException as exc:  # never let a request kill the server
-                logger.error("%s: request failed: %s: %s", name, type(exc).__name__, exc)
+                warn_later("%s: request failed: %s: %s", name, type(exc).__name__, exc)
                 try:
                     self._reply(query, DESCRIBE, ERROR, 0, 0, 0.0, 0.0, text=f"{type(exc).__name__}: {exc}")
                 except BaseException:
@@ -163,7 +166,12 @@ class ZenohServer:
         reply(OK)
 
     def _exchange(self, query, name, host, m, reply):
-        """EVAL or STEP: answered once per sequence number (a repeat from the cache)."""
+        """EVAL or STEP: answered once per sequence number (a repeat, also one that arrives
+        while the first is still being computed, from the cache)."""
+        with host.exchange_lock:
+            self._exchange_once(query, name, host, m, reply)
+
+    def _exchange_once(self, query, name, host, m, reply):
         if host.state != "ready" or m.session != host.session:
             host._require(m.session, "step" if m.kind != EVAL else "evaluate")  # counts and explains
         cached = host.check_seq(m.seq)
@@ -256,6 +264,10 @@ class ZenohServer:
         th.start()
         self._threads.append(th)
 
+    def stats(self) -> dict:
+        """The traffic counters of every served component (printed by `formation serve` at exit)."""
+        return {n: h.counters.as_dict() for n, h in self.hosts.items()}
+
     def close(self):
         self._stop.set()
         for th in self._threads:
@@ -268,4 +280,4 @@ class ZenohServer:
         for h in self.hosts.values():
             h.terminate()
         if self._own:
-            self.session.close()
+            close_session(self.session)

@@ -10,18 +10,17 @@ from __future__ import annotations
 
 import ctypes
 import logging
-import weakref
+import os
 from pathlib import Path
 
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
 )
 from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
-from .fmi_callbacks import _CALLBACKS, _memory_callbacks, _weak_logger
+from .fmi_callbacks import _CALLBACKS, LOGGER, _memory_callbacks, route
 from .fmi_io import groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
 from .protocol import Component, SupportsStats  # noqa: F401 (re-exported)
@@ -96,17 +95,22 @@ class LocalFMU(Component):
         self.callbacks = fmi2CallbackFunctions()
         # the process keeps the callbacks (_CALLBACKS), not this component: the logger reaches
         # it through a weak reference, so a run's components are freed with the run (a bound
-        # method here kept every component of every run alive: campaigns slowed down run by run)
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(_weak_logger(weakref.ref(self)))
+        # method here kept every component of every run alive: campaigns slowed down run by run);
+        # one logger for all instances, routed by componentEnvironment (fmpy's proxy keeps one)
+        self.callbacks.logger = LOGGER
+        self.callbacks.componentEnvironment = route(self)
         self.callbacks.allocateMemory, self.callbacks.freeMemory = _memory_callbacks()
         addLoggerProxy(ctypes.byref(self.callbacks))  # formats the printf-style messages in C
         _CALLBACKS.append(self.callbacks)
+        unzipped = extracted_once(self.path)
         try:
-            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extracted_once(self.path),
+            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
                                  modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
         except Exception as exc:  # no binary for this platform, a library that does not load
-            raise SystemDescriptionError(f"component '{self.name}': {Path(self.path).name} cannot be loaded on this "
-                                         f"platform ({type(exc).__name__}: {exc})") from None
+            fmu = display(self.path)  # the file the user gave, never the extraction folder
+            detail = str(exc).replace(unzipped + os.sep, f"{fmu}!").replace(unzipped, fmu)
+            raise SystemDescriptionError(f"component '{self.name}': {fmu} cannot be loaded on this platform "
+                                         f"({type(exc).__name__}: {detail})") from None
         try:
             self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
             self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
@@ -258,6 +262,7 @@ class LocalFMU(Component):
             if status == 2:  # fmi2Discard: a request to terminate, or a step the FMU rejects
                 self._discarded(t, h)
             self._status("doStep", status)
+        self.t = t + h  # the instance is at t + h: a failure read after the step is said at that time
 
     def _discarded(self, t, h):
         # pythonfmu answers every do_step that returns False with fmi2Discard and fmi2Terminated;

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import ctypes
+import itertools
 import logging
+import weakref
 
-from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE
 
 logger = logging.getLogger("orchestrator.core.component")
 
@@ -28,13 +30,31 @@ def _memory_callbacks():
     return _MEMORY[0], _MEMORY[1]
 
 
-def _weak_logger(ref):
-    def log(env, instance, status, category, message):
-        comp = ref()
-        if comp is not None:
-            comp._logger(env, instance, status, category, message)
-        elif status >= 3:
-            logger.debug("a freed FMU instance logged: %s", message.decode("utf-8", "replace") if message else "")
-    return log
+# fmpy's logger proxy (addLoggerProxy, which formats printf-style messages in C) keeps ONE
+# logger for the process (a C static): the last one registered receives the messages of every
+# instance. So every instance gets the same logger, and its componentEnvironment says whose
+# message it is (a key into _ROUTES, weak: a run's components are freed with the run).
+_ROUTES: dict = {}
+_KEYS = itertools.count(1)
+
+
+def route(component) -> int:
+    """The componentEnvironment of ``component``'s FMU instance: its messages reach its
+    ``_logger`` (no other component's)."""
+    key = next(_KEYS)
+    _ROUTES[key] = weakref.ref(component, lambda _, k=key: _ROUTES.pop(k, None))
+    return key
+
+
+def _dispatch(env, instance, status, category, message):
+    ref = _ROUTES.get(env or 0)
+    comp = ref() if ref is not None else None
+    if comp is not None:
+        comp._logger(env, instance, status, category, message)
+    elif status >= 3:
+        logger.debug("a freed FMU instance logged: %s", message.decode("utf-8", "replace") if message else "")
+
+
+LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
 
 

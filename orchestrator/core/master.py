@@ -35,6 +35,7 @@ from .errors import (
     TerminationRequested,
 )
 from .observers import Progress, RealTimePacer, Recorder, StopOnSignal
+from .protocol import terminate_all
 from .system import System, check, evaluation_plan, signal_flow_order
 
 logger = logging.getLogger(__name__)
@@ -372,8 +373,7 @@ class Master:
         return stats, error
 
     def terminate(self):
-        for c in self.comps:
-            c.terminate()
+        terminate_all(self.comps)
 
 
 def run_or_raise(master: Master, progress=None) -> Result:

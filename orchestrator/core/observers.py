@@ -47,6 +47,26 @@ class StopOnSignal(Observer):
             raise RunInterrupted(f"run stopped by {interrupt.describe(signum)} at t={t:.6g} s", signum)
 
 
+def nonfinite_origin(master, outs, owners) -> str | None:
+    """Of ``owners`` (components with a non-finite value in a row, in column order), the first
+    whose inputs all come from finite outputs: where the value arose, not a component that
+    passed it on (an attacker forwarding a controller's torque). None if each has a
+    non-finite input (a loop) or the master does not say how its components connect."""
+    system, names, outputs = (getattr(master, a, None) for a in ("system", "names", "outputs"))
+    if system is None or names is None or outputs is None:
+        return None
+    index = {n: i for i, n in enumerate(names)}
+    for owner in dict.fromkeys(owners):
+        inputs = []
+        for c in system.connections:
+            (sc, sv), dc = c.src, c.dst[0]
+            if dc == owner and sc in index and sv in outputs.get(sc, ()):
+                inputs.append(outs[index[sc]][outputs[sc].index(sv)])
+        if all(not isinstance(v, float) or math.isfinite(v) for v in inputs):
+            return owner
+    return None
+
+
 class Recorder(Observer):
     """The recorded rows (every ``every`` communication points), checked for non-finite values
     (divergence), handed to ``sink.write(rows)`` as they come (every :data:`FLUSH_ROWS`)."""
@@ -64,6 +84,7 @@ class Recorder(Observer):
         self.row, self.columns = master.row, master.columns
         record = getattr(master, "record", None) or []
         self.owner = ["time"] + [c for c, _ in record] if len(record) + 1 == len(self.columns) else None
+        self.master = master
 
     def communication_point(self, k, t, outs):
         if k % self.every:
@@ -78,7 +99,12 @@ class Recorder(Observer):
         if not math.isfinite(total):
             j = next(j for j, x in enumerate(row) if j not in self.text and not math.isfinite(x))
             bad = self.columns[j]
-            owner = self.owner[j] if self.owner else bad.split(".")[0]
+            owners = [self.owner[i] if self.owner else self.columns[i].split(".")[0] for i, x in enumerate(row)
+                      if i not in self.text and not math.isfinite(x)]
+            owner = nonfinite_origin(self.master, outs, owners) or owners[0]
+            if owner != owners[0]:
+                bad = next(c for i, c in enumerate(self.columns) if i not in self.text and not math.isfinite(row[i])
+                           and (self.owner[i] if self.owner else c.split(".")[0]) == owner)
             raise DivergenceError(owner, t, f"{bad} is not finite: the co-simulation diverged")
         if self.sink is not None and len(self.rows) - self.flushed >= FLUSH_ROWS:
             self.flush()
@@ -87,8 +113,10 @@ class Recorder(Observer):
         try:
             self.sink.write(self.rows[self.flushed:])
         except OSError as exc:
-            raise ResultsError(f"results could not be written ({exc.strerror or exc}); "
-                               f"the run was stopped and earlier results were left as they were") from None
+            where = getattr(self.sink, "path", None)  # the staging file: named as the results folder's
+            raise ResultsError(f"{f'{where}: ' if where else ''}results could not be written "
+                               f"({exc.strerror or exc}); the run was stopped and earlier results were left as "
+                               "they were") from None
         self.flushed = len(self.rows)
 
     def finished(self, error):

@@ -36,6 +36,7 @@ from .component import LocalFMU, describe_fmu
 from .errors import ComponentError, FormationError, RunInterrupted, SystemDescriptionError
 from .master import Master, Result
 from .observers import Observer
+from .protocol import terminate_all
 from .shm import Shared, SpinBarrier
 
 
@@ -243,8 +244,7 @@ def _worker(conn, index, system, local, part_of, array, barrier, stop_flag, kw):
         conn.send(("trace", traceback.format_exc()))
     if error is not None:
         barrier.abort()
-    for c in comps.values():
-        c.terminate()
+    terminate_all(comps.values())
     broken = isinstance(error, _Broken)
     reason = None if error is None or broken else (type(error).__name__, str(error), getattr(error, "signum", 2))
     conn.send(("done", reason, res.steps if res is not None else 0))

@@ -45,3 +45,17 @@ class Component:
 
     def terminate(self) -> None:
         raise NotImplementedError
+
+
+def terminate_all(components) -> None:
+    """Terminate every component; one whose terminate fails (a link gone, a session close that
+    timed out) is logged and the others are still terminated: a terminate never fails a run
+    whose results are computed."""
+    import logging
+
+    for c in components:
+        try:
+            c.terminate()
+        except Exception as exc:
+            logging.getLogger(__name__).warning("%s: terminate failed: %s: %s", getattr(c, "name", "?"),
+                                                type(exc).__name__, exc)

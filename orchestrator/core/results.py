@@ -20,7 +20,9 @@ from .errors import ResultsError
 
 
 def _oserror(what, path, exc: OSError) -> ResultsError:
-    return ResultsError(f"{path}: {what} failed ({exc.strerror or exc}); earlier results were left as they were")
+    err = ResultsError(f"{path}: {what} failed ({exc.strerror or exc}); earlier results were left as they were")
+    err.strerror = exc.strerror
+    return err
 
 
 class ResultsWriter:
@@ -119,3 +121,24 @@ def publish(stage, target) -> None:
 
 def discard(stage) -> None:
     shutil.rmtree(stage, ignore_errors=True)
+
+
+class FiguresNotWritten(ResultsError):
+    """The figures could not be written: the results and the summary (status "error") are
+    published without them."""
+
+
+def figures_not_written(exc: OSError, stage, *records) -> FiguresNotWritten:
+    """After a figure write failed (a full disk): remove the cut figures and record the failure
+    in ``records`` (``(metadata, summary)``, rewritten); one that cannot be rewritten is removed
+    (a folder never says "ok" about itself wrongly)."""
+    stage = Path(stage)
+    shutil.rmtree(stage / "figures", ignore_errors=True)
+    why = f"results kept, figures could not be written: {getattr(exc, 'strerror', None) or exc}"
+    for record, name in zip(records, ("metadata.json", "summary.json")):
+        record.update(status="error", error=why)
+        try:
+            write_json(stage / name, record)
+        except OSError:
+            (stage / name).unlink(missing_ok=True)
+    return FiguresNotWritten(why)

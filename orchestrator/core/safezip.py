@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import atexit
 import os
+import re
 import shutil
 import tempfile
+import time
 import zipfile
 from pathlib import Path, PurePosixPath
 
@@ -82,7 +84,7 @@ def extracted_once(path: str) -> str:
     """Extract an FMU once per process (shared by all its instances)."""
     key = str(Path(path).resolve())
     if key not in _EXTRACTED:
-        d = tempfile.mkdtemp(prefix="formation_fmu_")
+        d = owned_tempdir("fmu")
         try:
             extract(key, d, what="FMU")
         except BaseException:
@@ -96,3 +98,60 @@ def extracted_once(path: str) -> str:
 def _cleanup():
     for d in _EXTRACTED.values():
         shutil.rmtree(d, ignore_errors=True)
+
+
+# --- temporary folders that outlive a killed process -----------------------------------------
+
+_OWNED = re.compile(r"formation_(fmu|ssp)_(\d+)-(\d*)_\w+")
+_LEGACY = re.compile(r"formation_(fmu|ssp)_\w+")  # before the owner was in the name
+_swept = False
+
+
+def _start_time(pid: int) -> str:
+    """The process's start time in clock ticks since boot (``/proc/<pid>/stat``), "" where
+    there is no /proc: with the pid, it tells a live owner from a reused pid."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return stat[stat.rindex(")") + 2:].split()[19]
+    except (OSError, ValueError, IndexError):
+        return ""
+
+
+def _alive(pid: int, start: str) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # another user's live process
+    return not start or _start_time(pid) in ("", start)
+
+
+def owned_tempdir(kind: str) -> str:
+    """A temporary folder named after this process (``formation_<kind>_<pid>-<start>_XXXX``),
+    removed at exit; the first one of each process also removes those whose process is gone
+    (killed with SIGKILL: no exit handler ran)."""
+    global _swept
+    if not _swept:
+        _swept = True
+        sweep_stale()
+    return tempfile.mkdtemp(prefix=f"formation_{kind}_{os.getpid()}-{_start_time(os.getpid())}_")
+
+
+def sweep_stale(folder=None, legacy_age_s: float = 86400.0) -> list:
+    """Remove the extraction folders in ``folder`` (the temporary folder) whose process is gone,
+    and those of the older naming untouched for ``legacy_age_s``; returns the removed ones."""
+    removed = []
+    for d in Path(folder or tempfile.gettempdir()).glob("formation_*_*"):
+        m = _OWNED.fullmatch(d.name)
+        try:
+            if m:
+                if _alive(int(m[2]), m[3]):
+                    continue
+            elif not _LEGACY.fullmatch(d.name) or time.time() - d.stat().st_mtime < legacy_age_s:
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed.append(d)
+    return removed

@@ -9,7 +9,6 @@ carries an ``org.formation-cosim.remote`` annotation; other tools ignore it.
 from __future__ import annotations
 
 import shutil
-import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -17,6 +16,7 @@ from xml.etree import ElementTree as ET
 from .component import describe_fmu
 from .errors import SystemDescriptionError
 from .safezip import extract as safe_extract
+from .safezip import owned_tempdir
 from .ssp_read import OSP, REMOTE, SSC, SSD, SSV, read_ssd
 from .system import Linear, Mapping, System
 
@@ -174,7 +174,7 @@ def read_ssp(path) -> tuple[System, dict]:
     with zipfile.ZipFile(path) as z:
         if "SystemStructure.ssd" not in z.namelist():
             raise SystemDescriptionError(f"{path}: no SystemStructure.ssd in the package")
-    d = Path(tempfile.mkdtemp(prefix="formation_ssp_"))
+    d = Path(owned_tempdir("ssp"))
     _SSP_DIRS.append(d)
     safe_extract(path, d, what="SSP package")
     return read_ssd(d / "SystemStructure.ssd", label=f"{path}!SystemStructure.ssd")

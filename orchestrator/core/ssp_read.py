@@ -14,6 +14,7 @@ that match no variable are ignored as SSP says, and listed in ``system.annotatio
 from __future__ import annotations
 
 import logging
+import os
 import zipfile
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -22,27 +23,11 @@ from xml.etree import ElementTree as ET
 from . import checks
 from .component import describe_fmu
 from .errors import SystemDescriptionError
+from .ssp_names import DIMS, FMU_TYPE, OSP, REMOTE, SEARCH_ENV, SSC, SSD, SSM, SSV, _q, _tag  # noqa: F401
 from .system import ComponentSpec, Connection, Linear, Mapping, System
 from .transports import parse_options
 
 logger = logging.getLogger(__name__)
-
-SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
-SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
-SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
-SSM = "http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
-OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-REMOTE = "org.formation-cosim.remote"
-FMU_TYPE = "application/x-fmu-sharedlibrary"
-DIMS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-
-
-def _q(ns, tag):
-    return f"{{{ns}}}{tag}"
-
-
-def _tag(el):
-    return el.tag.split("}")[-1]
 
 
 def _bool(raw, where):
@@ -147,6 +132,7 @@ class Reader:
         self.fmus = {}  # component -> (model description, variables)
         self.ignored = []
         self.connector_units = {}  # (component, connector) -> unit declared in the SSD
+        self.roots = [self.base.resolve()] + search_folders()  # every source resolves inside one
 
     def fail(self, msg):
         raise SystemDescriptionError(f"{self.where}: {msg}")
@@ -159,12 +145,19 @@ class Reader:
         except OSError as exc:
             self.fail(f"{what}: cannot be read ({exc.strerror or exc})")
 
-    def resolve(self, uri: str) -> Path:
+    def resolve(self, uri: str, what: str = "") -> Path:
+        """The file ``uri`` names, inside the package (or the SSD's folder) or a folder of
+        ``FORMATION_SSP_PATH``: an SSP never reads what its author did not ship with it."""
+        what = f"{what}: " if what else ""
         parsed = urlparse(uri)
         if parsed.scheme not in ("", "file"):
-            self.fail(f"source {uri!r}: only relative paths and file: URIs are supported")
+            self.fail(f"{what}source {uri!r}: only relative paths and file: URIs are supported")
         p = Path(unquote(parsed.path))
-        return p if p.is_absolute() else (self.base / p).resolve()
+        p = (p if p.is_absolute() else self.base / p).resolve()
+        if not any(p.is_relative_to(r) for r in self.roots):
+            self.fail(f"{what}source {uri!r} is outside the package: an SSP may name only its own files (a folder "
+                      f"meant to be read: --ssp-path DIR or {SEARCH_ENV})")
+        return p
 
     def read(self) -> tuple[System, dict]:
         root = self._xml(self.path, "the SSD")
@@ -177,6 +170,7 @@ class Reader:
         if units is not None:
             self.units.add_ssc(units)
         system = System(sysel.get("name") or root.get("name") or self.path.stem, {}, [])
+        system.annotations["file"] = self.where  # named by later checks of the system
         elements = sysel.find(_q(SSD, "Elements"))
         if elements is None or elements.find(_q(SSD, "Component")) is None:
             self.fail(f"ssd:System '{system.name}' has no ssd:Component")
@@ -205,8 +199,11 @@ class Reader:
         ctype = comp.get("type", FMU_TYPE)
         if ctype != FMU_TYPE:
             self.fail(f"component '{name}': type {ctype!r} is not supported (FMUs, {FMU_TYPE})")
-        src_path = self.resolve(source)
-        md, variables = describe_fmu(src_path)
+        src_path = self.resolve(source, f"component '{name}'")
+        try:
+            md, variables = describe_fmu(src_path)
+        except SystemDescriptionError as exc:
+            self.fail(f"component '{name}': {str(exc).replace(str(src_path), repr(source))}")
         if md.coSimulation is None or comp.get("implementation", "any") == "ModelExchange":
             self.fail(f"component '{name}': only co-simulation FMUs are supported "
                       f"(implementation={comp.get('implementation', 'any')!r})")
@@ -264,7 +261,7 @@ class Reader:
                     self.fail(f"{where}: sourceBase=\"component\" on the system")
                 root = self._from_fmu(comp, source, where)
             else:
-                root = self._xml(self.resolve(source), f"{where}: {source}")
+                root = self._xml(self.resolve(source, where), f"{where}: {source}")
         elif inline is not None and inline.find(_q(SSV, "ParameterSet")) is not None:
             root = inline.find(_q(SSV, "ParameterSet"))
         else:
@@ -301,7 +298,7 @@ class Reader:
         if pm is None:
             return {}
         if pm.get("source"):
-            root = self._xml(self.resolve(pm.get("source")), f"{where}: {pm.get('source')}")
+            root = self._xml(self.resolve(pm.get("source"), where), f"{where}: {pm.get('source')}")
         else:
             root = pm.find(_q(SSM, "ParameterMapping"))
         if root is None or root.tag != _q(SSM, "ParameterMapping"):
@@ -388,6 +385,11 @@ class Reader:
                                                    f"{self.where}: FixedStepAlgorithm baseStepSize",
                                                    checks.MIN_STEP, 10.0, err=SystemDescriptionError)
         return experiment
+
+
+def search_folders() -> list:
+    """The folders of ``FORMATION_SSP_PATH`` an SSP may name files in beside its own."""
+    return [Path(d).expanduser().resolve() for d in os.environ.get(SEARCH_ENV, "").split(os.pathsep) if d]
 
 
 def read_ssd(path, base_dir=None, label=None) -> tuple[System, dict]:

@@ -78,7 +78,18 @@ def _names(variables, causality):
 
 
 def check(system: System, variables: dict) -> None:
-    """Validate ``system`` against ``variables`` (component -> {name: VarInfo})."""
+    """Validate ``system`` against ``variables`` (component -> {name: VarInfo}); an error
+    names the file the system was read from (``annotations["file"]``), if any."""
+    try:
+        _check(system, variables)
+    except SystemDescriptionError as exc:
+        origin = system.annotations.get("file")
+        if origin and not str(exc).startswith(str(origin)):
+            exc.args = (f"{origin}: {exc}", *exc.args[1:])
+        raise
+
+
+def _check(system: System, variables: dict) -> None:
     seen_dst = {}
     for c in system.connections:
         (sc, sv), (dc, dv) = c.src, c.dst

@@ -13,6 +13,7 @@ import pytest
 
 from bridges.common import BridgeTimeout
 from bridges.gateway import CanGateway, decode_frames, encode_frames
+from bridges.integrity import Corrupt, seal
 from orchestrator.runner import run_scenario
 from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
 from tests.helpers import free_port, interrupt, load_results, settled
@@ -47,8 +48,16 @@ def test_frames_round_trip_through_the_sample_format():
     for a, b in zip(msgs, back):
         assert a.equals(b, timestamp_delta=None, check_channel=False)
     for bad in (b"", b"ZCAN\x02" + bytes(20), encode_frames(1, 1, msgs)[:-3]):
-        with pytest.raises(ValueError):
+        with pytest.raises(Corrupt):
             decode_frames(bad)
+        with pytest.raises(ValueError):  # with a right checksum, the parse refuses it
+            decode_frames(seal(bad))
+    whole = encode_frames(1, 1, msgs)
+    for i in range(8 * len(whole)):  # every single-bit flip caught
+        bad = bytearray(whole)
+        bad[i // 8] ^= 1 << (i % 8)
+        with pytest.raises(Corrupt):
+            decode_frames(bytes(bad))
 
 
 def test_covert2_over_the_gateway_equals_the_direct_can_run(fmu_dir, tmp_path, rig):

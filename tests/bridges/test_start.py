@@ -59,7 +59,10 @@ def test_a_node_answers_a_repeated_reset_from_its_cache_and_no_other(fmu_dir):
         node.bus.sent.clear()
         node.handle(reset)
         assert node.bus.sent == first and node.counters.duplicate == 1
-        assert first[-1][1] == status_frame(0, 0, 0)
+        # STATUS: ok, counter 0, step 0, the CRC-8 of the CONTROL acted on and of the answer
+        # (no input frame came: the node's are zeros)
+        assert first[-1][1] == status_frame(0, 0, 0, [bytes(8)] * lay.in_frames() + [bytes(reset.data)],
+                                            [d for _, d in first[:-1]])
         node.bus.sent.clear()
         node.handle(can.Message(arbitration_id=lay.control_id, data=control_frame(RESET, 7, 0, 0.0),
                                 is_extended_id=False))

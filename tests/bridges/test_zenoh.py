@@ -3,13 +3,16 @@ results bit for bit; a killed participant ends the run; bad traffic is rejected 
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import zenoh
 
 from bridges.common import BridgeTimeout
+from bridges.integrity import seal
 from bridges.zenoh import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
+from bridges.zenoh.protocol import CORRUPT, Corrupted, Malformed
 from orchestrator.core.component import LocalFMU
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario, resolve
@@ -37,9 +40,24 @@ def server(fmu_dir):
 def test_codec_round_trip_and_rejections():
     msg = encode(STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x", session=2**64 - 1)
     assert decode(msg) == (STEP, 0, 7, 12, 0.12, 0.01, [1.5, -2.0], "x", 2**64 - 1)
-    for bad in (b"", MAGIC + b"\x01", b"XX" + msg[2:], msg[:2] + b"\x09" + msg[3:], msg[:-9]):
-        with pytest.raises(ValueError):
+    body = msg[:-4]
+    for bad in (b"", MAGIC + b"\x01", b"XX" + body[2:], body[:2] + b"\x09" + body[3:], body[:-9]):
+        with pytest.raises(Malformed):  # with its checksum right, the parse refuses it
+            decode(seal(bad))
+        with pytest.raises(Corrupted):  # as it came, its checksum does not match
             decode(bad)
+    # every flip of 1 or 2 bits is caught (CRC-32C: Hamming distance >= 6 at this length)
+    bits = 8 * len(msg)
+    for i in range(bits):
+        one = bytearray(msg)
+        one[i // 8] ^= 1 << (i % 8)
+        with pytest.raises(Corrupted):
+            decode(bytes(one))
+        for j in range(i + 1, bits, 7):
+            two = bytearray(one)
+            two[j // 8] ^= 1 << (j % 8)
+            with pytest.raises(Corrupted):
+                decode(bytes(two))
 
 
 def test_covert1_with_served_controller_and_aux_is_bit_for_bit(server, fmu_dir, run_all, tmp_path):
@@ -74,7 +92,7 @@ def test_killed_participant_ends_the_run_within_two_steps(server, fmu_dir, tmp_p
         run_scenario(sc, tmp_path / "killed", fmu_dir, progress=kill_at_10s, make_figures=False)
     err = info.value
     assert err.component == "leader.ctrl" and 10.0 <= err.time <= 10.02
-    assert "leader.ctrl" in str(err) and "no answer" in str(err)
+    assert "leader.ctrl" in str(err) and "no valid answer" in str(err)
     _, s, _ = load_results(tmp_path / "killed" / "results.csv")
     assert s["time"][-1] >= 9.95
     meta = json.loads((tmp_path / "killed" / "metadata.json").read_text())
@@ -117,7 +135,8 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
         if k == 300:
             impostor.append(rogue.declare_queryable(key, echo_made_up))
             for sel, payload in ((key + "/x", encode(STEP, 0, 1, 0, 0.0, 0.01, [])),  # wrong key
-                                 (key, b"FC\x01"),  # wrong size
+                                 (key, b"FC\x01"),  # fails its checksum
+                                 (key, seal(b"FC\x01")),  # checksum right, shorter than a header
                                  (key, encode(SETUP, 0, 9, 0, 0.0, 0.0, [], setup, session=77)),  # takeover
                                  (key, encode(STEP, 0, 5, 0, 0.0, 0.01, [0.0] * 12))):  # another session
                 for rep in rogue.get(sel, payload=payload, timeout=1.0, target=zenoh.QueryTarget.ALL,
@@ -136,15 +155,15 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
         local = run_scenario(covert1({}, stop=6.0), tmp_path / "l", fmu_dir, make_figures=False)
         assert np.array_equal(oc.result.data, local.result.data)
         c = server.hosts["leader.ctrl"].counters
-        assert (c.unexpected_key, c.malformed, c.foreign) == (1, 1, 2)
-        # the server: ERROR (takeover), ERROR (foreign step), MALFORMED x2; the impostor: 2 OK
-        assert sorted(answers) == [0, 0, 1, 1, 2, 2]
+        assert (c.unexpected_key, c.malformed, c.corrupt, c.foreign) == (1, 1, 1, 2)
+        # the server: ERROR (takeover), ERROR (foreign step), MALFORMED x2, CORRUPT; the impostor: 2 OK
+        assert sorted(answers) == [0, 0, 1, 1, 2, 2, CORRUPT]
         client = oc.result.stats["remote"]["leader.ctrl"]
         # garbage replies: malformed until the master bound the server (describe and setup, once
         # the rogue's queryable is known to the master's session), then refused as foreign like
         # every impostor reply (one request per step, evaluation and step in one: 600 garbage
         # replies and 300 impostor replies after step 300)
-        assert client["malformed"] <= 2 and client["foreign"] >= 900
+        assert client["malformed"] + client["corrupt"] <= 2 and client["foreign"] >= 900
     finally:
         for q in impostor:
             q.undeclare()
@@ -240,3 +259,48 @@ def test_a_step_failing_after_its_answer_is_the_error_of_the_next_request(fmu_di
         host.evaluate(3, 2, 0.02, [0.0, 0.0], session=5)
     assert not host.lock.locked()
     host.terminate()
+
+
+VICTIM = """
+import sys
+from tests.bridges.test_zenoh import covert1, remote_spec
+from orchestrator.runner import run_scenario
+port, fmus, out = int(sys.argv[1]), sys.argv[2], sys.argv[3]
+
+def said(k, n):
+    if k == 100:
+        print("stepping", flush=True)
+
+run_scenario(covert1({"leader.ctrl": remote_spec(port, session="c0ffee", timeout=5.0)}, stop=60.0), out, fmus,
+             progress=said, make_figures=False)
+"""
+
+
+def test_a_killed_master_is_taken_over_at_once_by_one_with_its_credentials(fmu_dir, tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from bridges.common import BridgeProtocolError
+
+    port = free_port()
+    proc = start_server(["--zenoh", "--listen", f"tcp/127.0.0.1:{port}", "--system", "paper2_covert1", "--fmus",
+                         str(fmu_dir), "--lease", "60", "leader.ctrl=LeaderController"])
+    try:
+        victim = subprocess.Popen([sys.executable, "-c", VICTIM, str(port), str(fmu_dir), str(tmp_path / "v")],
+                                  stdout=subprocess.PIPE, text=True,
+                                  cwd=Path(__file__).resolve().parents[2])
+        assert victim.stdout.readline().strip() == "stepping"
+        victim.send_signal(signal.SIGKILL)  # no terminate sent: the server holds the session for its lease
+        victim.wait()
+        with pytest.raises(BridgeProtocolError, match=r"bound to another master's session.*lease 60 s"):
+            run_scenario(covert1({"leader.ctrl": remote_spec(port, timeout=5.0)}, stop=1.0), tmp_path / "other",
+                         fmu_dir, make_figures=False)
+        t0 = time.monotonic()
+        again = run_scenario(covert1({"leader.ctrl": remote_spec(port, session="c0ffee", timeout=5.0)}, stop=2.0),
+                             tmp_path / "again", fmu_dir, make_figures=False)
+        assert time.monotonic() - t0 < 30.0  # not the 60 s lease
+        local = run_scenario(covert1({}, stop=2.0), tmp_path / "local", fmu_dir, make_figures=False)
+        assert np.array_equal(again.result.data, local.result.data)
+    finally:
+        stop_server(proc)

@@ -5,6 +5,7 @@ import json
 import logging
 import shutil
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -116,6 +117,22 @@ def test_access_control_serves_only_the_named_master(certs, fmu_dir, tmp_path):
         # every request the server got is the master's (its stats are taken before its terminate)
         master_sent = allowed.result.stats["remote"]["leader.ctrl"]["sent"] + 1
         assert server.hosts["leader.ctrl"].counters.received == master_sent
+        # another local peer, its certificate signed by the same CA, sends SETUP itself: no reply,
+        # the server never sees it, the component stays free for the master
+        from bridges.zenoh import SETUP, encode
+
+        peer = zenoh.open(zenoh.Config.from_file(str(config_file(certs, "intruder", [f"tcp/127.0.0.1:{free_port()}"],
+                                                                 [f"tls/127.0.0.1:{port}"]))))
+        try:
+            time.sleep(1.0)
+            setup = json.dumps({"start": 0.0, "stop": 1.0, "parameters": {}, "inputs": [], "outputs": []})
+            replies = list(peer.get("formation/paper2_covert1/leader.ctrl/rpc", timeout=2.0,
+                                    payload=encode(SETUP, 0, 1, 0, 0.0, 0.0, [], setup, session=99)))
+            assert [r for r in replies if r.ok is not None] == []
+        finally:
+            peer.close()
+        host = server.hosts["leader.ctrl"]
+        assert host.counters.received == master_sent and host.state == "idle"
     finally:
         server.close()
 

@@ -22,3 +22,56 @@ BAD_SCENARIOS = {
     "name_traversal": ('name = "../../x"\n', "not a safe name"),
     "topology": ('[formation]\ntopology = "ring"\n', "[formation] topology"),
 }
+
+
+SSD_NS = 'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"'
+
+
+def ssp_file(path, fmus, components: dict, connections=(), sources: dict | None = None):
+    """An .ssp at ``path``: ``components`` name -> model (its FMU from ``fmus`` packed in
+    resources/), each named by ``sources[name]`` if given (else its resources/ entry);
+    ``connections``: ((comp, var), (comp, var)) pairs."""
+    import zipfile
+
+    sources = sources or {}
+    comps = "".join(f'<ssd:Component name="{n}" source="{sources.get(n, f"resources/{m}.fmu")}"/>'
+                    for n, m in components.items())
+    conns = "".join(f'<ssd:Connection startElement="{a}" startConnector="{b}" endElement="{c}" endConnector="{d}"/>'
+                    for (a, b), (c, d) in connections)
+    ssd = (f'<ssd:SystemStructureDescription {SSD_NS} version="1.0" name="s"><ssd:System name="s">'
+           f'<ssd:Elements>{comps}</ssd:Elements>{f"<ssd:Connections>{conns}</ssd:Connections>" if conns else ""}'
+           '</ssd:System></ssd:SystemStructureDescription>')
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("SystemStructure.ssd", ssd)
+        for m in set(components.values()):
+            z.write(fmus / f"{m}.fmu", f"resources/{m}.fmu")
+    return path
+
+
+def fmu_folder_with(fmus, dest, model: str, mutate):
+    """A copy of the FMU folder ``fmus`` at ``dest`` whose ``model`` FMU has its entries
+    passed through ``mutate(name, data)`` (None drops the entry)."""
+    import shutil
+    import zipfile
+
+    shutil.copytree(fmus, dest)
+    src = fmus / f"{model}.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest / f"{model}.fmu", "w") as zout:
+        for item in zin.infolist():
+            data = mutate(item.filename, zin.read(item.filename))
+            if data is not None:
+                zout.writestr(item, data)
+    return dest
+
+
+def no_binaries(name, data):
+    return None if name.startswith("binaries/") else data
+
+
+def broken_library(name, data):
+    return b"\x7fELF garbage" if name.endswith(".so") else data
+
+
+OUTSIDE = "../" * 12  # from any extraction folder up to the root
+DIVERGING_CHAIN = ('name = "chain10"\n[formation]\nrobots = 10\ntopology = "chain"\n[run]\nstop = 2.0\n',
+                   "f9.ctrl.gain.k4=1e200")  # a controller whose torque is not finite at its first step
