@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_list)
     e = sub.add_parser("export", help="write a scenario's system as SSP")
     e.add_argument("scenario")
-    e.add_argument("--out", required=True, help="a .ssp package or an .ssd file")
+    e.add_argument("--out", required=True, help="a .ssp package, or an .ssd (its FMUs copied to resources/ beside it)")
     e.add_argument("--fmus")
     e.add_argument("--portable", action="store_true", default=None,
                    help="export in portable mode, for masters that do not resolve direct feedthrough")

@@ -131,19 +131,14 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
 
 def write_ssp(system: System, path, experiment: dict | None = None) -> Path:
     """Write a ``.ssp`` package (SystemStructure.ssd + resources/<Model>.fmu) or, for a path
-    ending in ``.ssd``, the SSD alone with sources relative to it."""
+    ending in ``.ssd``, the same unpacked: the SSD with its FMUs in ``resources/`` beside it (a
+    reader takes only the files of an SSP's own folder)."""
     path = Path(path)
     if path.suffix not in (".ssp", ".ssd"):
         raise SystemDescriptionError(f"{path}: a system is written as .ssp (a package with the FMUs) or .ssd "
-                                     f"(the description alone), not {path.suffix or 'a file without suffix'}")
+                                     f"(the description, its FMUs in resources/ beside it), not "
+                                     f"{path.suffix or 'a file without suffix'}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix == ".ssd":
-        import os
-
-        sources = {n: os.path.relpath(Path(s.source).resolve(), path.parent.resolve()).replace("\\", "/")
-                   for n, s in system.components.items()}
-        path.write_bytes(to_ssd(system, sources, experiment))
-        return path
     files = {}
     sources = {}
     for n, s in system.components.items():
@@ -152,6 +147,13 @@ def write_ssp(system: System, path, experiment: dict | None = None) -> Path:
             base = f"{Path(s.source).stem}_{len(files)}.fmu"
         files[base] = Path(s.source).resolve()
         sources[n] = f"resources/{base}"
+    if path.suffix == ".ssd":
+        (path.parent / "resources").mkdir(exist_ok=True)
+        for base, src in sorted(files.items()):
+            if src != (path.parent / "resources" / base).resolve():
+                shutil.copyfile(src, path.parent / "resources" / base)
+        path.write_bytes(to_ssd(system, sources, experiment))
+        return path
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", to_ssd(system, sources, experiment))
         for base, src in sorted(files.items()):
