@@ -145,7 +145,7 @@ def before_and_after(fmu_dir, rev: str, rounds: int = 3):
     from pathlib import Path
 
     from bridges.integrity import crc32c
-    from bridges.zenoh import EVAL_THEN_STEP, encode
+    from bridges.zenoh.protocol import EVAL_THEN_STEP, encode
 
     root = Path(__file__).resolve().parents[1]
     tree = Path(tempfile.mkdtemp(prefix="bench_before_")) / "tree"

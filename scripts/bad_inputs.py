@@ -8,6 +8,7 @@ any of the last four columns is not 0.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -118,6 +119,37 @@ NAMES = {"SSP source outside the package": "outside.ssp!SystemStructure.ssd: com
          "FMU without binaries": "RobotPlant.fmu", "FMU with a broken .so": "RobotPlant.fmu"}
 
 
+def run_cases(work: Path, fmus: Path) -> list:
+    """Runs that fail on purpose: (case, exit, the line, right, traceback, silently wrong, data lost)."""
+    out = []
+    chain = formation("run", str(work / "chain10.toml"), "--set", DIVERGING_CHAIN[1], "--fmus", str(fmus), "--out",
+                      str(work / "runs"))
+    line = next((ln for ln in chain.stdout.splitlines() if "FAILED" in ln), chain.stderr.strip()[-200:])
+    right = chain.returncode == 1 and "component 'f9.ctrl'" in line
+    out.append(("diverging 10-robot chain (f9.ctrl's gain k4 = 1e200)", chain, line, right, 0, int(not right), 0))
+    if os.geteuid() == 0:
+        for size, case in (("300k", "disk full while drawing the figures"), ("150k", "disk full on the second run")):
+            mnt = work / f"disk{size}"
+            mnt.mkdir()
+            subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)], check=True)
+            try:
+                args = ["run", "attack_free", "--stop", "3", "--fmus", str(fmus), "--out", str(mnt / "o")]
+                first = formation(*args)
+                kept = (mnt / "o" / "attack_free" / "results.csv").read_bytes() if first.returncode else b""
+                p = formation(*args) if size == "150k" else first
+                said = p.stdout + p.stderr
+                line = next((ln for ln in said.splitlines() if "attack_free" in ln and "report" not in ln), said[-200:])
+                folder = mnt / "o" / "attack_free"
+                summary = folder / "summary.json"
+                says_ok = summary.exists() and '"status": "ok"' in summary.read_text()
+                lost = int(size == "150k" and (folder / "results.csv").read_bytes() != kept)
+                right = (p.returncode != 0 and str(folder) in line and ".partial" not in said and not says_ok)
+                out.append((case, p, line, right, int("Traceback" in said), int(says_ok), lost))
+            finally:
+                subprocess.run(["umount", "-l", str(mnt)], check=False)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--fmus")
@@ -160,8 +192,15 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     print(f"| **{len(cases)} inputs** | | | {totals[0]} | {totals[1]} | {totals[2]} | {totals[3]} |")
+    runs = run_cases(work, fmus)
+    print("\n| run that fails | exit | what it says | right | tracebacks | silently wrong | data lost |")
+    print("|---|---|---|---|---|---|---|")
+    for case, p, line, right, tb, wrong, lost in runs:
+        print(f"| {case} | {p.returncode} | `{line[:150].replace('|', '/')}` | {'yes' if right else 'NO'} | {tb} | "
+              f"{wrong} | {lost} |")
+        totals = [totals[0] + tb, totals[1], totals[2] + wrong, totals[3] + lost]
     shutil.rmtree(work, ignore_errors=True)
-    bad_lines = sum("| NO |" in r for r in rows)
+    bad_lines = sum("| NO |" in r for r in rows) + sum(not r[3] for r in runs)
     return 1 if any(totals) or bad_lines else 0
 
 
