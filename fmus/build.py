@@ -13,7 +13,6 @@ same bytes.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import importlib
 import json
@@ -28,7 +27,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from . import envfind
-from .native import HELPER, build_helper, libpython, patch_linux_library, record_libpython
+from .native import build_loader, check_portable, patch_linux_library, real_name
 
 logger = logging.getLogger(__name__)
 
@@ -92,7 +91,7 @@ def _sources():
     """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
     files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / f for f in BUNDLED] + [FMUS_DIR / "envfind.py"]
     files += sorted((FMUS_DIR / "sources").glob("*.py"))
-    return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py"]
+    return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py", FMUS_DIR / "loader.c"]
 
 
 def core_hash() -> str:
@@ -178,24 +177,21 @@ def _complete_model_description(xml: bytes, model: str, digest: str) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 
-@functools.cache
-def helper() -> bytes:
-    """The libpython helper library (fmus/native.py), compiled once per process."""
-    return build_helper(*libpython())
-
-
-def _rezip(src: Path, dest: Path, model: str, digest: str) -> None:
+def _rezip(src: Path, dest: Path, model: str, digest: str, record_env: bool) -> None:
     with zipfile.ZipFile(src) as zin:
         entries = {n: zin.read(n) for n in zin.namelist() if "__pycache__" not in n and not n.endswith("/")}
     entries["modelDescription.xml"] = _complete_model_description(entries["modelDescription.xml"], model, digest)
     for name in list(entries):
         if name.startswith("binaries/linux64/") and name.endswith(".so"):
             fixed = patch_linux_library(entries[name], f"{model}.fmu/{name}")
-            recorded = record_libpython(fixed, f"{model}.fmu/{name}")
-            entries[name] = fixed if recorded is None else recorded
-            if recorded is not None:
-                entries[f"binaries/linux64/{HELPER}"] = helper()
-    entries[f"resources/{envfind.RECORD}"] = json.dumps(envfind.record(), indent=1).encode() + b"\n"
+            check_portable(fixed, f"{model}.fmu/{name}")
+            if os.environ.get("FORMATION_NO_LIBPYTHON") == "1":
+                entries[name] = fixed
+            else:  # the loader finds a libpython, then opens pythonfmu's library (fmus/native.py)
+                entries[f"binaries/linux64/{real_name(model)}"] = fixed
+                entries[name] = build_loader(model, fixed)
+    if record_env:  # paths of this machine: only on request (--record-env)
+        entries[f"resources/{envfind.RECORD}"] = json.dumps(envfind.record(), indent=1).encode() + b"\n"
     # a name of this process's own: concurrent builds into one folder never share a file
     fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.stem}.", suffix=".part", dir=dest.parent)
     os.close(fd)
@@ -210,8 +206,11 @@ def _rezip(src: Path, dest: Path, model: str, digest: str) -> None:
     tmp.replace(dest)  # atomic: a reader sees the old file or the whole new one
 
 
-def build_fmus(out_dir, models=None) -> dict[str, Path]:
-    """Build the given models (default: all) into ``out_dir``; returns model -> FMU path."""
+def build_fmus(out_dir, models=None, record_env: bool = False) -> dict[str, Path]:
+    """Build the given models (default: all) into ``out_dir``; returns model -> FMU path.
+    ``record_env``: write the build environment's paths into each FMU
+    (``resources/python_env.json``, step 3 of :mod:`fmus.envfind`); the FMUs then differ from
+    one machine to another."""
     from pythonfmu import FmuBuilder
 
     out_dir = Path(out_dir)
@@ -231,7 +230,7 @@ def build_fmus(out_dir, models=None) -> dict[str, Path]:
                 raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model}.raw.fmu", project_files=[core],
                                            canGetAndSetFMUstate=True, canSerializeFMUstate=True)
                 dest = out_dir / f"{model}.fmu"
-                _rezip(Path(raw), dest, model, digest)
+                _rezip(Path(raw), dest, model, digest, record_env)
                 result[model] = dest
                 logger.info("built %s", dest)
         finally:

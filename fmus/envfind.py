@@ -8,10 +8,11 @@ makes numpy importable by one documented rule, tried in order:
 
 1. the interpreter already imports them: nothing is changed;
 2. ``FORMATION_PYTHON_ENV`` is set: the site-packages of that Python environment (a venv or an
-   installation prefix) are added, and only those;
-3. the environment the FMU was built in (recorded in ``resources/python_env.json``: its
-   prefix, its site-packages and the folder numpy was imported from), when it
-   exists on this machine and has the running interpreter's ``major.minor``.
+   installation prefix, in any of the layouts of :func:`site_dirs`) are added, and only those;
+3. the environment the FMU was built in, if the build recorded it (``build-fmus
+   --record-env``: ``resources/python_env.json`` with its prefix, its site-packages and the
+   folder numpy was imported from), when it exists on this machine and has the running
+   interpreter's ``major.minor``.
 
 Nothing found: :class:`EnvironmentNotFound` with one message that says what was looked for and
 where; pythonfmu's ``fmi2Instantiate`` then returns NULL and logs that message (with
@@ -42,12 +43,26 @@ def _missing() -> list[str]:
     return [m for m in NEEDED if m not in sys.modules and importlib.util.find_spec(m) is None]
 
 
+# Where installations put site-packages, beside what this interpreter's sysconfig says: a venv,
+# pyenv, conda and python.org builds (posix_prefix), Debian's /usr/local and /usr
+# (posix_local, deb_system; Debian's default scheme is posix_local even for a venv's prefix),
+# lib64 (Fedora's platlib). {v} is major.minor.
+LAYOUTS = ("lib/python{v}/site-packages", "local/lib/python{v}/dist-packages", "lib/python3/dist-packages",
+           "lib64/python{v}/site-packages")
+SCHEMES = ("venv", "posix_prefix", "posix_local", "deb_system")
+
+
 def site_dirs(prefix: str) -> list[str]:
-    """The site-packages folders of the Python environment at ``prefix`` (this interpreter's
-    layout: ``lib/pythonX.Y/site-packages`` on POSIX), those that exist."""
+    """The site-packages folders of the Python environment at ``prefix`` that exist, under
+    this interpreter's default scheme, the :data:`SCHEMES` it knows and the :data:`LAYOUTS`."""
     keys = {"base": prefix, "platbase": prefix, "installed_base": prefix, "installed_platbase": prefix}
-    dirs = [sysconfig.get_path(k, vars=keys) for k in ("purelib", "platlib")]
-    return [d for i, d in enumerate(dirs) if d and os.path.isdir(d) and d not in dirs[:i]]
+    names = sysconfig.get_scheme_names()
+    dirs = [sysconfig.get_path(k, scheme, vars=keys) for scheme in (sysconfig.get_default_scheme(), *SCHEMES)
+            if scheme in names for k in ("purelib", "platlib")]
+    v = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    dirs += [os.path.join(prefix, layout.format(v=v)) for layout in LAYOUTS]
+    dirs = [os.path.normpath(d) for d in dirs if d]
+    return [d for i, d in enumerate(dirs) if os.path.isdir(d) and d not in dirs[:i]]
 
 
 def record() -> dict:
@@ -101,6 +116,8 @@ def ensure(resources: str) -> str:
         with open(path, encoding="utf-8") as f:
             rec = json.load(f)
         version, prefix, dirs = str(rec["version"]), str(rec["prefix"]), [str(d) for d in rec["site"]]
+    except FileNotFoundError:
+        looked.append("the FMU records no build environment (built without --record-env)")
     except (OSError, ValueError, KeyError, TypeError) as exc:
         looked.append(f"no usable build record {path} ({exc})")
     else:

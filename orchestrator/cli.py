@@ -124,7 +124,7 @@ def cmd_dbc(args) -> int:
 def cmd_build(args) -> int:
     from fmus.build import build_fmus, core_hash
 
-    paths = build_fmus(args.out)
+    paths = build_fmus(args.out, record_env=args.record_env)
     for m, p in paths.items():
         print(f"{m}: {p}")
     print(f"core {core_hash()}")
@@ -241,6 +241,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a parameter of a component, e.g. f1.ctrl.gain.k1=4 (repeatable)")
     r.add_argument("--format", choices=["csv", "parquet"], help="results.csv (default) or results.parquet")
     r.add_argument("-q", "--quiet", action="store_true", help="print only failures")
+    r.add_argument("--no-figures", action="store_true",
+                   help="write results, summary and report without figures (a short run's wall time is then "
+                        "its simulation's)")
     r.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("list", help="list the shipped scenarios")
@@ -258,7 +261,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("build-fmus", help="build all FMUs into a folder")
-    b.add_argument("--out", required=True)
+    b.add_argument("--out", required=True, metavar="DIR", help="the folder the six FMUs are written to")
+    b.add_argument("--record-env", action="store_true",
+                   help="record this Python environment's paths in each FMU (resources/python_env.json), so a "
+                        "C host on this machine finds numpy without FORMATION_PYTHON_ENV; the FMUs then differ "
+                        "between machines")
     b.set_defaults(func=cmd_build)
     d = sub.add_parser("dbc", help="write the DBC of a component of a scenario's system")
     d.add_argument("scenario")

@@ -105,7 +105,7 @@ def cmd_run(args) -> int:
         line = None
         try:
             oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, bar, not args.quiet),
-                              portable=args.portable)
+                              portable=args.portable, make_figures=not args.no_figures)
         except RunInterrupted as exc:
             oc = getattr(exc, "outcome", None)
             kept = f"; results up to then in {out / sc.name}" if oc is not None else ""

@@ -254,31 +254,34 @@ def _metadata(sc: Scenario, system, experiment, window) -> dict:
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
 
 
-def _outputs(res, system, sc, meta, stage, make_figures):
-    """metadata.json, summary.json and the figures of a run, into the staging folder. A
-    Ctrl-C or SIGTERM while the first two are written waits until they are (then the command
-    stops before the figures): what was computed is never left without its summary."""
+def _records(res, system, sc, meta, stage) -> dict:
+    """metadata.json and summary.json of a run, into the staging folder. A Ctrl-C or SIGTERM
+    while they are written waits until they are (then the command stops before the figures):
+    what was computed is never left without its summary."""
     with interrupt.guard():
         summary = _write_records(res, system, sc, meta, stage)
         got = interrupt.pending()
     if got is not None:
-        stop = RunInterrupted(f"stopped by {interrupt.describe(got)}", got)
-        stop.stage = "records"
-        raise stop
-    figs = []
-    if make_figures and len(res.time) > 1:
-        try:
-            draw = figures if is_formation(system) else system_figures
-            figs = draw(res, system, sc, stage / "figures")
-        except RunInterrupted:
-            raise  # an interrupt while drawing: the results are kept, the command stops
-        except OSError as exc:  # a full disk: the results are kept, the scenario is not "ok"
-            raise figures_not_written(exc, stage, meta, summary) from None
-        except Exception as exc:  # results and summary are kept; the figures are not essential
-            logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
-    return summary, figs
+        raise RunInterrupted(f"stopped by {interrupt.describe(got)} after the run had finished (results and "
+                             f"summary written, no figures)", got)
+    return summary
 
 
+def _figures(res, system, sc, meta, summary, folder) -> list:
+    """The figures of a published run, drawn into its folder (after the results are out)."""
+    if len(res.time) <= 1:
+        return []
+    try:
+        draw = figures if is_formation(system) else system_figures
+        return draw(res, system, sc, Path(folder) / "figures")
+    except RunInterrupted as exc:  # an interrupt while drawing: the results are kept, the command stops
+        exc.args = (f"{exc} while drawing the figures (the run had finished)",)
+        raise
+    except OSError as exc:  # a full disk: the results are kept, the scenario is not "ok"
+        raise figures_not_written(exc, folder, meta, summary) from None
+    except Exception as exc:  # results and summary are kept; the figures are not essential
+        logger.warning("%s: figures failed (%s: %s)", sc.name, type(exc).__name__, exc)
+        return []
 
 
 def _write_records(res, system, sc, meta, stage) -> dict:
@@ -309,10 +312,6 @@ def _read_summary(out_dir):
         return json.loads((Path(out_dir) / "summary.json").read_text())
     except (OSError, ValueError):
         return None
-
-
-_WHEN = {"records": "after the run had finished (results and summary written, no figures)",
-         "": "while drawing the figures (the run had finished)"}
 
 
 def _master(system, components, processes: int, kw: dict):
@@ -368,17 +367,11 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
         if isinstance(res.error, ResultsError):
             raise res.error
         try:
-            summary, figs = _outputs(res, system, sc, meta, stage, make_figures)
-        except RunInterrupted as exc:  # while drawing: the results and summary are complete
+            summary = _records(res, system, sc, meta, stage)
+        except RunInterrupted as exc:  # the results and summary are complete
             publish(stage, out_dir)
-            exc.args = (f"{exc} {_WHEN.get(getattr(exc, 'stage', ''), _WHEN[''])}",)
             exc.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
             raise
-        except FiguresNotWritten as exc:  # the results are kept, published with status "error"
-            publish(stage, out_dir)
-            err = ResultsError(f"{out_dir}: {exc}")
-            err.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
-            raise err from None
         publish(stage, out_dir)
     except ResultsError as exc:  # named for the user's folder, never the staging folder
         discard(stage)
@@ -387,7 +380,15 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     except BaseException:
         discard(stage)
         raise
-    figs = [out_dir / Path(f).relative_to(stage) for f in figs]
+    try:  # the results are published: the figures go into the published folder
+        figs = _figures(res, system, sc, meta, summary, out_dir) if make_figures else []
+    except RunInterrupted as exc:
+        exc.outcome = Outcome(sc, summary, res, [], out_dir)
+        raise
+    except FiguresNotWritten as exc:  # the results are kept, with status "error"
+        err = ResultsError(f"{out_dir}: {exc}")
+        err.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
+        raise err from None
     outcome = Outcome(sc, summary, res, figs, out_dir)
     if res.error is not None:
         res.error.outcome = outcome

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .core.errors import FormationError
+from .core.ssp_names import ssp_name
 
 
 def _isolated(host: str, fn, *args):
@@ -70,8 +71,13 @@ def _child(conn, fn, args):
 def run_libcosim(ssp_path, step: float, stop: float, record: list) -> tuple[np.ndarray, np.ndarray]:
     """Simulate ``ssp_path`` in libcosim; returns (time, values) with one column per
     (component, variable) of ``record``, sampled after every step (and at t = 0). In a
-    process of its own (:func:`_isolated`)."""
-    return _isolated("libcosim", _run_libcosim, ssp_path, step, stop, record)
+    process of its own (:func:`_isolated`). Components are named as in this project or in the
+    SSP (``leader.plant`` or ``leader_plant``: the SSP's names have no dots)."""
+    return _isolated("libcosim", _run_libcosim, ssp_path, step, stop, _in_ssp(record))
+
+
+def _in_ssp(record: list) -> list:
+    return [(ssp_name(c), v) for c, v in record]
 
 
 def _run_libcosim(ssp_path, step, stop, record):
@@ -125,7 +131,7 @@ def run_ecos(ssp_path, step: float, stop: float, record: list,
     one column per (component, variable) of ``record``. ecos applies only the parameter set
     named here (this project's export gives every component's set the name ``default``). In
     a process of its own (:func:`_isolated`)."""
-    return _isolated("ecos", _run_ecos, ssp_path, step, stop, record, parameter_set)
+    return _isolated("ecos", _run_ecos, ssp_path, step, stop, _in_ssp(record), parameter_set)
 
 
 def _run_ecos(ssp_path, step, stop, record, parameter_set):
@@ -195,7 +201,7 @@ def run_fmpy_ssp(ssp_path, step: float, stop: float, record: list) -> tuple[np.n
     res = simulate_ssp(str(ssp_path), start_time=0.0, stop_time=stop, step_size=step,
                        parameter_set=fmpy_parameter_set(ssp_path))
     n = int(round(stop / step))
-    data = np.column_stack([res[f"{c}.{v}"][:n] for c, v in record]).astype(float)
+    data = np.column_stack([res[f"{c}.{v}"][:n] for c, v in _in_ssp(record)]).astype(float)
     return np.arange(1, n + 1) * step, data
 
 
@@ -223,7 +229,7 @@ def run_container(system, step: float, stop: float, record: list, work) -> tuple
     one column per (component, variable) of ``record``."""
     import fmpy
 
-    files = {name: f"{name.replace('.', '_')}.fmu" for name in system.components}
+    files = {name: f"{ssp_name(name)}.fmu" for name in system.components}
     for c in system.connections:
         if c.transform is not None:
             raise FormationError(f"an FMU container cannot transform the connection {c.src} -> {c.dst}")

@@ -3,7 +3,9 @@
 Written: components (FMU source, connectors with causality and type), parameter values
 (inline ``ssv:ParameterSet``), connections and a DefaultExperiment with the Open Simulation
 Platform's fixed-step annotation (read by libcosim). A component served elsewhere (bridges)
-carries an ``org.formation-cosim.remote`` annotation; other tools ignore it.
+carries an ``org.formation-cosim.remote`` annotation; other tools ignore it. Component names
+have no dots (:func:`.ssp_names.ssp_name`): the project's own names are in the system's
+``org.formation-cosim.names`` annotation.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from .component import describe_fmu
 from .errors import SystemDescriptionError
 from .safezip import extract as safe_extract
 from .safezip import owned_tempdir
+from .ssp_names import NAMES, ssp_names
 from .ssp_read import OSP, REMOTE, SSC, SSD, SSV, read_ssd
 from .system import Linear, Mapping, System
 
@@ -70,6 +73,15 @@ def schema_errors(ssd: bytes) -> list[str]:
     return [f"line {e.line}: {e.message}" for e in schema.error_log]
 
 
+def _names_annotation(sysel, alias: dict) -> None:
+    """The project's names of the components, for readers that know them (ssp_names.NAMES)."""
+    if any(a != n for n, a in alias.items()):
+        ann = ET.SubElement(ET.SubElement(sysel, _q(SSD, "Annotations")), _q(SSC, "Annotation"), {"type": NAMES})
+        names = ET.SubElement(ann, "names")  # an ssc:Annotation holds one element
+        for n, a in alias.items():
+            ET.SubElement(names, "component", {"ssp": a, "name": n})
+
+
 def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> bytes:
     """The SSD XML of ``system``; ``sources`` maps component -> source attribute (path as
     written in the file)."""
@@ -77,12 +89,13 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
     sysel = ET.SubElement(root, _q(SSD, "System"), {"name": system.name})
     elements = ET.SubElement(sysel, _q(SSD, "Elements"))
     var_cache = {}
+    alias = ssp_names(system.components)
     for name, spec in system.components.items():
         if spec.source not in var_cache:
             var_cache[spec.source] = describe_fmu(spec.source)[1]
         variables = var_cache[spec.source]
         comp = ET.SubElement(elements, _q(SSD, "Component"),
-                             {"name": name, "type": "application/x-fmu-sharedlibrary", "source": sources[name]})
+                             {"name": alias[name], "type": "application/x-fmu-sharedlibrary", "source": sources[name]})
         conns = ET.SubElement(comp, _q(SSD, "Connectors"))
         for vname, v in variables.items():
             if v.causality in ("input", "output", "parameter"):
@@ -108,12 +121,13 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
         connections = ET.SubElement(sysel, _q(SSD, "Connections"))
         for c in system.connections:
             conn = ET.SubElement(connections, _q(SSD, "Connection"), {
-                "startElement": c.src[0], "startConnector": c.src[1], "endElement": c.dst[0],
+                "startElement": alias[c.src[0]], "startConnector": c.src[1], "endElement": alias[c.dst[0]],
                 "endConnector": c.dst[1]})
             if c.transform is not None:
                 # the transformation is the whole conversion: no unit conversion on top of it
                 conn.set("suppressUnitConversion", "true")
                 _write_transform(conn, c.transform, var_cache[system.components[c.src[0]].source][c.src[1]].type)
+    _names_annotation(sysel, alias)
     exp = experiment or {}
     de = ET.SubElement(root, _q(SSD, "DefaultExperiment"), {"startTime": repr(float(exp.get("start", 0.0))),
                                                               "stopTime": repr(float(exp.get("stop", 150.0)))})

@@ -17,3 +17,29 @@ def _q(ns, tag):
 
 def _tag(el):
     return el.tag.split("}")[-1]
+
+# Component names in an exported SSP have no dots: SSP tools read a dot in a component name as
+# a path (OMSimulator: system "leader", component "plant"), and a system-level binding
+# "<component>.<variable>" would be ambiguous. The project's names are kept in this annotation
+# of the ssd:System, so a reader that knows it reports "leader.plant" again.
+NAMES = "org.formation-cosim.names"
+
+
+def ssp_name(name: str) -> str:
+    """The name a component of this project has in an exported SSP (``leader.plant`` ->
+    ``leader_plant``)."""
+    return name.replace(".", "_")
+
+
+def ssp_names(names) -> dict:
+    """project name -> SSP name for the components ``names``; a clash is an error."""
+    from .errors import SystemDescriptionError
+
+    out, seen = {}, {}
+    for n in names:
+        s = ssp_name(n)
+        if s in seen:
+            raise SystemDescriptionError(f"components '{seen[s]}' and '{n}' would both be named '{s}' in SSP "
+                                         f"(dots become underscores there): rename one")
+        seen[s], out[n] = n, s
+    return out

@@ -23,102 +23,12 @@ from xml.etree import ElementTree as ET
 from . import checks
 from .component import describe_fmu
 from .errors import SystemDescriptionError
-from .ssp_names import DIMS, FMU_TYPE, OSP, REMOTE, SEARCH_ENV, SSC, SSD, SSM, SSV, _q, _tag  # noqa: F401
-from .system import ComponentSpec, Connection, Linear, Mapping, System
+from .ssp_names import FMU_TYPE, NAMES, OSP, REMOTE, SEARCH_ENV, SSC, SSD, SSM, SSV, _q, _tag  # noqa: F401
+from .ssp_values import Units, _bool, _compose, _parse_value, _transform
+from .system import ComponentSpec, Connection, System
 from .transports import parse_options
 
 logger = logging.getLogger(__name__)
-
-
-def _bool(raw, where):
-    if raw in ("true", "1"):
-        return True
-    if raw in ("false", "0"):
-        return False
-    raise SystemDescriptionError(f"{where}: {raw!r} is not a Boolean (true/false)")
-
-
-def _parse_value(el, where, enum_items=None):
-    """(type, value) of an ssv:Real/Integer/Boolean/String/Enumeration element."""
-    tag, raw = _tag(el), el.get("value")
-    if raw is None:
-        raise SystemDescriptionError(f"{where}: value missing")
-    if tag == "Real":
-        return tag, checks.number(raw, where, err=SystemDescriptionError)
-    if tag == "Integer":
-        try:
-            return tag, int(raw)
-        except ValueError:
-            raise SystemDescriptionError(f"{where}: {raw!r} is not a valid Integer") from None
-    if tag == "Boolean":
-        return tag, _bool(raw, where)
-    if tag == "String":
-        return tag, raw
-    if tag == "Enumeration":  # by item name; the FMU's enumeration type gives the value
-        return tag, raw
-    raise SystemDescriptionError(f"{where}: ssv:{tag} parameters are not supported (Real, Integer, Boolean, "
-                                 f"String, Enumeration)")
-
-
-class Units:
-    """Unit definitions (SSD ``ssc:Units``, an FMU's UnitDefinitions): name -> (exponents of
-    the SI base units, factor, offset); ``value_SI = factor * value + offset``."""
-
-    def __init__(self):
-        self.table = {}
-
-    def add_ssc(self, units_el):
-        for u in units_el.iter(_q(SSC, "Unit")):
-            b = u.find(_q(SSC, "BaseUnit"))
-            if u.get("name") and b is not None:
-                self.table[u.get("name")] = (tuple(int(b.get(d, 0)) for d in DIMS), float(b.get("factor", 1)),
-                                             float(b.get("offset", 0)))
-
-    def add_fmu(self, md):
-        for u in getattr(md, "unitDefinitions", None) or ():
-            b = u.baseUnit
-            if b is not None and u.name not in self.table:
-                self.table[u.name] = (tuple(int(getattr(b, d, 0) or 0) for d in DIMS), float(b.factor or 1),
-                                      float(b.offset or 0))
-
-    def conversion(self, src: str, dst: str, where: str) -> Linear | None:
-        if not src or not dst or src == dst or src not in self.table or dst not in self.table:
-            return None
-        (d1, f1, o1), (d2, f2, o2) = self.table[src], self.table[dst]
-        if d1 != d2:
-            raise SystemDescriptionError(f"{where}: unit {src!r} cannot be converted to {dst!r} "
-                                         f"(different dimensions)")
-        lin = Linear(f1 / f2, (o1 - o2) / f2)
-        return None if lin == Linear() else lin
-
-
-def _transform(el, where):
-    """The ssc transformation child of ``el`` (connection or mapping entry), or None."""
-    for child in el:
-        tag = _tag(child)
-        if tag == "LinearTransformation":
-            return Linear(checks.number(child.get("factor", "1"), f"{where} factor", err=SystemDescriptionError),
-                          checks.number(child.get("offset", "0"), f"{where} offset", err=SystemDescriptionError))
-        if tag in ("BooleanMappingTransformation", "IntegerMappingTransformation",
-                   "EnumerationMappingTransformation"):
-            kind = tag.removesuffix("MappingTransformation")
-            conv = {"Boolean": lambda r: _bool(r, where), "Integer": int, "Enumeration": str}[kind]
-            try:
-                table = tuple((conv(e.get("source")), conv(e.get("target"))) for e in child.iter(_q(SSC, "MapEntry")))
-            except (TypeError, ValueError):
-                raise SystemDescriptionError(f"{where}: malformed ssc:{tag}") from None
-            return Mapping(table)
-    return None
-
-
-def _compose(first, second):
-    if first is None:
-        return second
-    if second is None:
-        return first
-    if isinstance(first, Linear) and isinstance(second, Linear):
-        return Linear(second.factor * first.factor, second.factor * first.offset + second.offset)
-    raise SystemDescriptionError("a mapping transformation and a unit conversion on one connection")
 
 
 class Reader:
@@ -133,6 +43,8 @@ class Reader:
         self.ignored = []
         self.connector_units = {}  # (component, connector) -> unit declared in the SSD
         self.roots = [self.base.resolve()] + search_folders()  # every source resolves inside one
+        self.alias = {}  # SSP name -> the project's name (the names annotation)
+        self.names = {}  # SSP name -> component name, every component
 
     def fail(self, msg):
         raise SystemDescriptionError(f"{self.where}: {msg}")
@@ -171,6 +83,7 @@ class Reader:
             self.units.add_ssc(units)
         system = System(sysel.get("name") or root.get("name") or self.path.stem, {}, [])
         system.annotations["file"] = self.where  # named by later checks of the system
+        self._aliases(sysel)
         elements = sysel.find(_q(SSD, "Elements"))
         if elements is None or elements.find(_q(SSD, "Component")) is None:
             self.fail(f"ssd:System '{system.name}' has no ssd:Component")
@@ -190,12 +103,25 @@ class Reader:
             system.annotations["ignored_parameters"] = list(self.ignored)
         return system, self._experiment(root)
 
+    def _aliases(self, sysel):
+        """The project's component names (``org.formation-cosim.names``), if the SSD has them."""
+        for ann in sysel.iterfind(f"{_q(SSD, 'Annotations')}/{_q(SSC, 'Annotation')}"):
+            if ann.get("type") != NAMES:
+                continue
+            for e in ann.iter("component"):
+                ssp, name = e.get("ssp"), e.get("name")
+                if not ssp or not name or ssp in self.alias or name in self.alias.values():
+                    self.fail(f"annotation {NAMES}: entry ssp={ssp!r} name={name!r} is missing a name or repeats one")
+                self.alias[ssp] = name
+
     def _component(self, comp, system):
-        name, source = comp.get("name"), comp.get("source")
-        if not name or not source:
+        ssp, source = comp.get("name"), comp.get("source")
+        if not ssp or not source:
             self.fail("ssd:Component without name or source")
-        if name in system.components:
-            self.fail(f"component '{name}' defined twice")
+        name = self.alias.get(ssp, ssp)
+        if name in system.components or ssp in self.names:
+            self.fail(f"component '{ssp}' defined twice")
+        self.names[ssp] = name
         ctype = comp.get("type", FMU_TYPE)
         if ctype != FMU_TYPE:
             self.fail(f"component '{name}': type {ctype!r} is not supported (FMUs, {FMU_TYPE})")
@@ -313,12 +239,12 @@ class Reader:
         """One parameter value onto a variable: ``target`` is the variable of ``comp``, or, for
         a system binding, ``<component>.<variable>`` (the longest component name that fits)."""
         if comp is None:
-            owners = [n for n in system.components if target.startswith(n + ".")]
+            owners = [n for n in self.names if target.startswith(n + ".")]
             if not owners:
                 self.ignored.append(target)
                 return
-            comp = max(owners, key=len)
-            target = target[len(comp) + 1:]
+            ssp = max(owners, key=len)
+            comp, target = self.names[ssp], target[len(ssp) + 1:]
         variables = self.fmus[comp][1]
         v = variables.get(target)
         if v is None or not v.settable:
@@ -357,8 +283,9 @@ class Reader:
                 self.fail(f"{where}: from a connector of the system itself: not supported (a system input has "
                           f"nothing to feed it at the top level)")
             for comp in (a[0], a[2]):
-                if comp not in self.fmus:
-                    self.fail(f"{where}: no component named '{comp}' (components: {', '.join(system.components)})")
+                if comp not in self.names:
+                    self.fail(f"{where}: no component named '{comp}' (components: {', '.join(self.names)})")
+            a[0], a[2] = self.names[a[0]], self.names[a[2]]
             src, dst = self.fmus[a[0]][1].get(a[1]), self.fmus[a[2]][1].get(a[3])
             transform = _transform(c, f"{self.where}: {where}")
             suppress = _bool(c.get("suppressUnitConversion", "false"), f"{where} suppressUnitConversion")

@@ -68,3 +68,17 @@ def test_covert_figures_and_the_html_report(fmu_dir, tmp_path):
     images = re.findall(r'<img [^>]*src="([^"]{0,40})', html)
     assert len(images) == len(oc.figures) and all(s.startswith("data:image/png;base64,") for s in images)
     assert "<table>" in html and "paper2_covert2" in html
+
+
+def test_no_figures_writes_results_summary_and_report_without_figures(fmu_dir, tmp_path, capsys):
+    """`--no-figures`: the results, the summary and the report, no figures folder; with
+    figures they are drawn into the published folder after the results."""
+    from orchestrator.cli import main
+
+    out = tmp_path / "o"
+    assert main(["run", "paper2_covert1", "--stop", "2", "--no-figures", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
+    run = out / "paper2_covert1"
+    assert (run / "summary.json").is_file() and (run / "results.csv").is_file() and not (run / "figures").exists()
+    assert (out / "report.md").is_file() and "paper2_covert1: ok" in capsys.readouterr().out
+    oc = run_scenario(load_scenario(resolve("paper2_covert1")).replace(run={"stop": 2.0}), tmp_path / "f", fmu_dir)
+    assert oc.figures and all(f.parent == tmp_path / "f" / "figures" and f.is_file() for f in oc.figures)

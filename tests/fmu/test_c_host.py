@@ -1,9 +1,9 @@
 """The built FMUs in a plain C FMI 2.0 host (compiled here with gcc): instantiate, step, the
 FMU state calls (get, set, serialize, deserialize, free), terminate, free, dlclose; glibc's
 heap checks on (MALLOC_CHECK_=3). The host is not linked to libpython and nothing is
-preloaded: the FMU's binary brings its dependencies (fmus/native.py). Before the exit-time fix
-of fmus/native.py this host aborted at exit after the state calls ("free(): corrupted unsorted
-chunks")."""
+preloaded: the FMU's loader finds a libpython when it loads (fmus/loader.c). Before the
+exit-time fix of fmus/native.py this host aborted at exit after the state calls ("free():
+corrupted unsorted chunks")."""
 
 import json
 import os
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.build import MODELS
-from fmus.native import is_patched, recorded_libpython
+from fmus.build import MODELS, build_fmus
+from fmus.native import is_patched, real_name, recorded_paths
 from orchestrator.core.component import describe_fmu
 from orchestrator.core.safezip import extract
 from tests.helpers import valgrind_errors
@@ -43,18 +43,30 @@ def host(tmp_path_factory):
     return out
 
 
-def env(**extra):
+OURS = str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME"))
+
+
+def bare(**extra):
     """A clean environment: nothing tells Python where it or numpy is."""
     e = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "LD_", "FORMATION_"))}
     return dict(e, MALLOC_CHECK_="3", **extra)
+
+
+def env(**extra):
+    """This Python's libpython and environment, named as a C host's user names them."""
+    return bare(**{"FORMATION_LIBPYTHON": OURS, "FORMATION_PYTHON_ENV": sys.prefix, **extra})
+
+
+def mapped(stderr: str) -> list[str]:
+    """The libpython files the host had mapped (its "libpython: <file>" lines)."""
+    return [os.path.realpath(ln.split(": ", 1)[1]) for ln in stderr.splitlines() if ln.startswith("libpython: ")]
 
 
 def unpacked(fmu_dir, model, tmp_path):
     d = extract(fmu_dir / f"{model}.fmu", tmp_path / model, what="FMU")
     md, variables = describe_fmu(fmu_dir / f"{model}.fmu")
     so = d / "binaries" / "linux64" / f"{model}.so"
-    data = so.read_bytes()
-    assert is_patched(data) and recorded_libpython(data)[0] == [sysconfig.get_config_var("INSTSONAME")]
+    assert is_patched((so.parent / real_name(model)).read_bytes())
     vin, vout = SIGNALS[model]
     return so, d / "resources", md.guid, str(variables[vin].vr) if vin else "-", str(variables[vout].vr)
 
@@ -92,22 +104,121 @@ def fake_home(tmp_path):
 
 
 def test_environment_rule_in_a_c_host(fmu_dir, host, tmp_path):
-    """numpy found by the documented rule (fmus/envfind.py): the build environment recorded in
-    the FMU, or FORMATION_PYTHON_ENV; neither: fmi2Instantiate fails with one message that
-    says what was looked for, the host exits normally (no crash)."""
+    """numpy found by the documented rule (fmus/envfind.py): FORMATION_PYTHON_ENV, or the build
+    environment if the build recorded it (--record-env); neither: fmi2Instantiate fails with
+    one message that says what was looked for, the host exits normally (no crash)."""
     fmu = unpacked(fmu_dir, "AuxDetector", tmp_path)
     home = str(fake_home(tmp_path))
-    p = run_host(host, fmu, 50, env(PYTHONHOME=home))  # the recorded build environment
-    assert p.returncode == 0, p.stderr[-2000:]
-    p = run_host(host, fmu, 50, env(PYTHONHOME=home, FORMATION_PYTHON_ENV=sys.prefix))
+    p = run_host(host, fmu, 50, env(PYTHONHOME=home))
     assert p.returncode == 0, p.stderr[-2000:]
     p = run_host(host, fmu, 50, env(PYTHONHOME=home, FORMATION_PYTHON_ENV=str(tmp_path / "nowhere")))
     assert p.returncode == 4, (p.returncode, p.stderr[-2000:])
     assert "does not import numpy" in p.stderr and "FORMATION_PYTHON_ENV=" in p.stderr
     assert "fmi2Instantiate failed" in p.stderr
-    # the record names the build environment
+    p = run_host(host, fmu, 50, bare(PYTHONHOME=home, FORMATION_LIBPYTHON=OURS))
+    assert p.returncode == 4 and "records no build environment (built without --record-env)" in p.stderr, p.stderr
+    assert not (fmu[1] / "python_env.json").exists()  # the machine's paths only on request
+    recorded = build_fmus(tmp_path / "rec", ["AuxDetector"], record_env=True)["AuxDetector"]
+    fmu = unpacked(recorded.parent, "AuxDetector", tmp_path / "rec")
+    p = run_host(host, fmu, 50, bare(PYTHONHOME=home, FORMATION_LIBPYTHON=OURS))
+    assert p.returncode == 0, p.stderr[-2000:]
     rec = json.loads((fmu[1] / "python_env.json").read_text())
     assert rec["prefix"] == sys.prefix and rec["version"] == f"{sys.version_info[0]}.{sys.version_info[1]}"
+
+
+def test_fmu_libraries_record_no_folder_and_no_libpython(fmu_dir, tmp_path):
+    """readelf (binutils), not this project's ELF reader: no RUNPATH/RPATH, no libpython, no
+    absolute path in any library of any FMU; the loader exports pythonfmu's fmi2 functions."""
+    if shutil.which("readelf") is None:
+        pytest.fail("readelf is needed (Debian: binutils)")
+    for model in MODELS:
+        d = extract(fmu_dir / f"{model}.fmu", tmp_path / model, what="FMU") / "binaries" / "linux64"
+        libs = sorted(d.glob("*.so"))
+        assert [p.name for p in libs] == sorted([f"{model}.so", real_name(model)])
+        for lib in libs:
+            out = subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True, check=True).stdout
+            entries = [ln for ln in out.splitlines() if "(NEEDED)" in ln or "PATH)" in ln]
+            assert entries and not any("PATH)" in ln or "/" in ln or "libpython" in ln for ln in entries), entries
+            assert recorded_paths(lib.read_bytes())[1] == []
+
+        def exported(lib):
+            out = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
+            return {ln.split()[-1] for ln in out.splitlines() if " T fmi2" in ln}
+        assert exported(d / f"{model}.so") == exported(d / real_name(model)) and len(exported(d / f"{model}.so")) == 34
+
+
+def other_libpython() -> str | None:
+    """A libpython with this Python's soname on the loader's path (ldconfig's cache) that is
+    not this Python's: Debian's libpython3.11 (apt install libpython3.11), which has no numpy."""
+    soname = sysconfig.get_config_var("INSTSONAME")
+    out = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True).stdout
+    for ln in out.splitlines():
+        if ln.strip().startswith(soname + " ") and "=>" in ln:
+            path = ln.split("=>")[1].strip()
+            if os.path.realpath(path) != os.path.realpath(OURS):
+                return os.path.realpath(path)
+    return None
+
+
+LAYOUTS = {"venv": "lib/python{v}/site-packages", "conda-pyenv-prefix": "lib/python{v}/site-packages",
+           "debian-local": "local/lib/python{v}/dist-packages", "debian-system": "lib/python3/dist-packages"}
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_a_c_host_on_the_systems_libpython_finds_numpy_in_every_layout(fmu_dir, host, tmp_path, layout):
+    """The machine's own libpython (Debian's, without numpy), the build environment absent from
+    PATH: FORMATION_PYTHON_ENV names an environment in each layout; one libpython is mapped."""
+    system = other_libpython()
+    if system is None:
+        pytest.skip("no second libpython with this soname on the loader's path (Debian: apt install libpython3.11)")
+    import numpy
+
+    v = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    site = tmp_path / "env" / LAYOUTS[layout].format(v=v)
+    site.mkdir(parents=True)
+    pkg = Path(numpy.__file__).parent
+    for d in (pkg, pkg.parent / "numpy.libs"):
+        if d.is_dir():
+            (site / d.name).symlink_to(d)
+    if layout == "venv":
+        (tmp_path / "env" / "pyvenv.cfg").write_text("home = /usr/bin\ninclude-system-site-packages = false\n")
+    fmu = unpacked(fmu_dir, "FollowerController", tmp_path)
+    plain = dict(bare(), PATH="/usr/bin:/bin")
+    p = run_host(host, fmu, 200, dict(plain, FORMATION_PYTHON_ENV=str(tmp_path / "env")))
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert mapped(p.stderr) == [system], p.stderr[-2000:]
+    mine = run_host(host, fmu, 200, env())
+    assert mine.returncode == 0 and mapped(mine.stderr) == [os.path.realpath(OURS)]
+    assert mine.stdout == p.stdout  # the same numbers on either runtime
+    assert mine.stdout == p.stdout  # the same numbers on either runtime
+    none = run_host(host, fmu, 200, plain)
+    assert none.returncode == 4 and "does not import numpy; FORMATION_PYTHON_ENV is not set" in none.stderr
+
+
+def test_no_libpython_anywhere_is_one_line_from_fmi2instantiate(fmu_dir, host, tmp_path, monkeypatch):
+    """A loader for a libpython no machine has (the path a missing libpython takes): the host
+    gets NULL from fmi2Instantiate and one line saying what was tried, no crash."""
+    import fmus.native as native
+
+    fmu = unpacked(fmu_dir, "Attacker", tmp_path)
+    monkeypatch.setattr(native, "libpython_soname", lambda: "libpython9.9.so.1.0")
+    real = (fmu[0].parent / real_name("Attacker")).read_bytes()
+    fmu[0].write_bytes(native.build_loader("Attacker", real))
+    p = run_host(host, fmu, 10, bare(FORMATION_LIBPYTHON=str(tmp_path / "none.so")))
+    assert p.returncode == 4 and "fmi2Instantiate failed" in p.stderr, p.stderr
+    line = next(ln for ln in p.stderr.splitlines() if "FMU: no" in ln)
+    assert "Attacker FMU: no libpython9.9.so.1.0: none in this process; FORMATION_LIBPYTHON: " in line
+    assert "FORMATION_PYTHON_ENV is not set; the loader's path: libpython9.9.so.1.0: cannot open" in line
+
+
+def test_a_python_host_never_maps_a_second_libpython(fmu_dir):
+    code = ("import fmpy, sys; fmpy.simulate_fmu(sys.argv[1], stop_time=0.1)\n"
+            "print(sorted({l.split()[-1] for l in open('/proc/self/maps') if 'libpython' in l}))")
+    p = subprocess.run([sys.executable, "-c", code, str(fmu_dir / "RobotPlant.fmu")], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    expected = [os.path.realpath(OURS)] if sysconfig.get_config_var("Py_ENABLE_SHARED") else []
+    assert [os.path.realpath(x) for x in eval(p.stdout.strip().splitlines()[-1])] == expected
 
 
 def test_c_host_under_valgrind_no_invalid_access(fmu_dir, host, tmp_path):

@@ -5,6 +5,7 @@ requests, the SSP features it reads, against fmpy.simulate_fmu and hand-derived 
 import json
 import math
 from pathlib import Path
+from xml.etree import ElementTree as ET
 
 import fmpy
 import numpy as np
@@ -301,3 +302,43 @@ def test_exported_ssp_is_schema_valid_and_reads_back(c_fmus, tmp_path, fmu_dir, 
     assert b"<ssd:Connections" not in docs[1]
     one_line_exit_2(capsys, ["export", "paper2_covert1", "--out", str(tmp_path / "x.xml"), "--fmus", str(fmu_dir)],
                     "not .xml")
+
+
+def test_exported_component_names_have_no_dots_and_read_back_as_the_projects(c_fmus, tmp_path, fmu_dir):
+    import zipfile
+
+    from orchestrator.core.errors import SystemDescriptionError
+    from orchestrator.core.ssp import read_ssp, write_ssp
+    from orchestrator.core.ssp_names import SSD
+    from orchestrator.core.system import ComponentSpec, System
+
+    assert main(["export", "paper2_covert1", "--out", str(tmp_path / "c.ssp"), "--fmus", str(fmu_dir)]) == 0
+    root = ET.fromstring(zipfile.ZipFile(tmp_path / "c.ssp").read("SystemStructure.ssd"))
+    names = [c.get("name") for c in root.iter(f"{{{SSD}}}Component")]
+    ends = [c.get(k) for c in root.iter(f"{{{SSD}}}Connection")
+            for k in ("startElement", "endElement")]
+    assert "leader_plant" in names and "f1_ctrl" in names and not any("." in n for n in names + ends)
+    system, _ = read_ssp(tmp_path / "c.ssp")
+    assert "leader.plant" in system.components and "leader_plant" not in system.components
+    # a hand-written SSD: a system-level binding names a component by its SSP name; the same file
+    # without the annotation (as another tool writes it, or an older export) keeps the dotted names
+    s = System("n", {"a.fo": ComponentSpec("a.fo", str(c_fmus["FirstOrder"]), {"k": 2.0})}, [])
+    write_ssp(s, tmp_path / "n.ssd", {"stop": 1.0, "step": 0.01})
+    text = (tmp_path / "n.ssd").read_text()
+    binding = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+               f'{parameter_set({"a_fo.T": 0.25})}</ssd:ParameterValues></ssd:ParameterBinding>'
+               '</ssd:ParameterBindings>')
+    (tmp_path / "n.ssd").write_text(text.replace("<ssd:Elements>", f"{binding}<ssd:Elements>", 1))
+    back, _ = read_ssp(tmp_path / "n.ssd")
+    assert back.components["a.fo"].parameters == {"k": 2.0, "T": 0.25}
+    tree = ET.parse(tmp_path / "n.ssd")
+    sysel = tree.getroot().find(f"{{{SSD}}}System")
+    sysel.remove(sysel.find(f"{{{SSD}}}Annotations"))
+    sysel.find(f"{{{SSD}}}Elements/{{{SSD}}}Component").set("name", "a.fo")
+    sysel.find(f"{{{SSD}}}ParameterBindings").clear()  # "a_fo.T" would name no component now
+    tree.write(tmp_path / "n.ssd")
+    assert "formation-cosim.names" not in (tmp_path / "n.ssd").read_text()
+    assert list(read_ssp(tmp_path / "n.ssd")[0].components) == ["a.fo"]
+    clash = System("c", {n: ComponentSpec(n, str(c_fmus["Gain"]), {}) for n in ("g.1", "g_1")}, [])
+    with pytest.raises(SystemDescriptionError, match="would both be named 'g_1'"):
+        write_ssp(clash, tmp_path / "clash.ssp")

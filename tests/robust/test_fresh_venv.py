@@ -50,8 +50,9 @@ def test_readme_quick_start_in_a_fresh_venv(tmp_path):
     assert re.search(r"\d+ passed", tests.stdout) and " failed" not in tests.stdout
 
 
-def test_core_install_runs_scenarios_and_names_the_extra_a_transport_needs(tmp_path):
-    """`pip install .` alone (no extras): co-simulation works; CAN and Zenoh say what to install."""
+def test_core_install_runs_scenarios_and_names_the_extra_a_transport_needs(tmp_path, fmu_dir):
+    """`pip install .` alone (no extras): co-simulation works; CAN and Zenoh say what to install.
+    The FMUs it built in its own venv are byte for byte those of the tests' environment."""
     venv = tmp_path / "core"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     pip = subprocess.run([str(venv / "bin" / "pip"), "install", "-q", str(ROOT)], capture_output=True, text=True,
@@ -68,6 +69,8 @@ def test_core_install_runs_scenarios_and_names_the_extra_a_transport_needs(tmp_p
                         text=True, env=env, timeout=900, cwd=tmp_path)
     assert ok.returncode == 0 and "paper2_covert2: ok" in ok.stdout, ok.stdout + ok.stderr[-3000:]
     assert "WARNING" not in ok.stderr, ok.stderr
+    built = sorted((tmp_path / "fmu-cache").glob("*/*.fmu"))
+    assert len(built) == 6 and all(f.read_bytes() == (fmu_dir / f.name).read_bytes() for f in built), built
     sc = tmp_path / "can.toml"
     sc.write_text('[run]\nstop = 1.0\n[remote."f1.ctrl"]\ntransport = "can"\n')
     bad = subprocess.run([fm, "run", str(sc), "--out", str(tmp_path / "o")], capture_output=True, text=True, env=env,

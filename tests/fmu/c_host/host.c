@@ -6,7 +6,8 @@
  * instances agree bit for bit and the restored state gives the saved output.
  *
  *   host <binary.so> <resources dir> <guid> <steps> <real vr to set, or -> <real vr to read>
- * prints: last output, output at the saved step, output after restoring, state size
+ * prints: last output, output at the saved step, output after restoring, state size; and on
+ * stderr one line "libpython: <file>" for every libpython file mapped into the process
  */
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -24,6 +25,27 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     vfprintf(stderr, message, ap);
     fputc('\n', stderr);
     va_end(ap);
+}
+
+static void mapped_libpythons(void) {  /* distinct files, as /proc/self/maps lists them */
+    char line[4096], seen[16][1024];
+    int n = 0;
+    FILE *f = fopen("/proc/self/maps", "r");
+    while (f && fgets(line, sizeof line, f)) {
+        char *path = strchr(line, '/');
+        if (!path || !strstr(path, "libpython"))
+            continue;
+        path[strcspn(path, "\n")] = 0;
+        int known = 0;
+        for (int i = 0; i < n; i++)
+            known |= strcmp(seen[i], path) == 0;
+        if (!known && n < 16) {
+            snprintf(seen[n++], sizeof seen[0], "%s", path);
+            fprintf(stderr, "libpython: %s\n", path);
+        }
+    }
+    if (f)
+        fclose(f);
 }
 
 #define LOAD(T, f) T f = (T)dlsym(lib, #f); if (!f) { fprintf(stderr, "missing %s\n", #f); return 3; }
@@ -102,6 +124,7 @@ int main(int argc, char **argv) {
         fmi2FreeInstance(c[i]);
     }
     printf("%.17g %.17g %.17g %zu\n", y[0], at_save, replay, size);
+    mapped_libpythons();
     dlclose(lib);
     return at_save == replay ? 0 : 5;
 }
