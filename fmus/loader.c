@@ -164,6 +164,58 @@ static void load(void) {
     FUNCTIONS(BIND)
 }
 
+/* pythonfmu's library logs a failed instantiation with a NULL category (OMSimulator's logger
+   then dies of SIGSEGV) and passes its text as the printf format of the host's logger (a `%`
+   in a message is read as a conversion). Each instance gets a copy of the host's callbacks
+   whose logger relays a category named after the status and the text with `%` doubled. */
+struct relay {
+    fmi2CallbackFunctions mine;
+    const fmi2CallbackFunctions *host;
+    fmi2Component instance;
+    struct relay *next;
+};
+static struct relay *relays;
+static pthread_mutex_t relays_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static const char *category_of(fmi2Status status) {
+    static const char *names[] = {"logAll", "logStatusWarning", "logStatusDiscard", "logStatusError",
+                                  "logStatusFatal", "logStatusPending"};
+    return status >= fmi2OK && status <= fmi2Pending ? names[status] : "logAll";
+}
+
+static void relay_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                         fmi2String message, ...) {
+    const struct relay *r = env;
+    const char *text = message ? message : "";
+    char *escaped = malloc(2 * strlen(text) + 1);
+    if (!r->host->logger || !escaped) {
+        free(escaped);
+        return;
+    }
+    char *q = escaped;
+    for (const char *p = text; *p; p++) {
+        if (*p == '%')
+            *q++ = '%';
+        *q++ = *p;
+    }
+    *q = 0;
+    r->host->logger(r->host->componentEnvironment, name, status, category ? category : category_of(status), escaped);
+    free(escaped);
+}
+
+static void forget(fmi2Component c) {
+    pthread_mutex_lock(&relays_lock);
+    for (struct relay **p = &relays; *p; p = &(*p)->next) {
+        if ((*p)->instance == c) {
+            struct relay *r = *p;
+            *p = r->next;
+            free(r);
+            break;
+        }
+    }
+    pthread_mutex_unlock(&relays_lock);
+}
+
 __attribute__((destructor)) static void unload(void) {
     if (real)
         dlclose(real);  /* as if the host had closed pythonfmu's library itself */
@@ -182,7 +234,24 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
             fprintf(stderr, "%s\n", problem);
         return NULL;
     }
-    return p_fmi2Instantiate(name, type, guid, resources, cb, visible, logging);
+    struct relay *r = cb ? calloc(1, sizeof *r) : NULL;
+    if (!r)
+        return p_fmi2Instantiate(name, type, guid, resources, cb, visible, logging);
+    r->host = cb;
+    r->mine = *cb;
+    r->mine.logger = relay_logger;
+    r->mine.componentEnvironment = r;
+    fmi2Component c = p_fmi2Instantiate(name, type, guid, resources, &r->mine, visible, logging);
+    if (!c) {
+        free(r);
+        return NULL;
+    }
+    r->instance = c;
+    pthread_mutex_lock(&relays_lock);
+    r->next = relays;
+    relays = r;
+    pthread_mutex_unlock(&relays_lock);
+    return c;
 }
 
 /* every other call needs an instance, which only a loaded library gave */
@@ -193,6 +262,7 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
 EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (p_fmi2FreeInstance)
         p_fmi2FreeInstance(c);
+    forget(c);
 }
 EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_on, fmi2Real tol, fmi2Real t0,
                                       fmi2Boolean stop_on, fmi2Real stop) {

@@ -7,13 +7,19 @@
   passed to it, so :func:`run_fmpy_ssp` makes one from the components' bindings.
 - FMU containers of ``fmu-manipulation-toolbox``: several FMUs and their links packed into one
   FMU that any FMI 2.0 importer runs.
+- OMSimulator (OpenModelica's SSP master, its command line) and the FMI Compliance Checker
+  (``fmuCheck``), where they are installed: on ``PATH`` or named by ``FORMATION_OMSIMULATOR``
+  and ``FORMATION_FMUCHECK``. Both are C/C++ hosts: the FMUs' Python finds numpy through
+  ``FORMATION_PYTHON_ENV``, set to this environment unless it is set already.
 
-Both packages are optional (``pip install formation-cosim[test]``).
+The Python packages are optional (``pip install formation-cosim[test]``).
 """
 
 from __future__ import annotations
 
 import csv
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -205,15 +211,96 @@ def run_fmpy_ssp(ssp_path, step: float, stop: float, record: list) -> tuple[np.n
     return np.arange(1, n + 1) * step, data
 
 
+def _tool(var: str, *names: str) -> str | None:
+    """A third-party executable: the one ``var`` names, else the first of ``names`` on PATH."""
+    exe = os.environ.get(var) or next((p for p in map(shutil.which, names) if p), None)
+    return exe if exe and os.path.isfile(exe) and os.access(exe, os.X_OK) else None
+
+
+def omsimulator() -> str | None:
+    return _tool("FORMATION_OMSIMULATOR", "OMSimulator")
+
+
+def fmucheck() -> str | None:
+    return _tool("FORMATION_FMUCHECK", "fmuCheck.linux64", "fmuCheck")
+
+
+def _c_host_env() -> dict:
+    from fmus.envfind import ENV_VAR
+
+    return {**os.environ, ENV_VAR: os.environ.get(ENV_VAR, sys.prefix)}
+
+
+def run_omsimulator(ssp_path, step: float, stop: float, record: list) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate ``ssp_path`` with OMSimulator's command line: (time, values) after every step,
+    one column per (component, variable) of ``record`` (its result columns are named
+    ``<model>.<system>.<component>.<variable>``)."""
+    exe = omsimulator()
+    if exe is None:
+        raise FormationError("OMSimulator not found: put it on PATH or set FORMATION_OMSIMULATOR")
+    with tempfile.TemporaryDirectory(prefix="formation_oms_") as td:
+        res = Path(td) / "result.csv"
+        (Path(td) / "tmp").mkdir()
+        p = subprocess.run([exe, "--startTime=0", f"--stopTime={stop!r}", f"--stepSize={step!r}", "--emitEvents=false",
+                            f"--resultFile={res}", f"--tempDir={td}/tmp", str(ssp_path)], capture_output=True,
+                           text=True, env=_c_host_env(), timeout=3600)
+        if p.returncode != 0 or not res.is_file():
+            raise FormationError(f"OMSimulator failed (exit {p.returncode}) on {ssp_path}: "
+                                 f"{(p.stdout + p.stderr).strip()[-1500:]}")
+        header = res.open().readline().strip().split(",")
+        cols = []
+        for c, v in _in_ssp(record):
+            found = [i for i, h in enumerate(header) if h.endswith(f".{c}.{v}")]
+            if len(found) != 1:
+                raise FormationError(f"OMSimulator: {len(found)} result columns for {c}.{v} in {ssp_path}")
+            cols.append(found[0])
+        data = np.loadtxt(res, delimiter=",", skiprows=1, usecols=[0, *cols], ndmin=2)
+    n = int(round(stop / step))
+    # a row per communication point (the last one twice: the final values are emitted again);
+    # OMSimulator adds its steps up, so its times are k * step within rounding
+    k = np.rint(data[:, 0] / step).astype(int)
+    last = {int(i): j for j, i in enumerate(k)}
+    if sorted(last) != list(range(n + 1)) or np.abs(data[:, 0] - k * step).max() > 1e-6 * step:
+        raise FormationError(f"OMSimulator's result rows are not the {n} steps of {step} s of {ssp_path}")
+    return np.arange(1, n + 1) * step, data[[last[i] for i in range(1, n + 1)], 1:]
+
+
+def run_fmucheck(fmu, stop: float, step: float) -> dict:
+    """The FMI Compliance Checker on one FMU, as a co-simulation from 0 to ``stop``: its exit
+    status, the warnings and errors the FMU and the checker reported, and whether the
+    simulation reached ``stop``."""
+    exe = fmucheck()
+    if exe is None:
+        raise FormationError("fmuCheck not found: put it on PATH or set FORMATION_FMUCHECK")
+    with tempfile.TemporaryDirectory(prefix="formation_fmucheck_") as td:
+        log = Path(td) / "check.log"
+        p = subprocess.run([exe, "-k", "cs", "-s", repr(stop), "-h", repr(step), "-n", "0", "-o",
+                            str(Path(td) / "out.csv"), "-e", str(log), "-t", td, str(fmu)], capture_output=True,
+                           text=True, env=_c_host_env(), timeout=3600)
+        text = log.read_text(errors="replace") if log.is_file() else p.stdout + p.stderr
+
+    def count(pattern):
+        m = re.search(pattern, text)
+        return int(m.group(1)) if m else None
+    return {"exit": p.returncode, "fmu_reported": count(r"(\d+) warning\(s\) and error\(s\)"),
+            "warnings": count(r"(\d+) Warning\(s\)"), "errors": count(r"(\d+) Error\(s\)"),
+            "finished": f"Simulation finished successfully at time {stop:g}" in text, "log": text[-1500:]}
+
+
 def run_in(host: str, ssp_path, step: float, stop: float, record: list):
     """(time, values) of ``ssp_path`` run in ``host``: one of :data:`HOSTS`."""
-    runners = {"libcosim": run_libcosim, "ecos": run_ecos, "fmpy-ssp": run_fmpy_ssp}
+    runners = {"libcosim": run_libcosim, "ecos": run_ecos, "fmpy-ssp": run_fmpy_ssp, "omsimulator": run_omsimulator}
     if host not in runners:
         raise FormationError(f"unknown host {host!r} (known: {', '.join(runners)})")
     return runners[host](ssp_path, step, stop, record)
 
 
-HOSTS = ("libcosim", "ecos", "fmpy-ssp", "container")  # container: run_container (needs the System)
+HOSTS = ("libcosim", "ecos", "fmpy-ssp", "container", "omsimulator")  # container: run_container (needs the System)
+
+
+def installed_hosts() -> list[str]:
+    """The hosts of :data:`HOSTS` that can run here (OMSimulator only where it is installed)."""
+    return [h for h in HOSTS if h != "omsimulator" or omsimulator() is not None]
 
 
 def _start_text(value) -> str:

@@ -19,11 +19,11 @@ from .component import describe_fmu
 from .errors import SystemDescriptionError
 from .safezip import extract as safe_extract
 from .safezip import owned_tempdir
-from .ssp_names import NAMES, ssp_names
+from .ssp_names import NAMES, OMS, ssp_names
 from .ssp_read import OSP, REMOTE, SSC, SSD, SSV, read_ssd
 from .system import Linear, Mapping, System
 
-for _p, _u in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP)):
+for _p, _u in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP), ("oms", OMS)):
     ET.register_namespace(_p, _u)
 
 
@@ -73,10 +73,18 @@ def schema_errors(ssd: bytes) -> list[str]:
     return [f"line {e.line}: {e.message}" for e in schema.error_log]
 
 
-def _names_annotation(sysel, alias: dict) -> None:
-    """The project's names of the components, for readers that know them (ssp_names.NAMES)."""
+def _system_annotations(sysel, alias: dict, step: float) -> None:
+    """OMSimulator's (first: it reads only the first annotation of a system, and without it
+    does not know the system is a co-simulation: "[NewSystem] internal error"), then the
+    project's names of the components (ssp_names.NAMES)."""
+    anns = ET.SubElement(sysel, _q(SSD, "Annotations"))
+    oms = ET.SubElement(ET.SubElement(anns, _q(SSC, "Annotation"), {"type": "org.openmodelica"}),
+                        _q(OMS, "Annotations"))
+    ET.SubElement(ET.SubElement(oms, _q(OMS, "SimulationInformation")), _q(OMS, "FixedStepMaster"),
+                  {"description": "oms-ma", "stepSize": repr(step), "absoluteTolerance": "0.0001",
+                   "relativeTolerance": "0.0001"})
     if any(a != n for n, a in alias.items()):
-        ann = ET.SubElement(ET.SubElement(sysel, _q(SSD, "Annotations")), _q(SSC, "Annotation"), {"type": NAMES})
+        ann = ET.SubElement(anns, _q(SSC, "Annotation"), {"type": NAMES})
         names = ET.SubElement(ann, "names")  # an ssc:Annotation holds one element
         for n, a in alias.items():
             ET.SubElement(names, "component", {"ssp": a, "name": n})
@@ -98,7 +106,8 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
                              {"name": alias[name], "type": "application/x-fmu-sharedlibrary", "source": sources[name]})
         conns = ET.SubElement(comp, _q(SSD, "Connectors"))
         for vname, v in variables.items():
-            if v.causality in ("input", "output", "parameter"):
+            # no String parameter connector (OMSimulator refuses them); a binding still sets it
+            if v.causality in ("input", "output") or (v.causality == "parameter" and v.type != "String"):
                 c = ET.SubElement(conns, _q(SSD, "Connector"), {"name": vname, "kind": v.causality})
                 attrs = {"unit": v.unit} if v.type == "Real" and v.unit else {}
                 ET.SubElement(c, _q(SSC, v.type if v.type != "Enumeration" else "Integer"), attrs)
@@ -127,8 +136,8 @@ def to_ssd(system: System, sources: dict, experiment: dict | None = None) -> byt
                 # the transformation is the whole conversion: no unit conversion on top of it
                 conn.set("suppressUnitConversion", "true")
                 _write_transform(conn, c.transform, var_cache[system.components[c.src[0]].source][c.src[1]].type)
-    _names_annotation(sysel, alias)
     exp = experiment or {}
+    _system_annotations(sysel, alias, float(exp.get("step", 0.01)))
     de = ET.SubElement(root, _q(SSD, "DefaultExperiment"), {"startTime": repr(float(exp.get("start", 0.0))),
                                                               "stopTime": repr(float(exp.get("stop", 150.0)))})
     ann = ET.SubElement(ET.SubElement(de, _q(SSD, "Annotations")), _q(SSC, "Annotation"),

@@ -5,6 +5,7 @@ SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 SSM = "http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"  # OMSimulator's
 REMOTE = "org.formation-cosim.remote"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 SEARCH_ENV = "FORMATION_SSP_PATH"  # folders (os.pathsep) an SSP may also name files in: `--ssp-path`

@@ -76,7 +76,8 @@ def test_no_figures_writes_results_summary_and_report_without_figures(fmu_dir, t
     from orchestrator.cli import main
 
     out = tmp_path / "o"
-    assert main(["run", "paper2_covert1", "--stop", "2", "--no-figures", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
+    assert main(["run", "paper2_covert1", "--stop", "2", "--no-figures", "--out", str(out),
+                 "--fmus", str(fmu_dir)]) == 0
     run = out / "paper2_covert1"
     assert (run / "summary.json").is_file() and (run / "results.csv").is_file() and not (run / "figures").exists()
     assert (out / "report.md").is_file() and "paper2_covert1: ok" in capsys.readouterr().out

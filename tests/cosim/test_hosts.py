@@ -46,3 +46,27 @@ def test_standard_export_false_alarms_in_libcosim_that_portable_mode_removes(fmu
     std, = compare("attack_free", ["libcosim"], fmu_dir, portable=False, stop=20.0)
     assert all(t is not None and 10.0 <= t < 10.2 for t in std.alarms.values()), std.alarms
     assert std.ours["alarms"] == {r: None for r in std.alarms}
+
+
+def test_omsimulator_resolves_feedthrough_of_the_standard_export(fmu_dir):
+    """OMSimulator (where installed: scripts/hosts.py runs the whole scenarios) reads the
+    exported SSP with its component names, applies its parameters (leader x(0) = -0.3) and
+    resolves direct feedthrough: no false alarm at arming, poses within 1e-9 m."""
+    from orchestrator.thirdparty import omsimulator
+
+    if omsimulator() is None:
+        pytest.skip("OMSimulator is not installed (PATH or FORMATION_OMSIMULATOR)")
+    run, = compare("attack_free", ["omsimulator"], fmu_dir, portable=False, stop=12.0)
+    assert all(t is None for t in (*run.alarms.values(), *run.aux_alarms.values())), run.alarms
+    assert max(run.pose_diff.values()) < 1e-9, run.pose_diff
+
+
+@pytest.mark.parametrize("model", ["ReferenceCart", "AuxDetector"])
+def test_fmi_compliance_checker_passes(fmu_dir, model):
+    from orchestrator.thirdparty import fmucheck, run_fmucheck
+
+    if fmucheck() is None:
+        pytest.skip("the FMI Compliance Checker is not installed (PATH or FORMATION_FMUCHECK)")
+    r = run_fmucheck(fmu_dir / f"{model}.fmu", 20.0, 0.01)
+    assert r["exit"] == 0 and r["finished"], r["log"]
+    assert (r["fmu_reported"], r["warnings"], r["errors"]) == (0, 0, 0), r["log"]

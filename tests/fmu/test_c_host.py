@@ -111,10 +111,13 @@ def test_environment_rule_in_a_c_host(fmu_dir, host, tmp_path):
     home = str(fake_home(tmp_path))
     p = run_host(host, fmu, 50, env(PYTHONHOME=home))
     assert p.returncode == 0, p.stderr[-2000:]
-    p = run_host(host, fmu, 50, env(PYTHONHOME=home, FORMATION_PYTHON_ENV=str(tmp_path / "nowhere")))
+    # a "%" in the text reaches the host's printf-like logger as text (%n would write memory),
+    # and the failure has a category (pythonfmu gives NULL): the loader's relay
+    nowhere = str(tmp_path / "no%s%n%where")
+    p = run_host(host, fmu, 50, env(PYTHONHOME=home, FORMATION_PYTHON_ENV=nowhere))
     assert p.returncode == 4, (p.returncode, p.stderr[-2000:])
-    assert "does not import numpy" in p.stderr and "FORMATION_PYTHON_ENV=" in p.stderr
-    assert "fmi2Instantiate failed" in p.stderr
+    assert "does not import numpy" in p.stderr and f"FORMATION_PYTHON_ENV={nowhere} has no" in p.stderr
+    assert "[c_host_1 4 logStatusFatal] Fatal py exception" in p.stderr and "fmi2Instantiate failed" in p.stderr
     p = run_host(host, fmu, 50, bare(PYTHONHOME=home, FORMATION_LIBPYTHON=OURS))
     assert p.returncode == 4 and "records no build environment (built without --record-env)" in p.stderr, p.stderr
     assert not (fmu[1] / "python_env.json").exists()  # the machine's paths only on request
