@@ -136,6 +136,28 @@ static int find_libpython(void) {
     return try_open(LIBPYTHON, "the loader's path", 0);
 }
 
+/* pythonfmu takes the GIL with PyGILState_Ensure/Release around every call. A thread with no
+   Python thread state of its own (a C host that calls from a thread other than the one that
+   started the interpreter) then gets a new one at each call and loses it after, with an mmap
+   and a munmap of its frame stack each time: OMSimulator spent most of its time there. Where
+   pythonfmu starts the interpreter, each calling thread keeps one thread state (taken once,
+   the GIL released again), so a call only takes the GIL. */
+static int embedded;
+static int (*gil_ensure)(void);
+static void *(*save_thread)(void);
+static __thread int pinned;
+
+static void pin_thread_state(void) {
+    if (!embedded || pinned || !gil_ensure || !save_thread)
+        return;
+    int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (!initialized || !initialized())
+        return;
+    pinned = 1;
+    gil_ensure();
+    save_thread();
+}
+
 static void load(void) {
     Dl_info self;
     char path[4096], tried[3072];
@@ -162,6 +184,10 @@ static void load(void) {
     }
 #define BIND(f) p_##f = (f##TYPE *)dlsym(real, #f);
     FUNCTIONS(BIND)
+    int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    embedded = initialized && !initialized();
+    gil_ensure = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    save_thread = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
 }
 
 /* pythonfmu's library logs a failed instantiation with a NULL category (OMSimulator's logger
@@ -247,6 +273,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
         return NULL;
     }
     r->instance = c;
+    pin_thread_state();
     pthread_mutex_lock(&relays_lock);
     r->next = relays;
     relays = r;
@@ -255,7 +282,9 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
 }
 
 /* every other call needs an instance, which only a loaded library gave */
-#define CALL(f, ...) return p_##f ? p_##f(__VA_ARGS__) : fmi2Error
+#define CALL(f, ...)      \
+    pin_thread_state(); \
+    return p_##f ? p_##f(__VA_ARGS__) : fmi2Error
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
     CALL(fmi2SetDebugLogging, c, on, n, cat);
 }
