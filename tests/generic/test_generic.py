@@ -211,6 +211,12 @@ REFUSED = {
     "system connector": (ssd("n", [component("fo", "FirstOrder")],
                              ['<ssd:Connection startConnector="x" endElement="fo" endConnector="u"/>']),
                          "from a connector of the system itself"),
+    "names annotation": (ssd("n", [component("a_fo", "FirstOrder"), component("b_fo", "FirstOrder")],
+                             system_extra='<ssd:Annotations><ssc:Annotation type="org.formation-cosim.names"><names>'
+                                          '<component ssp="a_fo" name="x.fo"/><component ssp="b_fo" name="x.fo"/>'
+                                          '</names></ssc:Annotation></ssd:Annotations>'),
+                         "annotation org.formation-cosim.names: entry ssp='b_fo' name='x.fo' is missing a name or "
+                         "repeats one"),
     "unknown element": (ssd("n", [component("fo", "FirstOrder")], [connection(("fo", "y"), ("nobody", "u"))]),
                         "no component named 'nobody'"),
     "parameter type": (ssd("n", [component("c", "Counter", {"period": 1.5})]),
