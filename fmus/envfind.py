@@ -61,8 +61,15 @@ def site_dirs(prefix: str) -> list[str]:
             if scheme in names for k in ("purelib", "platlib")]
     v = f"{sys.version_info[0]}.{sys.version_info[1]}"
     dirs += [os.path.join(prefix, layout.format(v=v)) for layout in LAYOUTS]
-    dirs = [os.path.normpath(d) for d in dirs if d]
-    return [d for i, d in enumerate(dirs) if os.path.isdir(d) and d not in dirs[:i]]
+    # Debian's unversioned lib/python3/dist-packages only in a prefix of this major.minor
+    mine = os.path.isdir(os.path.join(prefix, "lib", f"python{v}"))
+    out, seen = [], set()
+    for d in (os.path.normpath(d) for d in dirs if d):
+        real = os.path.realpath(d)  # a venv's lib64 -> lib is one folder (its .pth files once)
+        if os.path.isdir(d) and real not in seen and (mine or "/python3/" not in d.replace(os.sep, "/") + "/"):
+            seen.add(real)
+            out.append(d)
+    return out
 
 
 def record() -> dict:

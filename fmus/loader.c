@@ -13,10 +13,9 @@
         runtime it was installed for);
      4. LIBPYTHON (the building Python's soname, e.g. libpython3.11.so.1.0) on the loader's
         path (LD_LIBRARY_PATH, ldconfig's cache, the system folders).
-   A libpython of the second or the last kind is started with its own installation's standard
-   library (Py_SetPythonHome, when PYTHONHOME is not set and <prefix>/lib/pythonX.Y/os.py is
-   there): an embedded interpreter otherwise takes the prefix of whichever `python3` is first
-   on PATH. Nothing found: fmi2Instantiate logs one line saying what was tried and returns NULL. */
+   A libpython this library opens is started with its own installation's standard library
+   (Py_SetPythonHome, when PYTHONHOME is not set and <prefix>/lib/pythonX.Y/os.py is there):
+   an embedded interpreter otherwise takes the prefix of whichever `python3` is first on PATH. Nothing found: fmi2Instantiate logs one line saying what was tried and returns NULL. */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <link.h>
@@ -56,39 +55,48 @@ static void note(const char *fmt, const char *a, const char *b) {
         snprintf(problem + n, sizeof problem - n, fmt, a, b ? b : "");
 }
 
-static int promote_loaded(struct dl_phdr_info *info, size_t size, void *found) {
+static int find_loaded(struct dl_phdr_info *info, size_t size, void *name) {
     (void)size;
     const char *base = strrchr(info->dlpi_name, '/');
     base = base ? base + 1 : info->dlpi_name;
-    if (strncmp(base, "libpython3", 10) == 0 && dlopen(info->dlpi_name, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD)) {
-        *(int *)found = 1;
-        return 1;
-    }
-    return 0;
+    if (strncmp(base, "libpython3", 10) != 0)
+        return 0;
+    snprintf(name, 4096, "%s", info->dlpi_name); /* opened after the walk: no dlopen under its lock */
+    return 1;
 }
 
-/* PYTHONHOME for the libpython at `path`: <prefix>/lib/<lib> -> <prefix>, if that holds the
-   standard library (<prefix>/lib/STDLIB, e.g. python3.11) */
-static void set_home(void *lib, const char *path) {
+/* PYTHONHOME for the libpython `lib`: the installation prefix above its folder (one level up,
+   or two for a multiarch folder such as Debian's /usr/lib/x86_64-linux-gnu) that holds the
+   standard library (<prefix>/lib/STDLIB/os.py, e.g. python3.11) */
+static void set_home(void *lib) {
     static wchar_t home[4096];
-    char prefix[4096], landmark[4200];
+    char dir[4096], prefix[4096], landmark[4200];
     struct stat st;
+    struct link_map *map = NULL;
     void (*sethome)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(lib, "Py_SetPythonHome");
     int (*initialized)(void) = (int (*)(void))dlsym(lib, "Py_IsInitialized");
-    const char *slash = strrchr(path, '/');
-    if (getenv("PYTHONHOME") || !sethome || !initialized || initialized() || !slash)
+    if (getenv("PYTHONHOME") || !sethome || !initialized || initialized() || dlinfo(lib, RTLD_DI_LINKMAP, &map) ||
+        !map || !map->l_name || !realpath(map->l_name, dir))
         return;
-    snprintf(prefix, sizeof prefix, "%.*s/..", (int)(slash - path), path);
-    snprintf(landmark, sizeof landmark, "%s/lib/%s/os.py", prefix, STDLIB);
-    if (stat(landmark, &st) == 0 && mbstowcs(home, prefix, sizeof home / sizeof home[0] - 1) != (size_t)-1)
-        sethome(home);
+    for (int up = 0; up < 3; up++) { /* the file's folder, its parent, their parent */
+        char *slash = strrchr(dir, '/');
+        if (!slash || slash == dir)
+            return;
+        *slash = 0;
+        snprintf(prefix, sizeof prefix, "%s", dir);
+        snprintf(landmark, sizeof landmark, "%s/lib/%s/os.py", prefix, STDLIB);
+        if (stat(landmark, &st) == 0) {
+            if (mbstowcs(home, prefix, sizeof home / sizeof home[0] - 1) != (size_t)-1)
+                sethome(home);
+            return;
+        }
+    }
 }
 
-static int try_open(const char *path, const char *why, int own_home) {
+static int try_open(const char *path, const char *why) {
     void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
     if (lib) {
-        if (own_home)
-            set_home(lib, path);
+        set_home(lib);
         return 1;
     }
     note("; %s: %s", why, dlerror());
@@ -98,7 +106,7 @@ static int try_open(const char *path, const char *why, int own_home) {
 static int from_env(const char *env) {
     char path[4096], line[4096];
     snprintf(path, sizeof path, "%s/lib/%s", env, LIBPYTHON);
-    if (try_open(path, "FORMATION_PYTHON_ENV", 1))
+    if (try_open(path, "FORMATION_PYTHON_ENV"))
         return 1;
     snprintf(path, sizeof path, "%s/pyvenv.cfg", env);
     FILE *f = fopen(path, "r");
@@ -112,28 +120,27 @@ static int from_env(const char *env) {
         char *home = eq + 1 + strspn(eq + 1, " \t");
         home[strcspn(home, "\r\n")] = 0;
         snprintf(path, sizeof path, "%s/../lib/%s", home, LIBPYTHON);
-        ok = try_open(path, "FORMATION_PYTHON_ENV's pyvenv.cfg home", 1);
+        ok = try_open(path, "FORMATION_PYTHON_ENV's pyvenv.cfg home");
     }
     fclose(f);
     return ok;
 }
 
 static int find_libpython(void) {
-    int found = 0;
+    char loaded[4096] = "";
     if (dlsym(RTLD_DEFAULT, "Py_IsInitialized"))
         return 1; /* a Python host: its interpreter's symbols are global already */
-    dl_iterate_phdr(promote_loaded, &found);
-    if (found)
-        return 1;
+    if (dl_iterate_phdr(find_loaded, loaded) && dlopen(loaded, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD))
+        return 1; /* loaded by the host, not global: made global */
     const char *lib = getenv("FORMATION_LIBPYTHON");
-    if (lib && *lib && try_open(lib, "FORMATION_LIBPYTHON", 1))
+    if (lib && *lib && try_open(lib, "FORMATION_LIBPYTHON"))
         return 1;
     const char *env = getenv("FORMATION_PYTHON_ENV");
     if (env && *env && from_env(env))
         return 1;
     if (!env || !*env)
         note("; %s%s", "FORMATION_PYTHON_ENV is not set", NULL);
-    return try_open(LIBPYTHON, "the loader's path", 0);
+    return try_open(LIBPYTHON, "the loader's path");
 }
 
 /* pythonfmu takes the GIL with PyGILState_Ensure/Release around every call. A thread with no
@@ -143,24 +150,33 @@ static int find_libpython(void) {
    pythonfmu starts the interpreter, each calling thread keeps one thread state (taken once,
    the GIL released again), so a call only takes the GIL. */
 static int embedded;
-static int (*gil_ensure)(void);
+static int (*gil_check)(void), (*gil_ensure)(void), (*initialized)(void);
+static void (*gil_release)(int);
 static void *(*save_thread)(void);
+static pthread_key_t pin_key;
 static __thread int pinned;
 
+static void unpin(void *unused) { /* the thread ends: its thread state goes, while Python runs */
+    (void)unused;
+    if (initialized && initialized()) {
+        gil_ensure();
+        gil_release(0); /* PyGILState_LOCKED: the count taken by pin_thread_state */
+        gil_release(1); /* PyGILState_UNLOCKED: the last one deletes the thread state */
+    }
+}
+
 static void pin_thread_state(void) {
-    if (!embedded || pinned || !gil_ensure || !save_thread)
-        return;
-    int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    if (!initialized || !initialized())
-        return;
+    if (!embedded || pinned || !initialized || !initialized() || gil_check())
+        return; /* a thread that holds the GIL (a callback into the FMU) keeps it */
     pinned = 1;
     gil_ensure();
     save_thread();
+    pthread_setspecific(pin_key, &pinned);
 }
 
 static void load(void) {
-    Dl_info self;
-    char path[4096], tried[3072];
+    Dl_info info;
+    char path[4200], tried[3072];
     problem[0] = 0;
     if (!find_libpython()) {
         snprintf(tried, sizeof tried, "%s", problem);
@@ -168,15 +184,14 @@ static void load(void) {
                  "another tool')", MODEL, LIBPYTHON, tried);
         return;
     }
-    if (!dladdr((void *)&load, &self) || !self.dli_fname) {
-        snprintf(problem, sizeof problem, "%s FMU: cannot tell which file this library is", MODEL);
+    struct link_map *self = NULL;
+    char origin[4096];
+    if (!dladdr1((void *)&load, &info, (void **)&self, RTLD_DL_LINKMAP) || !self ||
+        dlinfo(self, RTLD_DI_ORIGIN, origin)) {
+        snprintf(problem, sizeof problem, "%s FMU: cannot tell which folder this library is in", MODEL);
         return;
     }
-    const char *slash = strrchr(self.dli_fname, '/');
-    if (slash)
-        snprintf(path, sizeof path, "%.*s/%s", (int)(slash - self.dli_fname), self.dli_fname, REAL);
-    else
-        snprintf(path, sizeof path, "./%s", REAL);
+    snprintf(path, sizeof path, "%s/%s", origin, REAL); /* the folder, whatever the host's cwd now */
     real = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!real) {
         snprintf(problem, sizeof problem, "%s FMU: cannot open pythonfmu's library: %s", MODEL, dlerror());
@@ -184,10 +199,13 @@ static void load(void) {
     }
 #define BIND(f) p_##f = (f##TYPE *)dlsym(real, #f);
     FUNCTIONS(BIND)
-    int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    embedded = initialized && !initialized();
+    initialized = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    gil_check = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
     gil_ensure = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    gil_release = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
     save_thread = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+    embedded = initialized && gil_check && gil_ensure && gil_release && save_thread && !initialized() &&
+               pthread_key_create(&pin_key, unpin) == 0;
 }
 
 /* pythonfmu's library logs a failed instantiation with a NULL category (OMSimulator's logger
@@ -229,17 +247,18 @@ static void relay_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Stat
     free(escaped);
 }
 
-static void forget(fmi2Component c) {
+static struct relay *unlink_relay(fmi2Component c) {
+    struct relay *r = NULL;
     pthread_mutex_lock(&relays_lock);
     for (struct relay **p = &relays; *p; p = &(*p)->next) {
         if ((*p)->instance == c) {
-            struct relay *r = *p;
+            r = *p;
             *p = r->next;
-            free(r);
             break;
         }
     }
     pthread_mutex_unlock(&relays_lock);
+    return r;
 }
 
 __attribute__((destructor)) static void unload(void) {
@@ -281,17 +300,23 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     return c;
 }
 
-/* every other call needs an instance, which only a loaded library gave */
-#define CALL(f, ...)      \
-    pin_thread_state(); \
-    return p_##f ? p_##f(__VA_ARGS__) : fmi2Error
+/* every other call needs an instance, which only a loaded library gave (NULL: fmi2Error) */
+#define CALL(f, c, ...)                     \
+    if (!p_##f || !c)                     \
+        return fmi2Error;                 \
+    pin_thread_state();                   \
+    return p_##f(c, ##__VA_ARGS__)
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
     CALL(fmi2SetDebugLogging, c, on, n, cat);
 }
 EXPORT void fmi2FreeInstance(fmi2Component c) {
-    if (p_fmi2FreeInstance)
-        p_fmi2FreeInstance(c);
-    forget(c);
+    if (!c || !p_fmi2FreeInstance)
+        return;
+    /* out of the list first: an instance made meanwhile may get the same address */
+    struct relay *r = unlink_relay(c);
+    pin_thread_state();
+    p_fmi2FreeInstance(c); /* may still log through the relay */
+    free(r);
 }
 EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_on, fmi2Real tol, fmi2Real t0,
                                       fmi2Boolean stop_on, fmi2Real stop) {

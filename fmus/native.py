@@ -174,7 +174,7 @@ def build_loader(model: str, pythonfmu_library: bytes) -> bytes:
         shutil.copy(LOADER_C, os.path.join(td, "loader.c"))  # compiled by a relative name: no folder in the output
         out = f"{model}.so"
         stdlib = f"python{sys.version_info[0]}.{sys.version_info[1]}"
-        p = subprocess.run([cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-Werror", "-s",
+        p = subprocess.run([cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-fno-ident", "-s",
                             "-I", headers, f'-DMODEL="{model}"', f'-DLIBPYTHON="{libpython_soname()}"',
                             f'-DREAL="{real_name(model)}"', f'-DSTDLIB="{stdlib}"', "-o", out,
                             "loader.c", "-ldl", "-lpthread",

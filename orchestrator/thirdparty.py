@@ -213,8 +213,8 @@ def run_fmpy_ssp(ssp_path, step: float, stop: float, record: list) -> tuple[np.n
 
 def _tool(var: str, *names: str) -> str | None:
     """A third-party executable: the one ``var`` names, else the first of ``names`` on PATH."""
-    exe = os.environ.get(var) or next((p for p in map(shutil.which, names) if p), None)
-    return exe if exe and os.path.isfile(exe) and os.access(exe, os.X_OK) else None
+    given = os.environ.get(var)
+    return shutil.which(given) if given else next((p for p in map(shutil.which, names) if p), None)
 
 
 def omsimulator() -> str | None:
@@ -231,6 +231,13 @@ def _c_host_env() -> dict:
     return {**os.environ, ENV_VAR: os.environ.get(ENV_VAR, sys.prefix)}
 
 
+def _tool_run(name: str, cmd: list) -> subprocess.CompletedProcess:
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True, env=_c_host_env(), timeout=3600)
+    except subprocess.TimeoutExpired:
+        raise FormationError(f"{name} did not finish within an hour: {' '.join(cmd)}") from None
+
+
 def run_omsimulator(ssp_path, step: float, stop: float, record: list) -> tuple[np.ndarray, np.ndarray]:
     """Simulate ``ssp_path`` with OMSimulator's command line: (time, values) after every step,
     one column per (component, variable) of ``record`` (its result columns are named
@@ -241,13 +248,14 @@ def run_omsimulator(ssp_path, step: float, stop: float, record: list) -> tuple[n
     with tempfile.TemporaryDirectory(prefix="formation_oms_") as td:
         res = Path(td) / "result.csv"
         (Path(td) / "tmp").mkdir()
-        p = subprocess.run([exe, "--startTime=0", f"--stopTime={stop!r}", f"--stepSize={step!r}", "--emitEvents=false",
-                            f"--resultFile={res}", f"--tempDir={td}/tmp", str(ssp_path)], capture_output=True,
-                           text=True, env=_c_host_env(), timeout=3600)
+        p = _tool_run("OMSimulator", [exe, "--startTime=0", f"--stopTime={stop!r}", f"--stepSize={step!r}",
+                                      "--emitEvents=false", f"--resultFile={res}", f"--tempDir={td}/tmp",
+                                      str(ssp_path)])
         if p.returncode != 0 or not res.is_file():
             raise FormationError(f"OMSimulator failed (exit {p.returncode}) on {ssp_path}: "
                                  f"{(p.stdout + p.stderr).strip()[-1500:]}")
-        header = res.open().readline().strip().split(",")
+        with res.open() as f:
+            header = f.readline().strip().split(",")
         cols = []
         for c, v in _in_ssp(record):
             found = [i for i, h in enumerate(header) if h.endswith(f".{c}.{v}")]
@@ -274,9 +282,8 @@ def run_fmucheck(fmu, stop: float, step: float) -> dict:
         raise FormationError("fmuCheck not found: put it on PATH or set FORMATION_FMUCHECK")
     with tempfile.TemporaryDirectory(prefix="formation_fmucheck_") as td:
         log = Path(td) / "check.log"
-        p = subprocess.run([exe, "-k", "cs", "-s", repr(stop), "-h", repr(step), "-n", "0", "-o",
-                            str(Path(td) / "out.csv"), "-e", str(log), "-t", td, str(fmu)], capture_output=True,
-                           text=True, env=_c_host_env(), timeout=3600)
+        p = _tool_run("fmuCheck", [exe, "-k", "cs", "-s", repr(stop), "-h", repr(step), "-n", "0", "-o",
+                                   str(Path(td) / "out.csv"), "-e", str(log), "-t", td, str(fmu)])
         text = log.read_text(errors="replace") if log.is_file() else p.stdout + p.stderr
 
     def count(pattern):

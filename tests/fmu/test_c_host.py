@@ -183,6 +183,8 @@ def test_a_c_host_on_the_systems_libpython_finds_numpy_in_every_layout(fmu_dir, 
     for d in (pkg, pkg.parent / "numpy.libs"):
         if d.is_dir():
             (site / d.name).symlink_to(d)
+    if layout == "debian-system":  # a Debian prefix of this major.minor has its standard library there
+        (tmp_path / "env" / "lib" / f"python{v}").mkdir(exist_ok=True)
     if layout == "venv":
         (tmp_path / "env" / "pyvenv.cfg").write_text("home = /usr/bin\ninclude-system-site-packages = false\n")
     fmu = unpacked(fmu_dir, "FollowerController", tmp_path)
