@@ -19,7 +19,7 @@ import logging
 import queue
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from orchestrator.core.errors import ComponentError, FormationError
 
@@ -99,9 +99,8 @@ class Counters:
             warn_later("%s: %s message %s dropped (%s; %d so far)", self.owner or "bridge", name, what, reason, n)
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("sent", "received", "malformed", "unexpected_key", "stale", "duplicate",
-                                               "stale_samples", "max_age_s", "out_of_range", "foreign",
-                                               "out_of_order", "resent", "corrupt", "retried")}
+        """Every counter (the fields compared, not the lock or the owner)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.compare}
 
 
 _LATER: queue.SimpleQueue = queue.SimpleQueue()

@@ -310,14 +310,14 @@ def run_gateway(args) -> int:
     """``formation can-gateway``: serve a CAN channel until SIGINT/SIGTERM; prints the counters."""
     import sys
 
-    from orchestrator.core import checks
+    from bridges import options
 
     from .can.buses import open_bus
 
     split_channel(args.key)
     for eps, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
         if eps:
-            checks.endpoints(eps, f"can-gateway {opt}", BridgeError)
+            options.endpoints(eps, f"can-gateway {opt}", BridgeError)
     listen = args.listen or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"])
     bus = open_bus(args.interface, args.channel)
     gw = CanGateway(bus, args.key, listen, args.connect or [], args.zenoh_config)

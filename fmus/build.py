@@ -34,6 +34,7 @@ logger = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parent.parent
 LAW_DIR = ROOT / "formation_law"
 FMUS_DIR = ROOT / "fmus"
+FAILURE = ROOT / "orchestrator" / "core" / "failure.py"
 
 # model identifier -> source module in fmus.sources
 MODELS = {
@@ -89,7 +90,7 @@ class {model}(_Impl):
 
 def _sources():
     """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
-    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / f for f in BUNDLED] + [FMUS_DIR / "envfind.py"]
+    files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / f for f in BUNDLED] + [FMUS_DIR / "envfind.py", FAILURE]
     files += sorted((FMUS_DIR / "sources").glob("*.py"))
     return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py", FMUS_DIR / "loader.c"]
 
@@ -112,6 +113,7 @@ def _rewrite(text: str, pkg: str) -> str:
     text = text.replace("from fmus import names", f"from {pkg} import names")
     for f in BUNDLED:
         text = text.replace(f"from fmus.{f[:-3]} ", f"from {pkg}.{f[:-3]} ")
+    text = text.replace("from orchestrator.core.failure ", f"from {pkg}.failure ")
     return text.replace("from fmus.sources.", f"from {pkg}.sources.")
 
 
@@ -125,6 +127,7 @@ def _stage_core(tmp: Path, pkg: str) -> Path:
     for f in BUNDLED:
         (core / f).write_text(_rewrite((FMUS_DIR / f).read_text(), pkg))
     shutil.copy(FMUS_DIR / "envfind.py", core / "envfind.py")
+    shutil.copy(FAILURE, core / "failure.py")  # the failure line: written here, read by the master
     for f in (FMUS_DIR / "sources").glob("*.py"):
         (core / "sources" / f.name).write_text(_rewrite(f.read_text(), pkg))
     return core

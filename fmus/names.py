@@ -23,6 +23,13 @@ def robot_of(component_name: str, role: str = PLANT) -> str | None:
     return component_name[: -len(suffix)] if component_name.endswith(suffix) else None
 
 
+# -- the FMU's files ---------------------------------------------------------------------------
+def pythonfmu_library(model: str) -> str:
+    """pythonfmu's library in an FMU whose ``binaries/linux64/<model>.so`` is this project's
+    loader (fmus/loader.c), beside it."""
+    return f"{model}_pythonfmu.so"
+
+
 # -- the plant (and the cart: pose, velocity, acceleration) -------------------------------------
 POSE = ("pose.x", "pose.y", "pose.theta")
 VEL = ("vel.v", "vel.w")

@@ -47,6 +47,7 @@ import sys
 import sysconfig
 import tempfile
 
+from fmus import names
 from orchestrator.core.errors import FormationError
 
 # SHA-256 of pythonfmu 0.7.0's resources/binaries/linux64/libpythonfmu-export.so (PyPI wheel)
@@ -140,7 +141,7 @@ def libpython_soname() -> str:
 
 def real_name(model: str) -> str:
     """The file name of pythonfmu's library in an FMU whose binary is the loader."""
-    return f"{model}_pythonfmu.so"
+    return names.pythonfmu_library(model)
 
 
 def _exports(data: bytes) -> set[str]:

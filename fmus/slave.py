@@ -16,15 +16,18 @@ import nothing else of the project.
 from __future__ import annotations
 
 import math
+import os
 import traceback
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from fmus import names
 from fmus.fmustate import FmuState
 from fmus.layout import CAST as _CAST
 from fmus.layout import In, Out, P, Var, array, layout, read_plan, write_plan  # noqa: F401 (the table, re-exported)
+from orchestrator.core.failure import failure_line
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
@@ -253,14 +256,16 @@ class LawSlave(FmuState, Fmi2Slave):
         self._failed = True
         try:
             tb = "".join(traceback.format_exception(exc))
-            text = (f"{self.__class__.__name__} instance '{self.instance_name}' failed in {where} at t={t:.6g}: "
-                    f"{type(exc).__name__}: {exc}\n{tb}")
+            text = f"{failure_line(type(self).__name__, self.instance_name, where, t, exc)}\n{tb}"
         except BaseException:  # even formatting failed: log the bare minimum, never raise
             text = f"instance failed in {where}"
         # pythonfmu hands the text to fmi2CallbackLogger as its printf format (FMI 2.0 says the
         # message is one); a host that formats it (fmpy's logger proxy, any C host) would read
-        # varargs for a '%' in an error message or a traceback: crash. Escaped, it reads as is.
-        self.log(text.replace("%", "%%"), Fmi2Status.error, "logStatusError")
+        # varargs for a '%': crash. The FMU's loader relays every message as text; without it
+        # (FORMATION_NO_LIBPYTHON=1, Windows) it is escaped here.
+        lib = names.pythonfmu_library(type(self).__name__)
+        relayed = self.resources and os.path.isfile(os.path.join(self.resources, os.pardir, "binaries", "linux64", lib))
+        self.log(text if relayed else text.replace("%", "%%"), Fmi2Status.error, "logStatusError")
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         try:

@@ -40,7 +40,6 @@ thresholds come from them alone (orchestrator.scoring), never from the runs they
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import itertools
 import json
@@ -135,9 +134,7 @@ def _expand(path, sweep, rnd):
     unknown = set(sweep) - set(AXES)
     if unknown:
         k = sorted(unknown)[0]
-        close = difflib.get_close_matches(k, AXES, n=1)
-        raise ScenarioError(f"{path}: [sweep] unknown axis '{k}'" + (f" (did you mean '{close[0]}'?)" if close else
-                                                                      f" (axes: {', '.join(AXES)})"))
+        raise ScenarioError(f"{path}: [sweep] unknown axis '{k}'{checks.did_you_mean(k, AXES, 'axes')}")
     axes = {k: _axis(k, v, f"{path}: [sweep] {k}") for k, v in sweep.items()}
     spans, n, gen = {}, 1, None
     if rnd:

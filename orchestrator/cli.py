@@ -75,52 +75,6 @@ def cmd_validate(args) -> int:
     return 2 if bad else 0
 
 
-def _require(extra: str, *modules: str) -> None:
-    """One line naming the extra to install when a command needs what is not installed."""
-    import importlib.util
-
-    missing = [m for m in modules if importlib.util.find_spec(m) is None]
-    if missing:
-        raise FormationError(f"this command needs {', '.join(missing)}: pip install 'formation-cosim[{extra}]'")
-
-
-def cmd_dbc(args) -> int:
-    _require("can", "can", "cantools")
-    from bridges.can import layout_for, write_dbc
-
-    from .core.component import describe_fmu
-    from .runner import component_plan, ensure_fmus, scenario_system
-    from .scenario import load_scenario, resolve
-
-    sc = load_scenario(resolve(args.scenario))
-    fmu_dir = ensure_fmus(args.fmus)
-    system, _ = scenario_system(sc, fmu_dir)
-    if args.component not in system.components:
-        raise ScenarioError(f"dbc: no component named {args.component!r} (components: {', '.join(system.components)})")
-    _, variables = describe_fmu(system.components[args.component].source)
-    from .core.checks import can_base_id
-
-    base_id = can_base_id(args.base_id, "dbc --base-id", ScenarioError)
-    if args.signals == "used":
-        _, ins, outs = component_plan(sc, fmu_dir, args.component)
-        layout = layout_for(variables, base_id, ins, outs)
-    else:
-        layout = layout_for(variables, base_id)
-    cycle = None if args.rate is None else max(1, int(round(1000.0 / args.rate)))
-    if str(args.out).endswith(".arxml"):  # through canmatrix, completed (bridges/can/dbc.py)
-        import tempfile
-
-        from bridges.can.dbc import dbc_to_arxml
-
-        with tempfile.TemporaryDirectory() as td:
-            path = dbc_to_arxml(write_dbc(layout, args.component, Path(td) / "layout.dbc", cycle), args.out)
-    else:
-        path = write_dbc(layout, args.component, args.out, cycle)
-    print(f"wrote {path}: {layout.in_frames()} input frames, {layout.out_frames()} output frames, ids "
-          f"0x{layout.base_id:03x}-0x{layout.base_id + 0x7f:03x}")
-    return 0
-
-
 def cmd_build(args) -> int:
     from fmus.build import build_fmus, core_hash
 
@@ -197,11 +151,34 @@ def cmd_serve(args) -> int:
     return 0
 
 
-def cmd_can_gateway(args) -> int:
-    _require("hil", "can", "zenoh")
-    from bridges.gateway import run_gateway
+class _App:
+    """The application's services for the commands a transport package adds
+    (:class:`orchestrator.core.transports.Command`)."""
 
-    return run_gateway(args)
+    @staticmethod
+    def system(scenario: str, fmus):
+        """(scenario, its system, the FMU folder) for a scenario name or file."""
+        from .runner import ensure_fmus, scenario_system
+        from .scenario import load_scenario, resolve
+
+        sc = load_scenario(resolve(scenario))
+        fmu_dir = ensure_fmus(fmus) if sc.system is None else fmus
+        return sc, scenario_system(sc, fmu_dir)[0], fmu_dir
+
+    @staticmethod
+    def signals(sc, fmu_dir, component: str):
+        from .runner import component_plan
+
+        return component_plan(sc, fmu_dir, component)
+
+
+def _add_transport_commands(sub) -> None:
+    from .core.transports import commands
+
+    for cmd in commands():
+        p = sub.add_parser(cmd.name, help=cmd.help)
+        cmd.add_arguments(p)
+        p.set_defaults(func=lambda args, cmd=cmd: cmd.run(args, _App))
 
 
 def _version() -> str:
@@ -222,7 +199,9 @@ def cmd_run(args) -> int:
     return run(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    """The command line; the transports are loaded only for ``serve`` (their options)."""
+    serving = "serve" in (sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0])
     ap.add_argument("-v", "--verbose", action="store_true", help="log this project's debug messages")
     ap.add_argument("--version", action="version", version=_version())
@@ -267,28 +246,21 @@ def build_parser() -> argparse.ArgumentParser:
                         "C host on this machine finds numpy without FORMATION_PYTHON_ENV; the FMUs then differ "
                         "between machines")
     b.set_defaults(func=cmd_build)
-    d = sub.add_parser("dbc", help="write the DBC of a component of a scenario's system")
-    d.add_argument("scenario")
-    d.add_argument("component", help="e.g. f1.ctrl")
-    d.add_argument("--out", required=True, help="a .dbc file, or .arxml (AUTOSAR 4, through canmatrix)")
-    d.add_argument("--signals", choices=["all", "used"], default="all")
-    d.add_argument("--base-id", default="0x100")
-    d.add_argument("--rate", type=float, help="free-running node rate [Hz]: the data frames' cycle time")
-    d.add_argument("--fmus")
-    d.set_defaults(func=cmd_dbc)
-    _add_remote_commands(sub)
+    _add_remote_commands(sub, serving)
+    _add_transport_commands(sub)
     from .cli_campaign import add_commands
 
     add_commands(sub)
     return ap
 
 
-def _add_remote_commands(sub) -> None:
-    """``serve`` and ``can-gateway``: the commands that run on the other end of a link."""
+def _add_remote_commands(sub, serving: bool) -> None:
+    """``serve``: the command that runs on the other end of a link (its transports' options
+    only when it is the command: loading them imports their stacks)."""
     sv = sub.add_parser("serve", help="serve components to a remote master (a transport's serving side)")
     from .core.transports import available
 
-    servable = {n: t for n, t in available().items() if t.serve is not None}
+    servable = {n: t for n, t in available().items() if t.serve is not None} if serving else {}
     tr = sv.add_mutually_exclusive_group(required=True)
     for n in servable:
         tr.add_argument(f"--{n}", dest="transport", action="store_const", const=n, help=f"serve over {n}")
@@ -305,21 +277,13 @@ def _add_remote_commands(sub) -> None:
         if t.add_arguments is not None:
             t.add_arguments(sv.add_argument_group(f"{n} options"))
     sv.set_defaults(func=cmd_serve)
-    g = sub.add_parser("can-gateway", help="join a CAN channel of this machine to Zenoh (a test rig's end)")
-    g.add_argument("--interface", default="socketcan", help="python-can interface of the rig's bus")
-    g.add_argument("--channel", default="can0")
-    g.add_argument("--key", required=True, help="Zenoh key of the bus, e.g. rig1/can0")
-    g.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
-    g.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
-    g.add_argument("--zenoh-config", help="Zenoh configuration file (JSON5): TLS, access control")
-    g.set_defaults(func=cmd_can_gateway)
 
 
 SSP_PATH_HELP = "a folder outside the package an SSP may also name files in (repeatable)"
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     if getattr(args, "ssp_path", None):
         from .core.ssp_read import SEARCH_ENV
 

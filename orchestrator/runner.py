@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.names import CART, ROLES
+from fmus.names import ATTACKER, AUX, CART, CTRL, ROLES, component
 
 from .analysis import default_record, generic_summary, is_formation, leader_of, residual_record, robots_of, summarize
 from .core import checks, interrupt, transports
@@ -76,9 +76,9 @@ def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
         system = formation_system(parents, fmu_dir, name=sc.name, accel_source=f.accel_source,
                                   portable=f.portable if portable is None else portable)
         experiment = {}
-    robots = system.annotations.get("robots") or [n[:-6] for n in system.components if n.endswith(".plant")]
+    robots = robots_of(system)
     for a in sc.attacks:
-        comp = f"{a.robot}.attacker"
+        comp = component(a.robot, ATTACKER)
         if comp not in system.components:
             raise ScenarioError(f"{sc.path}: [[attack]] robot '{a.robot}' has no attacker in the system "
                                 f"(robots: {', '.join(robots)})")
@@ -88,8 +88,8 @@ def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
         if r not in known:
             raise ScenarioError(f"{sc.path}: [noise.{r}]: no robot named {r!r} (robots: {', '.join(robots)})")
     for stream, r in enumerate(robots if sc.noise.active else ()):
-        if f"{r}.attacker" in system.components:  # the noise is on the channels (the attacker FMU)
-            system.components[f"{r}.attacker"].parameters.update(
+        if component(r, ATTACKER) in system.components:  # the noise is on the channels (the attacker FMU)
+            system.components[component(r, ATTACKER)].parameters.update(
                 {"noise.seed": sc.noise.seed, "noise.stream": stream,
                  **{f"noise.{c}": d for c, d in sc.noise.deviations(r).items()}})
     for comp, spec in sc.remote.items():
@@ -97,7 +97,7 @@ def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
             raise ScenarioError(f'{sc.path}: [remote."{comp}"]: no component named {comp!r} in the system')
         system.components[comp].remote = {**(system.components[comp].remote or {}), **spec}
     for r in robots if is_formation(system) else ():
-        ctrl, aux = f"{r}.ctrl", f"{r}.aux"
+        ctrl, aux = component(r, CTRL), component(r, AUX)
         if ctrl in system.components:
             system.components[ctrl].parameters.update({
                 "detector.threshold": sc.detector.threshold, "detector.arm_time": sc.detector.arm_time,
@@ -190,11 +190,11 @@ def _record(sc: Scenario, system):
     # outputs a transport adds (the drives' feedback age, say): recorded where it serves a component
     for name, spec in system.components.items():
         kind = (spec.remote or {}).get("transport")
-        if kind in transports.available():
-            rec += [(name, v) for v in transports.available()[kind].outputs]
+        if kind:  # checked when the scenario was read
+            rec += [(name, v) for v in transports.get(kind, f"component '{name}'").outputs]
     # under a covert attack, what the robot believes: the sensors the attacker reports
-    rec += [(f"{a.robot}.attacker", f"sensor_out.{c}") for a in sc.attacks if a.type == "covert"
-            for c in ("x", "y") if f"{a.robot}.attacker" in system.components]
+    rec += [(component(a.robot, ATTACKER), f"sensor_out.{c}") for a in sc.attacks if a.type == "covert"
+            for c in ("x", "y") if component(a.robot, ATTACKER) in system.components]
     return rec
 
 

@@ -7,7 +7,6 @@ See README.md ("Scenario files") for the schema; the shipped scenarios are in
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from .formation import ACCEL_SOURCES, TOPOLOGIES
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
+MAX_ROBOTS = 500  # of a generated formation
 
 _TOP = {"name", "title", "description", "formation", "system", "run", "detector", "aux_detector", "mitigation",
         "attack", "compare", "remote", "noise"}
@@ -33,7 +33,7 @@ opt, real = checks.opt, checks.real
 class FormationConfig:
     """``[formation]``: the generated system (when the scenario names no ``system`` file)."""
 
-    robots: int = opt(3, checks.whole(1, checks.MAX_ROBOTS))
+    robots: int = opt(3, checks.whole(1, MAX_ROBOTS))
     topology: str = opt("right-wing", checks.one_of(*TOPOLOGIES))
     branching: int = opt(2, checks.whole(1, 20))
     accel_source: str = opt("true", checks.one_of(*ACCEL_SOURCES))  # what a leader forwards
@@ -233,7 +233,8 @@ def load_scenario(path) -> Scenario:
     text, data = _read(path)
     unknown = set(data) - _TOP
     if unknown:
-        raise ScenarioError(f"{path}: unknown key '{sorted(unknown)[0]}'{_suggest(sorted(unknown)[0], _TOP)}")
+        key = sorted(unknown)[0]
+        raise ScenarioError(f"{path}: unknown key '{key}'{checks.did_you_mean(key, _TOP)}")
     kw = {"name": checks.safe_name(data.get("name", path.stem), f"{path}: name"), "path": path, "text": text,
           "title": _typed(data.get("title", ""), str, f"{path}: title"),
           "description": _typed(data.get("description", ""), str, f"{path}: description")}
@@ -260,11 +261,6 @@ def load_scenario(path) -> Scenario:
         kw["compare"] = dict(cmp)
     kw["remote"] = _remote_tables(path, data.get("remote", {}))
     return Scenario(**kw)
-
-
-def _suggest(key, known) -> str:
-    close = difflib.get_close_matches(key, list(known), n=1)
-    return f" (did you mean '{close[0]}'?)" if close else f" (known: {', '.join(sorted(known))})"
 
 
 def _read(path: Path) -> tuple[str, dict]:
@@ -309,7 +305,7 @@ def _attack(a, where) -> Attack:
         raise ScenarioError(f"{where}: must be a table")
     for key in a:
         if key not in _ATTACK:
-            raise ScenarioError(f"{where}: unknown key '{key}'{_suggest(key, _ATTACK)}")
+            raise ScenarioError(f"{where}: unknown key '{key}'{checks.did_you_mean(key, _ATTACK)}")
     for key in ("robot", "type", "onset"):
         if key not in a:
             raise ScenarioError(f"{where}: missing '{key}'")

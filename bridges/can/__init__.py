@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from bridges import options
 from orchestrator.core import checks
 from orchestrator.core.transports import Transport
 
@@ -77,8 +78,8 @@ class CanOptions:
 
     interface: str = checks.opt("socketcan", checks.text_value)  # python-can interface name
     channel: str = checks.opt("vcan0", checks.text_value)
-    bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
-    base_id: int | None = checks.opt(None, checks.can_base_id)  # default: 0x100 + 0x80 per CAN component
+    bus: tuple = checks.opt((), options.bus_kwargs)  # extra can.Bus keyword arguments
+    base_id: int | None = checks.opt(None, options.can_base_id)  # default: 0x100 + 0x80 per CAN component
     mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] deadline of one exchange, from the first answer on
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a node still booting

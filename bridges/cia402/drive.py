@@ -27,6 +27,7 @@ from pathlib import Path
 import can
 import canopen
 
+from bridges import options
 from orchestrator.core import checks
 from orchestrator.core.component import describe_fmu
 from orchestrator.core.transports import Transport, parse_options
@@ -335,7 +336,7 @@ class CiA402Wheels(WheelBase):
 
     def stats(self) -> dict:
         out = {"transport": "cia402", "bus": self.where, "mode": MODE_NAMES.get(self.mode), **self.counters.as_dict(),
-               "saturated": self.counters.saturated, **self.feedback.stats()}
+               **self.feedback.stats()}
         if self.sync_latency:
             s = sorted(self.sync_latency)
             out["sync_to_pdo_ms"] = {"p50": round(s[len(s) // 2] * 1e3, 3),
@@ -362,13 +363,13 @@ class CiA402Options:
 
     interface: str = checks.opt("socketcan", checks.text_value)
     channel: str = checks.opt("vcan0", checks.text_value)
-    bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
-    node_ids: tuple = checks.opt((2, 3), checks.canopen_node_ids)  # right, left (CANopen node ids 1..127)
+    bus: tuple = checks.opt((), options.bus_kwargs)  # extra can.Bus keyword arguments
+    node_ids: tuple = checks.opt((2, 3), options.canopen_node_ids)  # right, left (CANopen node ids 1..127)
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] each step and each state change
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a drive still booting
     eds: str | None = checks.opt(None, checks.text_value)  # the drives' EDS (default: the shipped one)
-    rated_torque: object = checks.opt(None, checks.per_wheel(0.0, 1e6))  # [N m] for a drive without 6076
-    encoder_resolution: object = checks.opt(None, checks.per_wheel(0.0, 1e12))  # increments/rev, without 608F
+    rated_torque: object = checks.opt(None, options.per_wheel(0.0, 1e6))  # [N m] for a drive without 6076
+    encoder_resolution: object = checks.opt(None, options.per_wheel(0.0, 1e12))  # increments/rev, without 608F
     master_node_id: int = checks.opt(127, checks.whole(1, 127))  # the node id of this master's heartbeat
     heartbeat_timeout: float = checks.opt(0.2, checks.real(0.0, 60.0))  # [s] drives' consumer time (0: not set)
     on_master_loss: str = checks.opt("quick stop", checks.one_of("quick stop", "disable voltage", "fault"))
@@ -381,9 +382,9 @@ class CiA402Options:
     lockstep: bool = checks.opt(False, checks.flag)  # one SYNC per step, no wait (the lockstep simulated pair)
     extrapolate: bool = checks.opt(True, checks.flag)  # "end": carried to the next command along the slope
     guard: float = checks.opt(0.004, checks.real(0.0, 1.0))  # [s] "end": the second SYNC this long before the end
-    gear_ratio: object = checks.opt(1.0, checks.per_wheel(0.0, 1e6))  # motor turns per wheel turn
-    direction: object = checks.opt(1, checks.per_wheel_sign)
-    torque_limit: object = checks.opt(math.inf, checks.per_wheel(0.0, math.inf))  # [N m] at the motor
+    gear_ratio: object = checks.opt(1.0, options.per_wheel(0.0, 1e6))  # motor turns per wheel turn
+    direction: object = checks.opt(1, options.per_wheel_sign)
+    torque_limit: object = checks.opt(math.inf, options.per_wheel(0.0, math.inf))  # [N m] at the motor
 
 
 TRANSPORT = Transport("cia402", CiA402Options,

@@ -37,6 +37,7 @@ import math
 import time
 from dataclasses import dataclass
 
+from bridges import options
 from orchestrator.core import checks
 from orchestrator.core.component import describe_fmu
 from orchestrator.core.transports import Transport, parse_options
@@ -354,7 +355,7 @@ class ODriveWheels(WheelBase):
 
     def stats(self) -> dict:
         return {"transport": "odrive", "bus": self.where, "firmware": self.o.firmware,
-                "heartbeats": dict(self.heartbeats), **self.counters.as_dict(), "saturated": self.counters.saturated,
+                "heartbeats": dict(self.heartbeats), **self.counters.as_dict(),
                 **(self.feedback.stats() if self.feedback else {}),
                 **({"mismatched_tx": self.bus.mismatched_tx} if isinstance(self.bus, ReplayBus) else {})}
 
@@ -366,8 +367,8 @@ class ODriveOptions:
 
     interface: str = checks.opt("socketcan", checks.text_value)
     channel: str = checks.opt("vcan0", checks.text_value)
-    bus: tuple = checks.opt((), checks.bus_kwargs)  # extra can.Bus keyword arguments
-    node_ids: tuple = checks.opt((0, 1), checks.node_ids)  # right, left
+    bus: tuple = checks.opt((), options.bus_kwargs)  # extra can.Bus keyword arguments
+    node_ids: tuple = checks.opt((0, 1), options.node_ids)  # right, left
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] each step, and closing the loop
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a drive still booting
     firmware: str = checks.opt("0.6.10", checks.one_of(*FIRMWARES))  # which of ODrive's DBCs
@@ -383,9 +384,9 @@ class ODriveOptions:
     endpoints: str | None = checks.opt(None, checks.text_value)  # flat_endpoints.json of the drives' firmware
     stall_torque: float = checks.opt(0.05, checks.real(0.0, 1e6))  # [N m] plausibility: commanded at least this
     stall_time: float = checks.opt(2.0, checks.positive(1e6))  # [s] ... this long while the wheel stands: a warning
-    gear_ratio: object = checks.opt(1.0, checks.per_wheel(0.0, 1e6))  # motor turns per wheel turn
-    direction: object = checks.opt(1, checks.per_wheel_sign)  # +1, or -1 for a motor mounted reversed
-    torque_limit: object = checks.opt(math.inf, checks.per_wheel(0.0, math.inf))  # [N m] at the motor
+    gear_ratio: object = checks.opt(1.0, options.per_wheel(0.0, 1e6))  # motor turns per wheel turn
+    direction: object = checks.opt(1, options.per_wheel_sign)  # +1, or -1 for a motor mounted reversed
+    torque_limit: object = checks.opt(math.inf, options.per_wheel(0.0, math.inf))  # [N m] at the motor
     record: str | None = checks.opt(None, checks.text_value)  # python-can log of the run's frames
     replay: str | None = checks.opt(None, checks.text_value)  # a recorded log: no drive needed
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from bridges import options
 from orchestrator.core import checks
 from orchestrator.core.transports import Transport
 
@@ -68,8 +69,8 @@ from .server import ZenohServer
 class ZenohOptions:
     """``[remote."<component>"]`` with ``transport = "zenoh"``."""
 
-    connect: tuple = checks.opt((), checks.endpoint_list)  # endpoints of the server
-    listen: tuple = checks.opt((), checks.endpoint_list)  # default tcp/127.0.0.1:0
+    connect: tuple = checks.opt((), options.endpoint_list)  # endpoints of the server
+    listen: tuple = checks.opt((), options.endpoint_list)  # default tcp/127.0.0.1:0
     key: str | None = checks.opt(None, checks.text_value)  # default formation/<system>/<instance>
     system: str | None = checks.opt(None, checks.name_value)  # default: the system's name
     mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
@@ -107,7 +108,7 @@ def serve(hosts: dict, args, plans: dict) -> ZenohServer:
     """``formation serve --zenoh``: the instances behind queryables of one Zenoh peer."""
     for ep_list, opt in ((args.listen, "--listen"), (args.connect, "--connect")):
         if ep_list:
-            checks.endpoints(ep_list, f"serve {opt}", BridgeError)
+            options.endpoints(ep_list, f"serve {opt}", BridgeError)
     checks.safe_name(args.system, "serve --system", BridgeError)
     checks.number(args.lease, "serve --lease", 0.0, 86400.0, lo_open=True, err=BridgeError)
     default_listen = [] if args.zenoh_config else ["tcp/127.0.0.1:7447"]

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import zenoh
 
-from orchestrator.core.checks import is_loopback
+from bridges.options import is_loopback
 
 from ..common import BridgeError
 from ..integrity import Corrupt, seal, unseal

@@ -20,6 +20,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
+from .failure import parse_failure
 from .fmi_callbacks import _CALLBACKS, LOGGER, _memory_callbacks, route
 from .fmi_io import groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
@@ -62,9 +63,9 @@ class LocalFMU(Component):
         """An interrupt the FMU's Python code caught (it may not cross into pythonfmu) is raised
         again here, in the host, as the interrupt it was."""
         for text in self.errors:
-            first = text.strip().splitlines()[0] if text.strip() else ""
+            failure = parse_failure(text)
             for exc in (KeyboardInterrupt, SystemExit):
-                if f": {exc.__name__}" in first and " failed in " in first:
+                if failure and failure["error"] == exc.__name__:
                     self.errors.clear()
                     raise exc()
 
@@ -80,7 +81,7 @@ class LocalFMU(Component):
         # the FMU's own last message names instance, time and Python error on its first line;
         # the traceback that follows goes to the log and the exception's ``detail``
         self._interrupt_in_log()
-        ours = [m for m in self.errors or self.messages if " instance '" in m and " failed in " in m]
+        ours = [m for m in self.errors or self.messages if parse_failure(m)]
         detail = (ours or self.errors or self.messages or [str(exc)])[-1].strip() or str(exc)
         logger.debug("%s: %s failed:\n%s", self.name, what, detail)
         raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0]}", detail) from exc
@@ -195,7 +196,7 @@ class LocalFMU(Component):
         only return a status from doStep (pythonfmu answers fmi2OK for every other call whose
         Python code returns), log their failures as "<Model> instance '<name>' failed in ...";
         such a line is the failure of the call that logged it."""
-        if any(" instance '" in m and " failed in " in m for m in self.errors):
+        if any(parse_failure(m) for m in self.errors):
             return True
         self.errors.clear()
         return False
@@ -286,11 +287,6 @@ class LocalFMU(Component):
         self._check("doStep")
         raise ComponentError(self.name, t, f"doStep returned fmi2Discard: the FMU rejected the step of {h:g} s "
                                            f"(this master does not repeat a step with a smaller size)")
-
-    @property
-    def parts(self) -> tuple[int, int] | None:
-        """(state-only outputs, the others) when the two can be read apart (all Real)."""
-        return (self._n_state, self._n_out - self._n_state) if self._real_out else None
 
     def get_state_outputs(self):
         """The leading outputs that depend on the state only."""

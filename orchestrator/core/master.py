@@ -178,9 +178,6 @@ class Master:
     def _plan_reads(self, outputs):
         stepplan.plan_reads(self, outputs)
 
-    def _final_at(self, c, at: int) -> bool:
-        return stepplan.final_at(self, c, at)
-
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
         RunInterrupted once the component being set up is done)."""

@@ -171,11 +171,6 @@ def find_algebraic_loop(system: System, variables: dict) -> None:
                 stack.append((nxt, iter(graph.get(nxt, ()))))
 
 
-def evaluation_stages(system: System, variables: dict, names: list) -> list:
-    """The component names of the stages of :func:`evaluation_plan`."""
-    return evaluation_plan(system, variables, names)[0]
-
-
 def evaluation_plan(system: System, variables: dict, names: list) -> tuple[list, dict]:
     """Order in which to resolve direct-feedthrough outputs at a communication point.
 

@@ -27,6 +27,7 @@ from .errors import ScenarioError
 logger = logging.getLogger(__name__)
 
 ENTRY_POINT_GROUP = "formation_cosim.transports"
+COMMAND_GROUP = "formation_cosim.commands"  # `formation <name>` commands a transport package adds
 
 
 @dataclass(frozen=True)
@@ -40,54 +41,95 @@ class Transport:
     outputs: tuple = ()  # outputs its components add to the FMU's (recorded by default with the formation's)
 
 
-_REGISTRY: dict | None = None
+@dataclass(frozen=True)
+class Command:
+    """A ``formation`` subcommand of a transport package (entry point group
+    :data:`COMMAND_GROUP`). Its module is imported to build the command line, so it imports its
+    transport's stack only inside ``run``. ``run(args, app)`` gets the application's services
+    (``app.system(scenario, fmus)`` -> (scenario, system, fmu_dir); ``app.signals(scenario,
+    fmu_dir, component)`` -> (parameters, inputs, outputs) as the master runs it), so a
+    transport never imports the application."""
+
+    name: str
+    help: str
+    add_arguments: Callable  # (argparse parser) -> None
+    run: Callable  # (args, app) -> exit status
 
 
-_MISSING: dict = {}  # transport -> the module it needs that is not installed
-EXTRAS = {"can": "can", "odrive": "can", "cia402": "can", "zenoh": "zenoh"}  # this package's own
+def commands() -> list[Command]:
+    """The registered commands, in name order (a broken one is logged and left out)."""
+    out = []
+    for ep in sorted(metadata.entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
+        try:
+            cmd = ep.load()
+        except Exception as exc:
+            logger.warning("command %r (%s) could not be loaded: %s: %s", ep.name, ep.value, type(exc).__name__, exc)
+            continue
+        if isinstance(cmd, Command) and cmd.name == ep.name:
+            out.append(cmd)
+        else:
+            logger.warning("entry point %r (%s) is not a Command named %r", ep.name, ep.value, ep.name)
+    return out
+
+
+_EPS: dict | None = None  # name -> entry point (read once, not loaded)
+_LOADED: dict = {}  # name -> Transport, or None if it could not be loaded
+_MISSING: dict = {}  # name -> (the module it needs that is not installed, "pip install ..." hint)
+
+
+def _entry_points() -> dict:
+    global _EPS
+    if _EPS is None:
+        _EPS = {ep.name: ep for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name)}
+    return _EPS
+
+
+def _load(ep) -> Transport | None:
+    """The transport of one entry point, loaded once: None if its extra is not installed (the
+    hint names the extras its entry point declares, ``module:TRANSPORT [extra]``) or it is broken."""
+    if ep.name in _LOADED:
+        return _LOADED[ep.name]
+    t = None
+    try:
+        t = ep.load()
+    except ModuleNotFoundError as exc:  # an extra not installed: said when it is asked for
+        dist = getattr(ep.dist, "name", None)
+        hint = f"pip install '{dist}[{','.join(ep.extras)}]'" if dist and ep.extras else "install it"
+        _MISSING[ep.name] = (exc.name or str(exc), hint)
+        logger.debug("transport %r needs %s (not installed)", ep.name, exc.name)
+    except Exception as exc:  # a broken plugin must not take the others down
+        logger.warning("transport %r (%s) could not be loaded: %s: %s", ep.name, ep.value, type(exc).__name__, exc)
+    if t is not None and (not isinstance(t, Transport) or t.name != ep.name):
+        logger.warning("entry point %r (%s) is not a Transport named %r", ep.name, ep.value, ep.name)
+        t = None
+    _LOADED[ep.name] = t
+    return t
 
 
 def available() -> dict[str, Transport]:
-    """Every registered transport by name (entry points, loaded once)."""
-    global _REGISTRY
-    if _REGISTRY is None:
-        found = {}
-        for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
-            try:
-                t = ep.load()
-            except ModuleNotFoundError as exc:  # an extra not installed: said when it is asked for
-                _MISSING[ep.name] = exc.name or str(exc)
-                logger.debug("transport %r needs %s (not installed)", ep.name, exc.name)
-                continue
-            except Exception as exc:  # a broken plugin must not take the others down
-                logger.warning("transport %r (%s) could not be loaded: %s: %s", ep.name, ep.value,
-                               type(exc).__name__, exc)
-                continue
-            if not isinstance(t, Transport) or t.name != ep.name:
-                logger.warning("entry point %r (%s) is not a Transport named %r", ep.name, ep.value, ep.name)
-                continue
-            found[ep.name] = t
-        _REGISTRY = found
-    return _REGISTRY
+    """Every registered transport that loads, by name (each entry point loaded once)."""
+    return {name: t for name, ep in _entry_points().items() if (t := _load(ep)) is not None}
 
 
 def reset() -> None:
-    """Forget the loaded registry (the next :func:`available` reads the entry points again)."""
-    global _REGISTRY
-    _REGISTRY = None
+    """Forget the entry points and the loaded transports (read again on the next use)."""
+    global _EPS
+    _EPS = None
+    _LOADED.clear()
     _MISSING.clear()
 
 
 def get(name, where: str, err=ScenarioError) -> Transport:
-    transports = available()
+    """The transport ``name``: only its own entry point is loaded."""
+    eps = _entry_points()
+    t = _load(eps[name]) if isinstance(name, str) and name in eps else None
+    if t is not None:
+        return t
     if isinstance(name, str) and name in _MISSING:
-        extra = EXTRAS.get(name)
-        hint = f"pip install 'formation-cosim[{extra}]'" if extra else "install it"
-        raise err(f"{where}: transport {name!r} needs the Python package {_MISSING[name]!r}, not installed ({hint})")
-    if not isinstance(name, str) or name not in transports:
-        raise err(f"{where}: transport must be one of {', '.join(map(repr, transports)) or '(none installed)'}, "
-                  f"got {name!r}")
-    return transports[name]
+        module, hint = _MISSING[name]
+        raise err(f"{where}: transport {name!r} needs the Python package {module!r}, not installed ({hint})")
+    raise err(f"{where}: transport must be one of {', '.join(map(repr, available())) or '(none installed)'}, "
+              f"got {name!r}")
 
 
 def parse_options(table, where: str, err=ScenarioError):

@@ -336,3 +336,4 @@ def test_each_feedthrough_part_is_computed_once_when_its_inputs_change(fmu_dir):
     c.get_range(0, 4)
     assert calls == {"compute_acc": 2, "compute_sep": 2}
     c.terminate()
+

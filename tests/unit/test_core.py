@@ -184,3 +184,16 @@ def test_slave_slots_are_checked_when_the_class_is_laid_out():
 
     lay = Fine._layout()
     assert (lay["slots"].ab, lay["slots"].y) == (slice(0, 2), 2)
+
+
+def test_the_failure_line_reads_back_what_was_written():
+    from orchestrator.core.failure import failure_line, parse_failure
+
+    cases = [(ValueError("segment '1:2%d' is not 't_start:t_end:w'"), "segment '1:2%d' is not 't_start:t_end:w'"),
+             (KeyboardInterrupt(), ""), (RuntimeError("first\nsecond"), "first")]
+    for (exc, message), call in zip(cases, ("exitInitializationMode", "output evaluation", "doStep")):
+        line = failure_line("ReferenceCart", "cart 1", call, 0.125, exc)
+        got = parse_failure(f"{line}\nTraceback (most recent call last):\n  ...")
+        assert got == {"model": "ReferenceCart", "instance": "cart 1", "call": call,
+                       "t": "0.125", "error": type(exc).__name__, "message": message}, got
+    assert parse_failure("an FMU of another tool said: failed in doStep") is None and parse_failure("") is None

@@ -1,0 +1,81 @@
+"""The ``formation`` commands of this package's transports, registered as entry points
+(``formation_cosim.commands``): ``dbc`` (the CAN layout of a component) and ``can-gateway`` (a
+CAN channel of this machine joined to Zenoh). Only the standard library and the core are
+imported here: python-can, cantools and Zenoh are imported when a command runs."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+from orchestrator.core.errors import FormationError, ScenarioError
+from orchestrator.core.transports import Command
+
+
+def _require(extra: str, *modules: str) -> None:
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise FormationError(f"this command needs {', '.join(missing)}: pip install 'formation-cosim[{extra}]'")
+
+
+def _dbc_arguments(d) -> None:
+    d.add_argument("scenario", help="a shipped scenario's name or a .toml file")
+    d.add_argument("component", help="e.g. f1.ctrl")
+    d.add_argument("--out", required=True, help="a .dbc file, or .arxml (AUTOSAR 4, through canmatrix)")
+    d.add_argument("--signals", choices=["all", "used"], default="all",
+                   help="every Real input/output of the FMU, or those the scenario's system uses")
+    d.add_argument("--base-id", default="0x100", help="first CAN id of the component's block of 0x80")
+    d.add_argument("--rate", type=float, help="free-running node rate [Hz]: the data frames' cycle time")
+    d.add_argument("--fmus", help="folder of built FMUs (default: a cache built on first use)")
+
+
+def _dbc(args, app) -> int:
+    _require("can", "can", "cantools")
+    from bridges.can import layout_for, write_dbc
+    from bridges.options import can_base_id
+    from orchestrator.core.component import describe_fmu
+
+    sc, system, fmu_dir = app.system(args.scenario, args.fmus)
+    if args.component not in system.components:
+        raise ScenarioError(f"dbc: no component named {args.component!r} (components: {', '.join(system.components)})")
+    _, variables = describe_fmu(system.components[args.component].source)
+    base_id = can_base_id(args.base_id, "dbc --base-id", ScenarioError)
+    if args.signals == "used":
+        _, ins, outs = app.signals(sc, fmu_dir, args.component)
+        layout = layout_for(variables, base_id, ins, outs)
+    else:
+        layout = layout_for(variables, base_id)
+    cycle = None if args.rate is None else max(1, int(round(1000.0 / args.rate)))
+    if str(args.out).endswith(".arxml"):  # through canmatrix, completed (bridges/can/dbc.py)
+        import tempfile
+
+        from bridges.can.dbc import dbc_to_arxml
+
+        with tempfile.TemporaryDirectory() as td:
+            path = dbc_to_arxml(write_dbc(layout, args.component, Path(td) / "layout.dbc", cycle), args.out)
+    else:
+        path = write_dbc(layout, args.component, args.out, cycle)
+    print(f"wrote {path}: {layout.in_frames()} input frames, {layout.out_frames()} output frames, ids "
+          f"0x{layout.base_id:03x}-0x{layout.base_id + 0x7f:03x}")
+    return 0
+
+
+def _gateway_arguments(g) -> None:
+    g.add_argument("--interface", default="socketcan", help="python-can interface of the rig's bus")
+    g.add_argument("--channel", default="can0", help="its channel (default can0)")
+    g.add_argument("--key", required=True, help="Zenoh key of the bus, e.g. rig1/can0")
+    g.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    g.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
+    g.add_argument("--zenoh-config", help="Zenoh configuration file (JSON5): TLS, access control")
+
+
+def _gateway(args, app) -> int:
+    _require("hil", "can", "zenoh")
+    from bridges.gateway import run_gateway
+
+    return run_gateway(args)
+
+
+DBC = Command("dbc", "write the DBC of a component of a scenario's system", _dbc_arguments, _dbc)
+CAN_GATEWAY = Command("can-gateway", "join a CAN channel of this machine to Zenoh (a test rig's end)",
+                      _gateway_arguments, _gateway)
