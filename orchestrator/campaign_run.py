@@ -119,7 +119,7 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
     """(rows, series) of one run, in a worker: never raises for the run's own failure.
     ``models`` ({(robot, kind): scoring.Model} of the run's noise level) score it; without
     them it is a calibration run (its series only)."""
-    from .runner import ensure_fmus, run_scenario, scenario_system
+    from .runner import ensure_fmus, run_scenario
 
     rid = run_id(c, run)
     head = row_head(rid, run)
@@ -128,9 +128,9 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
         sc = c.scenario(run)
         sc = sc.replace(run={"record_interval": sc.run.step, "record": "detectors"})
         with tempfile.TemporaryDirectory(prefix="formation-run-") as td:
-            res = run_scenario(sc, Path(td) / rid, fmu_dir, make_figures=False).result
-        system, _ = scenario_system(sc, fmu_dir)
-        summaries = _summary_rows(res, system, sc, c)
+            oc = run_scenario(sc, Path(td) / rid, fmu_dir, make_figures=False)
+        res = oc.result
+        summaries = _summary_rows(res, oc.system, sc, c)
         keep = res.time >= min(arms(sc).values()) - 1e-9
         series = {"time": res.time[keep]}
         for robot in summaries:

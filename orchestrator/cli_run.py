@@ -86,15 +86,26 @@ def check_out(out: Path) -> None:
                 pass
 
 
+def _line(sc, oc, out: Path, status: int) -> tuple[str, int]:
+    """The line of one run and the command's exit status so far."""
+    exc = oc.error
+    if exc is None:
+        return f"{sc.name}: ok in {oc.result.wall_time:.1f} s; {_outcome(oc)}", status
+    kept = f"results up to then in {out / sc.name}"
+    if isinstance(exc, RunInterrupted):
+        return f"{sc.name}: {exc}; {kept}", interrupt.exit_status(exc)
+    return f"{sc.name}: FAILED: {exc} ({kept})", status or 1
+
+
 def cmd_run(args) -> int:
     from .report import write_report
-    from .runner import ensure_fmus, run_scenario
+    from .runner import ensure_fmus, run
     from .scenario import load_scenario
 
     scenarios = [load_scenario(p) for p in scenario_paths(args.scenarios)]
-    run = {k: v for k, v in (("stop", args.stop), ("step", args.step), ("format", args.format)) if v is not None}
+    given = {k: v for k, v in (("stop", args.stop), ("step", args.step), ("format", args.format)) if v is not None}
     sets = parse_set(args.set)
-    scenarios = [sc.replace(run=run or None, overrides=sets) if (run or sets) else sc for sc in scenarios]
+    scenarios = [sc.replace(run=given or None, overrides=sets) if (given or sets) else sc for sc in scenarios]
     out = Path(args.out)
     check_out(out)
     # this project's FMUs are built only for what uses them (a system file brings its own)
@@ -102,22 +113,17 @@ def cmd_run(args) -> int:
     ran, status = [], 0
     bar = not args.quiet and (args.progress or sys.stderr.isatty())
     for sc in scenarios:
-        line = None
         try:
-            oc = run_scenario(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, bar, not args.quiet),
-                              portable=args.portable, make_figures=not args.no_figures)
-        except RunInterrupted as exc:
-            oc = getattr(exc, "outcome", None)
-            kept = f"; results up to then in {out / sc.name}" if oc is not None else ""
-            line, status = f"{sc.name}: {exc}{kept}", interrupt.exit_status(exc)
+            oc = run(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, bar, not args.quiet),
+                     portable=args.portable, make_figures=not args.no_figures)
         except (ScenarioError, SystemDescriptionError):
             raise  # bad input: one line, exit 2
-        except FormationError as exc:
-            oc = getattr(exc, "outcome", None)
-            kept = f" (results up to then in {out / sc.name})" if oc is not None else ""
-            line, status = f"{sc.name}: FAILED: {exc}{kept}", status or 1
+        except RunInterrupted as exc:  # before anything was computed
+            oc, line, status = None, f"{sc.name}: {exc}", interrupt.exit_status(exc)
+        except FormationError as exc:  # nothing computed (the results could not be written)
+            oc, line, status = None, f"{sc.name}: FAILED: {exc}", status or 1
         else:
-            line = f"{sc.name}: ok in {oc.result.wall_time:.1f} s; {_outcome(oc)}"
+            line, status = _line(sc, oc, out, status)
         if not args.quiet or status:
             print(line, flush=True)
         if oc is not None and oc.summary is not None:

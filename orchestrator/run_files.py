@@ -57,3 +57,19 @@ def versions() -> dict:
 
     out["fmu_core"] = core_hash()
     return out
+
+
+def run_metadata(sc, system, experiment, window) -> dict:
+    """metadata.json of a run: what ran, from which files and versions, with which window."""
+    import datetime
+
+    run = sc.run
+    return {"scenario": sc.name, "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "revision": revision(), "command_line_parameters": [list(o) for o in sc.overrides],
+            "scenario_file": str(sc.path) if sc.path else None,
+            "scenario_text": sc.text, "versions": versions(),
+            "step": window["step"], "start": window["start"], "stop": window["stop"], "ordering": run.ordering,
+            "processes": run.processes, "record_interval": window["record_interval"],
+            "seed": "nn.seed parameter of each controller (default 1)",
+            "parameters": {n: s.parameters for n, s in system.components.items()},
+            "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}

@@ -32,8 +32,7 @@ from .core.ssp import read_ssp
 from .core.transports import parse_options
 from .formation import formation_system, robot_names, tree_parents
 from .report import figures, system_figures
-from .run_files import revision as _revision
-from .run_files import versions as _versions
+from .run_files import run_metadata
 from .run_files import write_parquet as _write_parquet
 from .scenario import Scenario
 
@@ -232,26 +231,16 @@ def make_components(system) -> dict:
 
 @dataclass
 class Outcome:
+    """What a run left: its summary, results and figures in ``out_dir``, the system it ran,
+    and the error that ended it (None: it ran to its stop time)."""
+
     scenario: Scenario
-    summary: dict
+    summary: dict | None
     result: Result
     figures: list
     out_dir: Path
-
-
-def _metadata(sc: Scenario, system, experiment, window) -> dict:
-    import datetime
-
-    run = sc.run
-    return {"scenario": sc.name, "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "revision": _revision(), "command_line_parameters": [list(o) for o in sc.overrides],
-            "scenario_file": str(sc.path) if sc.path else None,
-            "scenario_text": sc.text, "versions": _versions(),
-            "step": window["step"], "start": window["start"], "stop": window["stop"], "ordering": run.ordering,
-            "processes": run.processes, "record_interval": window["record_interval"],
-            "seed": "nn.seed parameter of each controller (default 1)",
-            "parameters": {n: s.parameters for n, s in system.components.items()},
-            "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
+    system: object = None
+    error: BaseException | None = None
 
 
 def _records(res, system, sc, meta, stage) -> dict:
@@ -343,11 +332,12 @@ def _run_into(master, stage: Path, progress) -> Result:
             master.terminate()
 
 
-def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
-                 components=None, portable: bool | None = None) -> Outcome:
-    """Run one scenario. What was computed is on disk before any error is raised (the error
-    carries the :class:`Outcome` as ``outcome``); the folder is replaced whole (see
-    :mod:`.results`)."""
+def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
+        components=None, portable: bool | None = None) -> Outcome:
+    """Run one scenario into ``out_dir`` (replaced whole, see :mod:`.results`). A failure or
+    an interrupt of the run is the returned :class:`Outcome`'s ``error``, with what was
+    computed up to then on disk; bad input (a scenario, an FMU or a folder that cannot be used)
+    raises."""
     if sc.run.format == "parquet":
         import importlib.util
 
@@ -360,7 +350,7 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,
               record=_record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
     master = _master(system, components, run.processes, kw)
-    meta = _metadata(sc, system, experiment, window)
+    meta = run_metadata(sc, system, experiment, window)
     stage = staging_dir(out_dir)
     try:
         res = _run_into(master, stage, progress)
@@ -370,8 +360,7 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
             summary = _records(res, system, sc, meta, stage)
         except RunInterrupted as exc:  # the results and summary are complete
             publish(stage, out_dir)
-            exc.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
-            raise
+            return Outcome(sc, _read_summary(out_dir), res, [], out_dir, system, exc)
         publish(stage, out_dir)
     except ResultsError as exc:  # named for the user's folder, never the staging folder
         discard(stage)
@@ -383,18 +372,19 @@ def run_scenario(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figure
     try:  # the results are published: the figures go into the published folder
         figs = _figures(res, system, sc, meta, summary, out_dir) if make_figures else []
     except RunInterrupted as exc:
-        exc.outcome = Outcome(sc, summary, res, [], out_dir)
-        raise
+        return Outcome(sc, summary, res, [], out_dir, system, exc)
     except FiguresNotWritten as exc:  # the results are kept, with status "error"
-        err = ResultsError(f"{out_dir}: {exc}")
-        err.outcome = Outcome(sc, _read_summary(out_dir), res, [], out_dir)
-        raise err from None
-    outcome = Outcome(sc, summary, res, figs, out_dir)
-    if res.error is not None:
-        res.error.outcome = outcome
-        raise res.error
+        return Outcome(sc, _read_summary(out_dir), res, [], out_dir, system, ResultsError(f"{out_dir}: {exc}"))
+    return Outcome(sc, summary, res, figs, out_dir, system, res.error)
+
+
+def run_scenario(*args, **kw) -> Outcome:
+    """:func:`run`, raising the error that ended the run (what was computed is on disk)."""
+    outcome = run(*args, **kw)
+    if outcome.error is not None:
+        raise outcome.error
     return outcome
 
 
-__all__ = ["run_scenario", "scenario_system", "ensure_fmus", "make_components", "FormationError",
+__all__ = ["run", "run_scenario", "Outcome", "scenario_system", "ensure_fmus", "make_components", "FormationError",
            "robot_names"]

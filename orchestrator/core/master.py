@@ -35,7 +35,7 @@ from .errors import (
     TerminationRequested,
 )
 from .observers import Progress, RealTimePacer, Recorder, StopOnSignal
-from .protocol import terminate_all
+from .protocol import capabilities, terminate_all
 from .system import System, check, evaluation_plan, signal_flow_order
 
 logger = logging.getLogger(__name__)
@@ -83,6 +83,7 @@ class Master:
         if missing:
             raise SystemDescriptionError(f"no component instance for {missing}")
         self.comps: list[Component] = [components[n] for n in self.names]
+        self.caps = [capabilities(c) for c in self.comps]  # resolved once (protocol.py)
         self.variables = {n: components[n].variables for n in self.names}
         check(system, self.variables)
         self.n_steps = int(round((stop - start) / step_size))
@@ -104,7 +105,7 @@ class Master:
                 outputs[c.src[0]].append(c.src[1])
             for end, (comp, var) in (("from", c.src), ("to", c.dst)):
                 vtype = self.variables[comp][var].type
-                if vtype != "Real" and not getattr(self.comps[idx[comp]], "typed", False):
+                if vtype != "Real" and not self.caps[idx[comp]].typed:
                     raise SystemDescriptionError(
                         f'connection "{c.src[0]}"."{c.src[1]}" -> "{c.dst[0]}"."{c.dst[1]}": {vtype} signal {end} '
                         f"'{comp}', which is served remotely: only Real signals cross a transport")
@@ -127,7 +128,7 @@ class Master:
             # an output no input reads is read at recording instants only by a component that
             # offers it (``lazy_outputs``: a local model then computes it only there); a served
             # component sends its recorded Real outputs with every step
-            lazy = getattr(self.comps[self.names.index(comp)], "lazy_outputs", False) and comp not in self.served
+            lazy = self.caps[self.names.index(comp)].lazy_outputs and comp not in self.served
             if info.type != "Real" or ((comp, var) not in connected and lazy):
                 extra[comp].append(var)
             else:

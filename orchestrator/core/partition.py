@@ -98,6 +98,11 @@ class _Proxy:
     def step(self, t, h):
         pass
 
+    def get_state_outputs(self, *args):  # the reads it plans are served from shared memory (_fetch)
+        raise RuntimeError(f"{self.name}: a component of another worker is read from shared memory")
+
+    get_range = get_outputs = get_state_outputs
+
     def terminate(self):
         pass
 

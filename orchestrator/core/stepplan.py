@@ -15,7 +15,7 @@ def plan_reads(m, outputs):
     m._split = [None] * len(m.names)
     for ci, n in enumerate(m.names):
         n_state = sum(1 for v in outputs[n] if m.variables[n][v].depends == ())
-        if ci in staged and getattr(m.comps[ci], "split_reads", False) and \
+        if ci in staged and m.caps[ci].split_reads and \
                 all(m.variables[n][v].type == "Real" for v in outputs[n]):
             m._split[ci] = (n_state, len(outputs[n]) - n_state)
     # a remote component whose inputs are all final at its only stage evaluates and steps
@@ -24,22 +24,22 @@ def plan_reads(m, outputs):
     m._deferred = set()  # fused, and the outputs after its step come with its next exchange
     for ci, n in enumerate(m.names):
         comp = m.comps[ci]
-        if m.ordering != "jacobi" or not getattr(comp, "fusable", False) or m.stages.count(ci) != 1:
+        if m.ordering != "jacobi" or not m.caps[ci].fusable or m.stages.count(ci) != 1:
             continue
         at = m.stages.index(ci)
         # every input final at the stage (a source that may defer its step counts as deferred:
         # the decisions do not depend on the order they are made in)
         ok = all(final_at(m, c, at, may_defer=True) for c in m.system.connections if c.dst[0] == n)
-        if ok and getattr(comp, "deferred_step", False):
+        if ok and m.caps[ci].deferred_step:
             # the outputs after the step arrive with the next exchange: nobody may read them
             # before this stage; a consumer that sets its inputs apart sets them at its first
             # stage after this one (or in the step), any other must be staged after it only
             consumers = {m.names.index(c.dst[0]) for c in m.system.connections if c.src[0] == n}
-            allowed = all(getattr(m.comps[cj], "split_reads", False) or
+            allowed = all(m.caps[cj].split_reads or
                           all(p > at for p, s in enumerate(m.stages) if s == cj) for cj in consumers)
             if allowed:
                 m._deferred.add(ci)
-            elif hasattr(comp, "undefer"):  # it can answer with the outputs after the step too
+            elif m.caps[ci].undefer:  # it can answer with the outputs after the step too
                 comp.undefer()
             else:
                 ok = False
@@ -47,7 +47,7 @@ def plan_reads(m, outputs):
     plan_jacobi_io(m)
     m._pending = [None] * len(m.names)
     for ci, n in enumerate(m.names):  # remote components bring recorded extras with a step
-        if m.extra[n] and hasattr(m.comps[ci], "plan_extras"):
+        if m.extra[n] and m.caps[ci].plan_extras:
             m.comps[ci].plan_extras(m.extra[n], m.rec_every)
 
 
@@ -58,7 +58,7 @@ def final_at(m, c, at: int, may_defer: bool = False) -> bool:
     ``may_defer``: of any that can defer its step) only after its stage."""
     src = c.src
     ci = m.names.index(src[0])
-    deferred = ci in m.stages and getattr(m.comps[ci], "deferred_step", False) if may_defer else ci in m._deferred
+    deferred = ci in m.stages and m.caps[ci].deferred_step if may_defer else ci in m._deferred
     if deferred:  # its outputs of this point arrive at its stage (state-only ones too)
         return m.stages.index(ci) < at
     return (m.variables[src[0]][src[1]].depends == () or ci not in m.stages
@@ -116,7 +116,7 @@ def plan_jacobi_io(m):
 def plan_inputs(m):
     """Which inputs each stage and the step set (``_stage_io`` completed, ``_step_io``)."""
     n = len(m.names)
-    apart = [getattr(m.comps[ci], "split_reads", False) for ci in range(n)]
+    apart = [m.caps[ci].split_reads for ci in range(n)]
     when = []  # per component and input: the first of its stages where the input is final
     for ci, name in enumerate(m.names):
         by_input = {c.dst[1]: c for c in m.system.connections if c.dst[0] == name}

@@ -183,9 +183,10 @@ def test_interrupt_while_drawing_keeps_results_and_stops(tmp_path, fmu_dir, monk
     monkeypatch.setattr(runner, "figures", drawing_interrupted)
     sc = load_scenario(__import__("orchestrator.scenario", fromlist=["x"]).resolve("attack_free"))
     sc = sc.replace(run={"stop": 2.0})
-    with pytest.raises(RunInterrupted, match="while drawing the figures") as err:
+    with pytest.raises(RunInterrupted, match="while drawing the figures"):
         run_scenario(sc, tmp_path / "o", fmu_dir)
-    assert err.value.outcome.summary is not None
+    oc = runner.run(sc, tmp_path / "o", fmu_dir)  # the run, its error in the outcome: nothing raised
+    assert isinstance(oc.error, RunInterrupted) and oc.summary is not None and oc.system is not None
     data = np.loadtxt(tmp_path / "o" / "results.csv", delimiter=",", skiprows=1)
     assert data[-1, 0] == pytest.approx(2.0)
     assert json.loads((tmp_path / "o" / "metadata.json").read_text())["status"] == "ok"

@@ -36,6 +36,27 @@ def test_plugin_transport_runs_a_scenario_bit_for_bit(toy_installed, fmu_dir, tm
     assert toy.result.stats["remote"]["leader.ctrl"]["calls"] > 600
 
 
+@pytest.mark.parametrize("caps", [(), ("split_reads",), ("lazy_outputs",), ("typed",),
+                                  ("split_reads", "lazy_outputs", "typed")])
+def test_the_component_contract_minimal_and_with_each_capability(toy_installed, fmu_dir, tmp_path, caps):
+    """The toy implements the required methods only, then each optional capability of
+    orchestrator/core/protocol.py: the numbers are the local run's, bit for bit; the master
+    uses a capability only when it is offered (split reads call get_range/get_state_outputs)."""
+    from orchestrator.core.protocol import Capabilities, Component, capabilities
+
+    sc = load_scenario(resolve("paper2_covert1")).replace(run={"stop": 2.0})
+    local = run_scenario(sc, tmp_path / "local", fmu_dir, make_figures=False)
+    remote = {"transport": "toy", "capabilities": list(caps)}
+    toy = run_scenario(sc.replace(remote={"leader.ctrl": remote, "f1.plant": remote}), tmp_path / "toy", fmu_dir,
+                       make_figures=False)
+    assert np.array_equal(toy.result.data, local.result.data)
+    for name in ("leader.ctrl", "f1.plant"):
+        methods = set(toy.result.stats["remote"][name]["methods"])
+        assert ({"get_range", "get_state_outputs"} & methods != set()) == ("split_reads" in caps), (name, methods)
+    bare = type("Bare", (Component,), {"split_reads": True})()  # a flag without its methods is no capability
+    assert capabilities(bare) == Capabilities()
+
+
 def test_unknown_transport_and_option_named_with_suggestion(toy_installed, tmp_path):
     from orchestrator.core.errors import ScenarioError
 

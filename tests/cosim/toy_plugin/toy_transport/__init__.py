@@ -1,5 +1,8 @@
 """A toy transport, installed as a plugin by tests/cosim/test_plugins.py: the component runs in a
-thread of this process and every value crosses a queue, as if it were remote."""
+thread of this process and every value crosses a queue, as if it were remote. It implements
+the minimal component contract (orchestrator/core/protocol.py); ``capabilities = [...]``
+switches on optional ones: ``split_reads`` (with the methods it promises), ``lazy_outputs``,
+``typed``."""
 
 from __future__ import annotations
 
@@ -11,10 +14,19 @@ from orchestrator.core import checks
 from orchestrator.core.component import Component, LocalFMU
 from orchestrator.core.transports import Transport
 
+CAPABILITIES = ("split_reads", "lazy_outputs", "typed")
+
+
+def _capabilities(v, where, err):
+    if not isinstance(v, list | tuple) or any(c not in CAPABILITIES for c in v):
+        raise err(f"{where}: expected a list of {', '.join(CAPABILITIES)}, got {v!r}")
+    return tuple(v)
+
 
 @dataclass(frozen=True)
 class ToyOptions:
     delay_steps: int = checks.opt(0, lambda v, where, err: checks.integer(v, where, 0, 0, err))
+    capabilities: tuple = checks.opt((), _capabilities)
 
 
 class ToyRemote(Component):
@@ -22,6 +34,9 @@ class ToyRemote(Component):
 
     def __init__(self, name, spec, options):
         self.name, self.options = name, options
+        for cap in options.capabilities:
+            setattr(self, cap, True)
+        self.methods = set()  # what the master called
         self._fmu = LocalFMU(name, spec.source)
         self.variables = self._fmu.variables
         self.calls = 0
@@ -41,6 +56,7 @@ class ToyRemote(Component):
 
     def _call(self, method, *args):
         self.calls += 1
+        self.methods.add(method)
         self._rq.put((method, args))
         ok, value = self._aq.get()
         if not ok:
@@ -69,8 +85,22 @@ class ToyRemote(Component):
             self._worker.join()
 
     def stats(self):
-        return {"transport": "toy", "calls": self.calls}
+        return {"transport": "toy", "calls": self.calls, "methods": sorted(self.methods)}
 
 
-TRANSPORT = Transport("toy", ToyOptions, lambda name, spec, system_name, options, index: ToyRemote(name, spec, options),
+class ToySplit(ToyRemote):
+    """The methods ``split_reads`` promises (orchestrator.core.protocol.SplitReads)."""
+
+    def get_state_outputs(self):
+        return list(self._call("get_state_outputs"))
+
+    def get_range(self, a, b):
+        return list(self._call("get_range", a, b))
+
+
+def _remote(name, spec, system_name, options, index):
+    return (ToySplit if "split_reads" in options.capabilities else ToyRemote)(name, spec, options)
+
+
+TRANSPORT = Transport("toy", ToyOptions, _remote,
                       description="a component behind queues in a thread (a test plugin)")
