@@ -183,15 +183,15 @@ def summarize(res, system, scenario) -> dict:
     cart_th = _col(res, "cart.pose.theta")
     for r in robots_of(system):
         s = robot_series(res, system, r)
-        resid = res.column(f"{r}.ctrl.residual.norm")
-        aux = res.column(f"{r}.aux.residual.norm")
-        alarm = res.column(f"{r}.ctrl.alarm_time")[-1]
-        aux_alarm = res.column(f"{r}.aux.alarm_time")[-1]
+        resid = res.column(f"{component(r, CTRL)}.residual.norm")
+        aux = res.column(f"{component(r, AUX)}.residual.norm")
+        alarm = res.column(f"{component(r, CTRL)}.alarm_time")[-1]
+        aux_alarm = res.column(f"{component(r, AUX)}.alarm_time")[-1]
         a = attacks.get(r)
         a_on = a.onset if a else None
         last20 = t >= t[-1] - 20.0
         after = (t >= a_on) if a_on is not None else np.zeros(len(t), bool)
-        theta = res.column(f"{r}.plant.pose.theta")
+        theta = res.column(f"{component(r, PLANT)}.pose.theta")
         info = {
             "role": s["role"],
             "leader": s["leader"],
@@ -211,8 +211,8 @@ def summarize(res, system, scenario) -> dict:
             "true_estimation_error_above_1m_at": _first(t, after & (s["true_estimation_error"] > 1.0)),
             "heading_offset_end_deg": (math.degrees(wrap_angle(theta[-1] - cart_th[-1]))
                                        if cart_th is not None and len(t) else None),
-            "nn_weight_norm_end": float(res.column(f"{r}.ctrl.nn.w_norm")[-1]),
-            "mitigation_active_end": bool(res.column(f"{r}.ctrl.mitigation.active")[-1]),
+            "nn_weight_norm_end": float(res.column(f"{component(r, CTRL)}.nn.w_norm")[-1]),
+            "mitigation_active_end": bool(res.column(f"{component(r, CTRL)}.mitigation.active")[-1]),
         }
         out["robots"][r] = info  # full precision (a floor of 4e-12 is not 0)
     return out

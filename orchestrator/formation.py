@@ -104,7 +104,7 @@ def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source:
         r = names[i]
         leader = par < 0
         x0, z0 = states[i]
-        plant, ctrl, aux, att = f"{r}.plant", f"{r}.ctrl", f"{r}.aux", f"{r}.attacker"
+        plant, ctrl, aux, att = component(r, PLANT), component(r, CTRL), component(r, AUX), component(r, ATTACKER)
         sysm.add(plant, fmu["RobotPlant"], **robot_p, **dict(zip(
             ("init.x", "init.y", "init.theta", "init.v", "init.w"), x0)), **{"leader.d": rp.d})
         cparams = {**robot_p, **{f"init.x_hat[{j + 1}]": z0[j] for j in range(5)}, "init.theta_R": z0[5]}
@@ -146,10 +146,10 @@ def portable_delays(r: str, leader: bool, attacker: bool) -> dict:
     a = 1 if attacker else 0
     y = (a,) * 5 if leader else (1 + a, 1 + a, a, a, a)
     ctrl = {"io.portable": True, "io.delay_tau": 1 + a, **{f"io.delay_y[{i + 1}]": m for i, m in enumerate(y)}}
-    out = {f"{r}.plant": {"io.portable": True}, f"{r}.ctrl": ctrl,
-           f"{r}.aux": {"io.portable": True, "io.delay_tau_hat": 1 + a, "io.delay_vel_hat": 1}}
+    out = {component(r, PLANT): {"io.portable": True}, component(r, CTRL): ctrl,
+           component(r, AUX): {"io.portable": True, "io.delay_tau_hat": 1 + a, "io.delay_vel_hat": 1}}
     if attacker:
-        out[f"{r}.attacker"] = {"io.portable": True}
+        out[component(r, ATTACKER)] = {"io.portable": True}
     return out
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fmus.names import AUX, CTRL, PLANT, component
+
 from .core.ssp import write_ssp
 from .runner import run_scenario, scenario_system
 from .scenario import load_scenario, resolve
@@ -73,8 +75,8 @@ def compare(name: str, hosts, fmu_dir, portable: bool, stop: float | None = None
                     d[r] = t if t is not None and t <= stop + 1e-9 else None
         system, _ = scenario_system(sc, fmu_dir, portable)
         ssp = write_ssp(system, work / f"{sc.name}.ssp", {"start": sc.run.start, "stop": stop, "step": sc.run.step})
-        rec = [(f"{r}.plant", v) for r in robots for v in ("pose.x", "pose.y")]
-        rec += [(f"{r}.ctrl", "alarm_time") for r in robots] + [(f"{r}.aux", "alarm_time") for r in robots]
+        rec = [(component(r, PLANT), v) for r in robots for v in ("pose.x", "pose.y")]
+        rec += [(component(r, role), "alarm_time") for role in (CTRL, AUX) for r in robots]
         res = oc.result
         mine = res.column("time"), {k: res.column(f"{k[0]}.{k[1]}") for k in rec[:2 * len(robots)]}
         out = []

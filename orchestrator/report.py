@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fmus.names import AUX, CTRL, PLANT, component
+
 from .analysis import robot_series, robots_of
 from .core.results import write_text
 from .figdata import write_figure_data
@@ -22,6 +24,11 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _of(res, role: str, var: str):
+    """A robot's recorded ``var`` of its component ``role``, as a function of the robot."""
+    return lambda r: res.column(f"{component(r, role)}.{var}")
 
 
 def figures(res, system, scenario, out_dir) -> list[Path]:
@@ -73,12 +80,12 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
 
     per_robot(lambda r: series[r]["true_tracking_error"], "tracking_error_norms",
               "||e|| (true; m, rad, m/s, rad/s mixed)", log=True)
-    per_robot(lambda r: res.column(f"{r}.ctrl.residual.norm"), "residual_norms", "||x_hat - y|| (mixed units)",
+    per_robot(_of(res, CTRL, "residual.norm"), "residual_norms", "||x_hat - y|| (mixed units)",
               log=True, threshold=scenario.detector.threshold, alarm=_alarm_of(res, "ctrl.alarm_time"))
-    per_robot(lambda r: res.column(f"{r}.aux.residual.norm"), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
+    per_robot(_of(res, AUX, "residual.norm"), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
               log=True, threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, "aux.alarm_time"))
-    learning = [r for r in robots if np.any(res.column(f"{r}.ctrl.nn.w_norm") != 0)]
-    per_robot(lambda r: res.column(f"{r}.ctrl.nn.w_norm"), "nn_weight_norms",
+    learning = [r for r in robots if np.any(res.column(f"{component(r, CTRL)}.nn.w_norm") != 0)]
+    per_robot(_of(res, CTRL, "nn.w_norm"), "nn_weight_norms",
               "||W_hat||_F" + ("" if learning else " (no mitigation: all zero)"), only=learning or robots[:1],
               alarm=_mitigation_start(res) if scenario.mitigation.enable else None, what="mitigation on")
     if any(a.type == "covert" for a in scenario.attacks):
@@ -109,7 +116,7 @@ def _alarm_of(res, col):
 
 def _mitigation_start(res):
     def at(r):
-        m = res.column(f"{r}.ctrl.mitigation.active")
+        m = res.column(f"{component(r, CTRL)}.mitigation.active")
         k = np.nonzero(m > 0.5)[0]
         return float(res.time[k[0]]) if len(k) else None
     return at
@@ -167,7 +174,7 @@ def _trajectories(plt, res, robots, scenario, save):
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=1, label="reference cart")
     for r in robots:
-        x, y = res.column(f"{r}.plant.pose.x"), res.column(f"{r}.plant.pose.y")
+        x, y = res.column(f"{component(r, PLANT)}.pose.x"), res.column(f"{component(r, PLANT)}.pose.y")
         ax.plot(x, y, lw=1.2, label=r)
         if onset is not None:
             k = np.searchsorted(t, onset)
@@ -187,7 +194,7 @@ def _covert(plt, res, series, scenario, save, mark):
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for a in scenario.attacks:
         r = a.robot
-        seen, true = res.column(f"{r}.ctrl.residual.norm"), series[r]["true_estimation_error"]
+        seen, true = res.column(f"{component(r, CTRL)}.residual.norm"), series[r]["true_estimation_error"]
         ax.plot(t, np.where(seen > 0, seen, np.nan), lw=1, label=f"{r}: residual the robot sees")
         ax.plot(t, np.where(true > 0, true, np.nan), lw=1, label=f"{r}: true estimation error")
     ax.set_yscale("log")
@@ -245,7 +252,7 @@ def _mitigation_figure(out_dir: Path, a: dict, b: dict):
     """Mitigated (a) against unmitigated (b): each robot's tracking-error norm, from the two
     scenario folders' results; None when either is missing."""
     robots = list(a["robots"])
-    names = ["time"] + [f"{r}.ctrl.track.e_norm" for r in robots]
+    names = ["time"] + [f"{component(r, CTRL)}.track.e_norm" for r in robots]
     ra, rb = _load_columns(out_dir / a["scenario"], names), _load_columns(out_dir / b["scenario"], names)
     if ra is None or rb is None:
         return None
@@ -253,7 +260,7 @@ def _mitigation_figure(out_dir: Path, a: dict, b: dict):
     fig, ax = plt.subplots(figsize=(7, 3.8))
     for i, r in enumerate(robots):
         for res, ls, what in ((ra, "-", "mitigated"), (rb, "--", "unmitigated")):
-            y = res[f"{r}.ctrl.track.e_norm"]
+            y = res[f"{component(r, CTRL)}.track.e_norm"]
             ax.plot(res["time"], np.where(y > 0, y, np.nan), ls, color=f"C{i % 10}", lw=1, label=f"{r}, {what}")
     for i, info in enumerate(a["robots"].values()):
         if info.get("alarm_time") is not None and a.get("mitigation_delay") is not None:
