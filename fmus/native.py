@@ -61,24 +61,35 @@ class NativePatchError(FormationError, RuntimeError):
     """pythonfmu's native library is not the one whose defect this build corrects."""
 
 
-def _symbol_offset(data: bytes, name: bytes) -> tuple[int, int]:
-    """(file offset, size) of the function ``name`` in an ELF64 little-endian shared object."""
+def _sections(data: bytes) -> list:
+    """The section headers of an ELF64 little-endian object."""
     if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
         raise NativePatchError("not an ELF64 little-endian shared object")
     e_shoff, = struct.unpack_from("<Q", data, 0x28)
     e_shentsize, e_shnum = struct.unpack_from("<HH", data, 0x3A)
-    sections = [struct.unpack_from("<IIQQQQIIQQ", data, e_shoff + i * e_shentsize) for i in range(e_shnum)]
+    return [struct.unpack_from("<IIQQQQIIQQ", data, e_shoff + i * e_shentsize) for i in range(e_shnum)]
+
+
+def _functions(data: bytes):
+    """(name, file offset, size) of each defined function of the dynamic symbol table."""
+    sections = _sections(data)
     for sh in sections:
         if sh[1] != 11:  # SHT_DYNSYM
             continue
-        strtab = sections[sh[6]]
-        str_off = strtab[4]
+        str_off = sections[sh[6]][4]
         for off in range(sh[4], sh[4] + sh[5], 24):
             st_name, st_info, _, st_shndx, st_value, st_size = struct.unpack_from("<IBBHQQ", data, off)
-            end = data.index(b"\0", str_off + st_name)
-            if data[str_off + st_name:end] == name and st_info & 0xF == 2 and st_shndx != 0:  # STT_FUNC, defined
+            if st_info & 0xF == 2 and st_shndx != 0:  # STT_FUNC, defined
                 sec = sections[st_shndx]
-                return st_value - sec[3] + sec[4], st_size
+                yield (data[str_off + st_name:data.index(b"\0", str_off + st_name)], st_value - sec[3] + sec[4],
+                       st_size)
+
+
+def _symbol_offset(data: bytes, name: bytes) -> tuple[int, int]:
+    """(file offset, size) of the function ``name`` in an ELF64 little-endian shared object."""
+    for fn, off, size in _functions(data):
+        if fn == name:
+            return off, size
     raise NativePatchError(f"no function {name.decode()} in the dynamic symbol table")
 
 
@@ -107,11 +118,7 @@ def is_patched(data: bytes) -> bool:
 
 def _dynamic(data: bytes) -> tuple[list[str], list[str]]:
     """(DT_NEEDED names, DT_RUNPATH/DT_RPATH folders) of an ELF64 little-endian object."""
-    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
-        raise NativePatchError("not an ELF64 little-endian shared object")
-    e_shoff, = struct.unpack_from("<Q", data, 0x28)
-    e_shentsize, e_shnum = struct.unpack_from("<HH", data, 0x3A)
-    sections = [struct.unpack_from("<IIQQQQIIQQ", data, e_shoff + i * e_shentsize) for i in range(e_shnum)]
+    sections = _sections(data)
     needed, paths = [], []
     for sh in sections:
         if sh[1] != 6:  # SHT_DYNAMIC
@@ -146,20 +153,7 @@ def real_name(model: str) -> str:
 
 def _exports(data: bytes) -> set[str]:
     """The defined fmi2 functions of an ELF64 shared object's dynamic symbol table."""
-    e_shoff, = struct.unpack_from("<Q", data, 0x28)
-    e_shentsize, e_shnum = struct.unpack_from("<HH", data, 0x3A)
-    sections = [struct.unpack_from("<IIQQQQIIQQ", data, e_shoff + i * e_shentsize) for i in range(e_shnum)]
-    names = set()
-    for sh in sections:
-        if sh[1] != 11:  # SHT_DYNSYM
-            continue
-        str_off = sections[sh[6]][4]
-        for off in range(sh[4], sh[4] + sh[5], 24):
-            st_name, st_info, _, st_shndx, _, _ = struct.unpack_from("<IBBHQQ", data, off)
-            name = data[str_off + st_name:data.index(b"\0", str_off + st_name)].decode()
-            if name.startswith("fmi2") and st_info & 0xF == 2 and st_shndx != 0:
-                names.add(name)
-    return names
+    return {fn.decode() for fn, _, _ in _functions(data) if fn.startswith(b"fmi2")}
 
 
 def build_loader(model: str, pythonfmu_library: bytes) -> bytes:

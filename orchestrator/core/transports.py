@@ -56,19 +56,33 @@ class Command:
     run: Callable  # (args, app) -> exit status
 
 
+def _checked(ep, cls, what: str):
+    """The object of entry point ``ep`` if it is a ``cls`` named as the entry point, else None
+    (logged): a broken plugin never takes the others down."""
+    try:
+        obj = ep.load()
+    except ModuleNotFoundError:
+        raise  # an extra not installed: the caller says which
+    except Exception as exc:
+        logger.warning("%s %r (%s) could not be loaded: %s: %s", what, ep.name, ep.value, type(exc).__name__, exc)
+        return None
+    if isinstance(obj, cls) and obj.name == ep.name:
+        return obj
+    logger.warning("entry point %r (%s) is not a %s named %r", ep.name, ep.value, cls.__name__, ep.name)
+    return None
+
+
 def commands() -> list[Command]:
     """The registered commands, in name order (a broken one is logged and left out)."""
     out = []
     for ep in sorted(metadata.entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
         try:
-            cmd = ep.load()
-        except Exception as exc:
-            logger.warning("command %r (%s) could not be loaded: %s: %s", ep.name, ep.value, type(exc).__name__, exc)
-            continue
-        if isinstance(cmd, Command) and cmd.name == ep.name:
+            cmd = _checked(ep, Command, "command")
+        except ModuleNotFoundError as exc:
+            logger.warning("command %r needs %s (not installed)", ep.name, exc.name)
+            cmd = None
+        if cmd is not None:
             out.append(cmd)
-        else:
-            logger.warning("entry point %r (%s) is not a Command named %r", ep.name, ep.value, ep.name)
     return out
 
 
@@ -89,18 +103,13 @@ def _load(ep) -> Transport | None:
     hint names the extras its entry point declares, ``module:TRANSPORT [extra]``) or it is broken."""
     if ep.name in _LOADED:
         return _LOADED[ep.name]
-    t = None
     try:
-        t = ep.load()
+        t = _checked(ep, Transport, "transport")
     except ModuleNotFoundError as exc:  # an extra not installed: said when it is asked for
         dist = getattr(ep.dist, "name", None)
         hint = f"pip install '{dist}[{','.join(ep.extras)}]'" if dist and ep.extras else "install it"
         _MISSING[ep.name] = (exc.name or str(exc), hint)
         logger.debug("transport %r needs %s (not installed)", ep.name, exc.name)
-    except Exception as exc:  # a broken plugin must not take the others down
-        logger.warning("transport %r (%s) could not be loaded: %s: %s", ep.name, ep.value, type(exc).__name__, exc)
-    if t is not None and (not isinstance(t, Transport) or t.name != ep.name):
-        logger.warning("entry point %r (%s) is not a Transport named %r", ep.name, ep.value, ep.name)
         t = None
     _LOADED[ep.name] = t
     return t
