@@ -13,12 +13,12 @@ import numpy as np
 from fmus.names import ATTACKER, AUX, CART, CTRL, ROLES, component
 
 from .analysis import default_record, generic_summary, is_formation, leader_of, residual_record, robots_of, summarize
-from .core import checks, interrupt, transports
+from .core import checks, interrupt, schedule, transports
 from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
-from .core.master import Master, Result
+from .core.master import Master, Result, rec_every
 from .core.partition import PartitionedMaster
-from .core.protocol import terminate_all
+from .core.protocol import capabilities, terminate_all
 from .core.results import (
     FiguresNotWritten,
     ResultsWriter,
@@ -199,15 +199,17 @@ def _record(sc: Scenario, system):
 
 def component_plan(sc: Scenario, fmu_dir, name: str):
     """(parameters, inputs, outputs) of one component as the master will run it: what a
-    server needs to host it with the same configuration and signal layout."""
+    server needs to host it with the same configuration and signal layout (the run's
+    schedule, planned with ``name`` served elsewhere)."""
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
     system, experiment = scenario_system(sc, fmu_dir)
     if name not in system.components:
         raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
-    comps = {n: LocalFMU(n, s.source) for n, s in system.components.items()}
+    comps = [LocalFMU(n, s.source) for n, s in system.components.items()]
     run, win = sc.run, run_window(sc, system, experiment)
-    plan = Master(system, comps, step_size=win["step"], start=win["start"], stop=win["stop"], ordering=run.ordering,
-                  record=_record(sc, system), record_interval=win["record_interval"], served={name})
+    plan = schedule.build(system, {c.name: c.variables for c in comps}, [capabilities(c) for c in comps],
+                          run.ordering, _record(sc, system), rec_every(win["step"], win["record_interval"]),
+                          served={name})
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
 
 

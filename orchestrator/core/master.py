@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interrupt, stepplan
+from . import interrupt, schedule
 from .component import Component, SupportsStats
 from .errors import (
     ComponentError,
@@ -36,7 +36,8 @@ from .errors import (
 )
 from .observers import Progress, RealTimePacer, Recorder, StopOnSignal
 from .protocol import capabilities, terminate_all
-from .system import System, check, evaluation_plan, signal_flow_order
+from .schedule import Read
+from .system import System
 
 logger = logging.getLogger(__name__)
 
@@ -65,18 +66,28 @@ class Result:
         return self.data[:, 0]
 
 
+def check_window(ordering, step_size, start, stop, realtime=None) -> None:
+    """The run's ordering, step, time window and pacing, checked before anything is planned."""
+    if ordering not in ORDERINGS:
+        raise SystemDescriptionError(f"ordering: expected one of {ORDERINGS}, got {ordering!r}")
+    if not (step_size > 0 and stop > start):
+        raise SystemDescriptionError(f"step size/time: need step_size > 0 and stop > start, got "
+                                     f"step_size={step_size}, start={start}, stop={stop}")
+    if realtime is not None and not realtime > 0:
+        raise SystemDescriptionError(f"realtime: expected a factor > 0, got {realtime!r}")
+
+
+def rec_every(step_size, record_interval) -> int:
+    """Record every how many communication points."""
+    return 1 if record_interval is None else max(1, int(round(record_interval / step_size)))
+
+
 class Master:
     def __init__(self, system: System, components: dict, step_size: float, start: float = 0.0, stop: float = 150.0,
                  ordering: str = "jacobi", record="all", record_interval: float | None = None,
                  realtime: float | None = None, served=()):
-        if ordering not in ORDERINGS:
-            raise SystemDescriptionError(f"ordering: expected one of {ORDERINGS}, got {ordering!r}")
-        if not (step_size > 0 and stop > start):
-            raise SystemDescriptionError(f"step size/time: need step_size > 0 and stop > start, got "
-                                         f"step_size={step_size}, start={start}, stop={stop}")
+        check_window(ordering, step_size, start, stop, realtime)
         self.system, self.h, self.t0, self.t1, self.ordering = system, step_size, start, stop, ordering
-        if realtime is not None and not realtime > 0:
-            raise SystemDescriptionError(f"realtime: expected a factor > 0, got {realtime!r}")
         self.realtime = realtime  # None: as fast as possible; 1.0: each step paced to the wall clock
         self.names = list(system.components)
         missing = [n for n in self.names if n not in components]
@@ -85,99 +96,30 @@ class Master:
         self.comps: list[Component] = [components[n] for n in self.names]
         self.caps = [capabilities(c) for c in self.comps]  # resolved once (protocol.py)
         self.variables = {n: components[n].variables for n in self.names}
-        check(system, self.variables)
         self.n_steps = int(round((stop - start) / step_size))
-        rec_every = 1 if record_interval is None else max(1, int(round(record_interval / step_size)))
-        self.rec_every = rec_every
+        self.rec_every = rec_every(step_size, record_interval)
+        self.ended = None  # {"component", "time"} when a component ended the run
         # served elsewhere: the outputs it records cross with every step (whether this master
         # reaches it remotely, or plans for the server that hosts it: component_plan)
-        self.served = {n for n in self.names if system.components[n].remote} | set(served)
-        self.ended = None  # {"component", "time"} when a component ended the run
-        self._plan(record)
+        self.schedule = schedule.build(system, self.variables, self.caps, ordering, record, self.rec_every, served)
+        self._adopt(self.schedule)
+        for ci in self.schedule.undefer:  # it answers with the outputs after the step too
+            self.comps[ci].undefer()
+        for ci, n in enumerate(self.names):  # remote components bring recorded extras with a step
+            if self.schedule.extra[n] and self.caps[ci].plan_extras:
+                self.comps[ci].plan_extras(list(self.schedule.extra[n]), self.rec_every)
 
-    def _plan(self, record):
-        idx = {n: i for i, n in enumerate(self.names)}
-        inputs = {n: [] for n in self.names}
-        outputs = {n: [] for n in self.names}
-        for c in self.system.connections:
-            inputs[c.dst[0]].append(c.dst[1])
-            if c.src[1] not in outputs[c.src[0]]:
-                outputs[c.src[0]].append(c.src[1])
-            for end, (comp, var) in (("from", c.src), ("to", c.dst)):
-                vtype = self.variables[comp][var].type
-                if vtype != "Real" and not self.caps[idx[comp]].typed:
-                    raise SystemDescriptionError(
-                        f'connection "{c.src[0]}"."{c.src[1]}" -> "{c.dst[0]}"."{c.dst[1]}": {vtype} signal {end} '
-                        f"'{comp}', which is served remotely: only Real signals cross a transport")
-        record, extra = self._plan_record(record, outputs)
-        self._order_and_route(inputs, outputs, extra, record, idx)
-
-    def _plan_record(self, record, outputs):
-        """The recorded (component, output) list and, per component, the outputs read at
-        recording instants only (``extra``); the others join ``outputs``."""
-        extra = {n: [] for n in self.names}
-        connected = {c.src for c in self.system.connections}
-        if record == "all":
-            record = [(n, v) for n in self.names for v, info in self.variables[n].items() if info.causality == "output"]
-        for comp, var in record:
-            info = self.variables.get(comp, {}).get(var)
-            if info is None or info.causality != "output":
-                raise SystemDescriptionError(f"record: no output '{var}' in component '{comp}'")
-            if var in outputs[comp] or var in extra[comp]:
-                continue
-            # an output no input reads is read at recording instants only by a component that
-            # offers it (``lazy_outputs``: a local model then computes it only there); a served
-            # component sends its recorded Real outputs with every step
-            lazy = self.caps[self.names.index(comp)].lazy_outputs and comp not in self.served
-            if info.type != "Real" or ((comp, var) not in connected and lazy):
-                extra[comp].append(var)
-            else:
-                outputs[comp].append(var)
-        return record, extra
-
-    def _order_and_route(self, inputs, outputs, extra, record, idx):
-        # state-only outputs first (read apart from the others, see _split), then the others
-        # by the stage that computes them (each stage reads one range); within each, and for
-        # the inputs, value-reference order: a call's references are consecutive runs
-        stage_names, self._node_stage = evaluation_plan(self.system, self.variables, self.names)
-        for n in self.names:
-            var = self.variables[n]
-            outputs[n].sort(key=lambda v, n=n, var=var: (var[v].depends != (), self._node_stage.get((n, v), -1),
-                                                         var[v].vr))
-            inputs[n].sort(key=lambda v, var=var: var[v].vr)
-        self.inputs, self.outputs, self.extra = inputs, outputs, extra
-        self.record = [(n, v) for n, v in record]
-        # routes: per component, (source component index, source output position) per input;
-        # transforms: per component, (input position, function) for the connections that have one
-        self.routes, self.transforms = [], []
-        for n in self.names:
-            r, x = [], []
-            for j, inp in enumerate(inputs[n]):
-                c = next(c for c in self.system.connections if c.dst == (n, inp))
-                r.append((idx[c.src[0]], outputs[c.src[0]].index(c.src[1])))
-                if c.transform is not None:
-                    x.append((j, c.transform))
-            self.routes.append(r)
-            self.transforms.append(x)
-        self._compile_gather()
-        self.stages = [idx[n] for n in stage_names]
-        self.gs_order = [idx[n] for n in signal_flow_order(self.system, self.variables, self.names)] \
-            if self.ordering == "gauss-seidel" else list(range(len(self.names)))
-        self._plan_reads(outputs)
-        self._rec_map = []  # (component index, kind, position)
-        self._row_fn = self._row_plan = None
-        for comp, var in self.record:
-            ci = idx[comp]
-            if var in self.extra[comp]:
-                self._rec_map.append((ci, 1, self.extra[comp].index(var)))
-            else:
-                self._rec_map.append((ci, 0, self.outputs[comp].index(var)))
-        self.columns = ["time"] + [f"{c}.{v}" for c, v in self.record]
-        self.column_types = ["Real"] + [self.variables[c][v].type for c, v in self.record]
-        self.column_units = ["s"] + [self.variables[c][v].unit for c, v in self.record]
-
-    def _plan_reads(self, outputs):
-        stepplan.plan_reads(self, outputs)
+    def _adopt(self, sched):
+        """The schedule's facts the loop and the observers read."""
+        self.schedule = sched
+        self.inputs, self.outputs, self.extra = sched.inputs, sched.outputs, sched.extra
+        self.stages, self.record, self.columns = sched.stages, list(sched.record), sched.columns
+        self.column_types, self.column_units = list(sched.column_types), list(sched.column_units)
+        self._row = sched.row_getter()
+        self._row_extras = [(ci, list(sched.extra[sched.names[ci]]), sched.extra_offsets[ci],
+                             sched.extra_offsets[ci] + len(sched.extra[sched.names[ci]])) for ci in sched.row_extras]
+        # per component, its slice of the value buffer
+        self._span = [(o, o + len(sched.outputs[n])) for o, n in zip(sched.offsets, sched.names)]
 
     def setup(self, parameters: dict | None = None):
         """Set every component up (signals deferred as in :meth:`run`: a Ctrl-C here raises
@@ -186,25 +128,19 @@ class Master:
         with interrupt.guard():
             for n, comp in zip(self.names, self.comps):
                 params = {**self.system.components[n].parameters, **parameters.get(n, {})}
-                comp.setup(self.t0, self.t1, params, self.inputs[n], self.outputs[n])
+                comp.setup(self.t0, self.t1, params, list(self.inputs[n]), list(self.outputs[n]))
                 if interrupt.pending() is not None:
                     raise RunInterrupted(f"stopped by {interrupt.describe(interrupt.pending())} during setup "
                                          f"(at component '{n}')", interrupt.pending())
 
-    def row(self, t, outs):
-        """The recorded row at t: a list display over constant indices, compiled once per
-        recording plan (the partitioned master keeps a subset of it)."""
-        if self._row_fn is None or self._row_plan is not self._rec_map:
-            self._compile_row()
-        comps, extra, names = self.comps, self.extra, self.names
-        ex = {ci: comps[ci].get_extra(extra[names[ci]]) for ci in self._row_extras}
-        return self._row_fn(t, outs, ex)
-
-    def _compile_row(self):
-        items = [f"ex[{ci}][{p}]" if kind else f"outs[{ci}][{p}]" for ci, kind, p in self._rec_map]
-        self._row_fn = eval(f"lambda t, outs, ex: [t, {', '.join(items)}]", {}, {})  # noqa: S307 (ints only)
-        self._row_extras = sorted({ci for ci, kind, _ in self._rec_map if kind})
-        self._row_plan = self._rec_map
+    def row(self, t, buf):
+        """The recorded row at t: the extras read into the value buffer, then one itemgetter."""
+        comps = self.comps
+        for ci, names, a, b in self._row_extras:
+            buf[a:b] = comps[ci].get_extra(names)
+        if len(buf) != self.schedule.total:
+            raise self._misread(buf)
+        return [t, *self._row(buf)]
 
     def run(self, progress=None, sink=None, observers=()) -> Result:
         """Run from start to stop. Never raises for a failure during the run: the Result holds
@@ -233,6 +169,7 @@ class Master:
         """The co-simulation algorithm; (last communication point, error or None)."""
         h, t0, k = self.h, self.t0, 0
         self.k, self.ended = 0, None
+        self._pending = [None] * len(self.names)
         step = self._step_jacobi if self.ordering == "jacobi" else self._step_gauss_seidel
         try:
             for o in obs:
@@ -265,52 +202,35 @@ class Master:
         return k, None
 
     def _initial_outputs(self) -> list:
-        return [c.get_outputs() for c in self.comps]
+        buf = self.schedule.buffer()
+        for (a, b), c in zip(self._span, self.comps):
+            buf[a:b] = c.get_outputs()
+        return buf
 
-    def _compile_gather(self):
-        """Per component, a function outs -> its input values: a list display over constant
-        indices (with the transformations around their values), compiled once: no loop and no
-        unpacking per value in the hot path."""
-        self._gather = [self._gather_fn(ci) for ci in range(len(self.routes))]
-
-    def _gather_fn(self, ci, positions=None):
-        """outs -> the values of component ci's inputs at ``positions`` (default: all)."""
-        route = self.routes[ci]
-        positions = range(len(route)) if positions is None else positions
-        fns = dict(self.transforms[ci])
-        items = [f"x{j}(outs[{route[j][0]}][{route[j][1]}])" if j in fns else f"outs[{route[j][0]}][{route[j][1]}]"
-                 for j in positions]
-        used = {j: fns[j] for j in positions if j in fns}
-        args = "".join(f", x{j}=x{j}" for j in used)
-        code = f"lambda outs{args}: [{', '.join(items)}]"
-        return eval(code, {}, {f"x{j}": fn for j, fn in used.items()})  # noqa: S307 (ints only)
-
-    def _resolve_feedthrough(self, outs):
+    def _resolve_feedthrough(self, buf):
         """At a communication point: direct-feedthrough outputs in dependency order."""
-        comps, fused = self.comps, self._fused
-        last = self.k >= self.n_steps
-        for ci, read, a, b, sel, gather in self._stage_io:
-            if sel is None:
-                comps[ci].set_inputs(gather(outs))
-            elif sel:
-                comps[ci].set_inputs(gather(outs), sel)
+        comps, sched, span = self.comps, self.schedule, self._span
+        fused, last = sched.fused, self.k >= self.n_steps
+        for st in sched.stage_io:
+            ci = st.comp
+            st.inputs.apply(comps, buf)
             if fused[ci] and not last:  # evaluated at t_k and stepped to t_k+1 now
-                extra = self.extra[self.names[ci]] if self.k % self.rec_every == 0 else None
-                outs[ci], self._pending[ci] = comps[ci].eval_step(self.t0 + self.k * self.h, self.h, extra)
-                continue
-            if read == "range":
-                outs[ci][a:b] = comps[ci].get_range(a, b)
-            elif read == "all":
-                outs[ci] = comps[ci].get_outputs()
+                extra = list(sched.extra[sched.names[ci]]) if self.k % self.rec_every == 0 else None
+                o, e = span[ci]
+                buf[o:e], self._pending[ci] = comps[ci].eval_step(self.t0 + self.k * self.h, self.h, extra)
+            elif st.read is Read.RANGE:
+                o = span[ci][0]
+                buf[o + st.a:o + st.b] = comps[ci].get_range(st.a, st.b)
+            elif st.read is Read.ALL:
+                o, e = span[ci]
+                buf[o:e] = comps[ci].get_outputs()
 
-    def _step_jacobi(self, outs, t, h):
+    def _step_jacobi(self, buf, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
-        comps, fused = self.comps, self._fused
-        for ci, sel, gather in self._step_io:
-            if sel is None:
-                comps[ci].set_inputs(gather(outs))
-            else:
-                comps[ci].set_inputs(gather(outs), sel)
+        comps, sched, span = self.comps, self.schedule, self._span
+        fused = sched.fused
+        for io in sched.step_io:
+            io.apply(comps, buf)
         ended = None
         for ci, c in enumerate(comps):
             if fused[ci]:  # stepped in the resolution already
@@ -319,28 +239,41 @@ class Master:
                 c.step(t, h)
             except TerminationRequested as exc:  # the others still reach t + h
                 ended = ended or exc
-        for ci, read in enumerate(self._after_step):
+        for ci, read in enumerate(sched.after_step):
             if fused[ci]:
                 if self._pending[ci] is not None:  # None: deferred to its next exchange
-                    outs[ci] = self._pending[ci]
-            elif read == "all":
-                outs[ci] = comps[ci].get_outputs()
-            elif read is not None:  # the others follow in the resolution at t + h
-                outs[ci][:self._split[ci][0]] = comps[ci].get_state_outputs()
+                    o, e = span[ci]
+                    buf[o:e] = self._pending[ci]
+            elif read is Read.ALL:
+                o, e = span[ci]
+                buf[o:e] = comps[ci].get_outputs()
+            elif read is Read.STATE:  # the others follow in the resolution at t + h
+                o = span[ci][0]
+                buf[o:o + sched.split[ci][0]] = comps[ci].get_state_outputs()
+        if len(buf) != sched.total:
+            raise self._misread(buf)
         if ended is not None:
             raise ended
 
-    def _step_gauss_seidel(self, outs, t, h):
+    def _misread(self, buf):
+        """A component answered with more or fewer values than it has outputs (the value
+        buffer's length changed): the run stops rather than record shifted values."""
+        extra = len(buf) - self.schedule.total
+        return ComponentError("?", self.t0 + self.k * self.h, f"a component answered with {extra:+d} output values: "
+                              "its outputs do not match the ones it was set up with")
+
+    def _step_gauss_seidel(self, buf, t, h):
         """Components one after the other in signal-flow order, each reading its predecessors'."""
-        comps, gather = self.comps, self._gather
+        comps, sched, span = self.comps, self.schedule, self._span
         ended = None
-        for ci in self.gs_order:
-            comps[ci].set_inputs(gather[ci](outs))
+        for ci in sched.gs_order:
+            sched.all_inputs[ci].apply(comps, buf)
             try:
                 comps[ci].step(t, h)
             except TerminationRequested as exc:
                 ended = ended or exc
-            outs[ci] = comps[ci].get_outputs()
+            o, e = span[ci]
+            buf[o:e] = comps[ci].get_outputs()
         if ended is not None:
             raise ended
 

@@ -3,8 +3,9 @@ run without being part of the co-simulation algorithm. The master calls, in this
 
 - ``started(master)`` once, before the first communication point;
 - ``communication_point(k, t, outs)`` at every communication point t_k = t0 + k h, after the
-  direct-feedthrough outputs are resolved and before the step (``outs``: per component, the
-  values of its outputs in the order of ``master.outputs``); may raise a FormationError to stop;
+  direct-feedthrough outputs are resolved and before the step (``outs``: the value buffer of
+  :mod:`.schedule`, ``outs[master.schedule.port(component, output)]`` one output's value);
+  may raise a FormationError to stop;
 - ``stepped(k, t)`` after the step from t_k;
 - ``finished(error) -> dict | None`` once; what it returns goes into ``Result.stats``.
 """
@@ -52,16 +53,15 @@ def nonfinite_origin(master, outs, owners) -> str | None:
     whose inputs all come from finite outputs: where the value arose, not a component that
     passed it on (an attacker forwarding a controller's torque). None if each has a
     non-finite input (a loop) or the master does not say how its components connect."""
-    system, names, outputs = (getattr(master, a, None) for a in ("system", "names", "outputs"))
-    if system is None or names is None or outputs is None:
+    system, sched = getattr(master, "system", None), getattr(master, "schedule", None)
+    if system is None or sched is None:
         return None
-    index = {n: i for i, n in enumerate(names)}
     for owner in dict.fromkeys(owners):
         inputs = []
         for c in system.connections:
             (sc, sv), dc = c.src, c.dst[0]
-            if dc == owner and sc in index and sv in outputs.get(sc, ()):
-                inputs.append(outs[index[sc]][outputs[sc].index(sv)])
+            if dc == owner and sv in sched.outputs.get(sc, ()):
+                inputs.append(outs[sched.port(sc, sv)])
         if all(not isinstance(v, float) or math.isfinite(v) for v in inputs):
             return owner
     return None

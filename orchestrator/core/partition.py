@@ -31,12 +31,13 @@ import traceback
 
 import numpy as np
 
-from . import interrupt
+from . import interrupt, schedule
 from .component import LocalFMU, describe_fmu
 from .errors import ComponentError, FormationError, RunInterrupted, SystemDescriptionError
-from .master import Master, Result
+from .master import Master, Result, check_window, rec_every
 from .observers import Observer
-from .protocol import terminate_all
+from .protocol import capabilities, terminate_all
+from .schedule import Read, Schedule
 from .shm import Shared, SpinBarrier
 
 
@@ -44,17 +45,17 @@ class _Broken(FormationError):
     """Another worker stopped: this one stops at the barrier."""
 
 
-def waves(master: Master, part_of: list, stage_indices: bool = False) -> list:
-    """The resolution stages of ``master`` (component indices, global order) grouped into
+def waves(sched: Schedule, part_of: list, stage_indices: bool = False) -> list:
+    """The resolution stages of a schedule (component indices, global order) grouped into
     waves. A stage depends on the latest earlier stage of its own component and of every
     component that drives it; a dependency on another partition's stage puts it at least one
     wave later. Each stage goes into the latest wave its dependents allow (as late as
     possible): what no other partition waits for is resolved while the others resolve too.
     Each wave lists its stages' components, or with ``stage_indices`` the stages' indices."""
     drives = {}
-    for c in master.system.connections:
-        drives.setdefault(master.names.index(c.dst[0]), set()).add(master.names.index(c.src[0]))
-    stages = master.stages
+    for ci, routes in enumerate(sched.routes):
+        drives.setdefault(ci, set()).update(r.src for r in routes)
+    stages = sched.stages
     latest, deps = {}, []
     for j, cj in enumerate(stages):
         d = []
@@ -117,21 +118,16 @@ class _PartMaster(Master):
         self.local = [ci for ci, n in enumerate(self.names) if n in local]
         self.foreign = [ci for ci, n in enumerate(self.names) if n not in local]
         self.is_local = [n in local for n in self.names]
-        self.shared = Shared(self, array)
+        self.shared = Shared(self.schedule.size, array)
         self.barrier, self.stop_flag = barrier, stop_flag
-        self._waves = waves(self, part_of, stage_indices=True)
-        keep = [j for j, (c, _) in enumerate(self.record) if c in local]
-        self._rec_map = [self._rec_map[j] for j in keep]
-        self.record = [self.record[j] for j in keep]
-        self.columns = ["time"] + [self.columns[j + 1] for j in keep]
-        self.column_types = ["Real"] + [self.column_types[j + 1] for j in keep]
-        self.column_units = ["s"] + [self.column_units[j + 1] for j in keep]
+        self._waves = waves(self.schedule, part_of, stage_indices=True)
+        self._adopt(self.schedule.keep(local))  # it records its own components' columns
 
     def setup(self, parameters=None):
         for ci in self.local:
             n = self.names[ci]
-            self.comps[ci].setup(self.t0, self.t1, dict(self.system.components[n].parameters), self.inputs[n],
-                                 self.outputs[n])
+            self.comps[ci].setup(self.t0, self.t1, dict(self.system.components[n].parameters), list(self.inputs[n]),
+                                 list(self.outputs[n]))
 
     def sync(self):
         try:
@@ -139,72 +135,67 @@ class _PartMaster(Master):
         except threading.BrokenBarrierError:
             raise _Broken("another worker stopped") from None
 
-    def _publish(self, r, ci, outs, read, a, b):
+    def _span_of(self, ci, read, a, b):
+        o, e = self._span[ci]
+        if read is Read.RANGE:
+            return o + a, o + b
+        if read is Read.STATE:
+            return o, o + self.schedule.split[ci][0]
+        return (o, e) if read is Read.ALL else (o, o)
+
+    def _publish(self, r, ci, buf, read, a=0, b=0):
         """A local component's read of the plan (as the single process makes it), published."""
         comp = self.comps[ci]
-        if read == "range":
-            values = comp.get_range(a, b)
-            outs[ci][a:b] = values
-            self.shared.put(r, ci, values, a)
-        elif read == "state":
-            values = comp.get_state_outputs()
-            outs[ci][:len(values)] = values
-            self.shared.put(r, ci, values, 0)
-        elif read == "all":
-            values = outs[ci] = list(comp.get_outputs())
-            self.shared.put(r, ci, values, 0)
+        if read is Read.NONE:
+            return
+        values = comp.get_range(a, b) if read is Read.RANGE else comp.get_state_outputs() if read is Read.STATE \
+            else comp.get_outputs()
+        lo, hi = self._span_of(ci, read, a, b)
+        buf[lo:hi] = values
+        self.shared.put(r, lo, values)
 
-    def _fetch(self, r, ci, outs, read, a, b):
+    def _fetch(self, r, ci, buf, read, a=0, b=0):
         """The same values of another worker's component, from the shared buffer."""
-        if read == "range":
-            outs[ci][a:b] = self.shared.get(r, ci, a, b)
-        elif read == "state":
-            outs[ci][:self._split[ci][0]] = self.shared.get(r, ci, 0, self._split[ci][0])
-        elif read == "all":
-            outs[ci] = self.shared.get(r, ci, 0, len(self.outputs[self.names[ci]]))
+        if read is not Read.NONE:
+            lo, hi = self._span_of(ci, read, a, b)
+            buf[lo:hi] = self.shared.get(r, lo, hi)
 
     def _initial_outputs(self):
-        outs = [None] * len(self.comps)
+        buf = self.schedule.buffer()
         for ci in self.local:
-            self._publish(0, ci, outs, "all", 0, 0)
+            self._publish(0, ci, buf, Read.ALL)
         self.sync()
         for ci in self.foreign:
-            self._fetch(0, ci, outs, "all", 0, 0)
-        return outs
+            self._fetch(0, ci, buf, Read.ALL)
+        return buf
 
-    def _resolve_feedthrough(self, outs):
-        r, io, comps = self.k, self._stage_io, self.comps
+    def _resolve_feedthrough(self, buf):
+        r, io, comps = self.k, self.schedule.stage_io, self.comps
         for wave in self._waves:
             for j in wave:
-                ci, read, a, b, sel, gather = io[j]
-                if self.is_local[ci]:
-                    if sel is None:
-                        comps[ci].set_inputs(gather(outs))
-                    elif sel:
-                        comps[ci].set_inputs(gather(outs), sel)
-                    self._publish(r, ci, outs, read, a, b)
+                st = io[j]
+                if self.is_local[st.comp]:
+                    st.inputs.apply(comps, buf)
+                    self._publish(r, st.comp, buf, st.read, st.a, st.b)
             self.sync()
             for j in wave:
-                ci, read, a, b, _, _ = io[j]
-                if not self.is_local[ci]:
-                    self._fetch(r, ci, outs, read, a, b)
+                st = io[j]
+                if not self.is_local[st.comp]:
+                    self._fetch(r, st.comp, buf, st.read, st.a, st.b)
 
-    def _step_jacobi(self, outs, t, h):
+    def _step_jacobi(self, buf, t, h):
         comps, r = self.comps, self.k + 1
-        for ci, sel, gather in self._step_io:
-            if self.is_local[ci]:
-                if sel is None:
-                    comps[ci].set_inputs(gather(outs))
-                else:
-                    comps[ci].set_inputs(gather(outs), sel)
+        for io in self.schedule.step_io:
+            if self.is_local[io.comp]:
+                io.apply(comps, buf)
         for ci in self.local:
             comps[ci].step(t, h)
-        after = self._after_step
+        after = self.schedule.after_step
         for ci in self.local:
-            self._publish(r, ci, outs, after[ci], 0, 0)
+            self._publish(r, ci, buf, after[ci])
         self.sync()
         for ci in self.foreign:
-            self._fetch(r, ci, outs, after[ci], 0, 0)
+            self._fetch(r, ci, buf, after[ci])
 
 
 class _StopFlag(Observer):
@@ -289,14 +280,17 @@ class PartitionedMaster:
             if spec.remote:
                 raise SystemDescriptionError(f"processes > 1: component '{n}' is served remotely; partitions run "
                                              f"local FMUs only")
-        proxies = {n: _Proxy(n, s.source) for n, s in system.components.items()}
+        proxies = [_Proxy(n, s.source) for n, s in system.components.items()]
         self.kw = dict(step_size=step_size, start=start, stop=stop, ordering=ordering, record=record,
                        record_interval=record_interval)
-        plan = Master(system, proxies, **self.kw)  # the checks and the schedule, before any process starts
+        check_window(ordering, step_size, start, stop)  # the checks and the schedule, before any process starts
+        plan = schedule.build(system, {p.name: p.variables for p in proxies}, [capabilities(p) for p in proxies],
+                              ordering, record, rec_every(step_size, record_interval))
         self.system, self.groups, self.columns = system, [list(g) for g in groups], plan.columns
-        self.column_types, self.column_units, self.n_steps = plan.column_types, plan.column_units, plan.n_steps
+        self.column_types, self.column_units = list(plan.column_types), list(plan.column_units)
+        self.n_steps = int(round((stop - start) / step_size))
         self.part_of = [next(i for i, g in enumerate(self.groups) if n in g) for n in plan.names]
-        self.size = sum(len(plan.outputs[n]) for n in plan.names)
+        self.size = plan.size
         self.procs = []
 
     def setup(self, parameters=None):

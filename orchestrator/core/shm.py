@@ -47,20 +47,15 @@ class SpinBarrier:
 
 
 class Shared:
-    """Output values of every component in two buffers (communication point k: k mod 2)."""
+    """Output values of every component in two buffers (communication point k: k mod 2), at
+    their positions in the value buffer (:mod:`.schedule`)."""
 
-    def __init__(self, master, array):
-        self.offset, n = [], 0
-        for name in master.names:
-            self.offset.append(n)
-            n += len(master.outputs[name])
-        self.size = n
-        self.buf = np.frombuffer(array, dtype=np.float64).reshape(2, max(n, 1))
+    def __init__(self, size, array):
+        self.size = size  # the outputs of a schedule's value buffer (its positions are theirs here)
+        self.buf = np.frombuffer(array, dtype=np.float64).reshape(2, max(size, 1))
 
-    def put(self, r, ci, values, start=0):
-        o = self.offset[ci] + start
-        self.buf[r % 2, o:o + len(values)] = values
+    def put(self, r, start, values):
+        self.buf[r % 2, start:start + len(values)] = values
 
-    def get(self, r, ci, start, stop):
-        o = self.offset[ci]
-        return self.buf[r % 2, o + start:o + stop].tolist()
+    def get(self, r, start, stop):
+        return self.buf[r % 2, start:stop].tolist()

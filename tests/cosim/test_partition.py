@@ -50,7 +50,7 @@ def test_partitions_keep_subtrees_together_and_waves_wait_only_for_their_roots(f
 
     m = Master(system, {n: _Proxy(n, s.source) for n, s in system.components.items()}, 0.01, record=[])
     part_of = [0 if n in groups[0] else 1 for n in m.names]
-    w = waves(m, part_of)
+    w = waves(m.schedule, part_of)
     assert sum(len(x) for x in w) == len(m.stages) and len(w) == 2
     assert {m.names[ci].split(".")[0] for ci in w[0]} == {"leader"}  # f2 waits for its leader only
 
