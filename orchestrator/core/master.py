@@ -171,6 +171,7 @@ class Master:
         self.k, self.ended = 0, None
         self._pending = [None] * len(self.names)
         step = self._step_jacobi if self.ordering == "jacobi" else self._step_gauss_seidel
+        total = self.schedule.total
         try:
             for o in obs:
                 o.started(self)
@@ -189,6 +190,8 @@ class Master:
                 except TerminationRequested as exc:
                     self._terminated(exc, k, outs, obs)
                     return k + 1, None
+                if len(outs) != total:
+                    raise self._misread(outs)
                 for o in obs:
                     o.stepped(k, t)
         except RunInterrupted as exc:
@@ -250,8 +253,6 @@ class Master:
             elif read is Read.STATE:  # the others follow in the resolution at t + h
                 o = span[ci][0]
                 buf[o:o + sched.split[ci][0]] = comps[ci].get_state_outputs()
-        if len(buf) != sched.total:
-            raise self._misread(buf)
         if ended is not None:
             raise ended
 

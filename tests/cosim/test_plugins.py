@@ -36,8 +36,8 @@ def test_plugin_transport_runs_a_scenario_bit_for_bit(toy_installed, fmu_dir, tm
     assert toy.result.stats["remote"]["leader.ctrl"]["calls"] > 600
 
 
-@pytest.mark.parametrize("caps", [(), ("split_reads",), ("lazy_outputs",), ("typed",),
-                                  ("split_reads", "lazy_outputs", "typed")])
+@pytest.mark.parametrize("caps", [(), ("split_reads",), ("lazy_outputs",), ("typed",), ("fusable",),
+                                  ("fusable", "deferred_step"), ("split_reads", "lazy_outputs", "typed")])
 def test_the_component_contract_minimal_and_with_each_capability(toy_installed, fmu_dir, tmp_path, caps):
     """The toy implements the required methods only, then each optional capability of
     orchestrator/core/protocol.py: the numbers are the local run's, bit for bit; the master
@@ -53,6 +53,12 @@ def test_the_component_contract_minimal_and_with_each_capability(toy_installed, 
     for name in ("leader.ctrl", "f1.plant"):
         methods = set(toy.result.stats["remote"][name]["methods"])
         assert ({"get_range", "get_state_outputs"} & methods != set()) == ("split_reads" in caps), (name, methods)
+    fused = {n for n in ("leader.ctrl", "f1.plant") if "eval_step" in toy.result.stats["remote"][n]["methods"]}
+    # the plant is staged twice (its acceleration waits for the torque, its separation for the
+    # leader's pose): only the controller evaluates and steps in one exchange
+    assert fused == ({"leader.ctrl"} if "fusable" in caps else set()), fused
+    # deferred: its readers set their inputs apart, so it answers before it steps (no undefer)
+    assert "undefer" not in toy.result.stats["remote"]["leader.ctrl"]["methods"]
     bare = type("Bare", (Component,), {"split_reads": True})()  # a flag without its methods is no capability
     assert capabilities(bare) == Capabilities()
 

@@ -197,3 +197,16 @@ def test_the_failure_line_reads_back_what_was_written():
         assert got == {"model": "ReferenceCart", "instance": "cart 1", "call": call,
                        "t": "0.125", "error": type(exc).__name__, "message": message}, got
     assert parse_failure("an FMU of another tool said: failed in doStep") is None and parse_failure("") is None
+
+
+def test_a_component_answering_with_more_outputs_than_it_has_stops_the_run():
+    """The value buffer keeps its length: an answer with one value too many is the run's error,
+    not values shifted into the next component's columns."""
+    class Chatty(Source):
+        def get_outputs(self):
+            return [float(self.k)] * (2 if self.k >= 3 else 1)
+
+    res = run(*chain(Chatty("src"), Gain("g", state=True)), stop=1.0)
+    assert isinstance(res.error, ComponentError) and "+1 output values" in str(res.error)
+    assert res.steps == 2 and len(res.time) == 3  # the rows before it, values unshifted
+    assert list(res.column("src.y")) == [0.0, 1.0, 2.0]

@@ -2,7 +2,8 @@
 thread of this process and every value crosses a queue, as if it were remote. It implements
 the minimal component contract (orchestrator/core/protocol.py); ``capabilities = [...]``
 switches on optional ones: ``split_reads`` (with the methods it promises), ``lazy_outputs``,
-``typed``."""
+``typed``, ``fusable`` (evaluate and step in one exchange), ``deferred_step`` (answer before
+the step, the outputs after it with the next exchange; with ``undefer``)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from orchestrator.core import checks
 from orchestrator.core.component import Component, LocalFMU
 from orchestrator.core.transports import Transport
 
-CAPABILITIES = ("split_reads", "lazy_outputs", "typed")
+CAPABILITIES = ("split_reads", "lazy_outputs", "typed", "fusable", "deferred_step")
 
 
 def _capabilities(v, where, err):
@@ -40,6 +41,7 @@ class ToyRemote(Component):
         self._fmu = LocalFMU(name, spec.source)
         self.variables = self._fmu.variables
         self.calls = 0
+        self._extra_at = None  # (names, values) brought by the last exchange (ToyFused), at its instant
         self._rq, self._aq = queue.Queue(), queue.Queue()
         self._worker = threading.Thread(target=self._serve, daemon=True)
         self._worker.start()
@@ -50,11 +52,14 @@ class ToyRemote(Component):
             if method is None:
                 return
             try:
-                self._aq.put((True, getattr(self._fmu, method)(*args)))
+                fn = args[0] if method == "eval_step" else getattr(self._fmu, method)
+                self._aq.put((True, fn() if method == "eval_step" else fn(*args)))
             except BaseException as exc:
                 self._aq.put((False, exc))
 
     def _call(self, method, *args):
+        if method != "get_extra":
+            self._extra_at = None  # extras brought by an exchange hold until the next call
         self.calls += 1
         self.methods.add(method)
         self._rq.put((method, args))
@@ -76,6 +81,8 @@ class ToyRemote(Component):
         return list(self._call("get_outputs"))
 
     def get_extra(self, names):
+        if self._extra_at is not None and self._extra_at[0] == list(names):
+            return self._extra_at[1]
         return self._call("get_extra", names)
 
     def terminate(self):
@@ -98,8 +105,36 @@ class ToySplit(ToyRemote):
         return list(self._call("get_range", a, b))
 
 
+class ToyFused(ToyRemote):
+    """The method ``fusable`` promises (orchestrator.core.protocol.EvalStep), and with
+    ``deferred_step`` an answer before the step (DeferredStep, Undefer)."""
+
+    def __init__(self, name, spec, options):
+        super().__init__(name, spec, options)
+        self.fusable = True
+        self._defer = "deferred_step" in options.capabilities
+
+    def undefer(self):
+        self.methods.add("undefer")
+        self._defer = False
+
+    def eval_step(self, t, h, extra=None):
+        defer, fmu = self._defer, self._fmu
+
+        def exchange():  # one request: the outputs (and extras) at t, the step, maybe the outputs after it
+            now = list(fmu.get_outputs())
+            extras = list(fmu.get_extra(extra)) if extra else None
+            fmu.step(t, h)
+            return now, extras, None if defer else list(fmu.get_outputs())
+        now, extras, after = self._call("eval_step", exchange)
+        self._extra_at = (list(extra), extras) if extra else None
+        return now, after
+
+
 def _remote(name, spec, system_name, options, index):
-    return (ToySplit if "split_reads" in options.capabilities else ToyRemote)(name, spec, options)
+    caps = options.capabilities
+    kind = ToyFused if {"fusable", "deferred_step"} & set(caps) else ToySplit if "split_reads" in caps else ToyRemote
+    return kind(name, spec, options)
 
 
 TRANSPORT = Transport("toy", ToyOptions, _remote,
