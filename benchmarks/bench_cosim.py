@@ -24,7 +24,8 @@ from formation_law.params import AttackParams
 from orchestrator.core.master import Master
 from orchestrator.core.partition import PartitionedMaster
 from orchestrator.formation import formation_system, tree_depth, tree_parents
-from orchestrator.runner import _record, ensure_fmus, make_components, partitions, run_scenario
+from orchestrator.profile import profile_of
+from orchestrator.runner import ensure_fmus, make_components, partitions, run_scenario
 from orchestrator.scenario import load_scenario, resolve
 
 
@@ -44,7 +45,8 @@ def direct(parents, duration, attacks=None):
 
 
 def cosim(system, sc, duration, processes):
-    kw = dict(step_size=0.01, start=0.0, stop=duration, record=_record(sc, system), record_interval=0.05)
+    kw = dict(step_size=0.01, start=0.0, stop=duration, record=profile_of(system).record(sc, system),
+              record_interval=0.05)
     if processes == 1:
         m = Master(system, make_components(system), **kw)
     else:

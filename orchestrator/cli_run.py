@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .core import interrupt
 from .core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+from .profile import headline
 
 
 class Progress:
@@ -154,16 +155,8 @@ def folder_summaries(out: Path):
 
 
 def _outcome(oc) -> str:
-    s = oc.summary or {}
-    text = _alarms(s) if "robots" in s else f"{len(oc.result.columns) - 1} outputs recorded"
+    text = headline(oc.summary, oc.result)
     ended = oc.result.stats.get("ended_by")
     if ended:
         text += f"; ended at t={ended['time']:.6g} s at the request of '{ended['component']}'"
     return text
-
-
-def _alarms(summary) -> str:
-    robots = summary["robots"].items()
-    alarms = ", ".join(f"{r} {i['alarm_time']:.2f}" for r, i in robots if i["alarm_time"] is not None) or "none"
-    aux = ", ".join(f"{r} {i['aux_alarm_time']:.2f}" for r, i in robots if i["aux_alarm_time"] is not None) or "none"
-    return f"alarms: {alarms}; aux alarms: {aux}"

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.names import ATTACKER, AUX, CART, CTRL, ROLES, component
+from fmus.names import ATTACKER, CART, ROLES, component
 
-from .analysis import default_record, generic_summary, is_formation, leader_of, residual_record, robots_of, summarize
-from .core import checks, interrupt, schedule, transports
+from .analysis import leader_of, robots_of
+from .core import checks, interrupt, schedule
 from .core.component import LocalFMU, describe_fmu
 from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from .core.master import Master, Result, rec_every
@@ -31,7 +31,7 @@ from .core.results import (
 from .core.ssp import read_ssp
 from .core.transports import parse_options
 from .formation import formation_system, robot_names, tree_parents
-from .report import figures, system_figures
+from .profile import profile_of
 from .run_files import run_metadata
 from .run_files import write_parquet as _write_parquet
 from .scenario import Scenario
@@ -67,6 +67,13 @@ def ensure_fmus(fmu_dir=None) -> Path:
 def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
     """The scenario's system with its attacks, thresholds and mitigation applied;
     ``portable`` (True/False) overrides the scenario's ``[formation] portable``."""
+    system, experiment, _ = prepare(sc, fmu_dir, portable)
+    return system, experiment
+
+
+def prepare(sc: Scenario, fmu_dir, portable: bool | None = None):
+    """(system, experiment, profile): the scenario's system, its DefaultExperiment, and the
+    profile chosen for it once (:mod:`.profile`), whose parameters are applied."""
     if sc.system is not None:
         system, experiment = read_ssp(sc.system)
     else:
@@ -95,32 +102,27 @@ def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
         if comp not in system.components:
             raise ScenarioError(f'{sc.path}: [remote."{comp}"]: no component named {comp!r} in the system')
         system.components[comp].remote = {**(system.components[comp].remote or {}), **spec}
-    for r in robots if is_formation(system) else ():
-        ctrl, aux = component(r, CTRL), component(r, AUX)
-        if ctrl in system.components:
-            system.components[ctrl].parameters.update({
-                "detector.threshold": sc.detector.threshold, "detector.arm_time": sc.detector.arm_time,
-                "mitigation.enable": sc.mitigation.enable, "mitigation.delay": sc.mitigation.delay})
-        if aux in system.components:
-            system.components[aux].parameters.update({
-                "aux.threshold": sc.aux_detector.threshold, "aux.arm_time": sc.aux_detector.arm_time})
+    profile = profile_of(system)
+    for comp, values in profile.parameters(sc, system).items():
+        system.components[comp].parameters.update(values)
     for name, value in sc.overrides:
         comp = max((c for c in system.components if name.startswith(c + ".")), key=len, default=None)
         if comp is None:
             raise ScenarioError(f"--set {name}={value}: no component of {sc.name} starts {name!r} (components: "
                                 f"{', '.join(system.components)})")
         system.components[comp].parameters[name[len(comp) + 1:]] = value
-    return system, experiment
+    return system, experiment, profile
 
 
-def run_window(sc: Scenario, system, experiment: dict) -> dict:
+def run_window(sc: Scenario, system, experiment: dict, profile=None) -> dict:
     """start, stop and step of a run: the scenario's [run] where it sets them, else the
     system's DefaultExperiment, else (step) the smallest default step of its FMUs, else the
     [run] defaults."""
+    every_point = (profile or profile_of(system)).every_point
     window = {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step,
               # a formation: its figures' interval; any other system: every communication point
               "record_interval": sc.run.record_interval
-              if is_formation(system) or "record_interval" in sc.run_given else None}
+              if not every_point or "record_interval" in sc.run_given else None}
     if sc.system is None:
         return window
     given = sc.run_given
@@ -180,35 +182,18 @@ def partitions(system, n: int) -> list:
     return groups
 
 
-def _record(sc: Scenario, system):
-    """What the master records: the formation's figures of merit, or for any other system
-    (or ``[run] record = "all"``) every output."""
-    if not is_formation(system) or sc.run.record == "all":
-        return "all"
-    rec = default_record(system) + (residual_record(system) if sc.run.record == "detectors" else [])
-    # outputs a transport adds (the drives' feedback age, say): recorded where it serves a component
-    for name, spec in system.components.items():
-        kind = (spec.remote or {}).get("transport")
-        if kind:  # checked when the scenario was read
-            rec += [(name, v) for v in transports.get(kind, f"component '{name}'").outputs]
-    # under a covert attack, what the robot believes: the sensors the attacker reports
-    rec += [(component(a.robot, ATTACKER), f"sensor_out.{c}") for a in sc.attacks if a.type == "covert"
-            for c in ("x", "y") if component(a.robot, ATTACKER) in system.components]
-    return rec
-
-
 def component_plan(sc: Scenario, fmu_dir, name: str):
     """(parameters, inputs, outputs) of one component as the master will run it: what a
     server needs to host it with the same configuration and signal layout (the run's
     schedule, planned with ``name`` served elsewhere)."""
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
-    system, experiment = scenario_system(sc, fmu_dir)
+    system, experiment, profile = prepare(sc, fmu_dir)
     if name not in system.components:
         raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
     comps = [LocalFMU(n, s.source) for n, s in system.components.items()]
-    run, win = sc.run, run_window(sc, system, experiment)
+    run, win = sc.run, run_window(sc, system, experiment, profile)
     plan = schedule.build(system, {c.name: c.variables for c in comps}, [capabilities(c) for c in comps],
-                          run.ordering, _record(sc, system), rec_every(win["step"], win["record_interval"]),
+                          run.ordering, profile.record(sc, system), rec_every(win["step"], win["record_interval"]),
                           served={name})
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
 
@@ -243,14 +228,15 @@ class Outcome:
     out_dir: Path
     system: object = None
     error: BaseException | None = None
+    profile: object = None  # the profile chosen for the system (:mod:`.profile`)
 
 
-def _records(res, system, sc, meta, stage) -> dict:
+def _records(res, system, profile, sc, meta, stage) -> dict:
     """metadata.json and summary.json of a run, into the staging folder. A Ctrl-C or SIGTERM
     while they are written waits until they are (then the command stops before the figures):
     what was computed is never left without its summary."""
     with interrupt.guard():
-        summary = _write_records(res, system, sc, meta, stage)
+        summary = _write_records(res, system, profile, sc, meta, stage)
         got = interrupt.pending()
     if got is not None:
         raise RunInterrupted(f"stopped by {interrupt.describe(got)} after the run had finished (results and "
@@ -258,13 +244,12 @@ def _records(res, system, sc, meta, stage) -> dict:
     return summary
 
 
-def _figures(res, system, sc, meta, summary, folder) -> list:
+def _figures(res, system, profile, sc, meta, summary, folder) -> list:
     """The figures of a published run, drawn into its folder (after the results are out)."""
     if len(res.time) <= 1:
         return []
     try:
-        draw = figures if is_formation(system) else system_figures
-        return draw(res, system, sc, Path(folder) / "figures")
+        return profile.figures(res, system, sc, Path(folder) / "figures")
     except RunInterrupted as exc:  # an interrupt while drawing: the results are kept, the command stops
         exc.args = (f"{exc} while drawing the figures (the run had finished)",)
         raise
@@ -275,7 +260,7 @@ def _figures(res, system, sc, meta, summary, folder) -> list:
         return []
 
 
-def _write_records(res, system, sc, meta, stage) -> dict:
+def _write_records(res, system, profile, sc, meta, stage) -> dict:
     meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
         res.error, RunInterrupted) else "error"
     meta["error"] = None if res.error is None else str(res.error)
@@ -290,7 +275,7 @@ def _write_records(res, system, sc, meta, stage) -> dict:
         summary = {"scenario": sc.name, "title": sc.title, "status": meta["status"], "error": meta["error"],
                    "simulated_until": float(res.time[-1]) if len(res.time) else None}
     else:
-        summary = summarize(res, system, sc) if is_formation(system) else generic_summary(res, system, sc)
+        summary = profile.summary(res, system, sc)
         summary["status"] = meta["status"]
         summary["compare"] = sc.compare
         summary["stats"] = res.stats
@@ -346,11 +331,11 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
         if importlib.util.find_spec("pyarrow") is None:
             raise ScenarioError(f"{sc.name}: results as Parquet need pyarrow: pip install 'formation-cosim[campaign]'")
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
-    system, experiment = scenario_system(sc, fmu_dir, portable)
-    run, window = sc.run, run_window(sc, system, experiment)
+    system, experiment, profile = prepare(sc, fmu_dir, portable)
+    run, window = sc.run, run_window(sc, system, experiment, profile)
     out_dir = Path(out_dir)
     kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,
-              record=_record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
+              record=profile.record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
     master = _master(system, components, run.processes, kw)
     meta = run_metadata(sc, system, experiment, window)
     stage = staging_dir(out_dir)
@@ -359,10 +344,10 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
         if isinstance(res.error, ResultsError):
             raise res.error
         try:
-            summary = _records(res, system, sc, meta, stage)
+            summary = _records(res, system, profile, sc, meta, stage)
         except RunInterrupted as exc:  # the results and summary are complete
             publish(stage, out_dir)
-            return Outcome(sc, _read_summary(out_dir), res, [], out_dir, system, exc)
+            return Outcome(sc, _read_summary(out_dir), res, [], out_dir, system, exc, profile)
         publish(stage, out_dir)
     except ResultsError as exc:  # named for the user's folder, never the staging folder
         discard(stage)
@@ -372,12 +357,13 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
         discard(stage)
         raise
     try:  # the results are published: the figures go into the published folder
-        figs = _figures(res, system, sc, meta, summary, out_dir) if make_figures else []
+        figs = _figures(res, system, profile, sc, meta, summary, out_dir) if make_figures else []
     except RunInterrupted as exc:
-        return Outcome(sc, summary, res, [], out_dir, system, exc)
+        return Outcome(sc, summary, res, [], out_dir, system, exc, profile)
     except FiguresNotWritten as exc:  # the results are kept, with status "error"
-        return Outcome(sc, _read_summary(out_dir), res, [], out_dir, system, ResultsError(f"{out_dir}: {exc}"))
-    return Outcome(sc, summary, res, figs, out_dir, system, res.error)
+        error = ResultsError(f"{out_dir}: {exc}")
+        return Outcome(sc, _read_summary(out_dir), res, [], out_dir, system, error, profile)
+    return Outcome(sc, summary, res, figs, out_dir, system, res.error, profile)
 
 
 def run_scenario(*args, **kw) -> Outcome:
