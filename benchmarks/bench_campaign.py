@@ -38,9 +38,9 @@ runs = 2
 
 
 def main():
-    from orchestrator.campaign import load_campaign
-    from orchestrator.campaign_run import run_campaign
-    from orchestrator.runner import ensure_fmus
+    from orchestrator.campaign.execute import run_campaign
+    from orchestrator.campaign.plan import load_campaign
+    from orchestrator.run.runner import ensure_fmus
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=40)

@@ -22,8 +22,8 @@ from bridges.common import HostedComponent
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.master import Master
 from orchestrator.core.system import ComponentSpec
-from orchestrator.formation import leader_pair_system
-from orchestrator.runner import ensure_fmus
+from orchestrator.model.formation import leader_pair_system
+from orchestrator.run.runner import ensure_fmus
 
 
 def raw_rtt(interface, channel, n=2000, k_out=1, k_back=1):

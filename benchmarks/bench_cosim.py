@@ -23,10 +23,10 @@ from formation_law.direct import DirectFormation
 from formation_law.params import AttackParams
 from orchestrator.core.master import Master
 from orchestrator.core.partition import PartitionedMaster
-from orchestrator.formation import formation_system, tree_depth, tree_parents
-from orchestrator.profile import profile_of
-from orchestrator.runner import ensure_fmus, make_components, partitions, run_scenario
-from orchestrator.scenario import load_scenario, resolve
+from orchestrator.model.formation import formation_system, tree_depth, tree_parents
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.profile import profile_of
+from orchestrator.run.runner import ensure_fmus, make_components, partitions, run_scenario
 
 
 def branching_for(n, depth=3):

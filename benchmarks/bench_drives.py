@@ -49,8 +49,8 @@ def lockstep(fmu_dir, duration, steps):
 def free_running(fmu_dir, duration, steps):
     from orchestrator.core.component import LocalFMU
     from orchestrator.core.master import Master
-    from orchestrator.formation import leader_pair_system
-    from orchestrator.runner import make_components
+    from orchestrator.model.formation import leader_pair_system
+    from orchestrator.run.runner import make_components
 
     def run(remote):
         s = leader_pair_system(fmu_dir, {}, {"init.theta_R": 0.0})
@@ -95,7 +95,7 @@ def free_running(fmu_dir, duration, steps):
 
 
 def main(argv=None):
-    from orchestrator.runner import ensure_fmus
+    from orchestrator.run.runner import ensure_fmus
     from scripts.netns import available, in_namespace
 
     argv = sys.argv[1:] if argv is None else argv

@@ -25,7 +25,7 @@ def rig(port, duration, fmus):
     import can
 
     from bridges.gateway import CanGateway
-    from orchestrator.runner import ensure_fmus
+    from orchestrator.run.runner import ensure_fmus
     from tests.bridges.test_can import channel, serve_f1_ctrl
 
     chan = channel()
@@ -65,7 +65,7 @@ def raw_rtt(port, n=2000):
 
 
 def main():
-    from orchestrator.runner import ensure_fmus, run_scenario
+    from orchestrator.run.runner import ensure_fmus, run_scenario
     from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
     from tests.helpers import free_port
 

@@ -30,8 +30,8 @@ from bridges.zenoh import ZenohRemote, ZenohServer, zenoh_config
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.master import Master
 from orchestrator.core.system import ComponentSpec
-from orchestrator.formation import leader_pair_system
-from orchestrator.runner import ensure_fmus
+from orchestrator.model.formation import leader_pair_system
+from orchestrator.run.runner import ensure_fmus
 
 
 def _echo_peer(port, ready, stop):

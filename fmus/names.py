@@ -1,5 +1,5 @@
 """The names of this project's components and signals, defined once. The FMU variable tables
-(``fmus/sources``), the formation wiring (``orchestrator/formation.py``) and the analysis use
+(``fmus/sources``), the formation wiring (``orchestrator/model/formation.py``) and the analysis use
 these; each variable's unit and description stay in its FMU's table.
 
 A robot's components are ``<robot>.<role>`` (``leader.plant``, ``f1.ctrl``); variables are

@@ -158,7 +158,7 @@ def main(argv=None) -> int:
     if args.fmus:
         fmus = Path(args.fmus)
     else:
-        from orchestrator.runner import ensure_fmus
+        from orchestrator.run.runner import ensure_fmus
 
         fmus = ensure_fmus()
     fmu_args = ["--fmus", str(fmus)]

@@ -270,7 +270,7 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             return 2
         return in_namespace(__file__, argv)
-    from orchestrator.runner import ensure_fmus
+    from orchestrator.run.runner import ensure_fmus
 
     fmus = str(ensure_fmus(a.fmus))
     drives, only = a.drives.split(","), a.only.split(",")

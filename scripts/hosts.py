@@ -25,10 +25,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from fmus.build import MODELS  # noqa: E402
-from orchestrator.hostcheck import compare  # noqa: E402
-from orchestrator.runner import ensure_fmus  # noqa: E402
-from orchestrator.scenario import shipped_scenarios  # noqa: E402
-from orchestrator.thirdparty import HOSTS, installed_hosts, run_fmucheck  # noqa: E402
+from orchestrator.model.scenario import shipped_scenarios  # noqa: E402
+from orchestrator.run.hostcheck import compare  # noqa: E402
+from orchestrator.run.runner import ensure_fmus  # noqa: E402
+from orchestrator.run.thirdparty import HOSTS, installed_hosts, run_fmucheck  # noqa: E402
 
 
 def _fmt(alarms: dict) -> str:

@@ -149,7 +149,7 @@ def main(argv=None) -> int:
             print("late_start: the CAN sides run in a network namespace: needs root and iproute2", file=sys.stderr)
             return 2
         return in_namespace(__file__, argv)
-    from orchestrator.runner import ensure_fmus
+    from orchestrator.run.runner import ensure_fmus
 
     fmus = str(ensure_fmus(a.fmus))
     results = []

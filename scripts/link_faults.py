@@ -244,7 +244,7 @@ def main(argv=None) -> int:
     if args.fmus:
         fmus = Path(args.fmus)
     else:
-        from orchestrator.runner import ensure_fmus
+        from orchestrator.run.runner import ensure_fmus
 
         fmus = ensure_fmus()
     work = Path(tempfile.mkdtemp(prefix="link_faults_"))

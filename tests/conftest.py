@@ -59,7 +59,7 @@ def fmu_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("fmus")
     build_fmus(d)
     # the CLI and the runner use the same FMUs (no second build)
-    from orchestrator import runner
+    from orchestrator.run import runner
 
     os.environ["FORMATION_FMU_CACHE"] = str(d.parent / "fmu_cache")
     target = runner.fmu_cache_dir()

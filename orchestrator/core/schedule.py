@@ -1,7 +1,7 @@
 """The master's plan of a run, built once from a system and its components' declared
 capabilities (:mod:`.protocol`) and frozen: the algorithm, apart from its execution (after
 libcosim's algorithm/execution split). :class:`~.master.Master`, the partitioned master's
-workers and :func:`~orchestrator.runner.component_plan` consume it; the master's loop only
+workers and :func:`~orchestrator.run.runner.component_plan` consume it; the master's loop only
 executes it.
 
 Every output value of a communication point lives in one flat list, the *value buffer*:

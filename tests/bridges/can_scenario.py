@@ -29,8 +29,8 @@ TOLERANCE = {"pose.x": 5e-3, "pose.y": 5e-3, "pose.theta": 1e-3, "sep.L": 5e-3, 
 
 
 def main():
-    from orchestrator.runner import ensure_fmus, run_scenario
-    from orchestrator.scenario import load_scenario, resolve
+    from orchestrator.model.scenario import load_scenario, resolve
+    from orchestrator.run.runner import ensure_fmus, run_scenario
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--interface", required=True)
@@ -56,7 +56,7 @@ def main():
         from bridges.can import CanNode, CanServer, layout_for, open_bus
         from bridges.common import HostedComponent
         from orchestrator.core.component import LocalFMU
-        from orchestrator.runner import component_plan
+        from orchestrator.run.runner import component_plan
 
         params, ins, outs = component_plan(scenario(), fmu_dir, "f1.ctrl")
         comp = LocalFMU("f1.ctrl", fmu_dir / "FollowerController.fmu")

@@ -27,8 +27,8 @@ TOLERANCE = {"pose": 1e-4, "track": 1e-4}
 def run(fmu_dir, stop, cart_remote=None):
     from orchestrator.core.component import LocalFMU
     from orchestrator.core.master import Master
-    from orchestrator.formation import leader_pair_system
-    from orchestrator.runner import make_components
+    from orchestrator.model.formation import leader_pair_system
+    from orchestrator.run.runner import make_components
 
     s = leader_pair_system(fmu_dir, {"init.x": -0.3, "init.y": 0.2, "init.theta": 0.05}, {"init.theta_R": 0.0})
     if cart_remote:
@@ -46,7 +46,7 @@ def run(fmu_dir, stop, cart_remote=None):
 
 
 def main():
-    from orchestrator.runner import ensure_fmus
+    from orchestrator.run.runner import ensure_fmus
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--ecu", required=True)

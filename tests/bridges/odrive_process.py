@@ -23,8 +23,8 @@ sys.path.insert(0, str(ROOT))
 def main():
     from orchestrator.core.component import LocalFMU
     from orchestrator.core.master import Master
-    from orchestrator.formation import leader_pair_system
-    from orchestrator.runner import ensure_fmus, make_components
+    from orchestrator.model.formation import leader_pair_system
+    from orchestrator.run.runner import ensure_fmus, make_components
     from tests.bridges.odrive_run import X0
     from tests.helpers import Output
 

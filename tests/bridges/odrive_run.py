@@ -27,7 +27,7 @@ def run(fmu_dir, stop, record=None, firmware="0.6.10", encoder="cyclic", fault_a
     from bridges.odrive import ODriveWheels, SimulatedODrivePair
     from orchestrator.core.component import LocalFMU
     from orchestrator.core.master import Master
-    from orchestrator.formation import leader_pair_system
+    from orchestrator.model.formation import leader_pair_system
 
     s = leader_pair_system(fmu_dir, dict(zip(("init.x", "init.y", "init.theta"), X0)), {"init.theta_R": 0.0})
     comps = {n: LocalFMU(n, c.source) for n, c in s.components.items()}
@@ -70,7 +70,7 @@ def main():
     import os
     import signal
 
-    from orchestrator.runner import ensure_fmus
+    from orchestrator.run.runner import ensure_fmus
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--stop", type=float, default=60.0)

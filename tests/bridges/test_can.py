@@ -32,8 +32,8 @@ from bridges.can import (
 from bridges.common import BridgeProtocolError, BridgeTimeout, HostedComponent
 from fmus.build import MODELS
 from orchestrator.core.component import LocalFMU, describe_fmu
-from orchestrator.runner import component_plan, run_scenario
-from orchestrator.scenario import load_scenario, resolve
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.runner import component_plan, run_scenario
 from tests.helpers import load_results
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -102,7 +102,7 @@ def test_pack_unpack_signed_round_trip():
 
 
 def test_several_can_components_get_disjoint_ids(fmu_dir):
-    from orchestrator.runner import make_components, scenario_system
+    from orchestrator.run.runner import make_components, scenario_system
 
     sc = covert2(1.0)
     system, _ = scenario_system(sc, fmu_dir)

@@ -13,7 +13,7 @@ from bridges.cia402 import CiA402Wheels, SimulatedCiA402Pair
 from bridges.cia402.states import SWITCH_ON_DISABLED
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.master import Master
-from orchestrator.formation import leader_pair_system
+from orchestrator.model.formation import leader_pair_system
 
 X0 = (-0.3, 0.2, 0.05, 0.0, 0.0)
 REC = [("plant", "pose.x"), ("plant", "pose.y"), ("ctrl", "track.e_norm")]

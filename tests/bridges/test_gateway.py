@@ -14,7 +14,7 @@ import pytest
 from bridges.common import BridgeTimeout
 from bridges.gateway import CanGateway, decode_frames, encode_frames
 from bridges.integrity import Corrupt, seal
-from orchestrator.runner import run_scenario
+from orchestrator.run.runner import run_scenario
 from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
 from tests.helpers import free_port, interrupt, load_results, settled
 

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from bridges.common import BridgeTimeout
-from orchestrator.runner import run_scenario
+from orchestrator.run.runner import run_scenario
 from tests.bridges.gateway_rig import KILL_DATA, STOP_DATA, STOP_ID
 from tests.bridges.test_can import channel, covert2, serve_f1_ctrl
 from tests.bridges.test_gateway import zenoh_spec

@@ -10,8 +10,8 @@ from bridges.common import BridgeError
 from bridges.odrive.cansimple import CanSimple
 from orchestrator.core.errors import ScenarioError
 from orchestrator.core.transports import parse_options
-from orchestrator.formation import leader_pair_system
-from orchestrator.runner import make_components
+from orchestrator.model.formation import leader_pair_system
+from orchestrator.run.runner import make_components
 
 
 @pytest.mark.parametrize("transport,ids,ok", [

@@ -89,7 +89,7 @@ def test_a_node_that_boots_late_is_waited_for_and_the_recording_replays(fmu_dir,
 
     import numpy as np
 
-    from orchestrator.runner import run_scenario
+    from orchestrator.run.runner import run_scenario
     from tests.bridges.test_can import can_spec, channel, covert2, serve_f1_ctrl
 
     chan, log, box = channel(), tmp_path / "late.log", {}

@@ -16,7 +16,7 @@ import pytest
 from bridges.cia402 import CiA402Wheels, SimulatedCiA402Pair
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.master import Master
-from orchestrator.formation import leader_pair_system
+from orchestrator.model.formation import leader_pair_system
 
 VENDOR = Path(__file__).resolve().parents[2] / "bridges" / "cia402" / "vendor"
 SHIPPED = VENDOR.parent / "drive.eds"

@@ -14,8 +14,8 @@ from bridges.integrity import seal
 from bridges.zenoh import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
 from bridges.zenoh.protocol import CORRUPT, Corrupted, Malformed
 from orchestrator.core.component import LocalFMU
-from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario, resolve
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.runner import run_scenario
 from tests.helpers import free_port, load_results, start_server, stop_server
 
 
@@ -264,7 +264,7 @@ def test_a_step_failing_after_its_answer_is_the_error_of_the_next_request(fmu_di
 VICTIM = """
 import sys
 from tests.bridges.test_zenoh import covert1, remote_spec
-from orchestrator.runner import run_scenario
+from orchestrator.run.runner import run_scenario
 port, fmus, out = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 
 def said(k, n):

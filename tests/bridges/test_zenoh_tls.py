@@ -15,8 +15,8 @@ from bridges.common import BridgeTimeout
 from bridges.zenoh import ZenohRemote, ZenohServer, zenoh_config
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.system import ComponentSpec
-from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario, resolve
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.runner import run_scenario
 from tests.helpers import free_port
 
 

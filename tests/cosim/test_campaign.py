@@ -1,4 +1,4 @@
-"""Campaigns on Dask (orchestrator.campaign, campaign_run, campaign_report): a local cluster,
+"""Campaigns on Dask (orchestrator.campaign.plan, campaign_run, campaign_report): a local cluster,
 a cluster of separate `dask scheduler` / `dask worker` processes on loopback, a worker killed
 mid-campaign, Ctrl-C and a rerun; the rows against single runs of the same scenarios."""
 
@@ -14,9 +14,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from orchestrator.campaign import load_campaign
-from orchestrator.campaign_run import finished, read_table, run_campaign
-from orchestrator.runner import run_scenario
+from orchestrator.campaign.execute import finished, read_table, run_campaign
+from orchestrator.campaign.plan import load_campaign
+from orchestrator.run.runner import run_scenario
 from tests.helpers import free_port
 
 pytestmark = pytest.mark.cosim
@@ -214,8 +214,8 @@ def scored(fmu_dir, tmp_path_factory):
 def test_the_table_rescored_from_the_stored_series_is_the_table(scored):
     """runs.parquet against the series re-scored by a path of its own: the calibration models
     rebuilt from calibration/series, every row's columns recomputed and compared exactly."""
-    from orchestrator import scoring
-    from orchestrator.campaign_run import calibrate_models, score_robot
+    from orchestrator.campaign import scoring
+    from orchestrator.campaign.execute import calibrate_models, score_robot
 
     c = load_campaign(scored / "campaign.toml")
     models = calibrate_models(c, scored / "calibration")

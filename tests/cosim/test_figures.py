@@ -9,9 +9,9 @@ import struct
 
 import pytest
 
-from orchestrator.report import write_report
-from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario, resolve
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.report.figures import write_report
+from orchestrator.run.runner import run_scenario
 
 pytestmark = pytest.mark.cosim
 

@@ -8,8 +8,8 @@ alarms at arming (one step of lag per feedthrough link), which portable mode rem
 
 import pytest
 
-from orchestrator.hostcheck import compare
-from orchestrator.scenario import shipped_scenarios
+from orchestrator.model.scenario import shipped_scenarios
+from orchestrator.run.hostcheck import compare
 
 SCENARIOS = [p.stem for p in shipped_scenarios()]
 # the short version for CI: no attack, FDI on every robot with mitigation, both covert cases
@@ -52,7 +52,7 @@ def test_omsimulator_resolves_feedthrough_of_the_standard_export(fmu_dir):
     """OMSimulator (where installed: scripts/hosts.py runs the whole scenarios) reads the
     exported SSP with its component names, applies its parameters (leader x(0) = -0.3) and
     resolves direct feedthrough: no false alarm at arming, poses within 1e-9 m."""
-    from orchestrator.thirdparty import omsimulator
+    from orchestrator.run.thirdparty import omsimulator
 
     if omsimulator() is None:
         pytest.skip("OMSimulator is not installed (PATH or FORMATION_OMSIMULATOR)")
@@ -63,7 +63,7 @@ def test_omsimulator_resolves_feedthrough_of_the_standard_export(fmu_dir):
 
 @pytest.mark.parametrize("model", ["ReferenceCart", "AuxDetector"])
 def test_fmi_compliance_checker_passes(fmu_dir, model):
-    from orchestrator.thirdparty import fmucheck, run_fmucheck
+    from orchestrator.run.thirdparty import fmucheck, run_fmucheck
 
     if fmucheck() is None:
         pytest.skip("the FMI Compliance Checker is not installed (PATH or FORMATION_FMUCHECK)")

@@ -21,9 +21,9 @@ from orchestrator.core.errors import (
 from orchestrator.core.master import Master
 from orchestrator.core.ssp import read_ssp, write_ssp
 from orchestrator.core.system import System
-from orchestrator.formation import formation_system, tree_depth, tree_parents
-from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.model.formation import formation_system, tree_depth, tree_parents
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.runner import run_scenario
 
 REC = [(f"{r}.plant", v) for r in ("leader", "f1", "f2") for v in ("pose.x", "pose.y", "pose.theta", "vel.v")]
 
@@ -157,8 +157,7 @@ def test_divergent_chain_fails_clearly_and_keeps_results(tmp_path, fmu_dir, caps
 
 
 def test_interrupted_run_keeps_results(tmp_path, fmu_dir):
-    sc = load_scenario(tmp_path.joinpath("s.toml") if False else __import__("orchestrator.scenario", fromlist=["x"])
-                       .resolve("paper2_covert2"))
+    sc = load_scenario(resolve("paper2_covert2"))
     sc = sc.replace(run={"stop": 20.0})
 
     def progress(k, n):
@@ -175,13 +174,16 @@ def test_interrupted_run_keeps_results(tmp_path, fmu_dir):
 def test_interrupt_while_drawing_keeps_results_and_stops(tmp_path, fmu_dir, monkeypatch):
     """Ctrl-C after the run, while the figures are drawn: the results are published complete,
     the interrupt is not swallowed (the CLI exits 130, not "ok")."""
-    import orchestrator.runner as runner
+    from dataclasses import replace
+
+    import orchestrator.run.runner as runner
+    from orchestrator.run import profile
 
     def drawing_interrupted(*args):
         raise RunInterrupted("stopped by Ctrl-C (SIGINT)")
 
-    monkeypatch.setattr(runner, "figures", drawing_interrupted)
-    sc = load_scenario(__import__("orchestrator.scenario", fromlist=["x"]).resolve("attack_free"))
+    monkeypatch.setattr(profile, "FORMATION", replace(profile.FORMATION, figures=drawing_interrupted))
+    sc = load_scenario(resolve("attack_free"))
     sc = sc.replace(run={"stop": 2.0})
     with pytest.raises(RunInterrupted, match="while drawing the figures"):
         run_scenario(sc, tmp_path / "o", fmu_dir)
@@ -216,7 +218,7 @@ def test_list_and_validate_shipped(capsys, fmu_dir):
     names = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
     assert names == ["attack_free", "paper1_case1", "paper1_case2", "paper1_case3", "paper1_case3_nomit",
                      "paper2_covert1", "paper2_covert2"]
-    from orchestrator.scenario import shipped_scenarios
+    from orchestrator.model.scenario import shipped_scenarios
 
     assert main(["validate", "--fmus", str(fmu_dir), *map(str, shipped_scenarios())]) == 0
     with pytest.raises(ScenarioError):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from orchestrator.core.partition import waves
-from orchestrator.runner import partitions, run_scenario, scenario_system
-from orchestrator.scenario import load_scenario
+from orchestrator.model.scenario import load_scenario
+from orchestrator.run.runner import partitions, run_scenario, scenario_system
 from tests.helpers import last_time, load_results
 
 SCENARIO = """

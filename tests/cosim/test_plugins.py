@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from orchestrator.core import transports
-from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario, resolve
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.runner import run_scenario
 
 PLUGIN = Path(__file__).parent / "toy_plugin"
 

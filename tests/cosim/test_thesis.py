@@ -68,7 +68,7 @@ def test_paper1_fdi_detected_by_attacked_robot_only(run_all, name):
 def test_paper1_case3_mitigation_halves_tracking_error(run_all):
     mit, base = series(run_all, "paper1_case3"), series(run_all, "paper1_case3_nomit")
     s = summary(run_all, "paper1_case3")
-    from orchestrator.analysis import robot_series  # noqa: F401  (the metric's definition)
+    from orchestrator.report.analysis import robot_series  # noqa: F401  (the metric's definition)
 
     for r in ROBOTS:
         i = s["robots"][r]
@@ -104,7 +104,7 @@ def test_paper2_covert_attack_invisible_to_residual_seen_by_aux(run_all, name):
 
 
 def test_exported_ssp_runs_in_libcosim_like_this_master(run_all, fmu_dir, tmp_path):
-    from orchestrator.thirdparty import run_libcosim
+    from orchestrator.run.thirdparty import run_libcosim
 
     ssp = tmp_path / "covert1.ssp"
     assert main(["export", "paper2_covert1", "--out", str(ssp), "--fmus", str(fmu_dir)]) == 0
@@ -131,7 +131,7 @@ def test_exported_ssp_runs_in_third_party_masters_with_its_parameters(run_all, f
     set alike, so all of them apply in ecos as in libcosim (robots start where the scenario
     puts them, the attack happens). 0-100 s against this master; neither resolves direct
     feedthrough (one step of lag per feedthrough link): the issue's tolerances."""
-    from orchestrator.thirdparty import run_ecos, run_libcosim
+    from orchestrator.run.thirdparty import run_ecos, run_libcosim
 
     ssp = tmp_path / "covert1.ssp"
     assert main(["export", "paper2_covert1", "--out", str(ssp), "--fmus", str(fmu_dir)]) == 0

@@ -8,8 +8,8 @@ from formation_law.control import ControllerParams, true_tracking_error
 from orchestrator.core.component import LocalFMU
 from orchestrator.core.master import Master
 from orchestrator.core.ssp import write_ssp
-from orchestrator.formation import leader_pair_system
-from orchestrator.thirdparty import build_container, run_libcosim
+from orchestrator.model.formation import leader_pair_system
+from orchestrator.run.thirdparty import build_container, run_libcosim
 
 INIT_PLANT = {"init.x": -0.3, "init.y": 0.2, "init.theta": 0.05}
 INIT_CTRL = {"init.x_hat[1]": -0.28, "init.x_hat[2]": 0.18, "init.x_hat[3]": 0.06, "init.theta_R": 0.06}
@@ -119,7 +119,7 @@ def _crash(path):
 
 def test_a_third_party_host_that_dies_of_a_signal_is_one_error_not_our_crash():
     from orchestrator.core.errors import FormationError
-    from orchestrator.thirdparty import _isolated
+    from orchestrator.run.thirdparty import _isolated
 
     with pytest.raises(FormationError, match="ecos died of signal SIGSEGV running system.ssp"):
         _isolated("ecos", _crash, "system.ssp")

@@ -257,7 +257,7 @@ def test_a_failing_system_keeps_its_results_and_the_next_one_runs(c_fmus, tmp_pa
 
 
 def test_fmu_container_of_c_fmus_equals_fmpy(c_fmus, tmp_path):
-    from orchestrator.thirdparty import build_container
+    from orchestrator.run.thirdparty import build_container
 
     box = build_container({"FirstOrder.fmu": c_fmus["FirstOrder"], "Gain.fmu": c_fmus["Gain"]},
                           [(("FirstOrder.fmu", "y"), ("Gain.fmu", "u"))],

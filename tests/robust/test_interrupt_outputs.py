@@ -7,21 +7,25 @@ import signal
 
 import pytest
 
-from orchestrator import runner
 from orchestrator.core.errors import RunInterrupted
-from orchestrator.scenario import load_scenario, resolve
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run import runner
 
 pytestmark = pytest.mark.robust
 
 
 def test_sigint_while_summarizing_keeps_the_summary(fmu_dir, tmp_path, monkeypatch):
-    real = runner.summarize
+    from dataclasses import replace
+
+    from orchestrator.run import profile
+
+    real = profile.FORMATION.summarize
 
     def summarize_then_signal(res, system, sc):
         os.kill(os.getpid(), signal.SIGINT)  # a real signal, in the middle of writing the records
         return real(res, system, sc)
 
-    monkeypatch.setattr(runner, "summarize", summarize_then_signal)
+    monkeypatch.setattr(profile, "FORMATION", replace(profile.FORMATION, summarize=summarize_then_signal))
     sc = load_scenario(resolve("paper2_covert2")).replace(run={"stop": 2.0})
     with pytest.raises(RunInterrupted) as info:
         runner.run_scenario(sc, tmp_path / "r", fmu_dir)

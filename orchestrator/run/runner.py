@@ -11,15 +11,13 @@ from pathlib import Path
 import numpy as np
 
 from fmus.names import ATTACKER, CART, ROLES, component
-
-from .analysis import leader_of, robots_of
-from .core import checks, interrupt, schedule
-from .core.component import LocalFMU, describe_fmu
-from .core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
-from .core.master import Master, Result, rec_every
-from .core.partition import PartitionedMaster
-from .core.protocol import capabilities, terminate_all
-from .core.results import (
+from orchestrator.core import checks, interrupt, schedule
+from orchestrator.core.component import LocalFMU, describe_fmu
+from orchestrator.core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
+from orchestrator.core.master import Master, Result, rec_every
+from orchestrator.core.partition import PartitionedMaster
+from orchestrator.core.protocol import capabilities, terminate_all
+from orchestrator.core.results import (
     FiguresNotWritten,
     ResultsWriter,
     discard,
@@ -28,13 +26,14 @@ from .core.results import (
     staging_dir,
     write_json,
 )
-from .core.ssp import read_ssp
-from .core.transports import parse_options
-from .formation import formation_system, robot_names, tree_parents
-from .profile import profile_of
-from .run_files import run_metadata
-from .run_files import write_parquet as _write_parquet
-from .scenario import Scenario
+from orchestrator.core.ssp import read_ssp
+from orchestrator.core.transports import parse_options
+from orchestrator.model.formation import formation_system, robot_names, tree_parents
+from orchestrator.model.scenario import Scenario
+from orchestrator.report.analysis import leader_of, robots_of
+from orchestrator.run.files import run_metadata
+from orchestrator.run.files import write_parquet as _write_parquet
+from orchestrator.run.profile import profile_of
 
 logger = logging.getLogger(__name__)
 

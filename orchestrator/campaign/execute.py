@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import scoring
-from .campaign import ATTACK_AXES, AXES, Campaign, run_id
-from .core.errors import FormationError
+from orchestrator.campaign import scoring
+from orchestrator.campaign.plan import ATTACK_AXES, AXES, Campaign, run_id
+from orchestrator.core.errors import FormationError
 
 logger = logging.getLogger(__name__)
 IN_FLIGHT_PER_WORKER = 4
@@ -35,7 +35,7 @@ IN_FLIGHT_PER_WORKER = 4
 def _summary_rows(res, system, sc, c: Campaign):
     """The single-run summary of the result decimated to the scenario's recording interval
     (the rows a plain run records), per robot."""
-    from .analysis import summarize
+    from orchestrator.report.analysis import summarize
 
     every = max(1, int(round(c.base.run.record_interval / sc.run.step)))
     k = np.rint((res.time - res.time[0]) / sc.run.step).astype(int)
@@ -119,7 +119,7 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
     """(rows, series) of one run, in a worker: never raises for the run's own failure.
     ``models`` ({(robot, kind): scoring.Model} of the run's noise level) score it; without
     them it is a calibration run (its series only)."""
-    from .runner import ensure_fmus, run_scenario
+    from orchestrator.run.runner import ensure_fmus, run_scenario
 
     rid = run_id(c, run)
     head = row_head(rid, run)
@@ -330,7 +330,7 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
                  retry_failed: bool = False, progress: bool = True) -> dict:
     """Run what is missing from ``out``'s table (the calibration runs first: they set the
     thresholds that score the others); returns the totals (also in campaign.json)."""
-    from .runner import ensure_fmus
+    from orchestrator.run.runner import ensure_fmus
 
     out = Path(out)
     for d in ("table", "series"):

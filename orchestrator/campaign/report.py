@@ -1,5 +1,5 @@
 """A campaign's report, re-scored from the stored series (no rerun) with the table's own
-scoring path (:func:`orchestrator.campaign_run.score_robot`), the thresholds set again from
+scoring path (:func:`orchestrator.campaign.execute.score_robot`), the thresholds set again from
 the calibration runs' series. Per residual (the observer's against FDI, the auxiliary one
 against covert attacks), noise level and detector:
 
@@ -22,10 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from formation_law import thresholds as th
-
-from . import scoring
-from .campaign_run import arms, calibrate_models, kind_series, read_table, score_robot
-from .core.errors import FormationError
+from orchestrator.campaign import scoring
+from orchestrator.campaign.execute import arms, calibrate_models, kind_series, read_table, score_robot
+from orchestrator.core.errors import FormationError
 
 TARGET = {"obs": "fdi", "aux": "covert"}
 TITLE = {"obs": "observer residual, FDI attacks", "aux": "auxiliary residual, covert attacks"}
@@ -91,7 +90,7 @@ def _cell(curve, mags, cfg, fa_per_hour) -> dict:
 
 
 def analyse(out: Path) -> tuple:
-    from .campaign import load_campaign
+    from orchestrator.campaign.plan import load_campaign
 
     out = Path(out)
     c = load_campaign(out / "campaign.toml")
@@ -208,7 +207,7 @@ def _figures(out: Path, result, curves) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .figdata import write_figure_data
+    from orchestrator.report.figdata import write_figure_data
 
     files = []
     for kind in result["kinds"]:
@@ -274,7 +273,7 @@ def write_report(out: Path) -> Path:
             lines += _table(kind, entries)
     lines += ["Figures: " + ", ".join(p.name for p in files), ""]
     (out / "report.md").write_text("\n".join(lines))
-    from .report_html import write_html
+    from orchestrator.report.html import write_html
 
     write_html(out / "report.md")
     return out / "report.md"

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from typing import Callable
 
 from fmus.names import ATTACKER, AUX, CTRL, component
-
-from . import analysis, report
-from .core import transports
+from orchestrator.core import transports
+from orchestrator.report import analysis
+from orchestrator.report import figures as report
 
 
 @dataclass(frozen=True)

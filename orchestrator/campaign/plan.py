@@ -24,7 +24,7 @@
     [calibration]                   # attack-free runs per noise level that set the thresholds
     runs = 8                        # (one for noise 0); seeds seed, seed + 1, ... (default 1000000)
     stop = 150.0                    # [s] (default: the longest run's stop)
-    [score]                         # the detectors (orchestrator.scoring.ScoreConfig)
+    [score]                         # the detectors (orchestrator.campaign.scoring.ScoreConfig)
     window = 20
     fa_per_hour = 1.0               # the claim: at most this many false alarms per hour per robot
 
@@ -34,7 +34,7 @@ robot, onset, magnitude, frequency and duration, a noise-free one the seed (one 
 remaining combination). [random]: ``n`` draws per combination of the [sweep] axes, uniform
 in each [lo, hi] given. The calibration runs are attack-free runs of the same base scenario
 at each noise level of the sweep, with seeds the sweep does not use: the detectors'
-thresholds come from them alone (orchestrator.scoring), never from the runs they score.
+thresholds come from them alone (orchestrator.campaign.scoring), never from the runs they score.
 """
 
 from __future__ import annotations
@@ -50,10 +50,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import checks
-from .core.errors import ScenarioError
-from .formation import robot_names, tree_parents
-from .scenario import Attack, NoiseConfig, Scenario, _noise, _pair, load_scenario, resolve
+from orchestrator.core import checks
+from orchestrator.core.errors import ScenarioError
+from orchestrator.model.formation import robot_names, tree_parents
+from orchestrator.model.scenario import Attack, NoiseConfig, Scenario, _noise, _pair, load_scenario, resolve
 
 AXES = ("attack", "robot", "onset", "magnitude", "frequency", "duration", "noise", "seed")
 ATTACK_AXES = ("robot", "onset", "magnitude", "frequency", "duration")
@@ -166,7 +166,7 @@ def _expand(path, sweep, rnd):
     return runs
 
 
-CAMPAIGN_DIR = Path(__file__).resolve().parent / "campaigns"
+CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
 
 
 def load_campaign(path) -> Campaign:
@@ -202,7 +202,7 @@ def load_campaign(path) -> Campaign:
     prof = c.get("profile", {})
     if not isinstance(prof, dict) or set(prof) - {"offset", "amplitude"}:
         raise ScenarioError(f"{path}: [campaign.profile] takes offset and amplitude (pairs)")
-    from .scoring import ScoreConfig  # the score table is checked where it is used
+    from orchestrator.campaign.scoring import ScoreConfig  # the score table is checked where it is used
 
     score = checks.typed_table(ScoreConfig, data.get("score", {}), f"{path}: [score]")
     runs = _expand(path, data.get("sweep", {}), data.get("random"))

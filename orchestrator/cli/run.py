@@ -8,9 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from .core import interrupt
-from .core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
-from .profile import headline
+from orchestrator.core import interrupt
+from orchestrator.core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+from orchestrator.run.profile import headline
 
 
 class Progress:
@@ -38,7 +38,7 @@ class Progress:
 
 
 def scenario_paths(names):
-    from .scenario import resolve, shipped_scenarios
+    from orchestrator.model.scenario import resolve, shipped_scenarios
 
     if names == ["all"]:
         return shipped_scenarios()
@@ -99,9 +99,9 @@ def _line(sc, oc, out: Path, status: int) -> tuple[str, int]:
 
 
 def cmd_run(args) -> int:
-    from .report import write_report
-    from .runner import ensure_fmus, run
-    from .scenario import load_scenario
+    from orchestrator.model.scenario import load_scenario
+    from orchestrator.report.figures import write_report
+    from orchestrator.run.runner import ensure_fmus, run
 
     scenarios = [load_scenario(p) for p in scenario_paths(args.scenarios)]
     given = {k: v for k, v in (("stop", args.stop), ("step", args.step), ("format", args.format)) if v is not None}

@@ -12,12 +12,12 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .core import checks
-from .core.errors import ScenarioError
-from .core.transports import parse_options
-from .formation import ACCEL_SOURCES, TOPOLOGIES
+from orchestrator.core import checks
+from orchestrator.core.errors import ScenarioError
+from orchestrator.core.transports import parse_options
+from orchestrator.model.formation import ACCEL_SOURCES, TOPOLOGIES
 
-SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
 MAX_ROBOTS = 500  # of a generated formation
 
@@ -38,7 +38,7 @@ class FormationConfig:
     branching: int = opt(2, checks.whole(1, 20))
     accel_source: str = opt("true", checks.one_of(*ACCEL_SOURCES))  # what a leader forwards
     # portable mode: no output depends on an input (a one-sample delay per component), for
-    # masters that do not resolve feedthrough (orchestrator/formation.py, portable_delays)
+    # masters that do not resolve feedthrough (orchestrator/model/formation.py, portable_delays)
     portable: bool = opt(False, checks.flag)
 
 

@@ -19,14 +19,14 @@ import sys
 import threading
 from pathlib import Path
 
-from .core import interrupt
-from .core.errors import FormationError, RunInterrupted, ScenarioError
+from orchestrator.core import interrupt
+from orchestrator.core.errors import FormationError, RunInterrupted, ScenarioError
 
 logger = logging.getLogger(__name__)
 
 
 def cmd_list(args) -> int:
-    from .scenario import load_scenario, shipped_scenarios
+    from orchestrator.model.scenario import load_scenario, shipped_scenarios
 
     for p in shipped_scenarios():
         sc = load_scenario(p)
@@ -35,9 +35,9 @@ def cmd_list(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .core.ssp import write_ssp
-    from .runner import ensure_fmus, scenario_system
-    from .scenario import load_scenario, resolve
+    from orchestrator.core.ssp import write_ssp
+    from orchestrator.model.scenario import load_scenario, resolve
+    from orchestrator.run.runner import ensure_fmus, scenario_system
 
     sc = load_scenario(resolve(args.scenario))
     system, _ = scenario_system(sc, ensure_fmus(args.fmus), args.portable)
@@ -47,11 +47,11 @@ def cmd_export(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .core.component import describe_fmu
-    from .core.ssp import read_ssp
-    from .core.system import check
-    from .runner import ensure_fmus, scenario_system
-    from .scenario import load_scenario, resolve
+    from orchestrator.core.component import describe_fmu
+    from orchestrator.core.ssp import read_ssp
+    from orchestrator.core.system import check
+    from orchestrator.model.scenario import load_scenario, resolve
+    from orchestrator.run.runner import ensure_fmus, scenario_system
 
     bad = 0
     for f in args.files:  # every file is checked; each bad one gets its line
@@ -89,10 +89,9 @@ def _served_component(name: str, what: str, fmu_dir):
     """A component to serve: a model name of this project, an .fmu file, or
     ``python:module:Class`` (a Python object with the component interface)."""
     from fmus.build import MODELS
-
-    from .core.component import LocalFMU
-    from .core.errors import ScenarioError
-    from .runner import ensure_fmus
+    from orchestrator.core.component import LocalFMU
+    from orchestrator.core.errors import ScenarioError
+    from orchestrator.run.runner import ensure_fmus
 
     if what.startswith("python:"):
         import importlib
@@ -116,7 +115,7 @@ def cmd_serve(args) -> int:
     hosts, plans = {}, {}
     sc = None
     if args.scenario:
-        from .scenario import load_scenario, resolve
+        from orchestrator.model.scenario import load_scenario, resolve
 
         sc = load_scenario(resolve(args.scenario))
     for item in args.instances:
@@ -125,11 +124,11 @@ def cmd_serve(args) -> int:
             raise ScenarioError(f"serve: expected INSTANCE=MODEL_OR_FMU, got {item!r}")
         hosts[name] = _served_component(name, what, args.fmus)
         if sc is not None:
-            from .runner import component_plan
+            from orchestrator.run.runner import component_plan
 
             plans[name] = component_plan(sc, args.fmus, name)
-    from .core.checks import number
-    from .core.transports import get
+    from orchestrator.core.checks import number
+    from orchestrator.core.transports import get
 
     number(args.rate, "serve --rate", 0.0, 1e5, lo_open=True)
     transport = get(args.transport, "serve")
@@ -158,8 +157,8 @@ class _App:
     @staticmethod
     def system(scenario: str, fmus):
         """(scenario, its system, the FMU folder) for a scenario name or file."""
-        from .runner import ensure_fmus, scenario_system
-        from .scenario import load_scenario, resolve
+        from orchestrator.model.scenario import load_scenario, resolve
+        from orchestrator.run.runner import ensure_fmus, scenario_system
 
         sc = load_scenario(resolve(scenario))
         fmu_dir = ensure_fmus(fmus) if sc.system is None else fmus
@@ -167,13 +166,13 @@ class _App:
 
     @staticmethod
     def signals(sc, fmu_dir, component: str):
-        from .runner import component_plan
+        from orchestrator.run.runner import component_plan
 
         return component_plan(sc, fmu_dir, component)
 
 
 def _add_transport_commands(sub) -> None:
-    from .core.transports import commands
+    from orchestrator.core.transports import commands
 
     for cmd in commands():
         p = sub.add_parser(cmd.name, help=cmd.help)
@@ -194,7 +193,7 @@ def _version() -> str:
 
 
 def cmd_run(args) -> int:
-    from .cli_run import cmd_run as run
+    from orchestrator.cli.run import cmd_run as run
 
     return run(args)
 
@@ -248,7 +247,7 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_build)
     _add_remote_commands(sub, serving)
     _add_transport_commands(sub)
-    from .cli_campaign import add_commands
+    from orchestrator.cli.campaign import add_commands
 
     add_commands(sub)
     return ap
@@ -258,7 +257,7 @@ def _add_remote_commands(sub, serving: bool) -> None:
     """``serve``: the command that runs on the other end of a link (its transports' options
     only when it is the command: loading them imports their stacks)."""
     sv = sub.add_parser("serve", help="serve components to a remote master (a transport's serving side)")
-    from .core.transports import available
+    from orchestrator.core.transports import available
 
     servable = {n: t for n, t in available().items() if t.serve is not None} if serving else {}
     tr = sv.add_mutually_exclusive_group(required=True)
@@ -285,7 +284,7 @@ SSP_PATH_HELP = "a folder outside the package an SSP may also name files in (rep
 def main(argv=None) -> int:
     args = build_parser(argv).parse_args(argv)
     if getattr(args, "ssp_path", None):
-        from .core.ssp_read import SEARCH_ENV
+        from orchestrator.core.ssp_read import SEARCH_ENV
 
         os.environ[SEARCH_ENV] = os.pathsep.join([*args.ssp_path, *filter(None, [os.environ.get(SEARCH_ENV)])])
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

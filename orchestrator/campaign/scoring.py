@@ -28,8 +28,7 @@ import numpy as np
 
 from formation_law import detectors as det
 from formation_law import thresholds as th
-
-from .core import checks
+from orchestrator.core import checks
 
 VERSION = 4  # of the scoring method: rows scored by another version are re-scored from their series
 KINDS = {"obs": ("ctrl", 5), "aux": ("aux", 4)}

@@ -16,11 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from fmus.names import AUX, CTRL, PLANT, component
-
-from .core.ssp import write_ssp
-from .runner import run_scenario, scenario_system
-from .scenario import load_scenario, resolve
-from .thirdparty import run_container, run_in
+from orchestrator.core.ssp import write_ssp
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.runner import run_scenario, scenario_system
+from orchestrator.run.thirdparty import run_container, run_in
 
 
 @dataclass

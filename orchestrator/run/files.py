@@ -6,7 +6,7 @@ import platform
 from importlib import metadata
 from pathlib import Path
 
-from .core.errors import ResultsError
+from orchestrator.core.errors import ResultsError
 
 
 def write_parquet(res, path) -> None:
@@ -32,7 +32,7 @@ def revision():
     """The project's git revision (``+dirty`` with local changes), or None outside a checkout."""
     import subprocess
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     try:
         rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                              timeout=5)

@@ -9,10 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from fmus.names import AUX, CTRL, PLANT, component
-
-from .analysis import robot_series, robots_of
-from .core.results import write_text
-from .figdata import write_figure_data
+from orchestrator.core.results import write_text
+from orchestrator.report.analysis import robot_series, robots_of
+from orchestrator.report.figdata import write_figure_data
 
 logger = logging.getLogger(__name__)
 
@@ -338,7 +337,7 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
             lines.append(f"![{p.stem}]({p.relative_to(out_dir).as_posix()})")
     path = out_dir / "report.md"
     write_text(path, "\n".join(lines) + "\n")
-    from .report_html import write_html
+    from orchestrator.report.html import write_html
 
     write_html(path)  # report.html: the same, self-contained
     return path

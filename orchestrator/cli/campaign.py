@@ -1,5 +1,5 @@
-"""``formation campaign`` and ``formation campaign-report`` (orchestrator.campaign_run,
-orchestrator.campaign_report)."""
+"""``formation campaign`` and ``formation campaign-report`` (orchestrator.campaign.execute,
+orchestrator.campaign.report)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from .core.errors import FormationError, RunInterrupted
+from orchestrator.core.errors import FormationError, RunInterrupted
 
 
 def _need_extras():
@@ -20,8 +20,8 @@ def _need_extras():
 
 def cmd_campaign(args) -> int:
     _need_extras()
-    from .campaign import load_campaign
-    from .campaign_run import finished, run_campaign
+    from orchestrator.campaign.execute import finished, run_campaign
+    from orchestrator.campaign.plan import load_campaign
 
     c = load_campaign(args.file)
     out = Path(args.out)
@@ -48,7 +48,7 @@ def cmd_campaign(args) -> int:
 
 
 def _report(out: Path) -> None:
-    from .campaign_report import write_report
+    from orchestrator.campaign.report import write_report
 
     path = write_report(out)
     claims = json.loads((out / "report.json").read_text())["claims"]

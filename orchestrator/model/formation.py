@@ -39,9 +39,8 @@ from fmus.names import (
 )
 from formation_law.direct import InitialErrors, initial_states, topological_order
 from formation_law.params import FormationGeometry, RobotParams
-
-from .core.errors import SystemDescriptionError
-from .core.system import System
+from orchestrator.core.errors import SystemDescriptionError
+from orchestrator.core.system import System
 
 ACCEL_SOURCES = ("true", "estimate")
 TOPOLOGIES = ("right-wing", "chain", "star", "tree")

@@ -1,0 +1,1 @@
+"""The application: what is simulated: scenario files, the formation generator."""

@@ -1,0 +1,1 @@
+"""The application: what a run is worth: the summary, the figures, the report."""
