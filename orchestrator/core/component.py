@@ -19,9 +19,10 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
+from .context import CONTEXT
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
 from .failure import parse_failure
-from .fmi_callbacks import _CALLBACKS, LOGGER, _memory_callbacks, route
+from .fmi_callbacks import LOGGER, _memory_callbacks, route
 from .fmi_io import groups
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
 from .protocol import Component, SupportsStats  # noqa: F401 (re-exported)
@@ -94,7 +95,7 @@ class LocalFMU(Component):
                 f"component '{self.name}': no variable named {unknown[0]!r} in {Path(self.path).name} "
                 f"(parameters: {', '.join(n for n, v in self.variables.items() if v.causality == 'parameter')})")
         self.callbacks = fmi2CallbackFunctions()
-        # the process keeps the callbacks (_CALLBACKS), not this component: the logger reaches
+        # the process keeps the callbacks (context.py) until the instance is freed; the logger reaches
         # it through a weak reference, so a run's components are freed with the run (a bound
         # method here kept every component of every run alive: campaigns slowed down run by run);
         # one logger for all instances, routed by componentEnvironment (fmpy's proxy keeps one)
@@ -102,7 +103,7 @@ class LocalFMU(Component):
         self.callbacks.componentEnvironment = route(self)
         self.callbacks.allocateMemory, self.callbacks.freeMemory = _memory_callbacks()
         addLoggerProxy(ctypes.byref(self.callbacks))  # formats the printf-style messages in C
-        _CALLBACKS.append(self.callbacks)
+        CONTEXT.callbacks.append(self.callbacks)
         unzipped = extracted_once(self.path)
         try:
             self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
@@ -373,8 +374,14 @@ class LocalFMU(Component):
         if fmu is not None and fmu.component is not None:
             try:
                 fmu.freeInstance()
-            except Exception:  # nothing left to save
+            except Exception:  # nothing left to save; the instance may live on, so do its callbacks
                 logger.debug("freeInstance %s failed", self.name, exc_info=True)
+                return
+        callbacks = getattr(self, "callbacks", None)
+        live = CONTEXT.callbacks
+        for i in range(len(live) - 1, -1, -1):  # by identity: an instance freed releases its structure
+            if live[i] is callbacks:
+                del live[i]
 
     def terminate(self):
         if self.fmu is not None and self.fmu.component is not None:

@@ -12,11 +12,6 @@ from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
 logger = logging.getLogger("orchestrator.core.component")
 
 
-# FMI callback structures handed to FMU instances: kept for the life of the process, since an
-# instance (or the library it lives in) may call its logger after the Python side let go of it
-_CALLBACKS: list = []
-
-
 _MEMORY: list = []
 
 

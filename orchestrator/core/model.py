@@ -9,6 +9,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
+from .context import CONTEXT
 from .errors import SystemDescriptionError
 from .safezip import check_fmu_archive, display
 
@@ -45,9 +46,6 @@ def fmi_type(vtype: str) -> str:
     return "Integer" if vtype == "Enumeration" else vtype
 
 
-_DESCRIBED: dict = {}  # (resolved path, size, mtime) -> (model description, variables)
-
-
 def describe_fmu(path) -> tuple[object, dict]:
     """(model description, name -> VarInfo) of an FMU file; read once per file version (a
     formation has hundreds of instances of a few FMUs)."""
@@ -57,9 +55,10 @@ def describe_fmu(path) -> tuple[object, dict]:
         raise SystemDescriptionError(f"FMU file not found: {display(path)}")
     st = p.stat()
     key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
-    if key not in _DESCRIBED:
-        _DESCRIBED[key] = _describe(path)
-    md, variables = _DESCRIBED[key]
+    described = CONTEXT.described
+    if key not in described:
+        described[key] = _describe(path)
+    md, variables = described[key]
     return md, dict(variables)
 
 

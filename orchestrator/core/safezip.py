@@ -3,7 +3,6 @@ the target folder, and a ceiling on the total size, checked before anything is w
 
 from __future__ import annotations
 
-import atexit
 import os
 import re
 import shutil
@@ -12,6 +11,7 @@ import time
 import zipfile
 from pathlib import Path, PurePosixPath
 
+from .context import CONTEXT
 from .errors import SystemDescriptionError
 
 # ceiling on what one archive may expand to (FORMATION_MAX_EXTRACT_MB moves it)
@@ -77,34 +77,25 @@ def extract(path, dest, what: str = "archive", limit: int | None = None) -> Path
     return dest
 
 
-_EXTRACTED: dict[str, str] = {}
-
-
 def extracted_once(path: str) -> str:
     """Extract an FMU once per process (shared by all its instances)."""
     key = str(Path(path).resolve())
-    if key not in _EXTRACTED:
+    extracted = CONTEXT.extracted
+    if key not in extracted:
         d = owned_tempdir("fmu")
         try:
             extract(key, d, what="FMU")
         except BaseException:
             shutil.rmtree(d, ignore_errors=True)
             raise
-        _EXTRACTED[key] = d
-    return _EXTRACTED[key]
-
-
-@atexit.register
-def _cleanup():
-    for d in _EXTRACTED.values():
-        shutil.rmtree(d, ignore_errors=True)
+        extracted[key] = d  # removed at exit (context.py)
+    return extracted[key]
 
 
 # --- temporary folders that outlive a killed process -----------------------------------------
 
 _OWNED = re.compile(r"formation_(fmu|ssp)_(\d+)-(\d*)_\w+")
 _LEGACY = re.compile(r"formation_(fmu|ssp)_\w+")  # before the owner was in the name
-_swept = False
 
 
 def _start_time(pid: int) -> str:
@@ -131,9 +122,8 @@ def owned_tempdir(kind: str) -> str:
     """A temporary folder named after this process (``formation_<kind>_<pid>-<start>_XXXX``),
     removed at exit; the first one of each process also removes those whose process is gone
     (killed with SIGKILL: no exit handler ran)."""
-    global _swept
-    if not _swept:
-        _swept = True
+    if not CONTEXT.swept:
+        CONTEXT.swept = True
         sweep_stale()
     return tempfile.mkdtemp(prefix=f"formation_{kind}_{os.getpid()}-{_start_time(os.getpid())}_")
 

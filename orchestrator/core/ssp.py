@@ -16,6 +16,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from .component import describe_fmu
+from .context import CONTEXT
 from .errors import SystemDescriptionError
 from .safezip import extract as safe_extract
 from .safezip import owned_tempdir
@@ -184,9 +185,6 @@ def write_ssp(system: System, path, experiment: dict | None = None) -> Path:
     return path
 
 
-_SSP_DIRS: list = []
-
-
 def read_ssp(path) -> tuple[System, dict]:
     """Read a ``.ssp`` package (extracted to a temporary folder) or an ``.ssd`` file."""
     path = Path(path)
@@ -200,16 +198,7 @@ def read_ssp(path) -> tuple[System, dict]:
         if "SystemStructure.ssd" not in z.namelist():
             raise SystemDescriptionError(f"{path}: no SystemStructure.ssd in the package")
     d = Path(owned_tempdir("ssp"))
-    _SSP_DIRS.append(d)
+    CONTEXT.ssp_dirs.append(d)  # removed at exit (context.py)
     safe_extract(path, d, what="SSP package")
     return read_ssd(d / "SystemStructure.ssd", label=f"{path}!SystemStructure.ssd")
 
-
-def _cleanup():
-    for d in _SSP_DIRS:
-        shutil.rmtree(d, ignore_errors=True)
-
-
-import atexit  # noqa: E402
-
-atexit.register(_cleanup)

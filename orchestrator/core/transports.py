@@ -22,6 +22,7 @@ from importlib import metadata
 from typing import Callable
 
 from .checks import typed_table
+from .context import CONTEXT
 from .errors import ScenarioError
 
 logger = logging.getLogger(__name__)
@@ -86,32 +87,27 @@ def commands() -> list[Command]:
     return out
 
 
-_EPS: dict | None = None  # name -> entry point (read once, not loaded)
-_LOADED: dict = {}  # name -> Transport, or None if it could not be loaded
-_MISSING: dict = {}  # name -> (the module it needs that is not installed, "pip install ..." hint)
-
-
 def _entry_points() -> dict:
-    global _EPS
-    if _EPS is None:
-        _EPS = {ep.name: ep for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name)}
-    return _EPS
+    if CONTEXT.entry_points is None:
+        CONTEXT.entry_points = {ep.name: ep for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP),
+                                                             key=lambda e: e.name)}
+    return CONTEXT.entry_points
 
 
 def _load(ep) -> Transport | None:
     """The transport of one entry point, loaded once: None if its extra is not installed (the
     hint names the extras its entry point declares, ``module:TRANSPORT [extra]``) or it is broken."""
-    if ep.name in _LOADED:
-        return _LOADED[ep.name]
+    if ep.name in CONTEXT.loaded:
+        return CONTEXT.loaded[ep.name]
     try:
         t = _checked(ep, Transport, "transport")
     except ModuleNotFoundError as exc:  # an extra not installed: said when it is asked for
         dist = getattr(ep.dist, "name", None)
         hint = f"pip install '{dist}[{','.join(ep.extras)}]'" if dist and ep.extras else "install it"
-        _MISSING[ep.name] = (exc.name or str(exc), hint)
+        CONTEXT.missing[ep.name] = (exc.name or str(exc), hint)
         logger.debug("transport %r needs %s (not installed)", ep.name, exc.name)
         t = None
-    _LOADED[ep.name] = t
+    CONTEXT.loaded[ep.name] = t
     return t
 
 
@@ -122,10 +118,9 @@ def available() -> dict[str, Transport]:
 
 def reset() -> None:
     """Forget the entry points and the loaded transports (read again on the next use)."""
-    global _EPS
-    _EPS = None
-    _LOADED.clear()
-    _MISSING.clear()
+    CONTEXT.entry_points = None
+    CONTEXT.loaded.clear()
+    CONTEXT.missing.clear()
 
 
 def get(name, where: str, err=ScenarioError) -> Transport:
@@ -134,8 +129,8 @@ def get(name, where: str, err=ScenarioError) -> Transport:
     t = _load(eps[name]) if isinstance(name, str) and name in eps else None
     if t is not None:
         return t
-    if isinstance(name, str) and name in _MISSING:
-        module, hint = _MISSING[name]
+    if isinstance(name, str) and name in CONTEXT.missing:
+        module, hint = CONTEXT.missing[name]
         raise err(f"{where}: transport {name!r} needs the Python package {module!r}, not installed ({hint})")
     raise err(f"{where}: transport must be one of {', '.join(map(repr, available())) or '(none installed)'}, "
               f"got {name!r}")

@@ -225,3 +225,26 @@ def test_list_and_validate_shipped(capsys, fmu_dir):
         load_scenario("/nonexistent.toml")
     with pytest.raises(ComponentError):
         raise ComponentError("x", 1.0, "y")
+
+
+def test_the_process_context_holds_what_runs_leave_behind_and_resets(tmp_path, fmu_dir):
+    """What a process keeps between runs is in one object (orchestrator/core/context.py): a
+    run leaves its model descriptions and extraction folders there and no callback structure
+    (each is released with its instance); after reset() the same run gives the same numbers
+    from fresh caches, and the folders are gone."""
+    from pathlib import Path
+
+    from orchestrator.core import context
+
+    sc = load_scenario(resolve("paper2_covert1")).replace(run={"stop": 1.0})
+    first = run_scenario(sc, tmp_path / "a", fmu_dir, make_figures=False)
+    ctx = context.CONTEXT
+    assert ctx.described and ctx.extracted and ctx.callbacks == []
+    folders = ctx.folders()
+    assert all(Path(d).is_dir() for d in folders)
+    context.reset()
+    assert not ctx.described and not ctx.extracted and ctx.entry_points is None
+    assert not any(Path(d).exists() for d in folders)
+    again = run_scenario(sc, tmp_path / "b", fmu_dir, make_figures=False)
+    assert np.array_equal(first.result.data, again.result.data)
+    assert ctx.extracted and ctx.callbacks == []
