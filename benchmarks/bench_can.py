@@ -19,9 +19,9 @@ import numpy as np
 
 from bridges.can import CanNode, CanServer, layout_for, open_bus
 from bridges.common import HostedComponent
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.master import Master
-from orchestrator.core.system import ComponentSpec
+from cosim_core.component import LocalFMU
+from cosim_core.master import Master
+from cosim_core.system import ComponentSpec
 from orchestrator.model.formation import leader_pair_system
 from orchestrator.run.runner import ensure_fmus
 

@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
+from cosim_core.master import Master
+from cosim_core.partition import PartitionedMaster
 from formation_law.direct import DirectFormation
 from formation_law.params import AttackParams
-from orchestrator.core.master import Master
-from orchestrator.core.partition import PartitionedMaster
 from orchestrator.model.formation import formation_system, tree_depth, tree_parents
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.profile import profile_of

@@ -47,8 +47,8 @@ def lockstep(fmu_dir, duration, steps):
 
 
 def free_running(fmu_dir, duration, steps):
-    from orchestrator.core.component import LocalFMU
-    from orchestrator.core.master import Master
+    from cosim_core.component import LocalFMU
+    from cosim_core.master import Master
     from orchestrator.model.formation import leader_pair_system
     from orchestrator.run.runner import make_components
 

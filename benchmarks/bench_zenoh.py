@@ -27,9 +27,9 @@ import zenoh
 
 from bridges.common import free_port
 from bridges.zenoh import ZenohRemote, ZenohServer, zenoh_config
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.master import Master
-from orchestrator.core.system import ComponentSpec
+from cosim_core.component import LocalFMU
+from cosim_core.master import Master
+from cosim_core.system import ComponentSpec
 from orchestrator.model.formation import leader_pair_system
 from orchestrator.run.runner import ensure_fmus
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-from orchestrator.core.errors import FormationError, ScenarioError
-from orchestrator.core.transports import Command
+from cosim_core.errors import FormationError, ScenarioError
+from cosim_core.transports import Command
 
 
 def _require(extra: str, *modules: str) -> None:
@@ -33,7 +33,7 @@ def _dbc(args, app) -> int:
     _require("can", "can", "cantools")
     from bridges.can import layout_for, write_dbc
     from bridges.options import can_base_id
-    from orchestrator.core.component import describe_fmu
+    from cosim_core.component import describe_fmu
 
     sc, system, fmu_dir = app.system(args.scenario, args.fmus)
     if args.component not in system.components:

@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass, field, fields
 
-from orchestrator.core.errors import ComponentError, FormationError
+from cosim_core.errors import ComponentError, FormationError
 
 logger = logging.getLogger(__name__)
 
@@ -154,7 +154,7 @@ class BridgeStateError(BridgeError):
 
 
 class HostedComponent:
-    """The serving side of one component: runs any :class:`orchestrator.core.component.Component`
+    """The serving side of one component: runs any :class:`cosim_core.component.Component`
     (a local FMU, or a Python object with the same interface) for a remote master.
 
     States: ``idle`` (not set up, or terminated) -> ``ready`` (set up; evaluate, step, extra)
@@ -358,7 +358,7 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def variables_from_description(rows: list) -> dict:
-    from orchestrator.core.component import VarInfo
+    from cosim_core.component import VarInfo
 
     return {r["name"]: VarInfo(r["name"], r["type"], r["causality"], r["variability"], r["unit"], r["description"],
                                r["vr"], None if r["depends"] is None else tuple(r["depends"])) for r in rows}

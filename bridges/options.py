@@ -1,14 +1,14 @@
 """Checks of the transports' option values: Zenoh endpoints, python-can bus arguments, CAN id
 blocks, drive node ids and per-wheel values. The core's generic checks (numbers, names, typed
-option tables) are in :mod:`orchestrator.core.checks`; these know the wire formats.
+option tables) are in :mod:`cosim_core.checks`; these know the wire formats.
 """
 
 from __future__ import annotations
 
 import re
 
-from orchestrator.core.checks import integer, number
-from orchestrator.core.errors import ScenarioError
+from cosim_core.checks import integer, number
+from cosim_core.errors import ScenarioError
 
 ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/(.+)$")
 

@@ -19,6 +19,8 @@ import logging
 import math
 import time
 
+from cosim_core.component import Component
+from cosim_core.model import VarInfo
 from formation_law.params import RobotParams
 from formation_law.robot import (
     kinematics,
@@ -31,8 +33,6 @@ from formation_law.robot import (
     wheel_torques,
     wheeled_derivative,
 )
-from orchestrator.core.component import Component
-from orchestrator.core.model import VarInfo
 
 from .common import BridgeProtocolError, BridgeTimeout, Counters
 

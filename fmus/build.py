@@ -34,7 +34,7 @@ logger = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parent.parent
 LAW_DIR = ROOT / "formation_law"
 FMUS_DIR = ROOT / "fmus"
-FAILURE = ROOT / "orchestrator" / "core" / "failure.py"
+FAILURE = ROOT / "cosim_core" / "failure.py"
 
 # model identifier -> source module in fmus.sources
 MODELS = {
@@ -113,7 +113,7 @@ def _rewrite(text: str, pkg: str) -> str:
     text = text.replace("from fmus import names", f"from {pkg} import names")
     for f in BUNDLED:
         text = text.replace(f"from fmus.{f[:-3]} ", f"from {pkg}.{f[:-3]} ")
-    text = text.replace("from orchestrator.core.failure ", f"from {pkg}.failure ")
+    text = text.replace("from cosim_core.failure ", f"from {pkg}.failure ")
     return text.replace("from fmus.sources.", f"from {pkg}.sources.")
 
 

@@ -47,8 +47,8 @@ import sys
 import sysconfig
 import tempfile
 
+from cosim_core.errors import FormationError
 from fmus import names
-from orchestrator.core.errors import FormationError
 
 # SHA-256 of pythonfmu 0.7.0's resources/binaries/linux64/libpythonfmu-export.so (PyPI wheel)
 PYTHONFMU_LINUX64_SHA256 = "4be156a552c16f30eb4395805c59855d8d4086056d0f165442565f6c5fbac0c9"

@@ -23,11 +23,11 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from cosim_core.failure import failure_line
 from fmus import names
 from fmus.fmustate import FmuState
 from fmus.layout import CAST as _CAST
 from fmus.layout import In, Out, P, Var, array, layout, read_plan, write_plan  # noqa: F401 (the table, re-exported)
-from orchestrator.core.failure import failure_line
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 

@@ -34,10 +34,10 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", help="address of a running Dask scheduler")
     ap.add_argument("--fmus", help="folder of built FMUs")
     args = ap.parse_args(argv)
+    from cosim_core.errors import FormationError
     from orchestrator.campaign.execute import run_campaign
     from orchestrator.campaign.plan import load_campaign
     from orchestrator.campaign.report import write_report
-    from orchestrator.core.errors import FormationError
 
     try:
         c = load_campaign(args.campaign)

@@ -34,8 +34,8 @@ import dataclasses
 from dataclasses import dataclass
 
 from bridges import options
-from orchestrator.core import checks
-from orchestrator.core.transports import Transport
+from cosim_core import checks
+from cosim_core.transports import Transport
 
 from ..common import START_TIMEOUT
 from .buses import RecordingBus, ReplayBus, open_bus

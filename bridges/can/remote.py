@@ -9,8 +9,8 @@ import time
 
 import can
 
-from orchestrator.core.component import Component, describe_fmu
-from orchestrator.core.transports import parse_options
+from cosim_core.component import Component, describe_fmu
+from cosim_core.transports import parse_options
 
 from ..common import (
     BridgeError,

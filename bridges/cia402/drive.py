@@ -28,9 +28,9 @@ import can
 import canopen
 
 from bridges import options
-from orchestrator.core import checks
-from orchestrator.core.component import describe_fmu
-from orchestrator.core.transports import Transport, parse_options
+from cosim_core import checks
+from cosim_core.component import describe_fmu
+from cosim_core.transports import Transport, parse_options
 
 from ..can import open_bus
 from ..can.buses import claim_ids, release_ids

@@ -38,9 +38,9 @@ import time
 from dataclasses import dataclass
 
 from bridges import options
-from orchestrator.core import checks
-from orchestrator.core.component import describe_fmu
-from orchestrator.core.transports import Transport, parse_options
+from cosim_core import checks
+from cosim_core.component import describe_fmu
+from cosim_core.transports import Transport, parse_options
 
 from ..can import open_bus
 from ..can.buses import RecordingBus, ReplayBus, claim_ids, release_ids

@@ -32,8 +32,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from bridges import options
-from orchestrator.core import checks
-from orchestrator.core.transports import Transport
+from cosim_core import checks
+from cosim_core.transports import Transport
 
 from ..common import START_TIMEOUT, BridgeError, SampleLog
 from .protocol import (

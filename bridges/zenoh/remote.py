@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
-from orchestrator.core.component import Component
-from orchestrator.core.transports import parse_options
+from cosim_core.component import Component
+from cosim_core.transports import parse_options
 
 from ..common import (
     BridgeError,

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim_core.errors import FormationError
 from orchestrator.campaign import scoring
 from orchestrator.campaign.plan import ATTACK_AXES, AXES, Campaign, run_id
-from orchestrator.core.errors import FormationError
 
 logger = logging.getLogger(__name__)
 IN_FLIGHT_PER_WORKER = 4

@@ -50,8 +50,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.core import checks
-from orchestrator.core.errors import ScenarioError
+from cosim_core import checks
+from cosim_core.errors import ScenarioError
 from orchestrator.model.formation import robot_names, tree_parents
 from orchestrator.model.scenario import Attack, NoiseConfig, Scenario, _noise, _pair, load_scenario, resolve
 

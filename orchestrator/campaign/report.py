@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim_core.errors import FormationError
 from formation_law import thresholds as th
 from orchestrator.campaign import scoring
 from orchestrator.campaign.execute import arms, calibrate_models, kind_series, read_table, score_robot
-from orchestrator.core.errors import FormationError
 
 TARGET = {"obs": "fdi", "aux": "covert"}
 TITLE = {"obs": "observer residual, FDI attacks", "aux": "auxiliary residual, covert attacks"}

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cosim_core import checks
 from formation_law import detectors as det
 from formation_law import thresholds as th
-from orchestrator.core import checks
 
 VERSION = 4  # of the scoring method: rows scored by another version are re-scored from their series
 KINDS = {"obs": ("ctrl", 5), "aux": ("aux", 4)}

@@ -19,8 +19,8 @@ import sys
 import threading
 from pathlib import Path
 
-from orchestrator.core import interrupt
-from orchestrator.core.errors import FormationError, RunInterrupted, ScenarioError
+from cosim_core import interrupt
+from cosim_core.errors import FormationError, RunInterrupted, ScenarioError
 
 logger = logging.getLogger(__name__)
 
@@ -35,7 +35,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from orchestrator.core.ssp import write_ssp
+    from cosim_core.ssp import write_ssp
     from orchestrator.model.scenario import load_scenario, resolve
     from orchestrator.run.runner import ensure_fmus, scenario_system
 
@@ -47,9 +47,9 @@ def cmd_export(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from orchestrator.core.component import describe_fmu
-    from orchestrator.core.ssp import read_ssp
-    from orchestrator.core.system import check
+    from cosim_core.component import describe_fmu
+    from cosim_core.ssp import read_ssp
+    from cosim_core.system import check
     from orchestrator.model.scenario import load_scenario, resolve
     from orchestrator.run.runner import ensure_fmus, scenario_system
 
@@ -88,9 +88,9 @@ def cmd_build(args) -> int:
 def _served_component(name: str, what: str, fmu_dir):
     """A component to serve: a model name of this project, an .fmu file, or
     ``python:module:Class`` (a Python object with the component interface)."""
+    from cosim_core.component import LocalFMU
+    from cosim_core.errors import ScenarioError
     from fmus.build import MODELS
-    from orchestrator.core.component import LocalFMU
-    from orchestrator.core.errors import ScenarioError
     from orchestrator.run.runner import ensure_fmus
 
     if what.startswith("python:"):
@@ -127,8 +127,8 @@ def cmd_serve(args) -> int:
             from orchestrator.run.runner import component_plan
 
             plans[name] = component_plan(sc, args.fmus, name)
-    from orchestrator.core.checks import number
-    from orchestrator.core.transports import get
+    from cosim_core.checks import number
+    from cosim_core.transports import get
 
     number(args.rate, "serve --rate", 0.0, 1e5, lo_open=True)
     transport = get(args.transport, "serve")
@@ -152,7 +152,7 @@ def cmd_serve(args) -> int:
 
 class _App:
     """The application's services for the commands a transport package adds
-    (:class:`orchestrator.core.transports.Command`)."""
+    (:class:`cosim_core.transports.Command`)."""
 
     @staticmethod
     def system(scenario: str, fmus):
@@ -172,7 +172,7 @@ class _App:
 
 
 def _add_transport_commands(sub) -> None:
-    from orchestrator.core.transports import commands
+    from cosim_core.transports import commands
 
     for cmd in commands():
         p = sub.add_parser(cmd.name, help=cmd.help)
@@ -257,7 +257,7 @@ def _add_remote_commands(sub, serving: bool) -> None:
     """``serve``: the command that runs on the other end of a link (its transports' options
     only when it is the command: loading them imports their stacks)."""
     sv = sub.add_parser("serve", help="serve components to a remote master (a transport's serving side)")
-    from orchestrator.core.transports import available
+    from cosim_core.transports import available
 
     servable = {n: t for n, t in available().items() if t.serve is not None} if serving else {}
     tr = sv.add_mutually_exclusive_group(required=True)
@@ -284,7 +284,7 @@ SSP_PATH_HELP = "a folder outside the package an SSP may also name files in (rep
 def main(argv=None) -> int:
     args = build_parser(argv).parse_args(argv)
     if getattr(args, "ssp_path", None):
-        from orchestrator.core.ssp_read import SEARCH_ENV
+        from cosim_core.ssp_read import SEARCH_ENV
 
         os.environ[SEARCH_ENV] = os.pathsep.join([*args.ssp_path, *filter(None, [os.environ.get(SEARCH_ENV)])])
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from orchestrator.core.errors import FormationError, RunInterrupted
+from cosim_core.errors import FormationError, RunInterrupted
 
 
 def _need_extras():

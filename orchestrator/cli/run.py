@@ -8,8 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from orchestrator.core import interrupt
-from orchestrator.core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+from cosim_core import interrupt
+from cosim_core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
 from orchestrator.run.profile import headline
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cosim_core.errors import SystemDescriptionError
+from cosim_core.system import System
 from fmus.names import (
     ACC,
     ACC_HAT,
@@ -39,8 +41,6 @@ from fmus.names import (
 )
 from formation_law.direct import InitialErrors, initial_states, topological_order
 from formation_law.params import FormationGeometry, RobotParams
-from orchestrator.core.errors import SystemDescriptionError
-from orchestrator.core.system import System
 
 ACCEL_SOURCES = ("true", "estimate")
 TOPOLOGIES = ("right-wing", "chain", "star", "tree")

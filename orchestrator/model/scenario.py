@@ -12,9 +12,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from orchestrator.core import checks
-from orchestrator.core.errors import ScenarioError
-from orchestrator.core.transports import parse_options
+from cosim_core import checks
+from cosim_core.errors import ScenarioError
+from cosim_core.transports import parse_options
 from orchestrator.model.formation import ACCEL_SOURCES, TOPOLOGIES
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"

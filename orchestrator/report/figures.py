@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim_core.results import write_text
 from fmus.names import AUX, CTRL, PLANT, component
-from orchestrator.core.results import write_text
 from orchestrator.report.analysis import robot_series, robots_of
 from orchestrator.report.figdata import write_figure_data
 

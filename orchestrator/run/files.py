@@ -6,7 +6,7 @@ import platform
 from importlib import metadata
 from pathlib import Path
 
-from orchestrator.core.errors import ResultsError
+from cosim_core.errors import ResultsError
 
 
 def write_parquet(res, path) -> None:

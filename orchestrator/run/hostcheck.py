@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim_core.ssp import write_ssp
 from fmus.names import AUX, CTRL, PLANT, component
-from orchestrator.core.ssp import write_ssp
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.runner import run_scenario, scenario_system
 from orchestrator.run.thirdparty import run_container, run_in

@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+from cosim_core import transports
 from fmus.names import ATTACKER, AUX, CTRL, component
-from orchestrator.core import transports
 from orchestrator.report import analysis
 from orchestrator.report import figures as report
 

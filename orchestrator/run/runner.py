@@ -10,14 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.names import ATTACKER, CART, ROLES, component
-from orchestrator.core import checks, interrupt, schedule
-from orchestrator.core.component import LocalFMU, describe_fmu
-from orchestrator.core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
-from orchestrator.core.master import Master, Result, rec_every
-from orchestrator.core.partition import PartitionedMaster
-from orchestrator.core.protocol import capabilities, terminate_all
-from orchestrator.core.results import (
+from cosim_core import checks, interrupt, planner
+from cosim_core.component import LocalFMU, describe_fmu
+from cosim_core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
+from cosim_core.master import Master, Result, rec_every
+from cosim_core.partition import PartitionedMaster
+from cosim_core.protocol import capabilities, terminate_all
+from cosim_core.results import (
     FiguresNotWritten,
     ResultsWriter,
     discard,
@@ -26,8 +25,9 @@ from orchestrator.core.results import (
     staging_dir,
     write_json,
 )
-from orchestrator.core.ssp import read_ssp
-from orchestrator.core.transports import parse_options
+from cosim_core.ssp import read_ssp
+from cosim_core.transports import parse_options
+from fmus.names import ATTACKER, CART, ROLES, component
 from orchestrator.model.formation import formation_system, robot_names, tree_parents
 from orchestrator.model.scenario import Scenario
 from orchestrator.report.analysis import leader_of, robots_of
@@ -191,7 +191,7 @@ def component_plan(sc: Scenario, fmu_dir, name: str):
         raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
     comps = [LocalFMU(n, s.source) for n, s in system.components.items()]
     run, win = sc.run, run_window(sc, system, experiment, profile)
-    plan = schedule.build(system, {c.name: c.variables for c in comps}, [capabilities(c) for c in comps],
+    plan = planner.build(system, {c.name: c.variables for c in comps}, [capabilities(c) for c in comps],
                           run.ordering, profile.record(sc, system), rec_every(win["step"], win["record_interval"]),
                           served={name})
     return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])

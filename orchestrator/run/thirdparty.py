@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.core.errors import FormationError
-from orchestrator.core.ssp_names import ssp_name
+from cosim_core.errors import FormationError
+from cosim_core.ssp_names import ssp_name
 
 
 def _isolated(host: str, fn, *args):
@@ -171,7 +171,7 @@ def fmpy_parameter_set(ssp_path):
     from fmpy import read_model_description
     from fmpy.ssp.ssd import Parameter, ParameterSet, find_components, read_ssd
 
-    from orchestrator.core.safezip import extract
+    from cosim_core.safezip import extract
 
     ssd = read_ssd(str(ssp_path))
     out = ParameterSet(name="default")

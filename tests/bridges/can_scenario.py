@@ -55,7 +55,7 @@ def main():
     if args.thread:
         from bridges.can import CanNode, CanServer, layout_for, open_bus
         from bridges.common import HostedComponent
-        from orchestrator.core.component import LocalFMU
+        from cosim_core.component import LocalFMU
         from orchestrator.run.runner import component_plan
 
         params, ins, outs = component_plan(scenario(), fmu_dir, "f1.ctrl")

@@ -25,8 +25,8 @@ TOLERANCE = {"pose": 1e-4, "track": 1e-4}
 
 
 def run(fmu_dir, stop, cart_remote=None):
-    from orchestrator.core.component import LocalFMU
-    from orchestrator.core.master import Master
+    from cosim_core.component import LocalFMU
+    from cosim_core.master import Master
     from orchestrator.model.formation import leader_pair_system
     from orchestrator.run.runner import make_components
 

@@ -21,8 +21,8 @@ sys.path.insert(0, str(ROOT))
 
 
 def main():
-    from orchestrator.core.component import LocalFMU
-    from orchestrator.core.master import Master
+    from cosim_core.component import LocalFMU
+    from cosim_core.master import Master
     from orchestrator.model.formation import leader_pair_system
     from orchestrator.run.runner import ensure_fmus, make_components
     from tests.bridges.odrive_run import X0

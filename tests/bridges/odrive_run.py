@@ -25,8 +25,8 @@ def run(fmu_dir, stop, record=None, firmware="0.6.10", encoder="cyclic", fault_a
     import can
 
     from bridges.odrive import ODriveWheels, SimulatedODrivePair
-    from orchestrator.core.component import LocalFMU
-    from orchestrator.core.master import Master
+    from cosim_core.component import LocalFMU
+    from cosim_core.master import Master
     from orchestrator.model.formation import leader_pair_system
 
     s = leader_pair_system(fmu_dir, dict(zip(("init.x", "init.y", "init.theta"), X0)), {"init.theta_R": 0.0})

@@ -30,8 +30,8 @@ from bridges.can import (
     write_dbc,
 )
 from bridges.common import BridgeProtocolError, BridgeTimeout, HostedComponent
+from cosim_core.component import LocalFMU, describe_fmu
 from fmus.build import MODELS
-from orchestrator.core.component import LocalFMU, describe_fmu
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.runner import component_plan, run_scenario
 from tests.helpers import load_results

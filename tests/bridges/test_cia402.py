@@ -11,8 +11,8 @@ import pytest
 
 from bridges.cia402 import CiA402Wheels, SimulatedCiA402Pair
 from bridges.cia402.states import SWITCH_ON_DISABLED
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.master import Master
+from cosim_core.component import LocalFMU
+from cosim_core.master import Master
 from orchestrator.model.formation import leader_pair_system
 
 X0 = (-0.3, 0.2, 0.05, 0.0, 0.0)

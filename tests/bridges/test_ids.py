@@ -8,8 +8,8 @@ import pytest
 
 from bridges.common import BridgeError
 from bridges.odrive.cansimple import CanSimple
-from orchestrator.core.errors import ScenarioError
-from orchestrator.core.transports import parse_options
+from cosim_core.errors import ScenarioError
+from cosim_core.transports import parse_options
 from orchestrator.model.formation import leader_pair_system
 from orchestrator.run.runner import make_components
 

@@ -18,8 +18,8 @@ odrive_mock = pytest.importorskip("odrive_can.mock")
 
 from bridges.odrive import ODriveWheels  # noqa: E402
 from bridges.odrive.cansimple import CLOSED_LOOP, IDLE, SET_AXIS_STATE, SET_INPUT_TORQUE, CanSimple  # noqa: E402
-from orchestrator.core.component import LocalFMU  # noqa: E402
-from orchestrator.core.master import Master  # noqa: E402
+from cosim_core.component import LocalFMU  # noqa: E402
+from cosim_core.master import Master  # noqa: E402
 from orchestrator.model.formation import leader_pair_system  # noqa: E402
 
 

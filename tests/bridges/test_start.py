@@ -47,7 +47,7 @@ def test_a_node_answers_a_repeated_reset_from_its_cache_and_no_other(fmu_dir):
     """The master sends RESET again until it hears the answer: a node that answered the first
     one (the answer lost or late) answers the same RESET again, identically, without a second
     setup; a RESET with another counter during the run is still refused."""
-    from orchestrator.core.component import LocalFMU
+    from cosim_core.component import LocalFMU
 
     comp = LocalFMU("f1.ctrl", fmu_dir / "FollowerController.fmu")
     lay = layout_for(comp.variables, 0x100)

@@ -14,8 +14,8 @@ import can
 import pytest
 
 from bridges.cia402 import CiA402Wheels, SimulatedCiA402Pair
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.master import Master
+from cosim_core.component import LocalFMU
+from cosim_core.master import Master
 from orchestrator.model.formation import leader_pair_system
 
 VENDOR = Path(__file__).resolve().parents[2] / "bridges" / "cia402" / "vendor"

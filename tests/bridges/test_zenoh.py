@@ -13,7 +13,7 @@ from bridges.common import BridgeTimeout
 from bridges.integrity import seal
 from bridges.zenoh import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
 from bridges.zenoh.protocol import CORRUPT, Corrupted, Malformed
-from orchestrator.core.component import LocalFMU
+from cosim_core.component import LocalFMU
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.runner import run_scenario
 from tests.helpers import free_port, load_results, start_server, stop_server

@@ -13,8 +13,8 @@ import zenoh
 
 from bridges.common import BridgeTimeout
 from bridges.zenoh import ZenohRemote, ZenohServer, zenoh_config
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.system import ComponentSpec
+from cosim_core.component import LocalFMU
+from cosim_core.system import ComponentSpec
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.runner import run_scenario
 from tests.helpers import free_port

@@ -7,20 +7,20 @@ import math
 import numpy as np
 import pytest
 
-from formation_law.direct import DirectFormation
-from formation_law.params import AttackParams
-from orchestrator.cli import main
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.errors import (
+from cosim_core.component import LocalFMU
+from cosim_core.errors import (
     AlgebraicLoopError,
     ComponentError,
     RunInterrupted,
     ScenarioError,
     SystemDescriptionError,
 )
-from orchestrator.core.master import Master
-from orchestrator.core.ssp import read_ssp, write_ssp
-from orchestrator.core.system import System
+from cosim_core.master import Master
+from cosim_core.ssp import read_ssp, write_ssp
+from cosim_core.system import System
+from formation_law.direct import DirectFormation
+from formation_law.params import AttackParams
+from orchestrator.cli import main
 from orchestrator.model.formation import formation_system, tree_depth, tree_parents
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.runner import run_scenario
@@ -228,13 +228,13 @@ def test_list_and_validate_shipped(capsys, fmu_dir):
 
 
 def test_the_process_context_holds_what_runs_leave_behind_and_resets(tmp_path, fmu_dir):
-    """What a process keeps between runs is in one object (orchestrator/core/context.py): a
+    """What a process keeps between runs is in one object (cosim_core/context.py): a
     run leaves its model descriptions and extraction folders there and no callback structure
     (each is released with its instance); after reset() the same run gives the same numbers
     from fresh caches, and the folders are gone."""
     from pathlib import Path
 
-    from orchestrator.core import context
+    from cosim_core import context
 
     sc = load_scenario(resolve("paper2_covert1")).replace(run={"stop": 1.0})
     first = run_scenario(sc, tmp_path / "a", fmu_dir, make_figures=False)

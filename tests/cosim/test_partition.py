@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.core.partition import waves
+from cosim_core.partition import waves
 from orchestrator.model.scenario import load_scenario
 from orchestrator.run.runner import partitions, run_scenario, scenario_system
 from tests.helpers import last_time, load_results
@@ -45,8 +45,8 @@ def test_partitions_keep_subtrees_together_and_waves_wait_only_for_their_roots(f
     assert sorted(c for g in groups for c in g) == sorted(system.components)
     robots = [{c.split(".")[0] for c in g if c != "cart"} for g in groups]
     assert robots == [{"leader", "f1", "f3", "f4"}, {"f2", "f5", "f6"}]  # depth first: f1's subtree, f2's
-    from orchestrator.core.master import Master
-    from orchestrator.core.partition import _Proxy
+    from cosim_core.master import Master
+    from cosim_core.partition import _Proxy
 
     m = Master(system, {n: _Proxy(n, s.source) for n, s in system.components.items()}, 0.01, record=[])
     part_of = [0 if n in groups[0] else 1 for n in m.names]
@@ -69,8 +69,8 @@ def test_partitioned_run_equals_single_process_bit_for_bit(processes, fmu_dir, t
 
 
 def test_a_component_failing_in_a_worker_ends_the_run_with_its_error_and_the_rows_kept(fmu_dir, tmp_path):
-    from orchestrator.core.errors import FormationError
-    from orchestrator.core.ssp import write_ssp
+    from cosim_core.errors import FormationError
+    from cosim_core.ssp import write_ssp
 
     system, _ = scenario_system(scenario(tmp_path, "p", 1), fmu_dir)
     system.components["f4.attacker"].parameters["attack.offset_v"] = 1e300  # the plant's state overflows

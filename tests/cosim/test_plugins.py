@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.core import transports
+from cosim_core import transports
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.runner import run_scenario
 
@@ -40,9 +40,9 @@ def test_plugin_transport_runs_a_scenario_bit_for_bit(toy_installed, fmu_dir, tm
                                   ("fusable", "deferred_step"), ("split_reads", "lazy_outputs", "typed")])
 def test_the_component_contract_minimal_and_with_each_capability(toy_installed, fmu_dir, tmp_path, caps):
     """The toy implements the required methods only, then each optional capability of
-    orchestrator/core/protocol.py: the numbers are the local run's, bit for bit; the master
+    cosim_core/protocol.py: the numbers are the local run's, bit for bit; the master
     uses a capability only when it is offered (split reads call get_range/get_state_outputs)."""
-    from orchestrator.core.protocol import Capabilities, Component, capabilities
+    from cosim_core.protocol import Capabilities, Component, capabilities
 
     sc = load_scenario(resolve("paper2_covert1")).replace(run={"stop": 2.0})
     local = run_scenario(sc, tmp_path / "local", fmu_dir, make_figures=False)
@@ -64,7 +64,7 @@ def test_the_component_contract_minimal_and_with_each_capability(toy_installed, 
 
 
 def test_unknown_transport_and_option_named_with_suggestion(toy_installed, tmp_path):
-    from orchestrator.core.errors import ScenarioError
+    from cosim_core.errors import ScenarioError
 
     f = tmp_path / "s.toml"
     f.write_text('[remote."leader.ctrl"]\ntransport = "toy"\ndelay_step = 0\n')

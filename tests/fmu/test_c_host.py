@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim_core.component import describe_fmu
+from cosim_core.safezip import extract
 from fmus.build import MODELS, build_fmus
 from fmus.native import is_patched, real_name, recorded_paths
-from orchestrator.core.component import describe_fmu
-from orchestrator.core.safezip import extract
 from tests.helpers import valgrind_errors
 
 HERE = Path(__file__).parent / "c_host"

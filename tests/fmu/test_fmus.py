@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
+from cosim_core.component import LocalFMU
+from cosim_core.errors import ComponentError
 from fmus.build import MODELS, build_fmus
 from formation_law.attack import Attacker
 from formation_law.aux import AuxDetector, aux_residual
@@ -16,8 +18,6 @@ from formation_law.cart import cart_step, cart_velocity
 from formation_law.control import FOLLOWER, LEADER, ControllerObserver, ControllerParams
 from formation_law.params import AttackParams, AuxParams, CartProfile, DetectorParams, FLNNParams, RobotParams
 from formation_law.robot import acceleration, plant_step, separation_bearing
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.errors import ComponentError
 
 H = 0.01
 RP = RobotParams()

@@ -4,10 +4,10 @@ import fmpy
 import numpy as np
 import pytest
 
+from cosim_core.component import LocalFMU
+from cosim_core.master import Master
+from cosim_core.ssp import write_ssp
 from formation_law.control import ControllerParams, true_tracking_error
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.master import Master
-from orchestrator.core.ssp import write_ssp
 from orchestrator.model.formation import leader_pair_system
 from orchestrator.run.thirdparty import build_container, run_libcosim
 
@@ -92,9 +92,9 @@ def test_pair_in_fmu_container_runs_in_fmpy(fmu_dir, tmp_path, fmpy_pair):
     assert np.hypot(x[-1] - ours.column("cart.pose.x")[-1], y[-1] - ours.column("cart.pose.y")[-1]) < 0.05
     # the same container, a third-party FMU, in this project's master: it runs (its printf-style
     # log messages formatted, its status deciding), with fmpy's numbers
-    from orchestrator.core.component import LocalFMU, describe_fmu
-    from orchestrator.core.master import Master, run_or_raise
-    from orchestrator.core.system import System
+    from cosim_core.component import LocalFMU, describe_fmu
+    from cosim_core.master import Master, run_or_raise
+    from cosim_core.system import System
 
     _, variables = describe_fmu(container)
     xs = next(n for n in variables if n.endswith("plant_pose.x"))
@@ -118,7 +118,7 @@ def _crash(path):
 
 
 def test_a_third_party_host_that_dies_of_a_signal_is_one_error_not_our_crash():
-    from orchestrator.core.errors import FormationError
+    from cosim_core.errors import FormationError
     from orchestrator.run.thirdparty import _isolated
 
     with pytest.raises(FormationError, match="ecos died of signal SIGSEGV running system.ssp"):

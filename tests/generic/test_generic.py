@@ -283,7 +283,7 @@ def test_exported_ssp_is_schema_valid_and_reads_back(c_fmus, tmp_path, fmu_dir, 
                                           "SystemStructureDescription.xsd")))
     import zipfile
 
-    from orchestrator.core.ssp import read_ssp, write_ssp
+    from cosim_core.ssp import read_ssp, write_ssp
 
     assert main(["export", "paper2_covert1", "--out", str(tmp_path / "f.ssp"), "--fmus", str(fmu_dir)]) == 0
     docs = [zipfile.ZipFile(tmp_path / "f.ssp").read("SystemStructure.ssd")]
@@ -313,10 +313,10 @@ def test_exported_ssp_is_schema_valid_and_reads_back(c_fmus, tmp_path, fmu_dir, 
 def test_exported_component_names_have_no_dots_and_read_back_as_the_projects(c_fmus, tmp_path, fmu_dir):
     import zipfile
 
-    from orchestrator.core.errors import SystemDescriptionError
-    from orchestrator.core.ssp import read_ssp, write_ssp
-    from orchestrator.core.ssp_names import SSD
-    from orchestrator.core.system import ComponentSpec, System
+    from cosim_core.errors import SystemDescriptionError
+    from cosim_core.ssp import read_ssp, write_ssp
+    from cosim_core.ssp_names import SSD
+    from cosim_core.system import ComponentSpec, System
 
     assert main(["export", "paper2_covert1", "--out", str(tmp_path / "c.ssp"), "--fmus", str(fmu_dir)]) == 0
     root = ET.fromstring(zipfile.ZipFile(tmp_path / "c.ssp").read("SystemStructure.ssd"))

@@ -67,8 +67,8 @@ def test_bad_files_and_cli_values(tmp_path, fmu_dir):
         for item in zin.infolist():
             if not item.filename.startswith("binaries/linux64"):
                 zout.writestr(item, zin.read(item.filename))
-    from orchestrator.core.component import LocalFMU
-    from orchestrator.core.errors import SystemDescriptionError
+    from cosim_core.component import LocalFMU
+    from cosim_core.errors import SystemDescriptionError
 
     with pytest.raises(SystemDescriptionError, match="cannot be loaded on this platform"):
         LocalFMU("p", fmu).setup(0.0, 1.0, {}, [], [])

@@ -24,7 +24,7 @@ from bridges.zenoh import (
     encode,
     zenoh_config,
 )
-from orchestrator.core.component import LocalFMU
+from cosim_core.component import LocalFMU
 from tests.helpers import free_port
 
 KEY = "formation/fuzz/leader.ctrl/rpc"

@@ -7,7 +7,7 @@ import signal
 
 import pytest
 
-from orchestrator.core.errors import RunInterrupted
+from cosim_core.errors import RunInterrupted
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run import runner
 

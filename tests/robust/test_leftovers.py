@@ -9,14 +9,14 @@ import time
 
 import pytest
 
-from orchestrator.core.safezip import sweep_stale
+from cosim_core.safezip import sweep_stale
 
 pytestmark = pytest.mark.robust
 
 HOLD = """
 import sys, time
-from orchestrator.core.component import LocalFMU
-from orchestrator.core.safezip import extracted_once
+from cosim_core.component import LocalFMU
+from cosim_core.safezip import extracted_once
 print(extracted_once(sys.argv[1]), flush=True)
 time.sleep(600)
 """
@@ -43,7 +43,7 @@ def test_a_sigkilled_process_leaves_nothing_after_the_next_start(fmu_dir, tmp_pa
         os.utime(old, (time.time() - 2 * 86400,) * 2)
         # the next process of the project: its first extraction sweeps
         env = {**os.environ, "TMPDIR": str(tmp_path)}
-        subprocess.run([sys.executable, "-c", "import sys; from orchestrator.core.safezip import extracted_once; "
+        subprocess.run([sys.executable, "-c", "import sys; from cosim_core.safezip import extracted_once; "
                         "extracted_once(sys.argv[1])", str(fmu_dir / "Attacker.fmu")], env=env, check=True)
         assert not os.path.exists(killed_dir) and not old.exists()
         assert os.path.isdir(live_dir) and new.exists()

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.core.component import Component, VarInfo
-from orchestrator.core.errors import AlgebraicLoopError, ComponentError, DivergenceError, SystemDescriptionError
-from orchestrator.core.master import Master
-from orchestrator.core.observers import Observer
-from orchestrator.core.system import System
+from cosim_core.component import Component, VarInfo
+from cosim_core.errors import AlgebraicLoopError, ComponentError, DivergenceError, SystemDescriptionError
+from cosim_core.master import Master
+from cosim_core.observers import Observer
+from cosim_core.system import System
 
 
 def var(name, causality, depends=None):
@@ -187,7 +187,7 @@ def test_slave_slots_are_checked_when_the_class_is_laid_out():
 
 
 def test_the_failure_line_reads_back_what_was_written():
-    from orchestrator.core.failure import failure_line, parse_failure
+    from cosim_core.failure import failure_line, parse_failure
 
     cases = [(ValueError("segment '1:2%d' is not 't_start:t_end:w'"), "segment '1:2%d' is not 't_start:t_end:w'"),
              (KeyboardInterrupt(), ""), (RuntimeError("first\nsecond"), "first")]

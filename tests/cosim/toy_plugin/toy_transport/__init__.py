@@ -1,6 +1,6 @@
 """A toy transport, installed as a plugin by tests/cosim/test_plugins.py: the component runs in a
 thread of this process and every value crosses a queue, as if it were remote. It implements
-the minimal component contract (orchestrator/core/protocol.py); ``capabilities = [...]``
+the minimal component contract (cosim_core/protocol.py); ``capabilities = [...]``
 switches on optional ones: ``split_reads`` (with the methods it promises), ``lazy_outputs``,
 ``typed``, ``fusable`` (evaluate and step in one exchange), ``deferred_step`` (answer before
 the step, the outputs after it with the next exchange; with ``undefer``)."""
@@ -11,9 +11,9 @@ import queue
 import threading
 from dataclasses import dataclass
 
-from orchestrator.core import checks
-from orchestrator.core.component import Component, LocalFMU
-from orchestrator.core.transports import Transport
+from cosim_core import checks
+from cosim_core.component import Component, LocalFMU
+from cosim_core.transports import Transport
 
 CAPABILITIES = ("split_reads", "lazy_outputs", "typed", "fusable", "deferred_step")
 
@@ -96,7 +96,7 @@ class ToyRemote(Component):
 
 
 class ToySplit(ToyRemote):
-    """The methods ``split_reads`` promises (orchestrator.core.protocol.SplitReads)."""
+    """The methods ``split_reads`` promises (cosim_core.protocol.SplitReads)."""
 
     def get_state_outputs(self):
         return list(self._call("get_state_outputs"))
@@ -106,7 +106,7 @@ class ToySplit(ToyRemote):
 
 
 class ToyFused(ToyRemote):
-    """The method ``fusable`` promises (orchestrator.core.protocol.EvalStep), and with
+    """The method ``fusable`` promises (cosim_core.protocol.EvalStep), and with
     ``deferred_step`` an answer before the step (DeferredStep, Undefer)."""
 
     def __init__(self, name, spec, options):

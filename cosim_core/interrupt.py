@@ -5,7 +5,7 @@ inside an FMU's Python code that is inside pythonfmu's C++ (which frees the inst
 exception reaches it), inside fmpy's ctypes call, inside a half-written file. While a run is
 guarded (:func:`guard`), SIGINT and SIGTERM only record which signal came; the master looks at
 :func:`pending` once per communication step, stops there with
-:class:`~orchestrator.core.errors.RunInterrupted` and everything computed so far is kept. Outside a
+:class:`~cosim_core.errors.RunInterrupted` and everything computed so far is kept. Outside a
 guarded section the handler raises ``RunInterrupted`` at once. Exit status: 128 + signal
 (130 for Ctrl-C, 143 for SIGTERM).
 """

@@ -31,7 +31,7 @@ import traceback
 
 import numpy as np
 
-from . import interrupt, schedule
+from . import interrupt, planner
 from .component import LocalFMU, describe_fmu
 from .errors import ComponentError, FormationError, RunInterrupted, SystemDescriptionError
 from .master import Master, Result, check_window, rec_every
@@ -284,7 +284,7 @@ class PartitionedMaster:
         self.kw = dict(step_size=step_size, start=start, stop=stop, ordering=ordering, record=record,
                        record_interval=record_interval)
         check_window(ordering, step_size, start, stop)  # the checks and the schedule, before any process starts
-        plan = schedule.build(system, {p.name: p.variables for p in proxies}, [capabilities(p) for p in proxies],
+        plan = planner.build(system, {p.name: p.variables for p in proxies}, [capabilities(p) for p in proxies],
                               ordering, record, rec_every(step_size, record_interval))
         self.system, self.groups, self.columns = system, [list(g) for g in groups], plan.columns
         self.column_types, self.column_units = list(plan.column_types), list(plan.column_units)

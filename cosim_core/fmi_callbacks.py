@@ -1,4 +1,4 @@
-"""The FMI callback structures handed to FMU instances (orchestrator.core.component)."""
+"""The FMI callback structures handed to FMU instances (cosim_core.component)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import weakref
 
 from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE
 
-logger = logging.getLogger("orchestrator.core.component")
+logger = logging.getLogger("cosim_core.component")
 
 
 _MEMORY: list = []

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interrupt, schedule
+from . import interrupt, planner
 from .component import Component, SupportsStats
 from .errors import (
     ComponentError,
@@ -101,7 +101,7 @@ class Master:
         self.ended = None  # {"component", "time"} when a component ended the run
         # served elsewhere: the outputs it records cross with every step (whether this master
         # reaches it remotely, or plans for the server that hosts it: component_plan)
-        self.schedule = schedule.build(system, self.variables, self.caps, ordering, record, self.rec_every, served)
+        self.schedule = planner.build(system, self.variables, self.caps, ordering, record, self.rec_every, served)
         self._adopt(self.schedule)
         for ci in self.schedule.undefer:  # it answers with the outputs after the step too
             self.comps[ci].undefer()
@@ -148,7 +148,7 @@ class Master:
 
         ``sink``: an object with ``write(rows)`` that receives the recorded rows while the run
         goes, so they reach disk as computed; ``progress(k, n)``: called every 100 steps;
-        ``observers``: more :class:`~orchestrator.core.observers.Observer` objects. SIGINT/SIGTERM
+        ``observers``: more :class:`~cosim_core.observers.Observer` objects. SIGINT/SIGTERM
         stop the run at the next communication point (:mod:`.interrupt`)."""
         recorder = Recorder(self.rec_every, sink, self.column_types)
         obs = [StopOnSignal(), recorder]

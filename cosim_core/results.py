@@ -4,7 +4,7 @@ A scenario's outputs are written into a staging folder next to the target
 (``.<name>.partial-<pid>``): ``results.csv`` grows there row block by row block during the run;
 metadata, summary and figures follow; then the staging folder replaces the target folder.
 A crash or a kill leaves the earlier results untouched and what was computed in the staging
-folder; a full disk stops the run with one :class:`~orchestrator.core.errors.ResultsError`, removes
+folder; a full disk stops the run with one :class:`~cosim_core.errors.ResultsError`, removes
 the staging folder and leaves the earlier results as they were.
 """
 

@@ -1,7 +1,7 @@
 """Checks of the values users give (scenarios, SSP annotations, CLI): types, bounds, names.
 
 Every check names where the value came from (file and element) and what was expected, and
-raises the given error class (a :class:`~orchestrator.core.errors.FormationError`); values from SSP
+raises the given error class (a :class:`~cosim_core.errors.FormationError`); values from SSP
 annotations arrive as strings and are converted here.
 """
 
@@ -72,7 +72,7 @@ def text(value, where, err=ScenarioError) -> str:
     return value
 
 
-# -- option fields of the transports' typed options (orchestrator.core.transports) ---------------
+# -- option fields of the transports' typed options (cosim_core.transports) ---------------
 def opt(default, check):
     """A field of a frozen options dataclass, checked by ``check(value, where, err)`` on load."""
     return field(default=default, metadata={"check": check})
