@@ -7,6 +7,7 @@ probes a component.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -18,36 +19,43 @@ class SupportsStats(Protocol):
     def stats(self) -> dict: ...
 
 
-class Component:
-    """Protocol every component implements (local FMU, Zenoh remote, CAN remote)."""
+class Component(ABC):
+    """What every component implements (local FMU, Zenoh remote, CAN remote, a plugin's): a
+    class that leaves one of these methods out cannot be instantiated."""
 
     name: str
     variables: dict  # name -> VarInfo
     typed = False  # True: set_inputs/get_outputs carry every FMI type, not only Real
 
+    @abstractmethod
     def setup(self, start_time: float, stop_time: float, parameters: dict, inputs: list, outputs: list) -> None:
         """Instantiate, apply parameters, enter/exit initialisation. ``inputs``/``outputs`` fix
         the order of the values exchanged with :meth:`set_inputs` and :meth:`get_outputs`."""
         raise NotImplementedError
 
+    @abstractmethod
     def set_inputs(self, values: list, which: tuple | None = None) -> None:
         """Set the inputs: all (``values`` in the order of ``inputs``), or those at the positions
         in ``which`` (``values`` then holds theirs, in that order; the others keep theirs)."""
         raise NotImplementedError
 
+    @abstractmethod
     def step(self, t: float, h: float) -> None:
         raise NotImplementedError
 
+    @abstractmethod
     def get_outputs(self) -> list:
         raise NotImplementedError
 
     lazy_outputs = False  # True: get_extra also reads Real outputs (recorded ones no input reads)
 
+    @abstractmethod
     def get_extra(self, names: list) -> list:
         """Values of outputs read at recording instants only: the non-Real ones, and with
         ``lazy_outputs`` the Real ones no input reads."""
         raise NotImplementedError
 
+    @abstractmethod
     def terminate(self) -> None:
         raise NotImplementedError
 

@@ -59,8 +59,13 @@ def test_the_component_contract_minimal_and_with_each_capability(toy_installed, 
     assert fused == ({"leader.ctrl"} if "fusable" in caps else set()), fused
     # deferred: its readers set their inputs apart, so it answers before it steps (no undefer)
     assert "undefer" not in toy.result.stats["remote"]["leader.ctrl"]["methods"]
-    bare = type("Bare", (Component,), {"split_reads": True})()  # a flag without its methods is no capability
+    required = {m: (lambda self, *a: None) for m in ("setup", "set_inputs", "step", "get_outputs", "get_extra",
+                                                     "terminate")}
+    bare = type("Bare", (Component,), {**required, "split_reads": True})()  # a flag without its methods: none
     assert capabilities(bare) == Capabilities()
+    del required["get_extra"]
+    with pytest.raises(TypeError, match="get_extra"):  # the required methods are abstract
+        type("Lacking", (Component,), required)()
 
 
 def test_unknown_transport_and_option_named_with_suggestion(toy_installed, tmp_path):
