@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim_core.results import write_text
-from fmus.names import AUX, CTRL, PLANT, component
+from fmus.names import ALARM_TIME, AUX, CTRL, MITIGATION, NN_NORM, PLANT, RESIDUAL_NORM, component
 from orchestrator.report.analysis import robot_series, robots_of
 from orchestrator.report.figdata import write_figure_data
 
@@ -79,12 +79,12 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
 
     per_robot(lambda r: series[r]["true_tracking_error"], "tracking_error_norms",
               "||e|| (true; m, rad, m/s, rad/s mixed)", log=True)
-    per_robot(_of(res, CTRL, "residual.norm"), "residual_norms", "||x_hat - y|| (mixed units)",
-              log=True, threshold=scenario.detector.threshold, alarm=_alarm_of(res, "ctrl.alarm_time"))
-    per_robot(_of(res, AUX, "residual.norm"), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
-              log=True, threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, "aux.alarm_time"))
+    per_robot(_of(res, CTRL, RESIDUAL_NORM), "residual_norms", "||x_hat - y|| (mixed units)",
+              log=True, threshold=scenario.detector.threshold, alarm=_alarm_of(res, CTRL))
+    per_robot(_of(res, AUX, RESIDUAL_NORM), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
+              log=True, threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, AUX))
     learning = [r for r in robots if np.any(res.column(f"{component(r, CTRL)}.nn.w_norm") != 0)]
-    per_robot(_of(res, CTRL, "nn.w_norm"), "nn_weight_norms",
+    per_robot(_of(res, CTRL, NN_NORM), "nn_weight_norms",
               "||W_hat||_F" + ("" if learning else " (no mitigation: all zero)"), only=learning or robots[:1],
               alarm=_mitigation_start(res) if scenario.mitigation.enable else None, what="mitigation on")
     if any(a.type == "covert" for a in scenario.attacks):
@@ -106,16 +106,17 @@ def _mark_attacks(ax, scenario, t_end: float):
                        label="sensors replaced" if i == 0 else None)
 
 
-def _alarm_of(res, col):
+def _alarm_of(res, role):
+    """When a robot's detector of component ``role`` raised its alarm (None: never)."""
     def at(r):
-        a = res.column(f"{r}.{col}")
+        a = res.column(f"{component(r, role)}.{ALARM_TIME}")
         return float(a[-1]) if len(a) and a[-1] >= 0 else None
     return at
 
 
 def _mitigation_start(res):
     def at(r):
-        m = res.column(f"{component(r, CTRL)}.mitigation.active")
+        m = res.column(f"{component(r, CTRL)}.{MITIGATION}")
         k = np.nonzero(m > 0.5)[0]
         return float(res.time[k[0]]) if len(k) else None
     return at

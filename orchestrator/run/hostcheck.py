@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim_core.ssp import write_ssp
-from fmus.names import AUX, CTRL, PLANT, component
+from fmus.names import ALARM_TIME, AUX, CTRL, PLANT, component
 from orchestrator.model.scenario import load_scenario, resolve
 from orchestrator.run.runner import run_scenario, scenario_system
 from orchestrator.run.thirdparty import run_container, run_in
@@ -75,7 +75,7 @@ def compare(name: str, hosts, fmu_dir, portable: bool, stop: float | None = None
         system, _ = scenario_system(sc, fmu_dir, portable)
         ssp = write_ssp(system, work / f"{sc.name}.ssp", {"start": sc.run.start, "stop": stop, "step": sc.run.step})
         rec = [(component(r, PLANT), v) for r in robots for v in ("pose.x", "pose.y")]
-        rec += [(component(r, role), "alarm_time") for role in (CTRL, AUX) for r in robots]
+        rec += [(component(r, role), ALARM_TIME) for role in (CTRL, AUX) for r in robots]
         res = oc.result
         mine = res.column("time"), {k: res.column(f"{k[0]}.{k[1]}") for k in rec[:2 * len(robots)]}
         out = []
