@@ -59,10 +59,10 @@ def fmu_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("fmus")
     build_fmus(d)
     # the CLI and the runner use the same FMUs (no second build)
-    from orchestrator.run import runner
+    from orchestrator.run import build
 
     os.environ["FORMATION_FMU_CACHE"] = str(d.parent / "fmu_cache")
-    target = runner.fmu_cache_dir()
+    target = build.fmu_cache_dir()
     target.parent.mkdir(parents=True, exist_ok=True)
     if not target.exists():
         target.symlink_to(d, target_is_directory=True)

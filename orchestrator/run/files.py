@@ -1,12 +1,16 @@
-"""Files of a run beside results.csv: results.parquet and the revision in metadata.json."""
+"""Files of a run beside results.csv: metadata.json (with the revision), summary.json,
+results.parquet."""
 
 from __future__ import annotations
 
+import json
 import platform
 from importlib import metadata
 from pathlib import Path
 
-from cosim_core.errors import ResultsError
+from cosim_core import interrupt
+from cosim_core.errors import ResultsError, RunInterrupted
+from cosim_core.results import write_json
 
 
 def write_parquet(res, path) -> None:
@@ -73,3 +77,47 @@ def run_metadata(sc, system, experiment, window) -> dict:
             "seed": "nn.seed parameter of each controller (default 1)",
             "parameters": {n: s.parameters for n, s in system.components.items()},
             "sources": {n: s.source for n, s in system.components.items()}, "experiment_in_system": experiment}
+
+
+def write_records(res, system, profile, sc, meta, stage) -> dict:
+    """metadata.json and summary.json of a run, into the staging folder. A Ctrl-C or SIGTERM
+    while they are written waits until they are (then the command stops before the figures):
+    what was computed is never left without its summary."""
+    with interrupt.guard():
+        summary = _summarize_into(res, system, profile, sc, meta, stage)
+        got = interrupt.pending()
+    if got is not None:
+        raise RunInterrupted(f"stopped by {interrupt.describe(got)} after the run had finished (results and "
+                             f"summary written, no figures)", got)
+    return summary
+
+
+def _summarize_into(res, system, profile, sc, meta, stage) -> dict:
+    meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
+        res.error, RunInterrupted) else "error"
+    meta["error"] = None if res.error is None else str(res.error)
+    meta["wall_time_s"] = res.wall_time
+    meta["stats"] = res.stats
+    meta["units"] = dict(zip(res.columns, res.units)) if res.units else {}
+    if sc.run.format == "parquet":
+        write_parquet(res, stage / "results.parquet")
+        (stage / "results.csv").unlink()  # the CSV was the journal while running
+    write_json(stage / "metadata.json", meta)
+    if len(res.time) <= 1:  # nothing to summarize but the outcome (the report still lists it)
+        summary = {"scenario": sc.name, "title": sc.title, "status": meta["status"], "error": meta["error"],
+                   "simulated_until": float(res.time[-1]) if len(res.time) else None}
+    else:
+        summary = profile.summary(res, system, sc)
+        summary["status"] = meta["status"]
+        summary["compare"] = sc.compare
+        summary["stats"] = res.stats
+    write_json(stage / "summary.json", summary)
+    return summary
+
+
+def read_summary(out_dir):
+    """summary.json of a published run folder, or None."""
+    try:
+        return json.loads((Path(out_dir) / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None

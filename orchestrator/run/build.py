@@ -1,0 +1,226 @@
+"""A scenario's system, built: this version's FMUs, the system with its attacks, noise,
+remotes and the profile's parameters applied, its run window, its partitions for worker
+processes, its components, and the plan of one component served elsewhere."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+from cosim_core import checks, planner
+from cosim_core.component import LocalFMU, describe_fmu
+from cosim_core.errors import FormationError, ScenarioError
+from cosim_core.master import Master, rec_every
+from cosim_core.partition import PartitionedMaster
+from cosim_core.protocol import capabilities, terminate_all
+from cosim_core.ssp import read_ssp
+from cosim_core.transports import parse_options
+from fmus.names import ATTACKER, CART, ROLES, component
+from orchestrator.model.formation import formation_system, tree_parents
+from orchestrator.model.scenario import Scenario
+from orchestrator.report.analysis import leader_of, robots_of
+from orchestrator.run.profile import profile_of
+
+logger = logging.getLogger(__name__)
+
+
+def fmu_cache_dir() -> Path:
+    from fmus.build import core_hash
+
+    base = Path(os.environ.get("FORMATION_FMU_CACHE", Path.home() / ".cache" / "formation-cosim" / "fmus"))
+    return base / core_hash()
+
+
+def ensure_fmus(fmu_dir=None) -> Path:
+    """The folder with this version's FMUs, built on first use."""
+    from fmus.build import MODELS, build_fmus
+
+    d = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
+    if all((d / f"{m}.fmu").is_file() for m in MODELS):
+        return d
+    import fcntl
+
+    d.parent.mkdir(parents=True, exist_ok=True)
+    # one builder at a time per folder; the others wait, then find the FMUs built
+    with open(d.parent / f".{d.name}.build-lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not all((d / f"{m}.fmu").is_file() for m in MODELS):
+            logger.info("building FMUs into %s", d)
+            build_fmus(d)
+    return d
+
+
+def scenario_system(sc: Scenario, fmu_dir, portable: bool | None = None):
+    """The scenario's system with its attacks, thresholds and mitigation applied;
+    ``portable`` (True/False) overrides the scenario's ``[formation] portable``."""
+    system, experiment, _ = prepare(sc, fmu_dir, portable)
+    return system, experiment
+
+
+def prepare(sc: Scenario, fmu_dir, portable: bool | None = None):
+    """(system, experiment, profile): the scenario's system, its DefaultExperiment, and the
+    profile chosen for it once (:mod:`.profile`), whose parameters are applied."""
+    if sc.system is not None:
+        system, experiment = read_ssp(sc.system)
+    else:
+        f = sc.formation
+        parents = tree_parents(f.robots, f.topology, f.branching)
+        system = formation_system(parents, fmu_dir, name=sc.name, accel_source=f.accel_source,
+                                  portable=f.portable if portable is None else portable)
+        experiment = {}
+    robots = robots_of(system)
+    for a in sc.attacks:
+        comp = component(a.robot, ATTACKER)
+        if comp not in system.components:
+            raise ScenarioError(f"{sc.path}: [[attack]] robot '{a.robot}' has no attacker in the system "
+                                f"(robots: {', '.join(robots)})")
+        system.components[comp].parameters.update(a.parameters())
+    known = set(robots)
+    for r, _ in sc.noise.robots:
+        if r not in known:
+            raise ScenarioError(f"{sc.path}: [noise.{r}]: no robot named {r!r} (robots: {', '.join(robots)})")
+    for stream, r in enumerate(robots if sc.noise.active else ()):
+        if component(r, ATTACKER) in system.components:  # the noise is on the channels (the attacker FMU)
+            system.components[component(r, ATTACKER)].parameters.update(
+                {"noise.seed": sc.noise.seed, "noise.stream": stream,
+                 **{f"noise.{c}": d for c, d in sc.noise.deviations(r).items()}})
+    for comp, spec in sc.remote.items():
+        if comp not in system.components:
+            raise ScenarioError(f'{sc.path}: [remote."{comp}"]: no component named {comp!r} in the system')
+        system.components[comp].remote = {**(system.components[comp].remote or {}), **spec}
+    profile = profile_of(system)
+    for comp, values in profile.parameters(sc, system).items():
+        system.components[comp].parameters.update(values)
+    for name, value in sc.overrides:
+        comp = max((c for c in system.components if name.startswith(c + ".")), key=len, default=None)
+        if comp is None:
+            raise ScenarioError(f"--set {name}={value}: no component of {sc.name} starts {name!r} (components: "
+                                f"{', '.join(system.components)})")
+        system.components[comp].parameters[name[len(comp) + 1:]] = value
+    return system, experiment, profile
+
+
+def run_window(sc: Scenario, system, experiment: dict, profile=None) -> dict:
+    """start, stop and step of a run: the scenario's [run] where it sets them, else the
+    system's DefaultExperiment, else (step) the smallest default step of its FMUs, else the
+    [run] defaults."""
+    every_point = (profile or profile_of(system)).every_point
+    window = {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step,
+              # a formation: its figures' interval; any other system: every communication point
+              "record_interval": sc.run.record_interval
+              if not every_point or "record_interval" in sc.run_given else None}
+    if sc.system is None:
+        return window
+    given = sc.run_given
+    steps = []
+    for spec in system.components.values():
+        try:
+            de = describe_fmu(spec.source)[0].defaultExperiment
+        except FormationError:
+            continue
+        if de is not None and de.stepSize:
+            steps.append(float(de.stepSize))
+    found = {**({"step": min(steps)} if steps else {}), **experiment}
+    for key in ("start", "stop", "step"):
+        if key not in given and key in found:
+            window[key] = found[key]
+    where = f"{sc.path}: run window"
+    if not window["stop"] > window["start"]:
+        raise ScenarioError(f"{where}: needs stop > start (start={window['start']}, stop={window['stop']})")
+    checks.number(window["step"], f"{where} step", checks.MIN_STEP, 10.0)
+    if (window["stop"] - window["start"]) / window["step"] > checks.MAX_STEPS:
+        raise ScenarioError(f"{where}: more than {checks.MAX_STEPS:g} communication steps")
+    return window
+
+
+def partitions(system, n: int) -> list:
+    """``n`` groups of components for worker processes: whole robots in depth-first order of
+    the formation tree (a subtree stays together: only its root waits for another process),
+    the cart with the leader, other components one by one, cut into contiguous runs of about
+    the same number of components."""
+    units, seen = [], set()
+    robots = robots_of(system)
+    children = {}
+    for r in robots:
+        children.setdefault(leader_of(system, r), []).append(r)
+    order, todo = [], list(reversed(children.get(None, [])))
+    while todo:
+        r = todo.pop()
+        order.append(r)
+        todo.extend(reversed(children.get(r, [])))
+    order += [r for r in robots if r not in order]
+    for r in order:
+        unit = [c for c in system.components if c.startswith(f"{r}.") and c[len(r) + 1:] in ROLES]
+        units.append(unit)
+        seen.update(unit)
+    if units and CART in system.components:
+        units[0].insert(0, CART)
+        seen.add(CART)
+    units += [[c] for c in system.components if c not in seen]
+    if n > len(units):
+        raise ScenarioError(f"[run] processes = {n}: more than the {len(units)} robots or components to share")
+    total, groups, acc = sum(len(u) for u in units), [[]], 0
+    for u in units:
+        if len(groups) < n and acc >= total * len(groups) / n and groups[-1]:
+            groups.append([])
+        groups[-1].extend(u)
+        acc += len(u)
+    return groups
+
+
+def component_plan(sc: Scenario, fmu_dir, name: str):
+    """(parameters, inputs, outputs) of one component as the master will run it: what a
+    server needs to host it with the same configuration and signal layout (the run's
+    schedule, planned with ``name`` served elsewhere)."""
+    fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
+    system, experiment, profile = prepare(sc, fmu_dir)
+    if name not in system.components:
+        raise ScenarioError(f"{sc.path}: no component named {name!r} (components: {', '.join(system.components)})")
+    comps = [LocalFMU(n, s.source) for n, s in system.components.items()]
+    run, win = sc.run, run_window(sc, system, experiment, profile)
+    plan = planner.build(system, {c.name: c.variables for c in comps}, [capabilities(c) for c in comps],
+                          run.ordering, profile.record(sc, system), rec_every(win["step"], win["record_interval"]),
+                          served={name})
+    return dict(system.components[name].parameters), list(plan.inputs[name]), list(plan.outputs[name])
+
+
+def make_components(system) -> dict:
+    """A component per system element: a local FMU, or the remote of the transport its
+    ``remote`` table names (:mod:`.core.transports`)."""
+    comps, used = {}, {}
+    try:
+        for name, spec in system.components.items():
+            if spec.remote:
+                transport, options = parse_options(spec.remote, f"component '{name}' remote")
+                index = used[transport.name] = used.get(transport.name, -1) + 1
+                comps[name] = transport.remote(name, spec, system.name, options, index)
+            else:
+                comps[name] = LocalFMU(name, spec.source)
+    except BaseException:
+        terminate_all(comps.values())
+        raise
+    return comps
+
+
+def _master(system, components, processes: int, kw: dict):
+    if processes > 1 and components is None:
+        return PartitionedMaster(system, partitions(system, processes), **kw)
+    comps = components or make_components(system)
+    try:
+        return Master(system, comps, **kw)
+    except BaseException:
+        terminate_all(comps.values())
+        raise
+
+
+def build_run(sc: Scenario, fmu_dir=None, portable: bool | None = None, components=None):
+    """(system, experiment, profile, window, master) of one run: the FMUs built if needed, the
+    system prepared, its window, and its master (``components``: instances to run instead of
+    the system's own; ``[run] processes`` > 1: a partitioned master)."""
+    fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
+    system, experiment, profile = prepare(sc, fmu_dir, portable)
+    run, window = sc.run, run_window(sc, system, experiment, profile)
+    kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,
+              record=profile.record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
+    return system, experiment, profile, window, _master(system, components, run.processes, kw)
