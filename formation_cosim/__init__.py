@@ -1,0 +1,179 @@
+"""The Python API of formation-cosim, for scripts and notebooks.
+
+>>> import formation_cosim as fc
+>>> r = fc.run("paper1_case2", stop=85, set={"f1.ctrl.detector.threshold": 0.05})
+>>> r.summary["robots"]["f1"]["alarm_time"]      # doctest: +SKIP
+>>> df = r.to_pandas()                             # one column per recorded signal, indexed by time
+
+:func:`run` keeps the results in memory unless ``out`` names a folder (then the folder holds
+what ``formation run`` writes: results, metadata, summary, figures, report). :func:`load`
+reads a scenario (a shipped name, a ``.toml``, an ``.ssp``/``.ssd``), :func:`export` writes
+its system as an SSP package for another tool, :func:`campaign` runs a campaign on Dask.
+
+The same checks as the command line apply: a bad scenario, parameter or folder raises a
+:class:`~cosim_core.errors.FormationError` subclass with a one-line message; a run that fails
+or is interrupted returns its :class:`Run` with ``error`` set and the rows computed up to then.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from cosim_core.errors import FormationError
+from cosim_core.master import Result
+from orchestrator.model.scenario import Scenario
+
+__all__ = ["run", "load", "export", "campaign", "Run", "Scenario", "FormationError", "scenarios", "campaigns"]
+
+
+@dataclass
+class Run:
+    """One run: its scenario, summary, recorded series, the error that ended it (None: it ran
+    to its stop time) and, when it was run into a folder, that folder and its figures."""
+
+    scenario: Scenario
+    summary: dict | None
+    result: Result = field(repr=False)
+    error: BaseException | None = None
+    out: Path | None = None
+    figures: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    @property
+    def columns(self) -> list:
+        """"time", then "<component>.<variable>" per recorded signal."""
+        return list(self.result.columns)
+
+    @property
+    def units(self) -> dict:
+        return dict(zip(self.result.columns, self.result.units)) if self.result.units else {}
+
+    def column(self, name: str) -> np.ndarray:
+        """One recorded series by its column name (``"f1.ctrl.residual.norm"``)."""
+        return self.result.column(name)
+
+    def to_pandas(self):
+        """The recorded series as a ``pandas.DataFrame`` indexed by ``time`` [s], one column per
+        signal, with the units in ``df.attrs["units"]`` (needs pandas: the ``campaign`` extra)."""
+        import pandas as pd
+
+        res = self.result
+        cols = res.columns[1:]
+        data = {c: _column_values(res, j + 1) for j, c in enumerate(cols)}
+        df = pd.DataFrame(data, index=pd.Index(res.time.astype(float), name="time"))
+        df.attrs["units"] = {c: u for c, u in self.units.items() if c != "time"}
+        df.attrs["scenario"] = self.scenario.name
+        return df
+
+    def to_xarray(self):
+        """The recorded series as an ``xarray.Dataset`` over ``time``, units in each variable's
+        attributes (needs xarray)."""
+        import xarray as xr
+
+        res = self.result
+        t = res.time.astype(float)
+        units = self.units
+        ds = xr.Dataset({c: ("time", _column_values(res, j + 1), {"units": units.get(c, "")})
+                         for j, c in enumerate(res.columns[1:])}, coords={"time": ("time", t, {"units": "s"})})
+        ds.attrs["scenario"] = self.scenario.name
+        return ds
+
+    def save(self, out, figures: bool = True) -> Run:
+        """Run the same scenario again into ``out`` (results, summary, figures and report as
+        ``formation run`` writes them): the numbers are the same, bit for bit."""
+        return run(self.scenario, out=out, figures=figures)
+
+
+def _column_values(res, j):
+    col = res.data[:, j]
+    ty = res.types[j] if res.types else "Real"
+    return col if ty == "String" else col.astype(float)
+
+
+def scenarios() -> list[str]:
+    """The names of the shipped scenarios."""
+    from orchestrator.model.scenario import shipped_scenarios
+
+    return [p.stem for p in shipped_scenarios()]
+
+
+def campaigns() -> list[str]:
+    """The names of the shipped campaigns."""
+    from orchestrator.campaign.plan import CAMPAIGN_DIR
+
+    return sorted(p.stem for p in CAMPAIGN_DIR.glob("*.toml"))
+
+
+def load(scenario: str | Path | Scenario, stop: float | None = None, step: float | None = None,
+         start: float | None = None, set: Mapping[str, Any] | None = None, processes: int | None = None,
+         **run_keys) -> Scenario:
+    """A scenario, checked: a shipped name (:func:`scenarios`), a ``.toml`` file, an
+    ``.ssp``/``.ssd`` system, or a :class:`Scenario` to change. ``stop``, ``step``, ``start``,
+    ``processes`` and any other ``[run]`` key change its run; ``set`` maps
+    ``"<component>.<parameter>"`` to a value, as ``--set`` does."""
+    from orchestrator.model.scenario import load_scenario, resolve
+
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(resolve(str(scenario)))
+    given = {k: v for k, v in (("stop", stop), ("step", step), ("start", start), ("processes", processes))
+             if v is not None}
+    given.update(run_keys)
+    if given:
+        sc = sc.replace(run=given)
+    if set:
+        sc = sc.replace(overrides=tuple(sc.overrides) + tuple((str(k), v) for k, v in set.items()))
+    return sc
+
+
+def run(scenario: str | Path | Scenario, out: str | Path | None = None, *, fmus: str | Path | None = None,
+        figures: bool = True, progress=None, **changes) -> Run:
+    """Run one scenario (see :func:`load` for ``scenario`` and ``changes``: ``stop=``,
+    ``set={...}``, ...). With ``out=None`` nothing stays on disk: the results are in the
+    returned :class:`Run`; with a folder, it holds what ``formation run`` writes, figures
+    included unless ``figures=False``. ``fmus``: a folder of built FMUs (default: this
+    version's, built on first use); ``progress(k, n)`` is called as the run goes."""
+    from orchestrator.run.runner import run as run_one
+
+    sc = load(scenario, **changes)
+    if out is not None:
+        oc = run_one(sc, Path(out), fmus, progress=progress, make_figures=figures)
+        return Run(sc, oc.summary, oc.result, oc.error, Path(out), list(oc.figures))
+    tmp = Path(tempfile.mkdtemp(prefix="formation_api_"))
+    try:
+        oc = run_one(sc, tmp / "run", fmus, progress=progress, make_figures=False)
+        return Run(sc, oc.summary, oc.result, oc.error)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def export(scenario: str | Path | Scenario, path: str | Path, *, fmus: str | Path | None = None,
+           portable: bool | None = None) -> Path:
+    """Write the scenario's system as an SSP 1.0 package (``.ssp``, FMUs inside) or an unpacked
+    ``.ssd`` (FMUs beside it), for OMSimulator, libcosim, ecos or fmpy; returns its path.
+    ``portable``: the delays that let masters without feedthrough resolution reproduce the run."""
+    from cosim_core.ssp import write_ssp
+    from orchestrator.run.build import ensure_fmus, scenario_system
+
+    sc = load(scenario)
+    system, _ = scenario_system(sc, ensure_fmus(fmus) if sc.system is None else fmus, portable)
+    return Path(write_ssp(system, path, {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step}))
+
+
+def campaign(name_or_path: str | Path, out: str | Path, *, workers: int = 2, scheduler: str | None = None,
+             fmus: str | Path | None = None, retry_failed: bool = False, progress: bool = False) -> dict:
+    """Run a campaign (a shipped name, :func:`campaigns`, or a file) into ``out`` on Dask:
+    ``workers`` local processes, or the cluster at ``scheduler``. What ``out`` already holds is
+    kept (a campaign resumes). Returns the totals; the table is ``out/table`` (Parquet)."""
+    from orchestrator.campaign.execute import run_campaign
+    from orchestrator.campaign.plan import load_campaign
+
+    return run_campaign(load_campaign(name_or_path), Path(out), workers=workers, scheduler=scheduler, fmu_dir=fmus,
+                        retry_failed=retry_failed, progress=progress)

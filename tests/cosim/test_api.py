@@ -1,0 +1,72 @@
+"""The Python API (formation_cosim): a run kept in memory equals the same run written by the
+runner, bit for bit; a parameter set through the API reaches the FMU (the alarm follows the
+threshold the recorded residual crosses); the tables a notebook reads (pandas, xarray)."""
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import formation_cosim as fc
+from cosim_core.errors import ScenarioError
+
+pytestmark = pytest.mark.cosim
+
+
+def _api_folders():
+    return set(Path(tempfile.gettempdir()).glob("formation_api_*"))
+
+
+def test_a_run_in_memory_equals_the_run_on_disk_and_leaves_nothing(fmu_dir, tmp_path):
+    before = _api_folders()
+    mem = fc.run("paper1_case2", stop=82.0, set={"f1.ctrl.detector.threshold": 0.05}, fmus=fmu_dir)
+    assert _api_folders() == before  # nothing left on disk
+    assert mem.ok and mem.out is None and mem.figures == []
+    disk = fc.run("paper1_case2", tmp_path / "o", stop=82.0, set={"f1.ctrl.detector.threshold": 0.05}, fmus=fmu_dir,
+                  figures=False)
+    on_disk = np.loadtxt(tmp_path / "o" / "results.csv", delimiter=",", skiprows=1)
+    assert np.array_equal(mem.result.data, on_disk) and mem.columns == disk.columns
+    assert mem.summary["robots"] == disk.summary["robots"]
+
+
+def test_the_threshold_set_through_the_api_is_the_one_the_alarm_obeys(fmu_dir):
+    """f1's alarm is raised when its recorded residual norm first exceeds the threshold given
+    to the API (after the arm time), not the scenario's: checked on the series, within the
+    recording interval."""
+    r = fc.run("paper1_case2", stop=84.0, set={"f1.ctrl.detector.threshold": 0.05}, fmus=fmu_dir)
+    df = r.to_pandas()
+    assert df.index.name == "time" and df.attrs["units"]["f1.plant.pose.x"] == "m"
+    arm = r.scenario.detector.arm_time
+    norm = df["f1.ctrl.residual.norm"]
+    above = norm[(norm.index >= arm) & (norm > 0.05)]
+    alarm = r.summary["robots"]["f1"]["alarm_time"]
+    assert len(above) and alarm is not None
+    step = df.index[1] - df.index[0]
+    assert above.index[0] - step - 1e-9 <= alarm <= above.index[0] + 1e-9, (alarm, above.index[0])
+    # the default threshold (0.01) is crossed earlier: the override changed the detector
+    default = fc.run("paper1_case2", stop=84.0, fmus=fmu_dir).summary["robots"]["f1"]["alarm_time"]
+    assert default < alarm
+    ds = r.to_xarray()
+    assert ds["f1.plant.pose.x"].attrs["units"] == "m" and np.array_equal(ds["time"].values, df.index.values)
+    assert np.array_equal(ds["f1.ctrl.residual.norm"].values, norm.values)
+
+
+def test_load_changes_and_checks_like_the_command_line(tmp_path):
+    sc = fc.load("attack_free", stop=3.0, processes=2)
+    assert sc.run.stop == 3.0 and sc.run.processes == 2 and "stop" in sc.run_given
+    assert "paper2_covert1" in fc.scenarios() and "detectors" in fc.campaigns()
+    with pytest.raises(ScenarioError, match="no scenario named 'nope'"):
+        fc.load("nope")
+    with pytest.raises(ScenarioError, match="stop"):
+        fc.load("attack_free", stop=-1.0)
+
+
+def test_export_writes_an_ssp_that_runs_to_the_same_numbers(fmu_dir, tmp_path):
+    ssp = fc.export("paper2_covert1", tmp_path / "c.ssp", fmus=fmu_dir)
+    a = fc.run("paper2_covert1", stop=1.0, fmus=fmu_dir)
+    b = fc.run(ssp, stop=1.0, record="all", fmus=fmu_dir)
+    for col in ("f1.plant.pose.x", "f1.ctrl.residual.norm", "leader.plant.pose.theta"):
+        assert np.array_equal(a.column(col), b.column(col)), col
+    assert math.isclose(b.result.time[-1], 1.0)
