@@ -103,6 +103,10 @@ class Master:
         # reaches it remotely, or plans for the server that hosts it: component_plan)
         self.schedule = planner.build(system, self.variables, self.caps, ordering, record, self.rec_every, served)
         self._adopt(self.schedule)
+        s = self.schedule
+        logger.debug("%s: %d stages, %d outputs and %d extras in the value buffer, %d fused, %d reading apart",
+                     system.name, len(s.stages), s.size, s.total - s.size, sum(s.fused),
+                     sum(sp is not None for sp in s.split))
         for ci in self.schedule.undefer:  # it answers with the outputs after the step too
             self.comps[ci].undefer()
         for ci, n in enumerate(self.names):  # remote components bring recorded extras with a step

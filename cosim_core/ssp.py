@@ -186,10 +186,13 @@ def write_ssp(system: System, path, experiment: dict | None = None) -> Path:
 
 
 def read_ssp(path) -> tuple[System, dict]:
-    """Read a ``.ssp`` package (extracted to a temporary folder) or an ``.ssd`` file."""
+    """Read a ``.ssp`` package (extracted to a temporary folder), an ``.ssd`` file, or a single
+    ``.fmu`` as a system of one component (:func:`fmu_system`)."""
     path = Path(path)
     if not path.is_file():
         raise SystemDescriptionError(f"system file not found: {path}")
+    if path.suffix.lower() == ".fmu":
+        return fmu_system(path)
     if path.suffix == ".ssd":
         return read_ssd(path)
     if not zipfile.is_zipfile(path):
@@ -201,4 +204,22 @@ def read_ssp(path) -> tuple[System, dict]:
     CONTEXT.ssp_dirs.append(d)  # removed at exit (context.py)
     safe_extract(path, d, what="SSP package")
     return read_ssd(d / "SystemStructure.ssd", label=f"{path}!SystemStructure.ssd")
+
+
+def fmu_system(path) -> tuple[System, dict]:
+    """One FMU as a system (as ``fmpy simulate`` runs it): one component named after the file,
+    no connections, and the FMU's DefaultExperiment as the system's."""
+    path = Path(path)
+    md, _ = describe_fmu(path)
+    name = "".join(c if c.isalnum() or c in "_-" else "_" for c in path.stem) or "fmu"
+    system = System(name, {}, [])
+    system.add(name, str(path))
+    de = md.defaultExperiment
+    experiment = {}
+    if de is not None:
+        for key, attr in (("start", "startTime"), ("stop", "stopTime"), ("step", "stepSize")):
+            value = getattr(de, attr, None)
+            if value not in (None, ""):
+                experiment[key] = float(value)
+    return system, experiment
 

@@ -1,7 +1,8 @@
 """``formation``: the project's command line.
 
     formation run SCENARIO... --out DIR     co-simulate scenarios (names, .toml, .ssp/.ssd, or 'all')
-    formation list                          the shipped scenarios
+    formation list                          the shipped scenarios and campaigns
+    formation info FILE                     an FMU's, a system's or a scenario's variables and parameters
     formation export SCENARIO --out F.ssp   the scenario's system as SSP (.ssp or .ssd)
     formation validate FILE...              check scenario (.toml) or system (.ssp/.ssd) files
     formation build-fmus --out DIR          build every FMU, reproducibly
@@ -26,11 +27,17 @@ logger = logging.getLogger(__name__)
 
 
 def cmd_list(args) -> int:
+    from orchestrator.campaign.plan import CAMPAIGN_DIR, load_campaign
     from orchestrator.model.scenario import load_scenario, shipped_scenarios
 
+    print("scenarios (formation run NAME):")
     for p in shipped_scenarios():
         sc = load_scenario(p)
-        print(f"{sc.name:<22} {sc.title}")
+        print(f"  {sc.name:<22} {sc.title}")
+    print("campaigns (formation campaign NAME):")
+    for p in sorted(CAMPAIGN_DIR.glob("*.toml")):
+        c = load_campaign(p)
+        print(f"  {p.stem:<22} {len(c.runs)} runs + {len(c.calibration_runs)} calibration runs on {c.base.name}")
     return 0
 
 
@@ -50,14 +57,16 @@ def cmd_validate(args) -> int:
     from cosim_core.component import describe_fmu
     from cosim_core.ssp import read_ssp
     from cosim_core.system import check
-    from orchestrator.model.scenario import load_scenario, resolve
+    from orchestrator.model.scenario import SYSTEM_SUFFIXES, load_scenario, resolve
     from orchestrator.run.runner import ensure_fmus, scenario_system
 
     bad = 0
     for f in args.files:  # every file is checked; each bad one gets its line
         try:
             p = resolve(f)
-            if p.suffix in (".ssp", ".ssd"):
+            if p.suffix.lower() == ".fmu":
+                _validate_fmu(p)
+            if p.suffix.lower() in SYSTEM_SUFFIXES:
                 system, _ = read_ssp(p)
             else:
                 sc = load_scenario(p)
@@ -73,6 +82,15 @@ def cmd_validate(args) -> int:
         note = f"; parameter values for no variable, ignored as SSP says: {', '.join(ignored)}" if ignored else ""
         print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections){note}")
     return 2 if bad else 0
+
+
+def _validate_fmu(path) -> None:
+    """An FMU checked by fmpy's validation of its model description (as ``fmpy validate``)."""
+    from fmpy.validation import validate_fmu
+
+    problems = validate_fmu(str(path))
+    if problems:
+        raise ScenarioError(f"{path}: {len(problems)} problem(s) in its model description: {problems[0]}")
 
 
 def cmd_build(args) -> int:
@@ -201,18 +219,19 @@ def cmd_run(args) -> int:
 def build_parser(argv=None) -> argparse.ArgumentParser:
     """The command line; the transports are loaded only for ``serve`` (their options)."""
     serving = "serve" in (sys.argv[1:] if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0])
-    ap.add_argument("-v", "--verbose", action="store_true", help="log this project's debug messages")
+    ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0], parents=[_logging(True)])
     ap.add_argument("--version", action="version", version=_version())
-    sub = ap.add_subparsers(dest="command", required=True)
+    sub = _Sub(ap.add_subparsers(dest="command", required=True))
     r = sub.add_parser("run", help="co-simulate scenarios and write results, figures and a report")
     r.add_argument("scenarios", nargs="+",
-                   help="scenario names, .toml scenario files, .ssp/.ssd system files, or 'all'")
+                   help="scenario names, .toml scenario files, .ssp/.ssd system files, .fmu files (run alone with "
+                        "their default experiment, as fmpy simulate does), or 'all'")
     r.add_argument("--out", default="out", help="output folder (default: out)")
-    r.add_argument("--fmus", help="folder of built FMUs (default: a cache built on first use)")
+    r.add_argument("--fmus", help=FMUS_HELP)
     r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
     r.add_argument("--portable", action="store_true", default=None,
                    help="portable mode: no output depends on an input (README, 'Use the FMUs in another tool')")
+    r.add_argument("--start", type=float, help="start time [s] of every scenario (its [run] start)")
     r.add_argument("--stop", type=float, help="stop time [s] of every scenario (its [run] stop)")
     r.add_argument("--step", type=float, help="communication step [s] of every scenario (its [run] step)")
     r.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
@@ -224,18 +243,21 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
                         "its simulation's)")
     r.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
     r.set_defaults(func=cmd_run)
-    s = sub.add_parser("list", help="list the shipped scenarios")
+    s = sub.add_parser("list", help="list the shipped scenarios and campaigns")
     s.set_defaults(func=cmd_list)
+    from orchestrator.cli.info import add_command as add_info
+
+    add_info(sub, FMUS_HELP)
     e = sub.add_parser("export", help="write a scenario's system as SSP")
-    e.add_argument("scenario")
+    e.add_argument("scenario", help="a scenario name or .toml file")
     e.add_argument("--out", required=True, help="a .ssp package, or an .ssd (its FMUs copied to resources/ beside it)")
-    e.add_argument("--fmus")
+    e.add_argument("--fmus", help=FMUS_HELP)
     e.add_argument("--portable", action="store_true", default=None,
                    help="export in portable mode, for masters that do not resolve direct feedthrough")
     e.set_defaults(func=cmd_export)
-    v = sub.add_parser("validate", help="check scenario or system files")
-    v.add_argument("files", nargs="+")
-    v.add_argument("--fmus")
+    v = sub.add_parser("validate", help="check scenario, system or FMU files")
+    v.add_argument("files", nargs="+", help="scenario names or .toml files, .ssp/.ssd systems, .fmu files")
+    v.add_argument("--fmus", help=FMUS_HELP)
     v.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("build-fmus", help="build all FMUs into a folder")
@@ -267,7 +289,7 @@ def _add_remote_commands(sub, serving: bool) -> None:
                     help="e.g. leader.ctrl=LeaderController, f1.aux=path/AuxDetector.fmu, x=python:mod:Class")
     sv.add_argument("--free-running", action="store_true", help="run on the server's clock instead of lockstep")
     sv.add_argument("--rate", type=float, default=100.0, help="free-running rate [Hz]")
-    sv.add_argument("--fmus", help="folder of built FMUs")
+    sv.add_argument("--fmus", help=FMUS_HELP)
     sv.add_argument("--scenario", help="take the served components' parameters (and, with --signals used, "
                                        "their signals) from this scenario")
     sv.add_argument("--signals", choices=["all", "used"], default="all",
@@ -279,6 +301,46 @@ def _add_remote_commands(sub, serving: bool) -> None:
 
 
 SSP_PATH_HELP = "a folder outside the package an SSP may also name files in (repeatable)"
+FMUS_HELP = "folder of built FMUs (default: this version's, built into a cache on first use)"
+LOG_LEVELS = ("debug", "info", "warning", "error")
+
+
+def _logging(top: bool) -> argparse.ArgumentParser:
+    """-v, --log-level, --log-file: accepted before the command and after it (a command's copy
+    keeps what was given before it unless it is given again)."""
+    p = argparse.ArgumentParser(add_help=False)
+    default = {} if top else {"default": argparse.SUPPRESS}
+    p.add_argument("-v", "--verbose", action="store_true", help="log this project's debug messages (--log-level debug)",
+                   **({"default": False} if top else default))
+    p.add_argument("--log-level", choices=LOG_LEVELS, help="how much this project logs (default: warning)",
+                   **({"default": None} if top else default))
+    p.add_argument("--log-file", metavar="FILE", help="log to FILE as well as to the terminal",
+                   **({"default": None} if top else default))
+    return p
+
+
+class _Sub:
+    """The subcommands, each with the logging options (see :func:`_logging`)."""
+
+    def __init__(self, sub):
+        self.sub, self.common = sub, _logging(False)
+
+    def add_parser(self, name, **kw):
+        return self.sub.add_parser(name, parents=[self.common, *kw.pop("parents", [])], **kw)
+
+
+def _configure_logging(args) -> None:
+    level = logging.DEBUG if args.verbose else getattr(logging, (args.log_level or "warning").upper())
+    handlers = [logging.StreamHandler()]
+    if args.log_file:
+        try:
+            handlers.append(logging.FileHandler(args.log_file))
+        except OSError as exc:
+            raise ScenarioError(f"--log-file {args.log_file}: cannot write there ({exc.strerror or exc})") from None
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+                        if args.log_file else "%(levelname)s %(name)s: %(message)s", handlers=handlers, force=True)
+    for name in ("orchestrator", "cosim_core", "bridges", "fmus", "formation_law", "formation_cosim"):
+        logging.getLogger(name).setLevel(level)  # this project's loggers, not matplotlib's
 
 
 def main(argv=None) -> int:
@@ -287,12 +349,10 @@ def main(argv=None) -> int:
         from cosim_core.ssp_read import SEARCH_ENV
 
         os.environ[SEARCH_ENV] = os.pathsep.join([*args.ssp_path, *filter(None, [os.environ.get(SEARCH_ENV)])])
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    for name in ("orchestrator", "bridges", "fmus", "formation_law") if args.verbose else ():
-        logging.getLogger(name).setLevel(logging.DEBUG)  # this project's loggers, not matplotlib's
     if threading.current_thread() is threading.main_thread():
         interrupt.install()  # SIGTERM like Ctrl-C: what was computed is written (exit 143 / 130)
     try:
+        _configure_logging(args)
         return args.func(args)
     except RunInterrupted as exc:
         print(f"formation: {exc}", file=sys.stderr)

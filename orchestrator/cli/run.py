@@ -65,6 +65,19 @@ def parse_set(items) -> tuple:
     return tuple(out)
 
 
+def with_flags(sc, given: dict, sets: tuple):
+    """The scenario with the command line's [run] flags and --set values; a flag that does not
+    fit is the flag's error, not the scenario file's."""
+    try:
+        return sc.replace(run=given or None, overrides=sets)
+    except ScenarioError as exc:
+        flags = " ".join(f"--{k} {v:g}" if isinstance(v, float) else f"--{k} {v}" for k, v in given.items())
+        text = str(exc)
+        for prefix in (f"{sc.path}: ", f"{sc.path}:"):
+            text = text.removeprefix(prefix)
+        raise ScenarioError(f"{flags}: {text} (scenario {sc.name})") from None
+
+
 def check_out(out: Path) -> None:
     """The output folder is writable, before anything is simulated; the folders this check
     creates are removed again (bad input later leaves nothing behind)."""
@@ -104,9 +117,10 @@ def cmd_run(args) -> int:
     from orchestrator.run.runner import ensure_fmus, run
 
     scenarios = [load_scenario(p) for p in scenario_paths(args.scenarios)]
-    given = {k: v for k, v in (("stop", args.stop), ("step", args.step), ("format", args.format)) if v is not None}
+    given = {k: v for k, v in (("start", args.start), ("stop", args.stop), ("step", args.step),
+                               ("format", args.format)) if v is not None}
     sets = parse_set(args.set)
-    scenarios = [sc.replace(run=given or None, overrides=sets) if (given or sets) else sc for sc in scenarios]
+    scenarios = [with_flags(sc, given, sets) if (given or sets) else sc for sc in scenarios]
     out = Path(args.out)
     check_out(out)
     # this project's FMUs are built only for what uses them (a system file brings its own)

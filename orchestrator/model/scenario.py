@@ -17,6 +17,7 @@ from cosim_core.errors import ScenarioError
 from cosim_core.transports import parse_options
 from orchestrator.model.formation import ACCEL_SOURCES, TOPOLOGIES
 
+SYSTEM_SUFFIXES = (".ssp", ".ssd", ".fmu")  # files run as they are (a single FMU: as fmpy simulate does)
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
 MAX_ROBOTS = 500  # of a generated formation
@@ -215,7 +216,8 @@ def _pair(value, where):
 
 
 def system_scenario(path) -> Scenario:
-    """A system file (.ssp, .ssd) run as it is: its DefaultExperiment, every output recorded."""
+    """A system file (.ssp, .ssd) or a single FMU run as it is: its DefaultExperiment, every
+    output recorded."""
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"system file not found: {path}")
@@ -228,7 +230,7 @@ def load_scenario(path) -> Scenario:
     """Parse and check a scenario file (or take a system file as one, :func:`system_scenario`);
     every error names the file and the key."""
     path = Path(path)
-    if path.suffix.lower() in (".ssp", ".ssd"):
+    if path.suffix.lower() in SYSTEM_SUFFIXES:
         return system_scenario(path)
     text, data = _read(path)
     unknown = set(data) - _TOP
@@ -343,7 +345,7 @@ def shipped_scenarios() -> list[Path]:
 def resolve(name_or_path: str) -> Path:
     """A scenario path from a file path or the name of a shipped scenario."""
     p = Path(name_or_path)
-    if p.suffix.lower() in (".toml", ".ssp", ".ssd") or p.exists():
+    if p.suffix.lower() in (".toml", *SYSTEM_SUFFIXES) or p.exists():
         return p
     shipped = SCENARIO_DIR / f"{name_or_path}.toml"
     if shipped.is_file():

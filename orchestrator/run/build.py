@@ -223,4 +223,7 @@ def build_run(sc: Scenario, fmu_dir=None, portable: bool | None = None, componen
     run, window = sc.run, run_window(sc, system, experiment, profile)
     kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,
               record=profile.record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
+    logger.info("%s: %d components, %d connections (%s profile); t = %g .. %g s, step %g s, %d process(es)", sc.name,
+                len(system.components), len(system.connections), profile.name, window["start"], window["stop"],
+                window["step"], run.processes)
     return system, experiment, profile, window, _master(system, components, run.processes, kw)

@@ -118,6 +118,7 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
     except FiguresNotWritten as exc:  # the results are kept, with status "error"
         error = ResultsError(f"{out_dir}: {exc}")
         return Outcome(sc, read_summary(out_dir), res, [], out_dir, system, error, profile)
+    logger.info("%s: %d rows in %s (%.2f s)", sc.name, len(res.time), out_dir, res.wall_time)
     return Outcome(sc, summary, res, figs, out_dir, system, res.error, profile)
 
 

@@ -348,3 +348,27 @@ def test_exported_component_names_have_no_dots_and_read_back_as_the_projects(c_f
     clash = System("c", {n: ComponentSpec(n, str(c_fmus["Gain"]), {}) for n in ("g.1", "g_1")}, [])
     with pytest.raises(SystemDescriptionError, match="would both be named 'g_1'"):
         write_ssp(clash, tmp_path / "clash.ssp")
+
+
+@pytest.mark.parametrize("model", ["FirstOrder", "Counter"])
+def test_run_an_fmu_alone_as_fmpy_simulate_does(model, c_fmus, tmp_path, capsys):
+    """``formation run model.fmu``: the FMU alone with its default experiment and its start
+    values, as ``fmpy simulate`` runs it (fmpy: an FMU this project did not write, a host it
+    did not write); ``formation info`` lists what fmpy reads in its model description."""
+    fmu = c_fmus[model]
+    assert main(["run", str(fmu), "--out", str(tmp_path / "out"), "--no-figures"]) == 0
+    ours = results(tmp_path / "out" / model / "results.csv")
+    md = fmpy.read_model_description(str(fmu))
+    de = md.defaultExperiment
+    ref = fmpy.simulate_fmu(str(fmu), output_interval=float(de.stepSize))
+    assert len(ours["time"]) == len(ref) and ours["time"][-1] == pytest.approx(float(de.stopTime))
+    for name in ref.dtype.names[1:]:
+        np.testing.assert_allclose(ours[f"{model}.{name}"], ref[name].astype(float), rtol=0, atol=1e-12,
+                                   err_msg=name)
+    capsys.readouterr()
+    assert main(["info", str(fmu), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["default_experiment"]["stop"] == float(de.stopTime)
+    theirs = {v.name: (v.causality, v.type) for v in md.modelVariables}
+    assert {v["name"]: (v["causality"], v["type"]) for v in info["variables"]} == theirs
+    assert main(["validate", str(fmu)]) == 0

@@ -144,3 +144,21 @@ def test_validate_takes_names_and_reports_every_bad_file_and_verbose_is_ours_onl
     assert "paper2_covert2: ok" in p.stdout
     v = formation("-v", "run", "attack_free", "--stop", "1", "-q", "--out", str(tmp_path / "o"), "--fmus", str(fmu_dir))
     assert v.returncode == 0 and "matplotlib" not in v.stderr and len(v.stderr) < 20000, v.stderr[-2000:]
+
+
+def test_a_bad_flag_is_the_flags_error_and_logging_options_go_anywhere(tmp_path, fmu_dir):
+    out = str(tmp_path / "o")
+    one_line_exit_2(formation("run", "attack_free", "--stop", "-1", "--out", out, "--fmus", str(fmu_dir)),
+                    "--stop -1:", "stop > start")
+    one_line_exit_2(formation("run", "attack_free", "--step", "0", "--out", out, "--fmus", str(fmu_dir)),
+                    "--step 0:", "outside")
+    one_line_exit_2(formation("list", "--log-file", str(tmp_path / "no" / "such" / "x.log")), "--log-file", "no/such")
+    log = tmp_path / "run.log"
+    # the logging options after the command as before it; the log file gets this project's debug lines
+    p = formation("run", "attack_free", "--stop", "0.2", "--out", out, "--fmus", str(fmu_dir), "--no-figures", "-q",
+                  "--log-level", "debug", "--log-file", str(log))
+    assert p.returncode == 0, p.stderr[-2000:]
+    text = log.read_text()
+    assert "INFO orchestrator.run.build: attack_free: 13 components" in text and "DEBUG cosim_core.master" in text
+    p = formation("--log-level", "error", "list")
+    assert p.returncode == 0 and "campaigns (formation campaign NAME):" in p.stdout and "detectors" in p.stdout
