@@ -243,17 +243,45 @@ def read_table(out: Path):
     return t.take(order)
 
 
-def _client(workers: int, scheduler: str | None):
+CONNECT_TIMEOUT = 10.0  # [s] an existing scheduler must answer within
+
+
+def _client(workers: int, scheduler: str | None, scheduler_file: str | None = None,
+            timeout: float = CONNECT_TIMEOUT):
+    """A client of the scheduler at ``scheduler`` (or written in ``scheduler_file``, as
+    ``dask scheduler --scheduler-file`` writes it), or of a local cluster of ``workers``
+    processes; one that does not answer within ``timeout`` is one line (FormationError)."""
     from distributed import Client, LocalCluster
 
-    for name in ("distributed", "distributed.scheduler", "distributed.core"):
-        logging.getLogger(name).setLevel(logging.WARNING)
+    for name in ("distributed", "distributed.scheduler", "distributed.core", "distributed.comm"):
+        logging.getLogger(name).setLevel(logging.CRITICAL if scheduler or scheduler_file else logging.WARNING)
     logging.getLogger("distributed.nanny").setLevel(logging.ERROR)  # "still alive ... killing" at close
-    if scheduler:
-        return Client(scheduler, timeout="30s"), None
+    if scheduler or scheduler_file:
+        where = f"--scheduler {scheduler}" if scheduler else f"--scheduler-file {scheduler_file}"
+        if scheduler_file and not Path(scheduler_file).is_file():
+            raise FormationError(f"{where}: no such file (dask scheduler --scheduler-file writes it)")
+        try:
+            client = Client(scheduler, scheduler_file=scheduler_file, timeout=f"{timeout}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise FormationError(f"{where}: no Dask scheduler answered within {timeout:g} s "
+                                 f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no answer'})"
+                                 ) from None
+        return client, None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+def dashboard(client) -> str | None:
+    """The link to the cluster's dashboard (None without bokeh, which draws it)."""
+    import importlib.util
+
+    if client is None or importlib.util.find_spec("bokeh") is None:
+        return None
+    try:
+        return client.dashboard_link
+    except Exception:  # a scheduler without its dashboard
+        return None
 
 
 def _cut(models: dict, seconds: float, c: Campaign) -> dict:
@@ -327,7 +355,8 @@ def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar) -> dict:
 
 
 def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = None, fmu_dir=None,
-                 retry_failed: bool = False, progress: bool = True) -> dict:
+                 retry_failed: bool = False, progress: bool = True, scheduler_file: str | None = None,
+                 connect_timeout: float = CONNECT_TIMEOUT, on_client=None) -> dict:
     """Run what is missing from ``out``'s table (the calibration runs first: they set the
     thresholds that score the others); returns the totals (also in campaign.json)."""
     from orchestrator.run.runner import ensure_fmus
@@ -344,7 +373,10 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
     total = len(c.runs) + len(c.calibration_runs)
     bar = Progress(total, total - len(todo) - cal_todo) if progress else None
     t0, ran, failed = time.monotonic(), 0, 0
-    client, cluster = _client(workers, scheduler) if todo or cal_todo else (None, None)
+    client, cluster = _client(workers, scheduler, scheduler_file, connect_timeout) if todo or cal_todo \
+        else (None, None)
+    if on_client is not None and client is not None:
+        on_client(client)  # the command line prints the dashboard's link
     try:
         models = _calibrated(client, c, out, fmu_dir, bar)
         rescored = rescore(c, out, models)
@@ -357,7 +389,7 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
             cluster.close()
         if bar:
             bar.update(0, final=True)
-    return _finish(c, out, ran, failed, t0, workers, scheduler, rescored)
+    return _finish(c, out, ran, failed, t0, workers, scheduler or scheduler_file, rescored)
 
 
 def _finish(c, out, ran, failed, t0, workers, scheduler, rescored: int = 0) -> dict:

@@ -34,14 +34,28 @@ def cmd_campaign(args) -> int:
         raise FormationError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     if args.workers < 1:
         raise FormationError(f"--workers {args.workers}: at least 1")
+    if args.scheduler and args.scheduler_file:
+        raise FormationError("--scheduler and --scheduler-file: give one")
+    from orchestrator.campaign.execute import dashboard
+
+    def on_client(client):
+        link = dashboard(client)
+        if link and not args.quiet:
+            print(f"dashboard: {link}", file=sys.stderr, flush=True)
+
     try:
         totals = run_campaign(c, out, workers=args.workers, scheduler=args.scheduler, fmu_dir=args.fmus,
-                              retry_failed=args.retry_failed, progress=not args.quiet)
+                              retry_failed=args.retry_failed, progress=not args.quiet,
+                              scheduler_file=args.scheduler_file, connect_timeout=args.connect_timeout,
+                              on_client=on_client)
     except (KeyboardInterrupt, RunInterrupted):
         print(f"\nformation campaign: interrupted; {len(finished(out))} of {len(c.runs)} runs are in {out}/table "
               "(run the same command again to run only the others)", file=sys.stderr)
         raise
-    print(json.dumps(totals))
+    print(json.dumps(totals) if args.json else
+          f"{c.name}: {totals['in_table']} of {totals['runs']} runs in {out}/table; {totals['ran_now']} ran now "
+          f"({totals['failed_now']} failed) in {totals['wall_time_s']:.1f} s"
+          + (f", {totals['rescored_now']} rescored" if totals["rescored_now"] else ""))
     if not args.no_report:
         _report(out)
     return 0 if totals["failed_now"] == 0 else 1
@@ -66,11 +80,17 @@ def cmd_campaign_report(args) -> int:
 
 def add_commands(sub) -> None:
     c = sub.add_parser("campaign", help="run a campaign of scenarios on Dask and score the detectors")
-    c.add_argument("file", help="campaign file (TOML)")
+    c.add_argument("file", help="a shipped campaign (formation list shows them) or a campaign file (TOML)")
     c.add_argument("--out", required=True, help="campaign folder (table, series, report); a rerun continues it")
     c.add_argument("--workers", type=int, default=2, help="worker processes of the local cluster (default 2)")
     c.add_argument("--scheduler", help="address of an existing Dask scheduler (e.g. tcp://10.0.0.5:8786)")
-    c.add_argument("--fmus", help="folder of built FMUs (default: a cache built on first use)")
+    c.add_argument("--scheduler-file", metavar="FILE",
+                   help="the file an existing scheduler wrote (dask scheduler --scheduler-file FILE)")
+    c.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds an existing scheduler has to answer (default 10)")
+    c.add_argument("--fmus", help="folder of built FMUs, shared by every worker (default: built here into a cache; "
+                                  "on a cluster, a folder every worker reads, or each worker builds its own)")
+    c.add_argument("--json", action="store_true", help="print the totals as JSON")
     c.add_argument("--retry-failed", action="store_true", help="run the failed runs of the table again")
     c.add_argument("--no-report", action="store_true", help="skip the report at the end")
     c.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -4,6 +4,7 @@ mid-campaign, Ctrl-C and a rerun; the rows against single runs of the same scena
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -165,9 +166,10 @@ def test_ctrl_c_then_a_rerun_executes_only_the_missing_runs(fmu_dir, tmp_path):
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "run the same command again" in err
+    assert re.search(r"^dashboard: http://\S+/status$", err, re.M), err[-2000:]  # bokeh draws it
     done = len(finished(out))
     assert 3 <= done < n
-    again = subprocess.run(cmd + ["-q"], capture_output=True, text=True, env=env, timeout=600)
+    again = subprocess.run(cmd + ["-q", "--json"], capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     totals = json.loads(again.stdout.strip().splitlines()[0])
     assert totals["ran_now"] == n - done and totals["in_table"] == n and totals["rows"] == 3 * n
@@ -310,3 +312,26 @@ def test_changed_score_settings_rescore_the_table_without_a_rerun(scored, fmu_di
         assert r["obs_thesis_threshold"] == old[k]["obs_thesis_threshold"]
     again = run_campaign(c, out, workers=1, fmu_dir=fmu_dir, progress=False)
     assert again["rescored_now"] == 0
+
+
+def test_an_unreachable_scheduler_is_one_line_within_the_connect_timeout(tmp_path):
+    import socket
+
+    with socket.socket() as sock:  # a port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    base = [sys.executable, "-m", "orchestrator.cli", "campaign", "detectors", "--out", str(tmp_path / "c")]
+    t0 = time.monotonic()
+    p = subprocess.run(base + ["--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "2"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(err) == 1 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler answered within 2 s" in err[0], err
+    assert time.monotonic() - t0 < 60
+    p = subprocess.run(base + ["--scheduler-file", str(tmp_path / "none.json")], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert p.returncode == 2 and p.stderr.strip().splitlines() == [
+        f"formation: error: --scheduler-file {tmp_path / 'none.json'}: no such file "
+        "(dask scheduler --scheduler-file writes it)"], p.stderr
+

@@ -77,6 +77,17 @@ def test_core_install_runs_scenarios_and_names_the_extra_a_transport_needs(tmp_p
                          timeout=900, cwd=tmp_path)
     err = bad.stderr.strip().splitlines()
     assert bad.returncode == 2 and len(err) == 1 and "formation-cosim[can]" in err[0], bad.stderr
+    # an FMU alone, its description, and the Python API, in the core install
+    cart = str(built[0].parent / "ReferenceCart.fmu")
+    info = subprocess.run([fm, "info", cart], capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
+    assert info.returncode == 0 and "default experiment: start 0, stop 150, step 0.01" in info.stdout, info.stderr
+    one = subprocess.run([fm, "run", cart, "--stop", "1", "--out", str(tmp_path / "one"), "--no-figures"],
+                         capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
+    assert one.returncode == 0 and "ReferenceCart: ok in" in one.stdout, one.stderr[-3000:]
+    api = subprocess.run([py, "-c", "import formation_cosim as fc; r = fc.run('paper2_covert2', stop=1.0); "
+                                    "print(r.ok, len(r.columns), r.summary['robots']['f1']['attack_type'])"],
+                         capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
+    assert api.returncode == 0 and api.stdout.split()[0] == "True" and api.stdout.split()[2] == "covert", api.stderr
     for cmd in (["dbc", "paper2_covert2", "f1.ctrl", "--out", str(tmp_path / "x.dbc")],
                 ["campaign", "detectors", "--out", str(tmp_path / "c")]):
         p = subprocess.run([fm, *cmd], capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
