@@ -50,13 +50,19 @@ def campaign_file(tmp_path, stop=14.0, seeds=3):
     return f
 
 
-def _cluster(n_workers, env):
+def _cluster(n_workers, env, scheduler_file):
+    """The README's recipe: a scheduler that writes its address into a file, workers that read
+    it (separate processes)."""
     port = free_port()
     sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                              "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL, env=env, start_new_session=True)
-    workers = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}",
-                                 "--nthreads", "1", "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                              "--port", str(port), "--no-dashboard", "--scheduler-file", str(scheduler_file)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while not scheduler_file.is_file() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    workers = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
+                                 str(scheduler_file), "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                                 "--host", "127.0.0.1"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
                for _ in range(n_workers)]
     from distributed import Client
@@ -93,9 +99,10 @@ def test_local_and_external_clusters_give_the_same_table_and_rows_equal_single_r
     t_local = read_table(tmp_path / "local")
     # the same campaign on a cluster of separate processes: the same table
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    addr, sched, workers = _cluster(2, env)
-    try:
-        ext = run_campaign(c, tmp_path / "ext", scheduler=addr, fmu_dir=fmu_dir, progress=False)
+    addr, sched, workers = _cluster(2, env, tmp_path / "scheduler.json")
+    try:  # the FMUs in a folder every worker reads (the recipe's shared --fmus)
+        ext = run_campaign(c, tmp_path / "ext", scheduler_file=str(tmp_path / "scheduler.json"), fmu_dir=fmu_dir,
+                           progress=False)
     finally:
         _stop(*workers, sched)
     assert ext["in_table"] == 12
@@ -127,7 +134,7 @@ def test_local_and_external_clusters_give_the_same_table_and_rows_equal_single_r
 def test_a_worker_killed_mid_campaign_has_its_runs_retried(fmu_dir, tmp_path):
     c = load_campaign(campaign_file(tmp_path, stop=14.0, seeds=4))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    addr, sched, workers = _cluster(2, env)
+    addr, sched, workers = _cluster(2, env, tmp_path / "scheduler.json")
     out = tmp_path / "k"
     try:
         import threading
