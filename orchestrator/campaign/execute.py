@@ -272,18 +272,6 @@ def _client(workers: int, scheduler: str | None, scheduler_file: str | None = No
     return Client(cluster), cluster
 
 
-def dashboard(client) -> str | None:
-    """The link to the cluster's dashboard (None without bokeh, which draws it)."""
-    import importlib.util
-
-    if client is None or importlib.util.find_spec("bokeh") is None:
-        return None
-    try:
-        return client.dashboard_link
-    except Exception:  # a scheduler without its dashboard
-        return None
-
-
 def _cut(models: dict, seconds: float, c: Campaign) -> dict:
     """The models with their per-step arrays cut to ``seconds`` after arming (and a step)."""
     import dataclasses

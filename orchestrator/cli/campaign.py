@@ -36,8 +36,6 @@ def cmd_campaign(args) -> int:
         raise FormationError(f"--workers {args.workers}: at least 1")
     if args.scheduler and args.scheduler_file:
         raise FormationError("--scheduler and --scheduler-file: give one")
-    from orchestrator.campaign.execute import dashboard
-
     def on_client(client):
         link = dashboard(client)
         if link and not args.quiet:
@@ -59,6 +57,18 @@ def cmd_campaign(args) -> int:
     if not args.no_report:
         _report(out)
     return 0 if totals["failed_now"] == 0 else 1
+
+
+def dashboard(client) -> str | None:
+    """The link to the cluster's dashboard (None without bokeh, which draws it)."""
+    import importlib.util
+
+    if client is None or importlib.util.find_spec("bokeh") is None:
+        return None
+    try:
+        return client.dashboard_link
+    except Exception:  # a scheduler without its dashboard
+        return None
 
 
 def _report(out: Path) -> None:

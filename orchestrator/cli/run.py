@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cosim_core import interrupt
 from cosim_core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+from orchestrator.report.figures import in_order
 from orchestrator.run.profile import headline
 
 
@@ -164,7 +165,7 @@ def folder_summaries(out: Path):
         except (OSError, ValueError):
             continue
         summaries.append(s)
-        figs[s.get("scenario", d.name)] = sorted((d / "figures").glob("*.png")) if (d / "figures").is_dir() else []
+        figs[s.get("scenario", d.name)] = in_order((d / "figures").glob("*.png")) if (d / "figures").is_dir() else []
     return summaries, figs
 
 

@@ -30,6 +30,18 @@ def _of(res, role: str, var: str):
     return lambda r: res.column(f"{component(r, role)}.{var}")
 
 
+# the order a reader takes them in: where the robots went, how well they tracked, what the
+# detectors saw, what the auxiliary system saw, what the FLNN learnt, then the covert attack's
+FIGURE_ORDER = ("trajectories", "tracking_error_norms", "residual_norms", "aux_residual_norms", "nn_weight_norms",
+                "covert_estimation_error", "covert_trajectory")
+
+
+def in_order(paths) -> list:
+    """Figure files in :data:`FIGURE_ORDER` (any other after them, by name)."""
+    rank = {n: i for i, n in enumerate(FIGURE_ORDER)}
+    return sorted(paths, key=lambda p: (rank.get(Path(p).stem, len(rank)), Path(p).stem))
+
+
 def figures(res, system, scenario, out_dir) -> list[Path]:
     """Write the scenario's figures; returns their paths."""
     plt = _plt()
@@ -54,32 +66,15 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     _trajectories(plt, res, robots, scenario, save)
     styles = {r: (f"C{i % 10}", ("-", "--", "-.", ":")[i % 4]) for i, r in enumerate(robots)}  # coinciding curves
 
-    def per_robot(key_fn, name, ylabel, log=False, threshold=None, alarm=None, only=None, what="alarm"):
-        fig, ax = plt.subplots(figsize=(7, 3.6))
-        for r in robots if only is None else only:
-            y = np.asarray(key_fn(r), dtype=float)
-            color, ls = styles[r]
-            # log axes: exact zeros are not drawn (a gap, not a fake floor)
-            ax.plot(t, np.where(y > 0, y, np.nan) if log else y, color=color, ls=ls, lw=1, label=r)
-            at = alarm(r) if alarm else None
-            if at is not None and len(t):  # at the alarm's own time (between recorded samples)
-                ya = float(np.interp(at, t, y))
-                ax.plot([at], [ya if ya > 0 or not log else float(np.nanmax(np.where(y > 0, y, np.nan)))], "v",
-                        color=color, ms=7, label=f"{r} {what} {at:.2f} s")
-        if log:
-            ax.set_yscale("log")
-        if threshold is not None:
-            ax.axhline(threshold, color="r", lw=0.9, ls="--", label=f"threshold {threshold:g}")
-        mark(ax)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"{scenario.name}: {name.replace('_', ' ')}")
-        ax.legend(fontsize=7, ncol=2)
-        save(fig, name)
+    mitigation = _mitigation_start(res) if scenario.mitigation.enable else None
+
+    def per_robot(key_fn, name, ylabel, **kw):
+        _per_robot(plt, t, robots if kw.get("only") is None else kw.pop("only"), styles, mitigation, mark, save,
+                   scenario, key_fn, name, ylabel, **{k: v for k, v in kw.items() if k != "only"})
 
     per_robot(lambda r: series[r]["true_tracking_error"], "tracking_error_norms",
-              "||e|| (true; m, rad, m/s, rad/s mixed)", log=True)
-    per_robot(_of(res, CTRL, RESIDUAL_NORM), "residual_norms", "||x_hat - y|| (mixed units)",
+              "||e|| true (m, rad, m/s, rad/s: mixed)", log=True)
+    per_robot(_of(res, CTRL, RESIDUAL_NORM), "residual_norms", "||x_hat - y|| (m, m, rad, m/s, rad/s: mixed)",
               log=True, threshold=scenario.detector.threshold, alarm=_alarm_of(res, CTRL))
     per_robot(_of(res, AUX, RESIDUAL_NORM), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
               log=True, threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, AUX))
@@ -92,18 +87,66 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     return paths
 
 
+def _per_robot(plt, t, shown, styles, mitigation, mark, save, scenario, key_fn, name, ylabel, log=False,
+               threshold=None, alarm=None, what="alarm"):
+    """One figure of a quantity per robot: alarms, mitigation and "= 0" marked."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ys = {r: np.asarray(key_fn(r), dtype=float) for r in shown}
+    floor = _log_floor(ys.values(), threshold) if log else None
+    for r, y in ys.items():
+        color, ls = styles[r]
+        # log axes: exact zeros drawn on the "= 0" line below every positive value
+        ax.plot(t, np.where(y > 0, y, floor) if log else y, color=color, ls=ls, lw=1, label=r)
+        at = alarm(r) if alarm else None
+        if at is not None and len(t):  # at the alarm's own time (between recorded samples)
+            ya = float(np.interp(at, t, y))
+            ax.plot([at], [ya if ya > 0 or not log else floor], "v", color=color, ms=7,
+                    label=f"{r} {what} {at:.2f} s")
+        on = mitigation(r) if mitigation is not None and what != "mitigation on" else None
+        if on is not None:  # where the FLNN's compensation starts acting
+            ax.axvline(on, color=color, lw=0.8, ls=":", label=f"{r} mitigation on {on:.2f} s")
+    if log:
+        ax.set_yscale("log")
+        if floor is not None and any(np.any(y <= 0) for y in ys.values()):
+            ax.axhline(floor, color="0.55", lw=0.8, ls=(0, (1, 2)), label="= 0 (exact zeros drawn here)")
+    if threshold is not None:
+        ax.axhline(threshold, color="r", lw=0.9, ls="--", label=f"threshold {threshold:g}")
+    mark(ax)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(_title(scenario, name.replace("_", " ")), fontsize=8)
+    ax.legend(fontsize=7, ncol=2)
+    save(fig, name)
+
+
 def _mark_attacks(ax, scenario, t_end: float):
-    """Attack windows shaded (the covert sensor replacement lighter), the arming time dashed."""
+    """Attack windows shaded (the covert sensor replacement lighter), each robot's with its own
+    edge and legend entry (overlapping windows are told apart), the arming time dashed."""
     ax.axvline(scenario.detector.arm_time, color="grey", lw=0.8, ls="--", label="detectors armed")
+    hatches = ("", "//", "\\\\", "..", "xx")
     for i, a in enumerate(scenario.attacks):
         end = min(a.onset + a.duration, t_end) if np.isfinite(a.duration) else t_end
+        hatch = hatches[i % len(hatches)]
         if a.onset < t_end:
-            ax.axvspan(a.onset, max(end, a.onset), color="r", alpha=0.12, lw=0,
-                       label="actuator attack" if i == 0 else None)
+            ax.axvspan(a.onset, max(end, a.onset), facecolor="r", alpha=0.12, lw=0, hatch=hatch,
+                       label=f"actuator attack on {a.robot}")
         if a.type == "covert" and a.sensor_onset is not None and a.sensor_onset < t_end:
             s_end = min(a.sensor_onset + a.sensor_duration, t_end) if np.isfinite(a.sensor_duration) else t_end
-            ax.axvspan(a.sensor_onset, s_end, color="orange", alpha=0.08, lw=0,
-                       label="sensors replaced" if i == 0 else None)
+            ax.axvspan(a.sensor_onset, s_end, facecolor="orange", alpha=0.08, lw=0, hatch=hatch,
+                       label=f"sensors of {a.robot} replaced")
+
+
+def _title(scenario, what: str) -> str:
+    """What the figure shows, then the scenario it is of (its title, else its name)."""
+    return f"{what}\n{scenario.title or scenario.name}"
+
+
+def _log_floor(series, threshold=None) -> float:
+    """Where exact zeros go on a log axis: a decade below the smallest positive value (and the
+    threshold), so "= 0" is visible, never mistaken for a small value."""
+    pos = [float(np.min(y[y > 0])) for y in series if np.any(y > 0)]
+    lo = min(pos + ([threshold] if threshold else []), default=1.0)
+    return float(10.0 ** (np.floor(np.log10(lo)) - 1))
 
 
 def _alarm_of(res, role):
@@ -179,10 +222,10 @@ def _trajectories(plt, res, robots, scenario, save):
         if onset is not None:
             k = np.searchsorted(t, onset)
             if k < len(t):
-                ax.plot(x[k], y[k], "kx")
+                ax.plot(x[k], y[k], "kx", label="first attack's onset" if r == robots[0] else None)
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.set_title(f"{scenario.name}: trajectories")
+    ax.set_title(_title(scenario, "trajectories"), fontsize=8)
     ax.axis("equal")
     ax.legend(fontsize=8)
     save(fig, "trajectories")
@@ -195,13 +238,16 @@ def _covert(plt, res, series, scenario, save, mark):
     for a in scenario.attacks:
         r = a.robot
         seen, true = res.column(f"{component(r, CTRL)}.residual.norm"), series[r]["true_estimation_error"]
-        ax.plot(t, np.where(seen > 0, seen, np.nan), lw=1, label=f"{r}: residual the robot sees")
-        ax.plot(t, np.where(true > 0, true, np.nan), lw=1, label=f"{r}: true estimation error")
+        floor = _log_floor([seen, true])
+        ax.plot(t, np.where(seen > 0, seen, floor), lw=1, label=f"{r}: residual the robot sees")
+        ax.plot(t, np.where(true > 0, true, floor), lw=1, label=f"{r}: true estimation error")
+        if (np.any(seen <= 0) or np.any(true <= 0)) and "= 0" not in {ln.get_label()[:3] for ln in ax.get_lines()}:
+            ax.axhline(floor, color="0.55", lw=0.8, ls=(0, (1, 2)), label="= 0 (exact zeros drawn here)")
     ax.set_yscale("log")
     mark(ax)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("norm (mixed units)")
-    ax.set_title(f"{scenario.name}: falsified vs true estimation error")
+    ax.set_title(_title(scenario, "falsified vs true estimation error"), fontsize=8)
     ax.legend(fontsize=8)
     save(fig, "covert_estimation_error")
     _believed(plt, res, scenario, save)
@@ -227,7 +273,7 @@ def _believed(plt, res, scenario, save):
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.axis("equal")
-    ax.set_title(f"{scenario.name}: true vs believed trajectory")
+    ax.set_title(_title(scenario, "true vs believed trajectory"), fontsize=8)
     ax.legend(fontsize=8)
     save(fig, "covert_trajectory")
 

@@ -42,6 +42,18 @@ def test_figures_show_thresholds_alarms_arming_and_attack_windows(fmu_dir, tmp_p
         assert ln.get("y_range") is None or ln["y_range"][0] > 0
     spans = sorted(s["x"][0] for s in ax["spans"])
     assert spans == sorted(a.onset for a in sc.attacks)
+    # overlapping windows told apart: one legend entry per attacked robot
+    assert sorted(s["label"] for s in ax["spans"]) == sorted(f"actuator attack on {a.robot}" for a in sc.attacks)
+    # mitigation marked where it acts, on the residuals too: 5 s after each robot's alarm
+    for r, info in oc.summary["robots"].items():
+        on = [ln for ln in ax["lines"] if ln["label"].startswith(f"{r} mitigation on ")]
+        if info["alarm_time"] is not None and info["alarm_time"] + sc.mitigation.delay < sc.run.stop - 0.1:
+            assert on and on[0]["x"][0] == pytest.approx(info["alarm_time"] + sc.mitigation.delay, abs=0.06), r
+        else:
+            assert not on, r
+    traj = {ln["label"] for ln in _lines(figs / "trajectories.json")["lines"]}
+    assert "first attack's onset" in traj  # every mark in the legend
+    assert sc.title in ax["title"]
     aux = {ln["label"]: ln for ln in _lines(figs / "aux_residual_norms.json")["lines"]}
     assert aux[f"threshold {sc.aux_detector.threshold:g}"]["y"] == [sc.aux_detector.threshold] * 2
     nn = _lines(figs / "nn_weight_norms.json")
@@ -63,11 +75,22 @@ def test_covert_figures_and_the_html_report(fmu_dir, tmp_path):
     assert marker["x"] == [oc.summary["robots"]["f1"]["aux_alarm_time"]]
     cov = _lines(figs / "covert_estimation_error.json")
     assert cov["ylabel"] and cov["yscale"] == "log"
+    # exact zeros visible on a log axis: f2's aux residual is exactly zero (its aux system at
+    # rest), drawn on the "= 0" line a decade below every positive value, not left out
+    assert (oc.result.column("f2.aux.residual.norm") == 0).any()
+    zero = next(ln for ln in aux["lines"] if ln["label"].startswith("= 0"))
+    f2 = next(ln for ln in aux["lines"] if ln["label"] == "f2")
+    assert f2["y_range"][0] == zero["y"][0] > 0
+    positive = oc.result.column("f2.aux.residual.norm")
+    assert zero["y"][0] * 10 <= positive[positive > 0].min()  # a decade below every positive value
     report = write_report([oc.summary], tmp_path, {sc.name: oc.figures})
+    order = [m for m in re.findall(r"figures/(\w+)\.png", report.read_text())]
     html = report.with_suffix(".html").read_text()
     images = re.findall(r'<img [^>]*src="([^"]{0,40})', html)
     assert len(images) == len(oc.figures) and all(s.startswith("data:image/png;base64,") for s in images)
     assert "<table>" in html and "paper2_covert2" in html
+    assert order.index("trajectories") < order.index("tracking_error_norms") < order.index("residual_norms") \
+        < order.index("aux_residual_norms") < order.index("covert_estimation_error"), order
 
 
 def test_no_figures_writes_results_summary_and_report_without_figures(fmu_dir, tmp_path, capsys):
