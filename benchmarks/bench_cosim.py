@@ -1,14 +1,17 @@
 """Co-simulation benchmark: every figure below is measured in one run of this script.
 
     python benchmarks/bench_cosim.py [--duration-large 150] [--robots 100] [--huge 300]
-                                     [--huge-duration 15] [--skip-large]
+                                     [--huge-duration 15] [--skip-large] [--before REV [--rounds 3]]
 
 1. the 3-robot thesis scenario (Paper II covert case 1, 0-150 s, 10 ms, 13 FMUs) co-simulated
    through fmpy and pythonfmu (default recording), against the same laws stepped directly in
    Python (formation_law.direct, no FMI): ratio, real-time factors, overhead per FMU and step;
 2. --robots robots on a tree of depth 3, attack-free, --duration-large s: co-simulated with 1
    and with 2 worker processes (results compared bit for bit), against the direct laws;
-3. --huge robots, --huge-duration s, 1 and 2 processes (reported, not compared).
+3. --huge robots, --huge-duration s, 1 and 2 processes (reported, not compared);
+
+with --before REV, first the thesis scenario's ratio with the code of the git revision REV (a
+worktree, its own FMUs) and with this checkout, each in a process of its own, alternated.
 """
 
 from __future__ import annotations
@@ -101,14 +104,68 @@ def large(fmu_dir, n, duration, compare_direct=True):
     return same
 
 
+_ONE = """
+import sys, tempfile, time
+sys.path.insert(0, sys.argv[1])
+try:
+    from orchestrator.run.runner import ensure_fmus, run_scenario
+    from orchestrator.model.scenario import load_scenario, resolve
+except ImportError:  # a revision before the application's folders
+    from orchestrator.runner import ensure_fmus, run_scenario
+    from orchestrator.scenario import load_scenario, resolve
+from formation_law.direct import DirectFormation
+from formation_law.params import AttackParams
+with tempfile.TemporaryDirectory() as d:
+    oc = run_scenario(load_scenario(resolve("paper2_covert1")), d, ensure_fmus(), make_figures=False)
+f = DirectFormation([-1, 0, 1], {0: AttackParams(mode=2, onset=90.0, duration=2.0, offset_v=0.5, offset_w=1.0,
+                                                 sensor_onset=90.0)})
+t = time.perf_counter()
+for k in range(15000):
+    f.step(k * 0.01, 0.01)
+print(oc.result.wall_time, time.perf_counter() - t)
+"""
+
+
+def before_and_after(rev: str, rounds: int):
+    """The thesis scenario's co-simulated / direct ratio with the code of ``rev`` and with this
+    checkout, alternated, each run in a fresh process (the same machine, the same minutes)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    tree = Path(tempfile.mkdtemp(prefix="bench_before_")) / "tree"
+    subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev], check=True,
+                   capture_output=True)
+    ratios = {"before": [], "after": []}
+    try:
+        for _ in range(rounds):
+            for which, where in (("before", tree), ("after", root)):
+                out = subprocess.run([sys.executable, "-c", _ONE, str(where)], check=True, capture_output=True,
+                                     text=True, cwd=where).stdout.split()
+                ratios[which].append(float(out[0]) / float(out[1]))
+    finally:
+        subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    b, a = float(np.median(ratios["before"])), float(np.median(ratios["after"]))
+    print(f"0. the thesis scenario's co-simulated / direct ratio, {rev} against this checkout, {rounds} rounds "
+          "alternated")
+    print(f"   before {b:5.2f} (rounds {', '.join(f'{x:.2f}' for x in ratios['before'])}), after {a:5.2f} (rounds "
+          f"{', '.join(f'{x:.2f}' for x in ratios['after'])}): after / before {a / b:5.3f}")
+    print()
+
+
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--before", metavar="REV", help="also measure the thesis scenario's ratio with this git revision")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of --before (alternated)")
     ap.add_argument("--duration-large", type=float, default=15.0)
     ap.add_argument("--robots", type=int, default=100)
     ap.add_argument("--huge", type=int, default=300)
     ap.add_argument("--huge-duration", type=float, default=5.0)
     ap.add_argument("--skip-large", action="store_true")
     args = ap.parse_args()
+    if args.before:
+        before_and_after(args.before, args.rounds)
     fmu_dir = ensure_fmus()
     with tempfile.TemporaryDirectory() as out:
         thesis_scenario(fmu_dir, out)
