@@ -215,9 +215,11 @@ def test_larger_formation_runs_and_converges(fmu_dir):
 
 def test_list_and_validate_shipped(capsys, fmu_dir):
     assert main(["list"]) == 0
-    names = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
+    lines = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in lines if line.startswith("  ")]
     assert names == ["attack_free", "paper1_case1", "paper1_case2", "paper1_case3", "paper1_case3_nomit",
-                     "paper2_covert1", "paper2_covert2"]
+                     "paper2_covert1", "paper2_covert2", "detectors"]
+    assert lines[0].startswith("scenarios") and lines[8].startswith("campaigns")
     from orchestrator.model.scenario import shipped_scenarios
 
     assert main(["validate", "--fmus", str(fmu_dir), *map(str, shipped_scenarios())]) == 0
