@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .checks import did_you_mean
 from .errors import AlgebraicLoopError, SystemDescriptionError
 
 
@@ -122,8 +123,9 @@ def _check(system: System, variables: dict) -> None:
             if v is None or not v.settable:
                 what = "no parameter named" if v is None else f"'{p}' is a {v.causality} {v.variability} variable " \
                     f"that takes no value before initialisation; no parameter named"
-                raise SystemDescriptionError(f"component '{name}': {what} '{p}' (parameters: "
-                                             f"{_names(variables[name], 'parameter')})")
+                params = [n for n, x in variables[name].items() if x.causality == "parameter"]
+                raise SystemDescriptionError(f"component '{name}': {what} '{p}'"
+                                             f"{did_you_mean(p, params, 'parameters')}")
     find_algebraic_loop(system, variables)
 
 

@@ -141,4 +141,4 @@ def ensure(resources: str) -> str:
             looked.append(f"the build environment {prefix} lacks {', '.join(still)} in {', '.join(there)}")
     raise EnvironmentNotFound(f"{here}; {'; '.join(looked)}: set {ENV_VAR} to the prefix of a Python "
                               f"{sys.version_info[0]}.{sys.version_info[1]} environment that has "
-                              f"{', '.join(NEEDED)} (README, 'Use the FMUs in another tool')")
+                              f"{', '.join(NEEDED)} (docs/tutorial/another-tool.md)")

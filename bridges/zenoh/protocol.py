@@ -99,7 +99,7 @@ def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
     exposed = [ep for ep in _config_list(c, "listen/endpoints") if not ep.startswith("tls/") and not is_loopback(ep)]
     if exposed:
         logger.warning("Zenoh listens on %s without TLS: anyone who reaches it can join the session (give a Zenoh "
-                       "configuration with TLS, see README 'Securing a Zenoh link')", ", ".join(exposed))
+                       "configuration with TLS, see docs/how-to/secure-links.md)", ", ".join(exposed))
     return c
 
 

@@ -230,7 +230,7 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     r.add_argument("--fmus", help=FMUS_HELP)
     r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
     r.add_argument("--portable", action="store_true", default=None,
-                   help="portable mode: no output depends on an input (README, 'Use the FMUs in another tool')")
+                   help="portable mode: no output depends on an input (docs/tutorial/another-tool.md)")
     r.add_argument("--start", type=float, help="start time [s] of every scenario (its [run] start)")
     r.add_argument("--stop", type=float, help="stop time [s] of every scenario (its [run] stop)")
     r.add_argument("--step", type=float, help="communication step [s] of every scenario (its [run] step)")

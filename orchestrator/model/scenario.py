@@ -1,6 +1,6 @@
 """Scenario files (TOML): which system, which attacks, mitigation, step, duration, thresholds.
 
-See README.md ("Scenario files") for the schema; the shipped scenarios are in
+See docs/reference/scenario-files.md for the schema; the shipped scenarios are in
 ``orchestrator/scenarios``.
 """
 

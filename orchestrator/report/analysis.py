@@ -166,7 +166,7 @@ def _first(t, cond):
 
 
 def summarize(res, system, scenario) -> dict:
-    """summary.json content (keys documented in README.md)."""
+    """summary.json content (keys documented in docs/reference/outputs.md)."""
     t = res.time
     onset = scenario.onset
     arm = scenario.detector.arm_time

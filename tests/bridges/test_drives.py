@@ -2,7 +2,7 @@
 free-running simulated ODrives and CiA 402 drives, each pair its own process on python-can
 udp_multicast in a network namespace, the master `formation run` paced to the wall clock.
 
-- fresh feedback (ODrive estimates every 2 ms, the rate the README asks for): the FDI scenario
+- fresh feedback (ODrive estimates every 2 ms, the rate docs/how-to/real-drives.md asks for): the FDI scenario
   (paper1_case1) and the covert one (paper2_covert1), attacks
   moved to t = 11 s, 14 s runs: the sample age stays under two loop periods (p99), no alarm
   before onset (the residual floor under half the threshold), the FDI alarm and the covert
@@ -12,7 +12,7 @@ udp_multicast in a network namespace, the master `formation run` paced to the wa
 - faults: a drive that falls silent and a bus-off each stop the run with one line naming it.
 
 The full version (150 s, attacks at 90 s, estimates at 10 ms, 2 ms and on request) is the
-script's default; its figures are in the README."""
+script's default; its figures are in docs/reference/benchmarks.md."""
 
 import json
 import os

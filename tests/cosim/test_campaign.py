@@ -51,7 +51,7 @@ def campaign_file(tmp_path, stop=14.0, seeds=3):
 
 
 def _cluster(n_workers, env, scheduler_file):
-    """The README's recipe: a scheduler that writes its address into a file, workers that read
+    """The recipe of docs/how-to/cluster.md: a scheduler that writes its address into a file, workers that read
     it (separate processes)."""
     port = free_port()
     sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",

@@ -234,7 +234,7 @@ def test_c_host_under_valgrind_no_invalid_access(fmu_dir, host, tmp_path):
     e.pop("MALLOC_CHECK_")
     p = subprocess.run(["valgrind", "--leak-check=no", str(host), str(so), str(res), guid, "20",
                         vin, vout], env=e, capture_output=True, text=True, timeout=600)
-    # what remains (README, "Known limits"): reads of uninitialised values inside Py_FinalizeEx's
+    # what remains (docs/reference/tests.md, valgrind): reads of uninitialised values inside Py_FinalizeEx's
     # garbage collection, in the interpreter pythonfmu starts and finalizes itself; no access to
     # freed or unallocated memory
     # freed or unallocated memory. Ignored as well: the loader's word-wise strncmp reading past

@@ -1,5 +1,6 @@
-"""The README's two quick-start commands, verbatim, in a fresh virtual environment made from a
-copy of the repository's files (the second with `-m unit`: the whole suite is CI's job)."""
+"""The README's three quick-start commands (install, the thesis, the tests), verbatim, in a
+fresh virtual environment made from a copy of the repository's files (the tests with `-m unit`:
+the whole suite is CI's job)."""
 
 import os
 import re
@@ -18,8 +19,8 @@ def quick_start():
     text = (ROOT / "README.md").read_text()
     block = re.search(r"## Quick start\s+```sh\n(.*?)```", text, re.S)
     assert block, "README has no Quick start sh block"
-    cmds = [ln for ln in block.group(1).splitlines() if ln.strip() and not ln.startswith("#")]
-    assert len(cmds) == 2, cmds
+    cmds = [ln.split("  #")[0].strip() for ln in block.group(1).splitlines() if ln.strip() and not ln.startswith("#")]
+    assert len(cmds) == 3, cmds
     return cmds
 
 
@@ -36,7 +37,9 @@ def test_readme_quick_start_in_a_fresh_venv(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("FORMATION_", "VIRTUAL_ENV", "PYTHONPATH"))}
     env["FORMATION_FMU_CACHE"] = str(tmp_path / "fmu-cache")  # a fresh machine builds its FMUs
     env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
-    run_cmd, test_cmd = quick_start()
+    install_cmd, run_cmd, test_cmd = quick_start()
+    inst = subprocess.run(install_cmd, shell=True, cwd=repo, env=env, capture_output=True, text=True, timeout=1500)
+    assert inst.returncode == 0, inst.stdout[-3000:] + inst.stderr[-3000:]
     main = subprocess.run(run_cmd, shell=True, cwd=repo, env=env, capture_output=True, text=True, timeout=1500)
     assert main.returncode == 0, main.stdout[-3000:] + main.stderr[-3000:]
     lines = main.stdout.splitlines()
@@ -44,6 +47,12 @@ def test_readme_quick_start_in_a_fresh_venv(tmp_path):
     assert "paper2_covert2: ok" in main.stdout and "aux alarms: f1 80.04" in main.stdout
     assert (repo / "out" / "report.md").stat().st_size > 1000
     assert (repo / ".venv" / "bin" / "formation").is_file()
+    # a Dask scheduler that is not there: one line, exit 2, within the connect timeout
+    sched = subprocess.run(".venv/bin/formation campaign detectors --out c --scheduler tcp://127.0.0.1:9 "
+                           "--connect-timeout 3", shell=True, cwd=repo, env=env, capture_output=True, text=True,
+                           timeout=120)
+    err = sched.stderr.strip().splitlines()
+    assert sched.returncode == 2 and len(err) == 1 and "127.0.0.1:9" in err[0], sched.stderr[-3000:]
     tests = subprocess.run(test_cmd + " -m unit -p no:cacheprovider", shell=True, cwd=repo, env=env,
                            capture_output=True, text=True, timeout=1500)
     assert tests.returncode == 0, tests.stdout[-3000:] + tests.stderr[-3000:]
