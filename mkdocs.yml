@@ -35,6 +35,7 @@ nav:
       - A campaign: tutorial/campaign.md
   - How-to guides:
       - Real drives: how-to/real-drives.md
+      - Watch a run in Foxglove (MCAP): how-to/foxglove.md
       - A campaign on a cluster: how-to/cluster.md
       - Secure the links (TLS): how-to/secure-links.md
       - Any FMUs, any SSP: how-to/any-fmu.md

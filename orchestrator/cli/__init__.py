@@ -222,27 +222,7 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="formation", description=__doc__.split("\n")[0], parents=[_logging(True)])
     ap.add_argument("--version", action="version", version=_version())
     sub = _Sub(ap.add_subparsers(dest="command", required=True))
-    r = sub.add_parser("run", help="co-simulate scenarios and write results, figures and a report")
-    r.add_argument("scenarios", nargs="+",
-                   help="scenario names, .toml scenario files, .ssp/.ssd system files, .fmu files (run alone with "
-                        "their default experiment, as fmpy simulate does), or 'all'")
-    r.add_argument("--out", default="out", help="output folder (default: out)")
-    r.add_argument("--fmus", help=FMUS_HELP)
-    r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
-    r.add_argument("--portable", action="store_true", default=None,
-                   help="portable mode: no output depends on an input (docs/tutorial/another-tool.md)")
-    r.add_argument("--start", type=float, help="start time [s] of every scenario (its [run] start)")
-    r.add_argument("--stop", type=float, help="stop time [s] of every scenario (its [run] stop)")
-    r.add_argument("--step", type=float, help="communication step [s] of every scenario (its [run] step)")
-    r.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
-                   help="a parameter of a component, e.g. f1.ctrl.gain.k1=4 (repeatable)")
-    r.add_argument("--format", choices=["csv", "parquet"], help="results.csv (default) or results.parquet")
-    r.add_argument("-q", "--quiet", action="store_true", help="print only failures")
-    r.add_argument("--no-figures", action="store_true",
-                   help="write results, summary and report without figures (a short run's wall time is then "
-                        "its simulation's)")
-    r.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
-    r.set_defaults(func=cmd_run)
+    _add_run_command(sub)
     s = sub.add_parser("list", help="list the shipped scenarios and campaigns")
     s.set_defaults(func=cmd_list)
     from orchestrator.cli.info import add_command as add_info
@@ -273,6 +253,41 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
 
     add_commands(sub)
     return ap
+
+
+def _add_run_command(sub) -> None:
+    """``run``: its arguments."""
+    r = sub.add_parser("run", help="co-simulate scenarios and write results, figures and a report")
+    r.add_argument("scenarios", nargs="+",
+                   help="scenario names, .toml scenario files, .ssp/.ssd system files, .fmu files (run alone with "
+                        "their default experiment, as fmpy simulate does), or 'all'")
+    r.add_argument("--out", default="out", help="output folder (default: out)")
+    r.add_argument("--fmus", help=FMUS_HELP)
+    r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
+    r.add_argument("--portable", action="store_true", default=None,
+                   help="portable mode: no output depends on an input (docs/tutorial/another-tool.md)")
+    r.add_argument("--start", type=float, help="start time [s] of every scenario (its [run] start)")
+    r.add_argument("--stop", type=float, help="stop time [s] of every scenario (its [run] stop)")
+    r.add_argument("--step", type=float, help="communication step [s] of every scenario (its [run] step)")
+    r.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                   help="a parameter of a component, e.g. f1.ctrl.gain.k1=4 (repeatable)")
+    from orchestrator.model.scenario import FORMATS
+
+    r.add_argument("--format", choices=FORMATS, help="results.csv (default), results.parquet (a table) or "
+                                                     "results.mcap (for Foxglove and MCAP readers)")
+    r.add_argument("--realtime", type=float, metavar="FACTOR",
+                   help="pace every step to the wall clock, FACTOR times real time (its [run] realtime)")
+    r.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                   help="serve the run to Foxglove as it goes (a WebSocket server, default 127.0.0.1:8765; paced "
+                        "at --realtime, default 1)")
+    r.add_argument("--live-wait", type=float, metavar="SECONDS",
+                   help="with --live: wait up to SECONDS for a client to subscribe before the first step")
+    r.add_argument("-q", "--quiet", action="store_true", help="print only failures")
+    r.add_argument("--no-figures", action="store_true",
+                   help="write results, summary and report without figures (a short run's wall time is then "
+                        "its simulation's)")
+    r.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
+    r.set_defaults(func=cmd_run)
 
 
 def _add_remote_commands(sub, serving: bool) -> None:

@@ -114,24 +114,52 @@ def _line(sc, oc, out: Path, status: int) -> tuple[str, int]:
 
 def cmd_run(args) -> int:
     from orchestrator.model.scenario import load_scenario
-    from orchestrator.report.figures import write_report
-    from orchestrator.run.runner import ensure_fmus, run
+    from orchestrator.run.runner import ensure_fmus
 
     scenarios = [load_scenario(p) for p in scenario_paths(args.scenarios)]
     given = {k: v for k, v in (("start", args.start), ("stop", args.stop), ("step", args.step),
-                               ("format", args.format)) if v is not None}
+                               ("format", args.format), ("realtime", args.realtime)) if v is not None}
     sets = parse_set(args.set)
     scenarios = [with_flags(sc, given, sets) if (given or sets) else sc for sc in scenarios]
     out = Path(args.out)
     check_out(out)
     # this project's FMUs are built only for what uses them (a system file brings its own)
     fmu_dir = ensure_fmus(args.fmus) if any(sc.system is None for sc in scenarios) else args.fmus
+    scenarios, live = live_server(args, scenarios)
+    try:
+        return _run_each(args, scenarios, out, fmu_dir, [live] if live else [])
+    finally:
+        if live is not None:
+            live.close()
+
+
+def live_server(args, scenarios):
+    """The scenarios and the Foxglove server of ``--live`` (None without it); a live run is
+    paced to the wall clock (``--realtime``, default 1) and runs in one process."""
+    if args.live is None:
+        return scenarios, None
+    from orchestrator.run.live import LiveServer
+
+    for sc in scenarios:
+        if sc.run.processes > 1:
+            raise ScenarioError(f"--live: {sc.name} runs in {sc.run.processes} processes; a live run is served "
+                                f"from one (leave out --live, or [run] processes = 1)")
+    scenarios = [sc if sc.run.realtime else sc.replace(run={"realtime": 1.0}) for sc in scenarios]
+    live = LiveServer(args.live, " ".join(sc.name for sc in scenarios), wait=args.live_wait)
+    print(f"live: {live.url} (Foxglove: Open connection, Foxglove WebSocket, this URL)", flush=True)
+    return scenarios, live
+
+
+def _run_each(args, scenarios, out: Path, fmu_dir, observers) -> int:
+    from orchestrator.report.figures import write_report
+    from orchestrator.run.runner import run
+
     ran, status = [], 0
     bar = not args.quiet and (args.progress or sys.stderr.isatty())
     for sc in scenarios:
         try:
             oc = run(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, bar, not args.quiet),
-                     portable=args.portable, make_figures=not args.no_figures)
+                     portable=args.portable, make_figures=not args.no_figures, observers=observers)
         except (ScenarioError, SystemDescriptionError):
             raise  # bad input: one line, exit 2
         except RunInterrupted as exc:  # before anything was computed

@@ -30,6 +30,9 @@ ATTACK_TYPES = {"fdi": 1, "covert": 2}
 opt, real = checks.opt, checks.real
 
 
+FORMATS = ("csv", "parquet", "mcap")  # what results.<format> a run writes (--format, [run] format)
+
+
 @dataclass(frozen=True)
 class FormationConfig:
     """``[formation]``: the generated system (when the scenario names no ``system`` file)."""
@@ -54,7 +57,7 @@ class RunConfig:
     record_interval: float = opt(0.05, real(0.0, 1e9, lo_open=True))
     record: str = opt("default", checks.one_of("default", "all", "detectors"))  # detectors: + residual vectors
     realtime: float | None = opt(None, real(0.0, 1e3, lo_open=True))  # None: as fast as possible
-    format: str = opt("csv", checks.one_of("csv", "parquet"))  # results.csv or results.parquet
+    format: str = opt("csv", checks.one_of(*FORMATS))  # results.csv, .parquet or .mcap
     processes: int = opt(1, checks.whole(1, 64))  # > 1: whole robots in that many worker processes
 
 

@@ -111,6 +111,11 @@ def _summarize_into(res, system, profile, sc, meta, stage) -> dict:
         summary["status"] = meta["status"]
         summary["compare"] = sc.compare
         summary["stats"] = res.stats
+    if sc.run.format == "mcap":
+        from orchestrator.run.mcap_log import write_mcap
+
+        write_mcap(res, system, sc, meta, summary, stage / "results.mcap")
+        (stage / "results.csv").unlink()
     write_json(stage / "summary.json", summary)
     return summary
 

@@ -61,13 +61,13 @@ def _figures(res, system, profile, sc, meta, summary, folder) -> list:
         return []
 
 
-def _run_into(master, stage: Path, progress) -> Result:
+def _run_into(master, stage: Path, progress, observers=()) -> Result:
     """Set up, run with the rows written into ``stage/results.csv`` as they come, terminate."""
     writer = ResultsWriter(stage / "results.csv", master.columns, master.column_types)
     try:
         try:
             master.setup()
-            return master.run(progress, sink=writer)
+            return master.run(progress, sink=writer, observers=observers)
         except (SystemDescriptionError, ScenarioError):
             raise  # bad input (an FMU that does not load, a parameter it lacks): not a run
         except FormationError as exc:  # failed or stopped during setup: nothing computed
@@ -80,22 +80,26 @@ def _run_into(master, stage: Path, progress) -> Result:
 
 
 def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
-        components=None, portable: bool | None = None) -> Outcome:
+        components=None, portable: bool | None = None, observers=()) -> Outcome:
     """Run one scenario into ``out_dir`` (replaced whole, see :mod:`.results`). A failure or
     an interrupt of the run is the returned :class:`Outcome`'s ``error``, with what was
     computed up to then on disk; bad input (a scenario, an FMU or a folder that cannot be used)
-    raises."""
+    raises. ``observers``: more :class:`~cosim_core.observers.Observer` objects of the run (``--live``)."""
     if sc.run.format == "parquet":
         import importlib.util
 
         if importlib.util.find_spec("pyarrow") is None:
             raise ScenarioError(f"{sc.name}: results as Parquet need pyarrow: pip install 'formation-cosim[campaign]'")
+    elif sc.run.format == "mcap":
+        from orchestrator.run.mcap_log import check_available
+
+        check_available(sc.name)
     system, experiment, profile, window, master = build_run(sc, fmu_dir, portable, components)
     out_dir = Path(out_dir)
     meta = run_metadata(sc, system, experiment, window)
     stage = staging_dir(out_dir)
     try:
-        res = _run_into(master, stage, progress)
+        res = _run_into(master, stage, progress, observers)
         if isinstance(res.error, ResultsError):
             raise res.error
         try:

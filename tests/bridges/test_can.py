@@ -263,6 +263,28 @@ def test_recorded_run_replayed_gives_same_results(fmu_dir, tmp_path, suffix):
     assert replay.result.stats["remote"]["f1.ctrl"]["mismatched_tx"] == 0
 
 
+def test_mcap_of_a_can_run_carries_the_bus_recording_frame_for_frame(fmu_dir, tmp_path):
+    """``--format mcap`` with a ``record`` log: the frames python-can's reader finds in the log are
+    those of the MCAP's ``/can/f1/ctrl`` channel, in order, both directions."""
+    from mcap.reader import make_reader
+
+    chan = channel()
+    log = tmp_path / "run.log"
+    server, _ = serve_f1_ctrl(fmu_dir, "virtual", chan, 2.0)
+    try:
+        sc = covert2(2.0, can_spec(chan, record=str(log))).replace(run={"format": "mcap"})
+        run_scenario(sc, tmp_path / "m", fmu_dir, make_figures=False)
+    finally:
+        server.close()
+    frames = list(can.LogReader(str(log)))
+    with open(tmp_path / "m" / "results.mcap", "rb") as f:
+        msgs = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/can/f1/ctrl"])]
+    assert len(msgs) == len(frames) > 200
+    assert [(m["arbitration_id"], bytes.fromhex(m["data"]), m["is_rx"]) for m in msgs] == \
+        [(fr.arbitration_id, bytes(fr.data), bool(fr.is_rx)) for fr in frames]
+    assert {m["is_rx"] for m in msgs} == {True, False}
+    assert [m["timestamp"] for m in msgs] == sorted(m["timestamp"] for m in msgs) and msgs[0]["timestamp"] == 0
+
 def _netns(name):
     if shutil.which("ip") is None or os.geteuid() != 0:
         pytest.skip("udp_multicast runs in a network namespace of its own: needs root and iproute2 (CI has both)")

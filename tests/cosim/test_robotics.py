@@ -1,0 +1,151 @@
+"""Runs in robotics tools, read back by what this project did not write: ``--format mcap``
+through the ``mcap`` library's reader, every message checked against its channel's JSON schema
+by ``jsonschema`` and against the same run's ``results.csv``; ``--live`` through a WebSocket
+client of this test's own (the Foxglove WebSocket protocol: advertise, subscribe, binary
+message frames) against the run's results."""
+
+import json
+import math
+import struct
+import subprocess
+import sys
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from orchestrator.cli import main
+from tests.helpers import load_results, wait_line
+
+pytestmark = pytest.mark.cosim
+
+LIVE_SCENARIO = """name = "live_fdi"
+title = "F1 actuator FDI from 2 s"
+[run]
+stop = 4.0
+[detector]
+threshold = 0.05
+arm_time = 1.5
+[[attack]]
+robot = "f1"
+type = "fdi"
+onset = 2.0
+offset = [4.0, 1.0]
+"""
+
+
+def _fields(schema):
+    """column name -> field of a component channel's schema (the column is in its description)."""
+    return {p["description"].split(" [")[0]: k for k, p in schema["properties"].items()}
+
+
+def test_mcap_holds_every_recorded_value_of_results_csv_and_the_alarms(fmu_dir, tmp_path):
+    args = ["paper2_covert1", "--stop", "91", "--no-figures", "-q", "--fmus", str(fmu_dir)]
+    assert main(["run", *args, "--out", str(tmp_path / "csv")]) == 0
+    assert main(["run", *args, "--out", str(tmp_path / "mcap"), "--format", "mcap"]) == 0
+    folder = tmp_path / "mcap" / "paper2_covert1"
+    assert not (folder / "results.csv").exists()
+    cols, series, data = load_results(tmp_path / "csv" / "paper2_covert1" / "results.csv")
+    units = json.loads((folder / "metadata.json").read_text())["units"]
+    summary = json.loads((folder / "summary.json").read_text())
+    with open(folder / "results.mcap", "rb") as f:
+        reader = make_reader(f)
+        info = reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        msgs: dict = {}
+        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            msgs.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
+    schemas = {c.topic: json.loads(info.schemas[c.schema_id].data) for c in info.channels.values()}
+    assert all(info.schemas[c.schema_id].encoding == "jsonschema" and c.message_encoding == "json"
+               for c in info.channels.values())
+    assert meta["formation-cosim"]["scenario"] == "paper2_covert1" and meta["formation-cosim"]["status"] == "ok"
+    assert json.loads(meta["summary"]["json"])["robots"] == summary["robots"]
+    # every recorded column is a field of its component's channel, at every row, equal to the CSV's value
+    seen = set()
+    for topic in (t for t in schemas if t not in ("/formation/poses", "/alarms")):
+        fields = _fields(schemas[topic])
+        rows = msgs[topic]
+        assert len(rows) == len(data), topic
+        assert [t for t, _ in rows] == [round(x * 1e9) for x in series["time"]], topic
+        for col, key in fields.items():
+            got = np.array([m[key] for _, m in rows], dtype=float)
+            assert np.array_equal(got, series[col]), col
+            assert schemas[topic]["properties"][key]["description"] == col + (f" [{units[col]}]" if units[col] else "")
+            seen.add(col)
+        for _, m in rows[:: max(1, len(rows) // 20)]:  # a sample of messages against their schema
+            jsonschema.validate(m, schemas[topic])
+    assert seen == set(cols[1:])
+    # the poses: one per robot and the cart, in the plane, the heading as a unit quaternion about z
+    poses = msgs["/formation/poses"]
+    assert len(poses) == len(data) and len(poses[-1][1]["poses"]) == 4
+    jsonschema.validate(poses[-1][1], schemas["/formation/poses"])
+    q = poses[-1][1]["poses"][1]["orientation"]  # after the cart: the leader
+    assert math.isclose(2 * math.atan2(q["z"], q["w"]), series["leader.plant.pose.theta"][-1], abs_tol=1e-12)
+    # the alarms: the leader's aux detector at the instant the summary gives, nothing else
+    alarms = msgs["/alarms"]
+    at = summary["robots"]["leader"]["aux_alarm_time"]
+    assert [(m["name"], m["level"]) for _, m in alarms] == [("leader.aux", 3)] and math.isclose(at, 90.02)
+    assert alarms[0][0] == round(at * 1e9) and "90.02 s" in alarms[0][1]["message"]
+    jsonschema.validate(alarms[0][1], schemas["/alarms"])
+
+
+def _client(url, limit=60.0):
+    """A Foxglove WebSocket client: subscribes to every channel advertised in one request and
+    collects the message frames until the server closes. Returns ({topic: [(time, msg)]},
+    [server time])."""
+    from websockets.sync.client import connect
+
+    topics, got, times = {}, {}, []
+    with connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], open_timeout=limit) as ws:
+        sub = {}
+        while True:
+            try:
+                frame = ws.recv(timeout=limit)
+            except Exception:  # closed by the server at the end of the run (or nothing within limit)
+                break
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op["op"] == "advertise":
+                    new = [c for c in op["channels"] if c["id"] not in topics]
+                    for c in new:
+                        topics[c["id"]] = c["topic"]
+                        sub[len(sub) + 1] = c["topic"]
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": i, "channelId": c["id"]} for i, c in zip(range(len(sub) - len(new) + 1, len(sub) + 1),
+                                                                        new)]}))
+                continue
+            if frame[0] == 1:  # message data: subscription id, log time, payload
+                sid, ns = struct.unpack_from("<IQ", frame, 1)
+                got.setdefault(sub[sid], []).append((ns, json.loads(frame[13:])))
+            elif frame[0] == 2:  # time
+                times.append(struct.unpack_from("<Q", frame, 1)[0])
+    return got, times
+
+
+def test_live_serves_every_row_and_the_alarm_to_a_websocket_client(fmu_dir, tmp_path):
+    sc = tmp_path / "live.toml"
+    sc.write_text(LIVE_SCENARIO)
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(sc), "--out", str(tmp_path / "o"),
+                             "--no-figures", "--fmus", str(fmu_dir), "--live", "127.0.0.1:0", "--live-wait", "60",
+                             "--realtime", "4"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out = wait_line(proc, lambda ln: ln.startswith("live: ws://"), 120, "the live server's address")
+        url = out.lines[0].split()[1]
+        got, times = _client(url)
+        text = out.all(120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and "live_fdi: ok" in text, text
+    cols, series, data = load_results(tmp_path / "o" / "live_fdi" / "results.csv")
+    summary = json.loads((tmp_path / "o" / "live_fdi" / "summary.json").read_text())
+    plant = got["/f1/plant"]
+    assert len(plant) == len(data) == 81  # every recorded row, 0-4 s at 0.05 s
+    assert [t for t, _ in plant] == [round(x * 1e9) for x in series["time"]]
+    assert np.array_equal([m["pose_x"] for _, m in plant], series["f1.plant.pose.x"])
+    assert np.array_equal([m["residual_norm"] for _, m in got["/f1/ctrl"]], series["f1.ctrl.residual.norm"])
+    assert len(got["/formation/poses"]) == len(data)
+    alarms = got["/alarms"]
+    assert [m["name"] for _, m in alarms] == ["f1.ctrl"], alarms
+    assert alarms[0][0] == round(summary["robots"]["f1"]["alarm_time"] * 1e9) == round(2.07e9)
+    assert times == sorted(times) and times[-1] == round(4e9)
