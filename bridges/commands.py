@@ -55,8 +55,10 @@ def _dbc(args, app) -> int:
             path = dbc_to_arxml(write_dbc(layout, args.component, Path(td) / "layout.dbc", cycle), args.out)
     else:
         path = write_dbc(layout, args.component, args.out, cycle)
-    print(f"wrote {path}: {layout.in_frames()} input frames, {layout.out_frames()} output frames, ids "
-          f"0x{layout.base_id:03x}-0x{layout.base_id + 0x7f:03x}")
+    app.emit(args, {"path": str(path), "input_frames": layout.in_frames(), "output_frames": layout.out_frames(),
+                    "ids": [layout.base_id, layout.base_id + 0x7F]},
+             f"wrote {path}: {layout.in_frames()} input frames, {layout.out_frames()} output frames, ids "
+             f"0x{layout.base_id:03x}-0x{layout.base_id + 0x7f:03x}")
     return 0
 
 
@@ -73,7 +75,7 @@ def _gateway(args, app) -> int:
     _require("hil", "can", "zenoh")
     from bridges.gateway import run_gateway
 
-    return run_gateway(args)
+    return run_gateway(args, app.emit)
 
 
 DBC = Command("dbc", "write the DBC of a component of a scenario's system", _dbc_arguments, _dbc)

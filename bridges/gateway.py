@@ -306,7 +306,7 @@ class ZenohCanBus(can.BusABC):
             super().shutdown()
 
 
-def run_gateway(args) -> int:
+def run_gateway(args, emit=None) -> int:
     """``formation can-gateway``: serve a CAN channel until SIGINT/SIGTERM; prints the counters."""
     import sys
 
@@ -321,8 +321,13 @@ def run_gateway(args) -> int:
     listen = args.listen or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"])
     bus = open_bus(args.interface, args.channel)
     gw = CanGateway(bus, args.key, listen, args.connect or [], args.zenoh_config)
-    print(f"can-gateway {args.key}: {args.interface}:{args.channel} <-> Zenoh at "
-          f"{', '.join(listen) or 'the endpoints of ' + str(args.zenoh_config)}", flush=True)
+    text = (f"can-gateway {args.key}: {args.interface}:{args.channel} <-> Zenoh at "
+            f"{', '.join(listen) or 'the endpoints of ' + str(args.zenoh_config)}")
+    ready = {"event": "ready", "key": args.key, "interface": args.interface, "channel": args.channel, "listen": listen}
+    if emit is not None:
+        emit(args, ready, text)
+    else:
+        print(text, flush=True)
     try:
         while True:
             time.sleep(0.2)
@@ -331,5 +336,8 @@ def run_gateway(args) -> int:
     finally:
         gw.close()
         bus.shutdown()
-        print(f"can-gateway {args.key}: {json.dumps(gw.stats())}", file=sys.stderr, flush=True)
+        if emit and getattr(args, "json", False):
+            emit(args, {"event": "stopped", "key": args.key, "counts": gw.stats()}, "")
+        else:
+            print(f"can-gateway {args.key}: {json.dumps(gw.stats())}", file=sys.stderr, flush=True)
     return 0

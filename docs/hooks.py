@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 MARK = "<!-- cli-reference -->"
-COMMON = {"verbose", "log_level", "log_file"}  # every command's, listed once
+COMMON = {"verbose", "log_level", "log_file", "json"}  # every command's, listed once
 
 
 def _cell(text: str) -> str:
@@ -39,7 +39,7 @@ def reference() -> str:
     sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
     helps = {c.dest: c.help for c in sub._choices_actions}
     out = ["## Every command", "", "Options of every command: `-v`, `--log-level`, `--log-file` (before or after it), "
-           "`-h`.", ""]
+           "`--json` (what the command reports, as one JSON object; a server prints one per event), `-h`.", ""]
     for name, p in sub.choices.items():
         out += [f"### formation {name}", "", _cell(helps.get(name, "")), "", "```", p.format_usage().strip(), "```", ""]
         out += _arguments(p) + [""]

@@ -134,17 +134,18 @@ def load(scenario: str | Path | Scenario, stop: float | None = None, step: float
 
 
 def run(scenario: str | Path | Scenario, out: str | Path | None = None, *, fmus: str | Path | None = None,
-        figures: bool = True, progress=None, **changes) -> Run:
+        figures: bool = True, style: str = "screen", progress=None, **changes) -> Run:
     """Run one scenario (see :func:`load` for ``scenario`` and ``changes``: ``stop=``,
     ``set={...}``, ...). With ``out=None`` nothing stays on disk: the results are in the
     returned :class:`Run`; with a folder, it holds what ``formation run`` writes, figures
-    included unless ``figures=False``. ``fmus``: a folder of built FMUs (default: this
+    included unless ``figures=False``, drawn in ``style`` (``"screen"`` or ``"paper"``: a journal
+    column, no titles, PDF too). ``fmus``: a folder of built FMUs (default: this
     version's, built on first use); ``progress(k, n)`` is called as the run goes."""
     from orchestrator.run.runner import run as run_one
 
     sc = load(scenario, **changes)
     if out is not None:
-        oc = run_one(sc, Path(out), fmus, progress=progress, make_figures=figures)
+        oc = run_one(sc, Path(out), fmus, progress=progress, make_figures=figures, style=style)
         return Run(sc, oc.summary, oc.result, oc.error, Path(out), list(oc.figures))
     tmp = Path(tempfile.mkdtemp(prefix="formation_api_"))
     try:

@@ -13,15 +13,14 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import sys
 import threading
-from pathlib import Path
 
 from cosim_core import interrupt
 from cosim_core.errors import FormationError, RunInterrupted, ScenarioError
+from orchestrator.cli.output import emit
 
 logger = logging.getLogger(__name__)
 
@@ -30,15 +29,17 @@ def cmd_list(args) -> int:
     from orchestrator.campaign.plan import CAMPAIGN_DIR, load_campaign
     from orchestrator.model.scenario import load_scenario, shipped_scenarios
 
-    print("scenarios (formation run NAME):")
-    for p in shipped_scenarios():
-        sc = load_scenario(p)
-        print(f"  {sc.name:<22} {sc.title}")
-    print("campaigns (formation campaign NAME):")
-    for p in sorted(CAMPAIGN_DIR.glob("*.toml")):
-        c = load_campaign(p)
-        print(f"  {p.stem:<22} {len(c.runs)} runs + {len(c.calibration_runs)} calibration runs on {c.base.name}")
+    scenarios = [load_scenario(p) for p in shipped_scenarios()]
+    campaigns = [(p, load_campaign(p)) for p in sorted(CAMPAIGN_DIR.glob("*.toml"))]
+    text = ["scenarios (formation run NAME):", *(f"  {sc.name:<22} {sc.title}" for sc in scenarios),
+            "campaigns (formation campaign NAME):",
+            *(f"  {p.stem:<22} {len(c.runs)} runs + {len(c.calibration_runs)} calibration runs on {c.base.name}"
+              for p, c in campaigns)]
+    emit(args, {"scenarios": [{"name": sc.name, "title": sc.title, "file": str(sc.path)} for sc in scenarios],
+                "campaigns": [{"name": p.stem, "runs": len(c.runs), "calibration_runs": len(c.calibration_runs),
+                               "base": c.base.name, "file": str(p)} for p, c in campaigns]}, "\n".join(text))
     return 0
+
 
 
 def cmd_export(args) -> int:
@@ -49,7 +50,8 @@ def cmd_export(args) -> int:
     sc = load_scenario(resolve(args.scenario))
     system, _ = scenario_system(sc, ensure_fmus(args.fmus), args.portable)
     path = write_ssp(system, args.out, {"start": sc.run.start, "stop": sc.run.stop, "step": sc.run.step})
-    print(f"wrote {path} ({len(system.components)} components, {len(system.connections)} connections)")
+    emit(args, {"path": str(path), "components": len(system.components), "connections": len(system.connections)},
+         f"wrote {path} ({len(system.components)} components, {len(system.connections)} connections)")
     return 0
 
 
@@ -60,7 +62,7 @@ def cmd_validate(args) -> int:
     from orchestrator.model.scenario import SYSTEM_SUFFIXES, load_scenario, resolve
     from orchestrator.run.runner import ensure_fmus, scenario_system
 
-    bad = 0
+    bad, report = 0, []
     for f in args.files:  # every file is checked; each bad one gets its line
         try:
             p = resolve(f)
@@ -75,12 +77,19 @@ def cmd_validate(args) -> int:
             if set(variables) == set(system.components):
                 check(system, variables)
         except FormationError as exc:
-            print(f"formation: error: {exc}", file=sys.stderr)
+            if not args.json:
+                print(f"formation: error: {exc}", file=sys.stderr)
+            report.append({"file": f, "ok": False, "error": str(exc)})
             bad += 1
             continue
         ignored = system.annotations.get("ignored_parameters")
         note = f"; parameter values for no variable, ignored as SSP says: {', '.join(ignored)}" if ignored else ""
-        print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections){note}")
+        report.append({"file": f, "ok": True, "components": len(system.components),
+                       "connections": len(system.connections), "ignored_parameters": list(ignored or [])})
+        if not args.json:
+            print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections){note}")
+    if args.json:
+        emit(args, {"files": report, "ok": not bad}, "")
     return 2 if bad else 0
 
 
@@ -97,80 +106,16 @@ def cmd_build(args) -> int:
     from fmus.build import build_fmus, core_hash
 
     paths = build_fmus(args.out, record_env=args.record_env)
-    for m, p in paths.items():
-        print(f"{m}: {p}")
-    print(f"core {core_hash()}")
-    return 0
-
-
-def _served_component(name: str, what: str, fmu_dir):
-    """A component to serve: a model name of this project, an .fmu file, or
-    ``python:module:Class`` (a Python object with the component interface)."""
-    from cosim_core.component import LocalFMU
-    from cosim_core.errors import ScenarioError
-    from fmus.build import MODELS
-    from orchestrator.run.runner import ensure_fmus
-
-    if what.startswith("python:"):
-        import importlib
-
-        try:
-            _, module, cls = what.split(":")
-            return getattr(importlib.import_module(module), cls)(name)
-        except (ValueError, ImportError, AttributeError) as exc:
-            raise ScenarioError(f"serve: cannot load {what!r} ({exc})") from None
-    if what in MODELS:
-        return LocalFMU(name, ensure_fmus(fmu_dir) / f"{what}.fmu")
-    if Path(what).suffix == ".fmu":
-        return LocalFMU(name, what)
-    raise ScenarioError(f"serve: {what!r} is neither a model ({', '.join(MODELS)}), an .fmu file nor "
-                        f"python:module:Class")
-
-
-def cmd_serve(args) -> int:
-    import signal
-
-    hosts, plans = {}, {}
-    sc = None
-    if args.scenario:
-        from orchestrator.model.scenario import load_scenario, resolve
-
-        sc = load_scenario(resolve(args.scenario))
-    for item in args.instances:
-        name, sep, what = item.partition("=")
-        if not sep or not name or not what:
-            raise ScenarioError(f"serve: expected INSTANCE=MODEL_OR_FMU, got {item!r}")
-        hosts[name] = _served_component(name, what, args.fmus)
-        if sc is not None:
-            from orchestrator.run.runner import component_plan
-
-            plans[name] = component_plan(sc, args.fmus, name)
-    from cosim_core.checks import number
-    from cosim_core.transports import get
-
-    number(args.rate, "serve --rate", 0.0, 1e5, lo_open=True)
-    transport = get(args.transport, "serve")
-    if transport.serve is None:
-        raise ScenarioError(f"serve: transport {transport.name!r} has no serving side")
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *a: stop.set())
-    server = transport.serve(hosts, args, plans)
-    print("ready", flush=True)
-    try:
-        while not stop.wait(0.2):
-            pass
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.close()
-        for name, counts in (server.stats() if hasattr(server, "stats") else {}).items():
-            print(f"served {name}: {json.dumps(counts)}", file=sys.stderr, flush=True)  # traffic, bad messages
+    emit(args, {"fmus": {m: str(p) for m, p in paths.items()}, "core": core_hash()},
+         "\n".join([*(f"{m}: {p}" for m, p in paths.items()), f"core {core_hash()}"]))
     return 0
 
 
 class _App:
     """The application's services for the commands a transport package adds
     (:class:`cosim_core.transports.Command`)."""
+
+    emit = staticmethod(emit)  # (args, obj, text): the command's report, text or --json
 
     @staticmethod
     def system(scenario: str, fmus):
@@ -247,7 +192,9 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
                         "C host on this machine finds numpy without FORMATION_PYTHON_ENV; the FMUs then differ "
                         "between machines")
     b.set_defaults(func=cmd_build)
-    _add_remote_commands(sub, serving)
+    from orchestrator.cli.serve import add_command as add_serve
+
+    add_serve(sub, serving, FMUS_HELP)
     _add_transport_commands(sub)
     from orchestrator.cli.campaign import add_commands
 
@@ -282,37 +229,15 @@ def _add_run_command(sub) -> None:
                         "at --realtime, default 1)")
     r.add_argument("--live-wait", type=float, metavar="SECONDS",
                    help="with --live: wait up to SECONDS for a client to subscribe before the first step")
+    r.add_argument("--style", choices=("screen", "paper"), default="screen",
+                   help="the figures: screen (the report's, titled) or paper (a journal column: 3.5 in wide, 8 pt, "
+                        "no title, PDF too)")
     r.add_argument("-q", "--quiet", action="store_true", help="print only failures")
     r.add_argument("--no-figures", action="store_true",
                    help="write results, summary and report without figures (a short run's wall time is then "
                         "its simulation's)")
     r.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
     r.set_defaults(func=cmd_run)
-
-
-def _add_remote_commands(sub, serving: bool) -> None:
-    """``serve``: the command that runs on the other end of a link (its transports' options
-    only when it is the command: loading them imports their stacks)."""
-    sv = sub.add_parser("serve", help="serve components to a remote master (a transport's serving side)")
-    from cosim_core.transports import available
-
-    servable = {n: t for n, t in available().items() if t.serve is not None} if serving else {}
-    tr = sv.add_mutually_exclusive_group(required=True)
-    for n in servable:
-        tr.add_argument(f"--{n}", dest="transport", action="store_const", const=n, help=f"serve over {n}")
-    sv.add_argument("instances", nargs="+", metavar="INSTANCE=MODEL_OR_FMU",
-                    help="e.g. leader.ctrl=LeaderController, f1.aux=path/AuxDetector.fmu, x=python:mod:Class")
-    sv.add_argument("--free-running", action="store_true", help="run on the server's clock instead of lockstep")
-    sv.add_argument("--rate", type=float, default=100.0, help="free-running rate [Hz]")
-    sv.add_argument("--fmus", help=FMUS_HELP)
-    sv.add_argument("--scenario", help="take the served components' parameters (and, with --signals used, "
-                                       "their signals) from this scenario")
-    sv.add_argument("--signals", choices=["all", "used"], default="all",
-                    help="every Real input/output of the FMU, or those the scenario's system uses")
-    for n, t in servable.items():
-        if t.add_arguments is not None:
-            t.add_arguments(sv.add_argument_group(f"{n} options"))
-    sv.set_defaults(func=cmd_serve)
 
 
 SSP_PATH_HELP = "a folder outside the package an SSP may also name files in (repeatable)"
@@ -335,10 +260,12 @@ def _logging(top: bool) -> argparse.ArgumentParser:
 
 
 class _Sub:
-    """The subcommands, each with the logging options (see :func:`_logging`)."""
+    """The subcommands, each with the logging options (see :func:`_logging`) and ``--json``."""
 
     def __init__(self, sub):
         self.sub, self.common = sub, _logging(False)
+        self.common.add_argument("--json", action="store_true",
+                                 help="print what the command reports as one JSON object (a server: one per event)")
 
     def add_parser(self, name, **kw):
         return self.sub.add_parser(name, parents=[self.common, *kw.pop("parents", [])], **kw)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from cosim_core.errors import FormationError, RunInterrupted
+from orchestrator.cli.output import emit
 
 
 def _need_extras():
@@ -50,12 +51,11 @@ def cmd_campaign(args) -> int:
         print(f"\nformation campaign: interrupted; {len(finished(out))} of {len(c.runs)} runs are in {out}/table "
               "(run the same command again to run only the others)", file=sys.stderr)
         raise
-    print(json.dumps(totals) if args.json else
-          f"{c.name}: {totals['in_table']} of {totals['runs']} runs in {out}/table; {totals['ran_now']} ran now "
-          f"({totals['failed_now']} failed) in {totals['wall_time_s']:.1f} s"
-          + (f", {totals['rescored_now']} rescored" if totals["rescored_now"] else ""))
-    if not args.no_report:
-        _report(out)
+    line = (f"{c.name}: {totals['in_table']} of {totals['runs']} runs in {out}/table; {totals['ran_now']} ran now "
+            f"({totals['failed_now']} failed) in {totals['wall_time_s']:.1f} s"
+            + (f", {totals['rescored_now']} rescored" if totals["rescored_now"] else ""))
+    report = {} if args.no_report else _report(out)
+    emit(args, {**totals, **report}, "\n".join([line, *(f"{k}: {v}" for k, v in report.items())]))
     return 0 if totals["failed_now"] == 0 else 1
 
 
@@ -71,12 +71,13 @@ def dashboard(client) -> str | None:
         return None
 
 
-def _report(out: Path) -> None:
+def _report(out: Path) -> dict:
+    """The campaign report written: its path and the line of its claims."""
     from orchestrator.campaign.report import write_report
 
     path = write_report(out)
     claims = json.loads((out / "report.json").read_text())["claims"]
-    print(f"report: {path}\nclaims: {claims['line']}")
+    return {"report": str(path), "claims": claims["line"]}
 
 
 def cmd_campaign_report(args) -> int:
@@ -84,7 +85,8 @@ def cmd_campaign_report(args) -> int:
     d = Path(args.dir)
     if not (d / "table").is_dir() or not (d / "calibration" / "table").is_dir():
         raise FormationError(f"{args.dir}: not a campaign folder (no table/ or calibration/table/)")
-    _report(d)
+    report = _report(d)
+    emit(args, report, "\n".join(f"{k}: {v}" for k, v in report.items()))
     return 0
 
 
@@ -100,7 +102,6 @@ def add_commands(sub) -> None:
                    help="seconds an existing scheduler has to answer (default 10)")
     c.add_argument("--fmus", help="folder of built FMUs, shared by every worker (default: built here into a cache; "
                                   "on a cluster, a folder every worker reads, or each worker builds its own)")
-    c.add_argument("--json", action="store_true", help="print the totals as JSON")
     c.add_argument("--retry-failed", action="store_true", help="run the failed runs of the table again")
     c.add_argument("--no-report", action="store_true", help="skip the report at the end")
     c.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

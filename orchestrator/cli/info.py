@@ -111,5 +111,4 @@ def add_command(sub, fmus_help: str) -> None:
     i.add_argument("file", help="an .fmu, an .ssp/.ssd system, or a scenario (a name or a .toml file)")
     i.add_argument("--fmus", help=fmus_help)
     i.add_argument("--all", action="store_true", help="an FMU's local variables too")
-    i.add_argument("--json", action="store_true", help="print it as JSON")
     i.set_defaults(func=cmd_info)

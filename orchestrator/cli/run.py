@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cosim_core import interrupt
 from cosim_core.errors import FormationError, RunInterrupted, ScenarioError, SystemDescriptionError
+from orchestrator.cli.output import emit
 from orchestrator.report.figures import in_order
 from orchestrator.run.profile import headline
 
@@ -146,20 +147,22 @@ def live_server(args, scenarios):
                                 f"from one (leave out --live, or [run] processes = 1)")
     scenarios = [sc if sc.run.realtime else sc.replace(run={"realtime": 1.0}) for sc in scenarios]
     live = LiveServer(args.live, " ".join(sc.name for sc in scenarios), wait=args.live_wait)
-    print(f"live: {live.url} (Foxglove: Open connection, Foxglove WebSocket, this URL)", flush=True)
+    print(f"live: {live.url} (Foxglove: Open connection, Foxglove WebSocket, this URL)", flush=True,
+          file=sys.stderr if args.json else sys.stdout)
     return scenarios, live
 
 
 def _run_each(args, scenarios, out: Path, fmu_dir, observers) -> int:
     from orchestrator.report.figures import write_report
+    from orchestrator.report.style import use as figure_style
     from orchestrator.run.runner import run
 
-    ran, status = [], 0
+    ran, status, done = [], 0, []
     bar = not args.quiet and (args.progress or sys.stderr.isatty())
     for sc in scenarios:
         try:
             oc = run(sc, out / sc.name, fmu_dir, progress=Progress(sc.name, bar, not args.quiet),
-                     portable=args.portable, make_figures=not args.no_figures, observers=observers)
+                     portable=args.portable, make_figures=not args.no_figures, observers=observers, style=args.style)
         except (ScenarioError, SystemDescriptionError):
             raise  # bad input: one line, exit 2
         except RunInterrupted as exc:  # before anything was computed
@@ -168,7 +171,9 @@ def _run_each(args, scenarios, out: Path, fmu_dir, observers) -> int:
             oc, line, status = None, f"{sc.name}: FAILED: {exc}", status or 1
         else:
             line, status = _line(sc, oc, out, status)
-        if not args.quiet or status:
+        if args.json:
+            done.append(_entry(sc, oc, line, out))
+        elif not args.quiet or status:
             print(line, flush=True)
         if oc is not None and oc.summary is not None:
             ran.append(sc.name)
@@ -177,10 +182,24 @@ def _run_each(args, scenarios, out: Path, fmu_dir, observers) -> int:
     if ran:
         with interrupt.guard():  # a second Ctrl-C does not cut the report short
             summaries, figs = folder_summaries(out)
-            report = write_report(summaries, out, figs)
-        if not args.quiet:
+            with figure_style(args.style):
+                report = write_report(summaries, out, figs)
+        if not args.quiet and not args.json:
             print(f"report: {report}", flush=True)
+    if args.json:
+        emit(args, {"scenarios": done, "report": str(out / "report.md") if ran else None, "exit": status}, "")
     return status
+
+
+def _entry(sc, oc, line: str, out: Path) -> dict:
+    """A scenario's outcome for ``--json``: its status, folder, wall time, alarms, error."""
+    s = (oc.summary if oc is not None else None) or {}
+    robots = s.get("robots", {})
+    return {"scenario": sc.name, "status": s.get("status", "error"), "folder": str(out / sc.name),
+            "wall_time_s": oc.result.wall_time if oc is not None else None, "line": line,
+            "alarms": {r: i.get("alarm_time") for r, i in robots.items() if i.get("alarm_time") is not None},
+            "aux_alarms": {r: i["aux_alarm_time"] for r, i in robots.items() if i.get("aux_alarm_time") is not None},
+            "error": None if oc is None or oc.error is None else str(oc.error)}
 
 
 def folder_summaries(out: Path):

@@ -118,7 +118,12 @@ def _col(res, name):
 
 def robot_series(res, system, robot) -> dict:
     """True and estimated series of one robot, aligned with res.time."""
-    leader = leader_of(system, robot)
+    return series_of(res, robot, leader_of(system, robot))
+
+
+def series_of(res, robot, leader) -> dict:
+    """:func:`robot_series` of a robot whose leader is known (None: it leads); ``res`` needs
+    only ``time`` and ``column(name)``."""
     role = LEADER if leader is None else FOLLOWER
     p = f"{component(robot, PLANT)}."
     c = f"{component(robot, CTRL)}."
@@ -136,6 +141,7 @@ def robot_series(res, system, robot) -> dict:
     cp = ControllerParams()
     track = np.empty(n)
     est = np.empty(n)
+    channels = np.empty((n, 5))
     ang = (1, 2) if role == FOLLOWER else (2,)
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run: inf/nan, reported as such
         for k in range(n):
@@ -145,8 +151,10 @@ def robot_series(res, system, robot) -> dict:
             d = [xhat[i][k] - x[i] for i in range(5)]
             for i in ang:
                 d[i] = wrap_angle(d[i])
+            channels[k] = d
             est[k] = math.sqrt(sum(v * v for v in d))
-    return {"role": role, "leader": leader, "true_tracking_error": track, "true_estimation_error": est}
+    return {"role": role, "leader": leader, "true_tracking_error": track, "true_estimation_error": est,
+            "estimation_error_channels": channels}  # x_hat - x per channel: x, y | L, psi, then theta, v, w
 
 
 def _peak(t, y, t0=None, t1=None):

@@ -1,7 +1,8 @@
-"""What a figure shows, as data next to it (``<figure>.json``): per axes its title, labels,
-scales, every line (label, extent; short lines, i.e. thresholds, arming lines and alarm
-markers, in full) and the shaded spans, read from the drawn artists themselves, so a test or a
-reader checks the threshold's y or an alarm's x without reading pixels."""
+"""What a figure shows, as data next to it (``<figure>.json``): the figure's size, per axes
+(insets too) its title, labels, scales, limits, legend entries, every line (label, extent,
+mean; short lines, i.e. thresholds, arming lines and alarm markers, in full) and the shaded
+spans, read from the drawn artists themselves, so a test or a reader checks the threshold's y
+or an alarm's x without reading pixels."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ def _num(x):
 
 def figure_data(fig) -> dict:
     axes = []
-    for ax in fig.axes:
+    for ax in [a for top in fig.axes for a in (top, *getattr(top, "child_axes", ()))]:  # insets after their axes
         lines = []
         for ln in ax.get_lines():
             x, y = np.asarray(ln.get_xdata(), dtype=float), np.asarray(ln.get_ydata(), dtype=float)
@@ -29,7 +30,8 @@ def figure_data(fig) -> dict:
             elif len(x):
                 fy = y[np.isfinite(y)]
                 item.update({"x_range": [_num(np.nanmin(x)), _num(np.nanmax(x))],
-                             "y_range": [_num(fy.min()), _num(fy.max())] if len(fy) else None})
+                             "y_range": [_num(fy.min()), _num(fy.max())] if len(fy) else None,
+                             "y_mean": _num(fy.mean()) if len(fy) else None})
             lines.append(item)
         spans = []
         for p in ax.patches:  # axvspan: a Rectangle (x, width) or a Polygon, by matplotlib version
@@ -39,9 +41,13 @@ def figure_data(fig) -> dict:
             else:
                 xs = list(np.asarray(p.get_xy(), dtype=float)[:, 0])
             spans.append({"label": p.get_label(), "x": [_num(min(xs)), _num(max(xs))]})
+        leg = ax.get_legend()
         axes.append({"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
-                     "xscale": ax.get_xscale(), "yscale": ax.get_yscale(), "lines": lines, "spans": spans})
-    return {"axes": axes}
+                     "xscale": ax.get_xscale(), "yscale": ax.get_yscale(), "xlim": [_num(v) for v in ax.get_xlim()],
+                     "inset": ax not in fig.axes, "lines": lines, "spans": spans,
+                     "legend": [x.get_text() for x in leg.get_texts()] if leg is not None else []})
+    w, h = fig.get_size_inches()
+    return {"size_in": [round(float(w), 3), round(float(h), 3)], "axes": axes}
 
 
 def write_figure_data(fig, path) -> None:

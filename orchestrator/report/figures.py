@@ -10,7 +10,10 @@ import numpy as np
 
 from cosim_core.results import write_text
 from fmus.names import ALARM_TIME, AUX, CTRL, MITIGATION, NN_NORM, PLANT, RESIDUAL_NORM, component
+from orchestrator.report import style
 from orchestrator.report.analysis import robot_series, robots_of
+from orchestrator.report.channels import estimation_channels
+from orchestrator.report.compare import mitigation_figure
 from orchestrator.report.figdata import write_figure_data
 
 logger = logging.getLogger(__name__)
@@ -32,8 +35,8 @@ def _of(res, role: str, var: str):
 
 # the order a reader takes them in: where the robots went, how well they tracked, what the
 # detectors saw, what the auxiliary system saw, what the FLNN learnt, then the covert attack's
-FIGURE_ORDER = ("trajectories", "tracking_error_norms", "residual_norms", "aux_residual_norms", "nn_weight_norms",
-                "covert_estimation_error", "covert_trajectory")
+FIGURE_ORDER = ("trajectories", "tracking_error_norms", "residual_norms", "estimation_error_channels",
+                "aux_residual_norms", "nn_weight_norms", "covert_estimation_error", "covert_trajectory")
 
 
 def in_order(paths) -> list:
@@ -54,8 +57,8 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
 
     def save(fig, name):
         fig.tight_layout()
-        for ext in ("png", "svg"):  # 150 dpi PNG for the report, SVG for papers
-            fig.savefig(out_dir / f"{name}.{ext}", dpi=150)
+        for ext in style.extensions():  # 150 dpi PNG for the report, SVG (and PDF on paper) for papers
+            fig.savefig(out_dir / f"{name}.{ext}", dpi=300 if style.paper() and ext == "png" else 150)
         write_figure_data(fig, out_dir / f"{name}.json")
         plt.close(fig)
         paths.append(out_dir / f"{name}.png")
@@ -78,6 +81,7 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
               log=True, threshold=scenario.detector.threshold, alarm=_alarm_of(res, CTRL))
     per_robot(_of(res, AUX, RESIDUAL_NORM), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
               log=True, threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, AUX))
+    estimation_channels(plt, t, series, styles, scenario, mark, save)
     learning = [r for r in robots if np.any(res.column(f"{component(r, CTRL)}.nn.w_norm") != 0)]
     per_robot(_of(res, CTRL, NN_NORM), "nn_weight_norms",
               "||W_hat||_F" + ("" if learning else " (no mitigation: all zero)"), only=learning or robots[:1],
@@ -90,7 +94,7 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
 def _per_robot(plt, t, shown, styles, mitigation, mark, save, scenario, key_fn, name, ylabel, log=False,
                threshold=None, alarm=None, what="alarm"):
     """One figure of a quantity per robot: alarms, mitigation and "= 0" marked."""
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=style.size(7, 3.6))
     ys = {r: np.asarray(key_fn(r), dtype=float) for r in shown}
     floor = _log_floor(ys.values(), threshold) if log else None
     for r, y in ys.items():
@@ -114,8 +118,8 @@ def _per_robot(plt, t, shown, styles, mitigation, mark, save, scenario, key_fn, 
     mark(ax)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
-    ax.set_title(_title(scenario, name.replace("_", " ")), fontsize=8)
-    ax.legend(fontsize=7, ncol=2)
+    style.title(ax, _title(scenario, name.replace("_", " ")))
+    style.legend(ax, fontsize=7, ncol=2)
     save(fig, name)
 
 
@@ -187,7 +191,8 @@ def system_figures(res, system, scenario, out_dir) -> list[Path]:
             logger.warning("%s: figures for the first %d components only (results.csv has all)", scenario.name, i)
             break
         units = list(dict.fromkeys((res.units[j] if res.units else "") for j in cols))
-        fig, axes = plt.subplots(len(units), 1, figsize=(7, 1.2 + 2.2 * len(units)), sharex=True, squeeze=False)
+        fig, axes = plt.subplots(len(units), 1, figsize=style.size(7, 1.2 + 2.2 * len(units)), sharex=True,
+                                 squeeze=False)
         for ax, unit in zip(axes[:, 0], units):
             for j in cols:
                 if (res.units[j] if res.units else "") != unit:
@@ -198,7 +203,7 @@ def system_figures(res, system, scenario, out_dir) -> list[Path]:
             ax.set_ylabel(f"[{unit}]" if unit else "value")
             ax.legend(fontsize=8)
         axes[-1, 0].set_xlabel("t [s]")
-        axes[0, 0].set_title(f"{scenario.name}: {comp}")
+        style.title(axes[0, 0], f"{scenario.name}: {comp}")
         fig.tight_layout()
         p = out_dir / f"{_file_name(comp)}.png"
         fig.savefig(p, dpi=150)
@@ -214,7 +219,7 @@ def _file_name(name: str) -> str:
 
 def _trajectories(plt, res, robots, scenario, save):
     t, onset = res.time, scenario.onset
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=style.size(7, 5))
     ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=1, label="reference cart")
     for r in robots:
         x, y = res.column(f"{component(r, PLANT)}.pose.x"), res.column(f"{component(r, PLANT)}.pose.y")
@@ -225,16 +230,16 @@ def _trajectories(plt, res, robots, scenario, save):
                 ax.plot(x[k], y[k], "kx", label="first attack's onset" if r == robots[0] else None)
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.set_title(_title(scenario, "trajectories"), fontsize=8)
+    style.title(ax, _title(scenario, "trajectories"))
     ax.axis("equal")
-    ax.legend(fontsize=8)
+    style.legend(ax, fontsize=8)
     save(fig, "trajectories")
 
 
 def _covert(plt, res, series, scenario, save, mark):
     """For covert attacks: the residual the robot sees against its true estimation error."""
     t = res.time
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=style.size(7, 3.6))
     for a in scenario.attacks:
         r = a.robot
         seen, true = res.column(f"{component(r, CTRL)}.residual.norm"), series[r]["true_estimation_error"]
@@ -247,15 +252,15 @@ def _covert(plt, res, series, scenario, save, mark):
     mark(ax)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("norm (mixed units)")
-    ax.set_title(_title(scenario, "falsified vs true estimation error"), fontsize=8)
-    ax.legend(fontsize=8)
+    style.title(ax, _title(scenario, "falsified vs true estimation error"))
+    style.legend(ax, fontsize=8)
     save(fig, "covert_estimation_error")
     _believed(plt, res, scenario, save)
 
 
 def _believed(plt, res, scenario, save):
     """Under a covert attack: where the robot is against where its sensors say it is."""
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=style.size(7, 5))
     t = res.time
     ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=0.8, label="reference cart")
     for i, a in enumerate(x for x in scenario.attacks if x.type == "covert"):
@@ -273,55 +278,9 @@ def _believed(plt, res, scenario, save):
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.axis("equal")
-    ax.set_title(_title(scenario, "true vs believed trajectory"), fontsize=8)
-    ax.legend(fontsize=8)
+    style.title(ax, _title(scenario, "true vs believed trajectory"))
+    style.legend(ax, fontsize=8)
     save(fig, "covert_trajectory")
-
-
-def _load_columns(folder: Path, names):
-    """Columns of a scenario folder's results (CSV or Parquet), or None."""
-    try:
-        if (folder / "results.parquet").is_file():
-            import pyarrow.parquet as pq
-
-            t = pq.read_table(folder / "results.parquet", columns=names)
-            return {n: t.column(n).to_numpy() for n in names}
-        header = (folder / "results.csv").open().readline().strip().split(",")
-        idx = [header.index(n) for n in names]
-        data = np.loadtxt(folder / "results.csv", delimiter=",", skiprows=1, usecols=idx, ndmin=2)
-        return {n: data[:, k] for k, n in enumerate(names)}
-    except (OSError, ValueError, KeyError, ImportError):
-        return None
-
-
-def _mitigation_figure(out_dir: Path, a: dict, b: dict):
-    """Mitigated (a) against unmitigated (b): each robot's tracking-error norm, from the two
-    scenario folders' results; None when either is missing."""
-    robots = list(a["robots"])
-    names = ["time"] + [f"{component(r, CTRL)}.track.e_norm" for r in robots]
-    ra, rb = _load_columns(out_dir / a["scenario"], names), _load_columns(out_dir / b["scenario"], names)
-    if ra is None or rb is None:
-        return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    for i, r in enumerate(robots):
-        for res, ls, what in ((ra, "-", "mitigated"), (rb, "--", "unmitigated")):
-            y = res[f"{component(r, CTRL)}.track.e_norm"]
-            ax.plot(res["time"], np.where(y > 0, y, np.nan), ls, color=f"C{i % 10}", lw=1, label=f"{r}, {what}")
-    for i, info in enumerate(a["robots"].values()):
-        if info.get("alarm_time") is not None and a.get("mitigation_delay") is not None:
-            ax.axvline(info["alarm_time"] + a["mitigation_delay"], color=f"C{i % 10}", lw=0.7, ls=":")
-    ax.set_yscale("log")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("||e|| (observer's; m, rad, m/s, rad/s mixed)")
-    ax.set_title(f"{a['scenario']} (FLNN mitigation) vs {b['scenario']}")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    path = out_dir / f"{a['scenario']}_vs_{b['scenario']}.png"
-    fig.savefig(path, dpi=150)
-    fig.savefig(path.with_suffix(".svg"))
-    plt.close(fig)
-    return path
 
 
 def _fmt(v, digits=3):
@@ -362,7 +321,7 @@ def write_report(summaries: list, out_dir, figure_dirs: dict) -> Path:
                 x, y = i["mean_tracking_error_last_20s"], b["robots"][r]["mean_tracking_error_last_20s"]
                 lines.append(f"| {a['scenario']} | {b['scenario']} | {r} | {x:.4g} | {y:.4g} | "
                              f"{100 * (1 - x / y):.1f} % |")
-            fig = _mitigation_figure(out_dir, a, b)
+            fig = mitigation_figure(out_dir, a, b)
             if fig is not None:
                 lines += ["", f"![{fig.stem}]({fig.name})", ""]
     for s in summaries:

@@ -14,6 +14,7 @@ from cosim_core.master import Result
 from cosim_core.results import FiguresNotWritten, ResultsWriter, discard, figures_not_written, publish, staging_dir
 from orchestrator.model.formation import robot_names
 from orchestrator.model.scenario import Scenario
+from orchestrator.report.style import use as figure_style
 
 # the system of a scenario (re-exported: a script runs a scenario from this module alone)
 from orchestrator.run.build import (
@@ -80,11 +81,12 @@ def _run_into(master, stage: Path, progress, observers=()) -> Result:
 
 
 def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
-        components=None, portable: bool | None = None, observers=()) -> Outcome:
+        components=None, portable: bool | None = None, observers=(), style: str | None = None) -> Outcome:
     """Run one scenario into ``out_dir`` (replaced whole, see :mod:`.results`). A failure or
     an interrupt of the run is the returned :class:`Outcome`'s ``error``, with what was
     computed up to then on disk; bad input (a scenario, an FMU or a folder that cannot be used)
-    raises. ``observers``: more :class:`~cosim_core.observers.Observer` objects of the run (``--live``)."""
+    raises. ``observers``: more :class:`~cosim_core.observers.Observer` objects of the run (``--live``);
+    ``style``: the figures' (:mod:`orchestrator.report.style`, default screen)."""
     if sc.run.format == "parquet":
         import importlib.util
 
@@ -116,7 +118,8 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
         discard(stage)
         raise
     try:  # the results are published: the figures go into the published folder
-        figs = _figures(res, system, profile, sc, meta, summary, out_dir) if make_figures else []
+        with figure_style(style):
+            figs = _figures(res, system, profile, sc, meta, summary, out_dir) if make_figures else []
     except RunInterrupted as exc:
         return Outcome(sc, summary, res, [], out_dir, system, exc, profile)
     except FiguresNotWritten as exc:  # the results are kept, with status "error"

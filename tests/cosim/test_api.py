@@ -70,3 +70,36 @@ def test_export_writes_an_ssp_that_runs_to_the_same_numbers(fmu_dir, tmp_path):
     for col in ("f1.plant.pose.x", "f1.ctrl.residual.norm", "leader.plant.pose.theta"):
         assert np.array_equal(a.column(col), b.column(col)), col
     assert math.isclose(b.result.time[-1], 1.0)
+
+
+def test_every_command_reports_one_json_object_with_json(fmu_dir, tmp_path, capsys):
+    """``--json`` on every command: stdout is one JSON object (strict: no NaN) that says what the
+    text line says; a bad file is in it with its error, and the exit status is unchanged."""
+    import json
+
+    from orchestrator.cli import main
+
+    def one(*argv, status=0):
+        assert main([*argv, "--json"]) == status, argv
+        out = capsys.readouterr().out.strip()
+        assert len(out.splitlines()) == 1 or argv[0] == "info", out
+        return json.loads(out, parse_constant=lambda c: pytest.fail(f"{argv}: {c} in strict JSON"))
+
+    listed = one("list")
+    assert [s["name"] for s in listed["scenarios"]] == fc.scenarios() and listed["campaigns"][0]["name"] == "detectors"
+    exported = one("export", "paper2_covert1", "--out", str(tmp_path / "s.ssp"), "--fmus", str(fmu_dir))
+    assert exported == {"path": str(tmp_path / "s.ssp"), "components": 13, "connections": 95}
+    checked = one("validate", "paper2_covert1", str(tmp_path / "s.ssp"), "nothere", "--fmus", str(fmu_dir), status=2)
+    assert [f["ok"] for f in checked["files"]] == [True, True, False] and "nothere" in checked["files"][2]["error"]
+    built = one("build-fmus", "--out", str(tmp_path / "fmus"))
+    assert sorted(built["fmus"]) == sorted(p.stem for p in fmu_dir.glob("*.fmu")) and len(built["core"]) == 10
+    dbc = one("dbc", "paper2_covert1", "f1.ctrl", "--out", str(tmp_path / "f1.dbc"), "--fmus", str(fmu_dir))
+    assert dbc["ids"] == [0x100, 0x17F] and (tmp_path / "f1.dbc").is_file()
+    ran = one("run", "paper1_case2", "--stop", "81", "--no-figures", "--out", str(tmp_path / "o"),
+              "--fmus", str(fmu_dir))
+    summary = json.loads((tmp_path / "o" / "paper1_case2" / "summary.json").read_text())
+    (entry,) = ran["scenarios"]
+    assert entry["status"] == "ok" and ran["exit"] == 0 and entry["error"] is None
+    assert entry["alarms"] == {"f1": summary["robots"]["f1"]["alarm_time"]}
+    assert entry["line"].startswith("paper1_case2: ok")
+    assert one("info", "paper2_covert1", "--fmus", str(fmu_dir))["scenario"] == "paper2_covert1"

@@ -178,7 +178,8 @@ def test_ctrl_c_then_a_rerun_executes_only_the_missing_runs(fmu_dir, tmp_path):
     assert 3 <= done < n
     again = subprocess.run(cmd + ["-q", "--json"], capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
-    totals = json.loads(again.stdout.strip().splitlines()[0])
+    assert len(again.stdout.strip().splitlines()) == 1  # --json: one object, the report's path and claims in it
+    totals = json.loads(again.stdout)
     assert totals["ran_now"] == n - done and totals["in_table"] == n and totals["rows"] == 3 * n
 
 

@@ -7,6 +7,7 @@ import json
 import re
 import struct
 
+import numpy as np
 import pytest
 
 from orchestrator.model.scenario import load_scenario, resolve
@@ -106,3 +107,38 @@ def test_no_figures_writes_results_summary_and_report_without_figures(fmu_dir, t
     assert (out / "report.md").is_file() and "paper2_covert1: ok" in capsys.readouterr().out
     oc = run_scenario(load_scenario(resolve("paper2_covert1")).replace(run={"stop": 2.0}), tmp_path / "f", fmu_dir)
     assert oc.figures and all(f.parent == tmp_path / "f" / "figures" and f.is_file() for f in oc.figures)
+
+
+def test_paper_style_the_comparison_on_the_true_error_and_one_panel_per_channel(fmu_dir, tmp_path, capsys):
+    """``--style paper``: a journal column (3.5 in), no titles, PDF too. The mitigation
+    comparison draws the TRUE tracking error: the mean of its linear inset's last 20 s is the
+    table's number (the summary's), for every robot and both runs. The estimation error per
+    channel: one panel per state channel, each in its physical unit."""
+    from orchestrator.cli import main
+
+    out = tmp_path / "p"
+    assert main(["run", "paper1_case3", "paper1_case3_nomit", "--stop", "100", "--style", "paper", "-q",
+                 "--out", str(out), "--fmus", str(fmu_dir)]) == 0
+    figs = out / "paper1_case3" / "figures"
+    for fj in figs.glob("*.json"):
+        data = json.loads(fj.read_text())
+        assert data["size_in"][0] == 3.5 and all(ax["title"] == "" for ax in data["axes"] if not ax["inset"]), fj
+        assert fj.with_suffix(".pdf").stat().st_size > 5000 and fj.with_suffix(".svg").is_file()
+    cmp_ = json.loads((out / "paper1_case3_vs_paper1_case3_nomit.json").read_text())
+    main_ax, inset = cmp_["axes"][0], cmp_["axes"][1]
+    assert not main_ax["inset"] and main_ax["yscale"] == "log" and "true" in main_ax["ylabel"]
+    assert inset["inset"] and inset["yscale"] == "linear" and inset["xlim"] == [80.0, 100.0]
+    summaries = {n: json.loads((out / n / "summary.json").read_text()) for n in ("paper1_case3", "paper1_case3_nomit")}
+    lines = {ln["label"]: ln for ln in inset["lines"]}
+    for name, what in (("paper1_case3", "mitigated"), ("paper1_case3_nomit", "unmitigated")):
+        for r, info in summaries[name]["robots"].items():
+            assert lines[f"_{r}, {what}"]["y_mean"] == pytest.approx(info["mean_tracking_error_last_20s"], rel=1e-12)
+    labelled = {ln["label"] for ln in main_ax["lines"] if not ln["label"].startswith("_")}
+    on = [i["alarm_time"] + 5.0 for i in summaries["paper1_case3"]["robots"].values() if i["alarm_time"] is not None]
+    assert set(main_ax["legend"]) == labelled and sum("mitigation on" in x for x in labelled) == len(on) == 2
+    ch = json.loads((figs / "estimation_error_channels.json").read_text())["axes"]
+    units = [ax["ylabel"].rsplit("[", 1)[1].rstrip("]") for ax in ch]
+    assert units == ["m", "m", "rad", "rad", "m/s", "rad/s"] and all(ax["yscale"] == "symlog" for ax in ch)
+    assert not any("mixed" in ax["ylabel"] for ax in ch)
+    leader_x = next(ln for ln in ch[0]["lines"] if ln["label"] == "leader")
+    assert leader_x["points"] == len(np.loadtxt(out / "paper1_case3" / "results.csv", delimiter=",", skiprows=1))
