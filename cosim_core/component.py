@@ -105,10 +105,14 @@ class LocalFMU(Component):
         addLoggerProxy(ctypes.byref(self.callbacks))  # formats the printf-style messages in C
         CONTEXT.callbacks.append(self.callbacks)
         unzipped = extracted_once(self.path)
+        cwd = os.getcwd()
         try:
             self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
                                  modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
         except Exception as exc:  # no binary for this platform, a library that does not load
+            # fmpy changes into the binaries' folder to load them and stays there when that fails:
+            # the folder goes with the extraction, and a process in a removed folder loads no FMU
+            os.chdir(cwd)
             fmu = display(self.path)  # the file the user gave, never the extraction folder
             detail = str(exc).replace(unzipped + os.sep, f"{fmu}!").replace(unzipped, fmu)
             raise SystemDescriptionError(f"component '{self.name}': {fmu} cannot be loaded on this platform "

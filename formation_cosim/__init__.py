@@ -17,8 +17,6 @@ or is interrupted returns its :class:`Run` with ``error`` set and the rows compu
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -147,12 +145,10 @@ def run(scenario: str | Path | Scenario, out: str | Path | None = None, *, fmus:
     if out is not None:
         oc = run_one(sc, Path(out), fmus, progress=progress, make_figures=figures, style=style)
         return Run(sc, oc.summary, oc.result, oc.error, Path(out), list(oc.figures))
-    tmp = Path(tempfile.mkdtemp(prefix="formation_api_"))
-    try:
-        oc = run_one(sc, tmp / "run", fmus, progress=progress, make_figures=False)
-        return Run(sc, oc.summary, oc.result, oc.error)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    from orchestrator.run.runner import run_in_memory
+
+    oc = run_in_memory(sc, fmus, progress=progress)
+    return Run(sc, oc.summary, oc.result, oc.error)
 
 
 def export(scenario: str | Path | Scenario, path: str | Path, *, fmus: str | Path | None = None,

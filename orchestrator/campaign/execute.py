@@ -18,7 +18,6 @@ import logging
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -116,19 +115,22 @@ def rescore(c: Campaign, out: Path, models: dict) -> int:
 
 
 def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
-    """(rows, series) of one run, in a worker: never raises for the run's own failure.
+    """(rows, series, timing) of one run, in a worker: never raises for the run's own failure;
+    ``timing``: the seconds of its stepping and of the whole task in the worker.
     ``models`` ({(robot, kind): scoring.Model} of the run's noise level) score it; without
     them it is a calibration run (its series only)."""
-    from orchestrator.run.runner import ensure_fmus, run_scenario
+    from orchestrator.run.runner import ensure_fmus, run_in_memory
 
     rid = run_id(c, run)
     head = row_head(rid, run)
+    t0 = time.perf_counter()
     try:
         fmu_dir = ensure_fmus(fmu_dir if fmu_dir and Path(fmu_dir).is_dir() else None)
         sc = c.scenario(run)
         sc = sc.replace(run={"record_interval": sc.run.step, "record": "detectors"})
-        with tempfile.TemporaryDirectory(prefix="formation-run-") as td:
-            oc = run_scenario(sc, Path(td) / rid, fmu_dir, make_figures=False)
+        oc = run_in_memory(sc, fmu_dir, summarize=False)  # in memory: no disk in a worker's hot path
+        if oc.error is not None:
+            raise oc.error
         res = oc.result
         summaries = _summary_rows(res, oc.system, sc, c)
         keep = res.time >= min(arms(sc).values()) - 1e-9
@@ -139,9 +141,11 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
                 for i in range(r.shape[1]):
                     series[f"{robot}.{kind}[{i + 1}]"] = r[keep, i]
         rows = [{**head, "robot": robot, "status": "ok", "error": None, **summ} for robot, summ in summaries.items()]
-        return (rows if models is None else _scored_rows(c, rows, series, run, models)), series
+        rows = rows if models is None else _scored_rows(c, rows, series, run, models)
+        return rows, series, {"step_s": res.wall_time, "task_s": time.perf_counter() - t0}
     except (FormationError, ValueError, OSError) as exc:
-        return [{**head, "robot": None, "status": "error", "error": f"{type(exc).__name__}: {exc}"}], None
+        return ([{**head, "robot": None, "status": "error", "error": f"{type(exc).__name__}: {exc}"}], None,
+                {"step_s": 0.0, "task_s": time.perf_counter() - t0})
 
 
 def calibrate_models(c: Campaign, cal_dir: Path) -> dict:
@@ -280,10 +284,11 @@ def _cut(models: dict, seconds: float, c: Campaign) -> dict:
     return {key: dataclasses.replace(m, mean=m.mean[:k], scale=m.scale[:k]) for key, m in models.items()}
 
 
-def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) -> tuple:
+def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, timing: dict) -> tuple:
     """Run ``runs`` on the cluster, writing each into ``out`` as it finishes: (ran, failed).
     ``models``: per noise level the models that score the runs (None: calibration), sent with
-    each task cut to the run's own steps (scattered data dies with the worker that holds it)."""
+    each task cut to the run's own steps (scattered data dies with the worker that holds it).
+    ``timing`` sums the runs' stepping and task seconds."""
     from distributed import as_completed
 
     prefix = "run" if models is not None else "calibration"
@@ -305,7 +310,9 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) ->
     for fut in pending:
         rid = fut.key[len(prefix) + 1:]
         try:
-            rows, series = fut.result()
+            rows, series, took = fut.result()
+            for k, v in took.items():
+                timing[k] = timing.get(k, 0.0) + v
         except Exception as exc:  # the task itself failed (its workers died, retries spent)
             rows, series = [{**row_head(rid, by_id[rid]), "robot": None, "status": "error",
                              "error": f"{type(exc).__name__}: {exc}"}], None
@@ -321,7 +328,7 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar) ->
     return ran, failed
 
 
-def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar) -> dict:
+def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar, timing: dict) -> dict:
     """The calibration runs (run where missing), then the models they give (thresholds.json)."""
     cal = out / "calibration"
     for d in ("table", "series"):
@@ -329,7 +336,7 @@ def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar) -> dict:
     done = finished(cal, retry_failed=True)
     todo = [r for r in c.calibration_runs if run_id(c, r) not in done]
     if todo:
-        _execute(client, c, todo, cal, fmu_dir, None, bar)
+        _execute(client, c, todo, cal, fmu_dir, None, bar, timing)
     bad = [r for r in read_table(cal).to_pylist() if r["status"] != "ok"]
     if bad:
         raise FormationError(f"calibration run {bad[0]['run_id']} failed ({bad[0]['error']}): the thresholds "
@@ -360,16 +367,16 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
         else len(c.calibration_runs)
     total = len(c.runs) + len(c.calibration_runs)
     bar = Progress(total, total - len(todo) - cal_todo) if progress else None
-    t0, ran, failed = time.monotonic(), 0, 0
+    t0, ran, failed, timing = time.monotonic(), 0, 0, {}
     client, cluster = _client(workers, scheduler, scheduler_file, connect_timeout) if todo or cal_todo \
         else (None, None)
     if on_client is not None and client is not None:
         on_client(client)  # the command line prints the dashboard's link
     try:
-        models = _calibrated(client, c, out, fmu_dir, bar)
+        models = _calibrated(client, c, out, fmu_dir, bar, timing)
         rescored = rescore(c, out, models)
         if todo:
-            ran, failed = _execute(client, c, todo, out, fmu_dir, models, bar)
+            ran, failed = _execute(client, c, todo, out, fmu_dir, models, bar, timing)
     finally:
         if client is not None:
             client.close()
@@ -377,16 +384,24 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
             cluster.close()
         if bar:
             bar.update(0, final=True)
-    return _finish(c, out, ran, failed, t0, workers, scheduler or scheduler_file, rescored)
+    return _finish(c, out, ran, failed, t0, workers, scheduler or scheduler_file, rescored, timing)
 
 
-def _finish(c, out, ran, failed, t0, workers, scheduler, rescored: int = 0) -> dict:
+def _finish(c, out, ran, failed, t0, workers, scheduler, rescored: int = 0, timing=None) -> dict:
     import pyarrow.parquet as pq
 
     table = read_table(out)
     pq.write_table(table, out / "runs.parquet")
     totals = {"campaign": c.name, "runs": len(c.runs), "ran_now": ran, "failed_now": failed, "rescored_now": rescored,
               "in_table": len(finished(out)), "rows": table.num_rows, "wall_time_s": round(time.monotonic() - t0, 3),
-              "workers": workers if scheduler is None else scheduler}
+              "workers": workers if scheduler is None else scheduler, **_cost(timing or {})}
     (out / "campaign.json").write_text(json.dumps(totals, indent=2) + "\n")
     return totals
+
+
+def _cost(timing: dict) -> dict:
+    """Where the runs' time went, summed over the runs run now (calibration runs included):
+    stepping, the whole task in its worker, and their ratio (1.0: a run costs its steps)."""
+    step, task = timing.get("step_s", 0.0), timing.get("task_s", 0.0)
+    return {"stepping_s": round(step, 3), "task_s": round(task, 3),
+            "task_per_stepping": round(task / step, 3) if step > 0 else None}

@@ -92,9 +92,26 @@ def write_records(res, system, profile, sc, meta, stage) -> dict:
     return summary
 
 
+def status_of(res) -> str:
+    """A run's status: ok (to its stop time), interrupted or error."""
+    return "ok" if res.error is None else "interrupted" if isinstance(res.error, RunInterrupted) else "error"
+
+
+def summary_of(res, system, profile, sc) -> dict:
+    """summary.json of a run (on disk or in memory alike)."""
+    if len(res.time) <= 1:  # nothing to summarize but the outcome (the report still lists it)
+        return {"scenario": sc.name, "title": sc.title, "status": status_of(res),
+                "error": None if res.error is None else str(res.error),
+                "simulated_until": float(res.time[-1]) if len(res.time) else None}
+    summary = profile.summary(res, system, sc)
+    summary["status"] = status_of(res)
+    summary["compare"] = sc.compare
+    summary["stats"] = res.stats
+    return summary
+
+
 def _summarize_into(res, system, profile, sc, meta, stage) -> dict:
-    meta["status"] = "ok" if res.error is None else "interrupted" if isinstance(
-        res.error, RunInterrupted) else "error"
+    meta["status"] = status_of(res)
     meta["error"] = None if res.error is None else str(res.error)
     meta["wall_time_s"] = res.wall_time
     meta["stats"] = res.stats
@@ -103,14 +120,7 @@ def _summarize_into(res, system, profile, sc, meta, stage) -> dict:
         write_parquet(res, stage / "results.parquet")
         (stage / "results.csv").unlink()  # the CSV was the journal while running
     write_json(stage / "metadata.json", meta)
-    if len(res.time) <= 1:  # nothing to summarize but the outcome (the report still lists it)
-        summary = {"scenario": sc.name, "title": sc.title, "status": meta["status"], "error": meta["error"],
-                   "simulated_until": float(res.time[-1]) if len(res.time) else None}
-    else:
-        summary = profile.summary(res, system, sc)
-        summary["status"] = meta["status"]
-        summary["compare"] = sc.compare
-        summary["stats"] = res.stats
+    summary = summary_of(res, system, profile, sc)
     if sc.run.format == "mcap":
         from orchestrator.run.mcap_log import write_mcap
 

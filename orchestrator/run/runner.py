@@ -27,7 +27,7 @@ from orchestrator.run.build import (
     run_window,
     scenario_system,
 )
-from orchestrator.run.files import read_summary, run_metadata, write_records
+from orchestrator.run.files import read_summary, run_metadata, summary_of, write_records
 
 logger = logging.getLogger(__name__)
 
@@ -62,22 +62,41 @@ def _figures(res, system, profile, sc, meta, summary, folder) -> list:
         return []
 
 
-def _run_into(master, stage: Path, progress, observers=()) -> Result:
-    """Set up, run with the rows written into ``stage/results.csv`` as they come, terminate."""
-    writer = ResultsWriter(stage / "results.csv", master.columns, master.column_types)
+def _cosimulate(master, progress, observers=(), sink=None) -> Result:
+    """Set up, run (the rows to ``sink`` as they come, if any), close the sink, terminate."""
     try:
         try:
             master.setup()
-            return master.run(progress, sink=writer, observers=observers)
+            return master.run(progress, sink=sink, observers=observers)
         except (SystemDescriptionError, ScenarioError):
             raise  # bad input (an FMU that does not load, a parameter it lacks): not a run
         except FormationError as exc:  # failed or stopped during setup: nothing computed
             return Result(master.columns, np.zeros((0, len(master.columns))), exc)
     finally:
         try:
-            writer.close()  # the results first: a terminate may wait on a link that is gone
+            if sink is not None:
+                sink.close()  # the results first: a terminate may wait on a link that is gone
         finally:
             master.terminate()
+
+
+def _run_into(master, stage: Path, progress, observers=()) -> Result:
+    """:func:`_cosimulate` with the rows written into ``stage/results.csv`` as they come."""
+    return _cosimulate(master, progress, observers, ResultsWriter(stage / "results.csv", master.columns,
+                                                                  master.column_types))
+
+
+def run_in_memory(sc: Scenario, fmu_dir=None, progress=None, components=None, portable: bool | None = None,
+                  observers=(), summarize: bool = True) -> Outcome:
+    """Run one scenario with nothing written to disk: the results and (unless ``summarize`` is
+    false) the summary in the returned :class:`Outcome` (``out_dir`` None). Failures and
+    interrupts as :func:`run`."""
+    system, _, profile, _, master = build_run(sc, fmu_dir, portable, components)
+    res = _cosimulate(master, progress, observers)
+    if isinstance(res.error, ResultsError):
+        raise res.error
+    summary = summary_of(res, system, profile, sc) if summarize else None
+    return Outcome(sc, summary, res, [], None, system, res.error, profile)
 
 
 def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
@@ -137,5 +156,5 @@ def run_scenario(*args, **kw) -> Outcome:
     return outcome
 
 
-__all__ = ["run", "run_scenario", "Outcome", "scenario_system", "ensure_fmus", "make_components", "FormationError",
-           "robot_names", "component_plan", "partitions", "prepare", "run_window"]
+__all__ = ["run", "run_in_memory", "run_scenario", "Outcome", "scenario_system", "ensure_fmus", "make_components",
+           "FormationError", "robot_names", "component_plan", "partitions", "prepare", "run_window"]

@@ -162,3 +162,31 @@ def test_a_bad_flag_is_the_flags_error_and_logging_options_go_anywhere(tmp_path,
     assert "INFO orchestrator.run.build: attack_free: 13 components" in text and "DEBUG cosim_core.master" in text
     p = formation("--log-level", "error", "list")
     assert p.returncode == 0 and "campaigns (formation campaign NAME):" in p.stdout and "detectors" in p.stdout
+
+
+def test_an_fmu_whose_library_does_not_load_leaves_the_process_where_it_was(tmp_path, fmu_dir):
+    """fmpy changes into an FMU's binaries folder to load its library and stays there when the
+    load fails; that folder is removed with the extraction, and a process in a removed folder
+    loads no FMU again (os.getcwd fails). The master puts the process back: one error, and the
+    next run in the same process works."""
+    import os
+
+    from cosim_core import context
+    from cosim_core.component import LocalFMU
+    from cosim_core.errors import SystemDescriptionError
+
+    bad = tmp_path / "ReferenceCart.fmu"
+    with zipfile.ZipFile(fmu_dir / "ReferenceCart.fmu") as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            dst.writestr(item, b"not an ELF file" if item.filename.endswith("linux64/ReferenceCart.so") else data)
+    cwd = os.getcwd()
+    comp = LocalFMU("cart", str(bad))
+    with pytest.raises(SystemDescriptionError, match="cannot be loaded on this platform"):
+        comp.setup(0.0, 1.0, {}, [], [])
+    assert os.getcwd() == cwd
+    context.reset()  # the extraction folders go: the process must not be in one
+    ok = LocalFMU("cart", str(fmu_dir / "ReferenceCart.fmu"))
+    ok.setup(0.0, 1.0, {}, [], ["pose.x"])
+    ok.step(0.0, 0.01)
+    ok.terminate()
