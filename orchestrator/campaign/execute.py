@@ -250,6 +250,14 @@ def read_table(out: Path):
 CONNECT_TIMEOUT = 10.0  # [s] an existing scheduler must answer within
 
 
+# A worker's event loop wakes up for its profiler (every 10 ms, it samples every thread's
+# stack), its latency tick (20 ms) and its memory monitor (100 ms), each time taking the GIL
+# from the co-simulation: measured, the profiler alone made each run's stepping 15 % slower on
+# 2 workers. The local cluster's workers run without the profiler and wake up once a second.
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.tick.limit": "60s", "distributed.worker.memory.monitor-interval": "1s"}
+
+
 def _client(workers: int, scheduler: str | None, scheduler_file: str | None = None,
             timeout: float = CONNECT_TIMEOUT):
     """A client of the scheduler at ``scheduler`` (or written in ``scheduler_file``, as
@@ -271,8 +279,11 @@ def _client(workers: int, scheduler: str | None, scheduler_file: str | None = No
                                  f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no answer'})"
                                  ) from None
         return client, None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    import dask
+
+    with dask.config.set(QUIET_WORKERS):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
