@@ -142,7 +142,10 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
                     series[f"{robot}.{kind}[{i + 1}]"] = r[keep, i]
         rows = [{**head, "robot": robot, "status": "ok", "error": None, **summ} for robot, summ in summaries.items()]
         rows = rows if models is None else _scored_rows(c, rows, series, run, models)
-        return rows, series, {"step_s": res.wall_time, "task_s": time.perf_counter() - t0}
+        import pyarrow as pa
+
+        # the series as Arrow from the worker: the process that writes them only writes
+        return rows, pa.table(series), {"step_s": res.wall_time, "task_s": time.perf_counter() - t0}
     except (FormationError, ValueError, OSError) as exc:
         return ([{**head, "robot": None, "status": "error", "error": f"{type(exc).__name__}: {exc}"}], None,
                 {"step_s": 0.0, "task_s": time.perf_counter() - t0})
@@ -215,7 +218,7 @@ def _write(out: Path, rid: str, rows, series):
 
     if series is not None:
         tmp = out / "series" / f".{rid}.tmp"
-        pq.write_table(pa.table(series), tmp, compression="zstd")
+        pq.write_table(series if isinstance(series, pa.Table) else pa.table(series), tmp, compression="zstd")
         os.replace(tmp, out / "series" / f"{rid}.parquet")
     tmp = out / "table" / f".{rid}.tmp"
     pq.write_table(pa.Table.from_pylist(rows), tmp)
