@@ -154,7 +154,7 @@ class Master:
         goes, so they reach disk as computed; ``progress(k, n)``: called every 100 steps;
         ``observers``: more :class:`~cosim_core.observers.Observer` objects. SIGINT/SIGTERM
         stop the run at the next communication point (:mod:`.interrupt`)."""
-        recorder = Recorder(self.rec_every, sink, self.column_types)
+        recorder = self.recorder = Recorder(self.rec_every, sink, self.column_types)  # observers read its rows
         obs = [StopOnSignal(), recorder]
         if self.realtime:
             obs.append(RealTimePacer(self.h, self.realtime))

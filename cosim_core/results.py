@@ -61,20 +61,20 @@ def _quote(text) -> str:
     return '"' + str(text).replace('"', '""') + '"'
 
 
-def _clean(value):
+def strict(value):
     """JSON without NaN/Infinity (not JSON): non-finite floats become null."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: strict(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
+        return [strict(v) for v in value]
     return value
 
 
 def write_json(path, data) -> None:
     """``data`` as strict JSON (non-finite numbers as null), replacing ``path`` whole."""
-    text = json.dumps(_clean(data), indent=2, default=str, allow_nan=False) + "\n"
+    text = json.dumps(strict(data), indent=2, default=str, allow_nan=False) + "\n"
     write_text(path, text)
 
 

@@ -180,8 +180,7 @@ static void load(void) {
     problem[0] = 0;
     if (!find_libpython()) {
         snprintf(tried, sizeof tried, "%s", problem);
-        snprintf(problem, sizeof problem, "%s FMU: no %s: none in this process%s (README, 'Use the FMUs in "
-                 "another tool')", MODEL, LIBPYTHON, tried);
+        snprintf(problem, sizeof problem, "%s FMU: no %s: none in this process%s (docs/tutorial/another-tool.md)", MODEL, LIBPYTHON, tried);
         return;
     }
     struct link_map *self = NULL;

@@ -25,6 +25,7 @@ import numpy as np
 
 from cosim_core.errors import FormationError
 from orchestrator.campaign import scoring
+from orchestrator.campaign.cluster import CONNECT_TIMEOUT, connect
 from orchestrator.campaign.plan import ATTACK_AXES, AXES, Campaign, run_id
 
 logger = logging.getLogger(__name__)
@@ -250,46 +251,6 @@ def read_table(out: Path):
     return t.take(order)
 
 
-CONNECT_TIMEOUT = 10.0  # [s] an existing scheduler must answer within
-
-
-# A worker's event loop wakes up for its profiler (every 10 ms, it samples every thread's
-# stack), its latency tick (20 ms) and its memory monitor (100 ms), each time taking the GIL
-# from the co-simulation: measured, the profiler alone made each run's stepping 15 % slower on
-# 2 workers. The local cluster's workers run without the profiler and wake up once a second.
-QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
-                 "distributed.admin.tick.limit": "60s", "distributed.worker.memory.monitor-interval": "1s"}
-
-
-def _client(workers: int, scheduler: str | None, scheduler_file: str | None = None,
-            timeout: float = CONNECT_TIMEOUT):
-    """A client of the scheduler at ``scheduler`` (or written in ``scheduler_file``, as
-    ``dask scheduler --scheduler-file`` writes it), or of a local cluster of ``workers``
-    processes; one that does not answer within ``timeout`` is one line (FormationError)."""
-    from distributed import Client, LocalCluster
-
-    for name in ("distributed", "distributed.scheduler", "distributed.core", "distributed.comm"):
-        logging.getLogger(name).setLevel(logging.CRITICAL if scheduler or scheduler_file else logging.WARNING)
-    logging.getLogger("distributed.nanny").setLevel(logging.ERROR)  # "still alive ... killing" at close
-    if scheduler or scheduler_file:
-        where = f"--scheduler {scheduler}" if scheduler else f"--scheduler-file {scheduler_file}"
-        if scheduler_file and not Path(scheduler_file).is_file():
-            raise FormationError(f"{where}: no such file (dask scheduler --scheduler-file writes it)")
-        try:
-            client = Client(scheduler, scheduler_file=scheduler_file, timeout=f"{timeout}s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise FormationError(f"{where}: no Dask scheduler answered within {timeout:g} s "
-                                 f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no answer'})"
-                                 ) from None
-        return client, None
-    import dask
-
-    with dask.config.set(QUIET_WORKERS):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR)
-    return Client(cluster), cluster
-
-
 def _cut(models: dict, seconds: float, c: Campaign) -> dict:
     """The models with their per-step arrays cut to ``seconds`` after arming (and a step)."""
     import dataclasses
@@ -382,7 +343,7 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
     total = len(c.runs) + len(c.calibration_runs)
     bar = Progress(total, total - len(todo) - cal_todo) if progress else None
     t0, ran, failed, timing = time.monotonic(), 0, 0, {}
-    client, cluster = _client(workers, scheduler, scheduler_file, connect_timeout) if todo or cal_todo \
+    client, cluster = connect(workers, scheduler, scheduler_file, connect_timeout) if todo or cal_todo \
         else (None, None)
     if on_client is not None and client is not None:
         on_client(client)  # the command line prints the dashboard's link

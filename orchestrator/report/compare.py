@@ -17,10 +17,12 @@ LAST = 20.0  # [s] the window of the table's mean, shown linear in the inset
 
 
 def load_results(folder: Path):
-    """A scenario folder's results (CSV or Parquet) as an object with ``time`` and
+    """A scenario folder's results (CSV, Parquet or MCAP) as an object with ``time`` and
     ``column(name)``, or None."""
     try:
-        if (folder / "results.parquet").is_file():
+        if (folder / "results.mcap").is_file():
+            cols = _mcap_columns(folder / "results.mcap")
+        elif (folder / "results.parquet").is_file():
             import pyarrow.parquet as pq
 
             table = pq.read_table(folder / "results.parquet")
@@ -29,9 +31,35 @@ def load_results(folder: Path):
             header = (folder / "results.csv").open().readline().strip().split(",")
             data = np.loadtxt(folder / "results.csv", delimiter=",", skiprows=1, ndmin=2)
             cols = {n: data[:, k] for k, n in enumerate(header)}
-    except (OSError, ValueError, KeyError, ImportError):
+    except (OSError, ValueError, KeyError, ImportError, TypeError):
         return None
     return SimpleNamespace(time=cols["time"], column=cols.__getitem__)
+
+
+def _mcap_columns(path: Path) -> dict:
+    """The recorded columns of a ``results.mcap`` (:mod:`orchestrator.run.topics`: the column
+    of each field is in its schema's description)."""
+    import json
+
+    from mcap.reader import make_reader
+
+    cols: dict = {"time": []}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        names = {}
+        for ch in summary.channels.values():
+            props = json.loads(summary.schemas[ch.schema_id].data).get("properties", {})
+            if ch.topic.startswith("/") and all("description" in p for p in props.values()):
+                names[ch.topic] = {k: p["description"].split(" [")[0] for k, p in props.items()}
+        first = min(names)  # one component's channel gives the recording instants
+        for _, ch, m in reader.iter_messages(topics=list(names)):
+            msg = json.loads(m.data)
+            if ch.topic == first:
+                cols["time"].append(m.log_time / 1e9)
+            for k, col in names[ch.topic].items():
+                cols.setdefault(col, []).append(np.nan if msg.get(k) is None else msg[k])
+    return {k: np.asarray(v, dtype=float) for k, v in cols.items()}
 
 
 def true_errors(res, summary) -> dict:
@@ -68,13 +96,14 @@ def mitigation_figure(out_dir: Path, a: dict, b: dict):
             ax.axvline(on + a["mitigation_delay"], color=f"C{i % 10}", lw=0.7, ls=":",
                        label=f"{r} mitigation on {on + a['mitigation_delay']:.2f} s")
     ax.set_yscale("log")
-    pos = np.concatenate([e[e > 0] for e in (*ea.values(), *eb.values())])
-    if len(pos):  # the lowest 40 % of the axis left free for the inset
+    pos = np.concatenate([e[np.isfinite(e) & (e > 0)] for e in (*ea.values(), *eb.values())])
+    if len(pos) and pos.min() < pos.max():  # the lowest 40 % of the axis left free for the inset
         lo, hi = np.log10(pos.min()), np.log10(pos.max())
         ax.set_ylim(10 ** (lo - 0.8 * (hi - lo + 1)), 10 ** (hi + 0.3))
         decades = range(int(np.ceil(lo)), int(np.floor(hi)) + 1)
-        ax.set_yticks([10.0 ** k for k in decades[:: max(1, len(decades) // 4)]])  # none in the inset's band
-        ax.minorticks_off()
+        if len(decades) >= 2:  # ticks on the data's decades only: none in the inset's band
+            ax.set_yticks([10.0 ** k for k in decades[:: max(1, len(decades) // 4)]])
+            ax.minorticks_off()
     ax.set_xlabel("t [s]")
     ax.set_ylabel("||e|| true tracking error")
     inset.set_xlim(t_end - LAST, t_end)

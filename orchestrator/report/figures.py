@@ -206,8 +206,8 @@ def system_figures(res, system, scenario, out_dir) -> list[Path]:
         style.title(axes[0, 0], f"{scenario.name}: {comp}")
         fig.tight_layout()
         p = out_dir / f"{_file_name(comp)}.png"
-        fig.savefig(p, dpi=150)
-        fig.savefig(p.with_suffix(".svg"))
+        for ext in style.extensions():
+            fig.savefig(p.with_suffix(f".{ext}"), dpi=300 if style.paper() and ext == "png" else 150)
         plt.close(fig)
         paths.append(p)
     return paths

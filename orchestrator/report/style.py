@@ -15,14 +15,21 @@ _PAPER_RC = {"font.size": 8, "axes.labelsize": 8, "axes.titlesize": 8, "xtick.la
 _current = ["screen"]
 
 
+def check(name: str | None) -> None:
+    """A style name, checked before anything runs (one line naming it)."""
+    if name is not None and name not in STYLES:
+        from cosim_core.errors import ScenarioError
+
+        raise ScenarioError(f"figure style {name!r}: expected one of {', '.join(STYLES)}")
+
+
 @contextlib.contextmanager
 def use(name: str | None):
     """Draw in style ``name`` (None: screen) inside the block."""
     import matplotlib
 
+    check(name)
     name = name or "screen"
-    if name not in STYLES:
-        raise ValueError(f"figure style {name!r}: expected one of {', '.join(STYLES)}")
     _current.append(name)
     try:
         with matplotlib.rc_context(_PAPER_RC if name == "paper" else {}):

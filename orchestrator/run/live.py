@@ -77,7 +77,7 @@ class LiveServer(Observer):
     def started(self, master):
         import foxglove
 
-        self.every, self.row = master.rec_every, master.row
+        self.every, self.rows = master.rec_every, master.recorder.rows  # the row the recorder just took
         self.layout = Layout(master.columns, master.column_units, master.column_types, list(master.system.components))
         self.channels = {topic: foxglove.Channel(topic, schema=schema, context=self.context)
                          for topic, schema in self.layout.all_schemas().items()}
@@ -98,7 +98,7 @@ class LiveServer(Observer):
     def communication_point(self, k, t, outs):
         if k % self.every:
             return
-        row = self.row(t, outs)
+        row = self.rows[-1]
         ns = log_time(float(row[0]))
         for topic, msg in self.layout.messages(row):
             self.channels[topic].log(msg, log_time=ns)

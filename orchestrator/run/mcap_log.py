@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 from cosim_core.errors import ScenarioError
+from cosim_core.results import strict
 from orchestrator.run.topics import TOPIC_ALARMS, AlarmEdges, Layout, encode, log_time
 
 CAN_SCHEMA = {"title": "formation_cosim.CanFrame", "type": "object", "properties": {
@@ -53,7 +54,7 @@ def write_mcap(res, system, sc, meta, summary, path) -> Path:
         w.add_metadata("formation-cosim", {
             "scenario": sc.name, "title": sc.title or "", "status": str(meta.get("status")),
             "error": str(meta.get("error") or ""), "step": repr(meta.get("step")), "units": json.dumps(meta["units"])})
-        w.add_metadata("summary", {"json": json.dumps(summary, allow_nan=False)})
+        w.add_metadata("summary", {"json": json.dumps(strict(summary), default=str, allow_nan=False)})
         w.finish()
     return path
 

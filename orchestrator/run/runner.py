@@ -14,6 +14,7 @@ from cosim_core.master import Result
 from cosim_core.results import FiguresNotWritten, ResultsWriter, discard, figures_not_written, publish, staging_dir
 from orchestrator.model.formation import robot_names
 from orchestrator.model.scenario import Scenario
+from orchestrator.report.style import check as check_style
 from orchestrator.report.style import use as figure_style
 
 # the system of a scenario (re-exported: a script runs a scenario from this module alone)
@@ -106,6 +107,10 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
     computed up to then on disk; bad input (a scenario, an FMU or a folder that cannot be used)
     raises. ``observers``: more :class:`~cosim_core.observers.Observer` objects of the run (``--live``);
     ``style``: the figures' (:mod:`orchestrator.report.style`, default screen)."""
+    check_style(style)
+    if observers and sc.run.processes > 1:
+        raise ScenarioError(f"{sc.name}: observers (such as --live) watch a run in one process, not "
+                            f"{sc.run.processes} ([run] processes = 1)")
     if sc.run.format == "parquet":
         import importlib.util
 

@@ -72,7 +72,8 @@ class Layout:
             fields.append((j, key, var))
             schema = self.schemas.setdefault(topic, {"title": comp, "type": "object", "properties": {}})
             unit = units[j] or ""
-            schema["properties"][key] = {"type": JSON_TYPES.get(types[j], "number"),
+            ty = JSON_TYPES.get(types[j], "number")  # a non-finite Real is null (JSON has no NaN)
+            schema["properties"][key] = {"type": [ty, "null"] if ty == "number" else ty,
                                          "description": f"{col}" + (f" [{unit}]" if unit else "")}
         self.types = types
         self.poses = _pose_columns(columns)
@@ -113,7 +114,7 @@ class AlarmEdges:
             on = bool(row[j]) and not (isinstance(row[j], float) and math.isnan(row[j]))
             if on and not self.state[j]:
                 t = float(row[0])
-                if jt is not None and math.isfinite(float(row[jt])) and float(row[jt]) <= t:
+                if jt is not None and 0.0 <= float(row[jt]) <= t:  # -1: not set
                     t = float(row[jt])
                 comp = col[: -len(".alarm")]
                 events.append((t, {"timestamp": stamp(t), "level": 3, "name": comp, "file": "", "line": 0,
@@ -135,8 +136,12 @@ def _pose_columns(columns) -> list:
 
 
 def _pose(x, y, theta) -> dict:
-    h = 0.5 * float(theta)
-    return {"position": {"x": float(x), "y": float(y), "z": 0.0},
+    """A pose in the plane; a diverged robot's (a non-finite value) at the origin, unrotated."""
+    x, y, theta = float(x), float(y), float(theta)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+        x = y = theta = 0.0
+    h = 0.5 * theta
+    return {"position": {"x": x, "y": y, "z": 0.0},
             "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(h), "w": math.cos(h)}}
 
 

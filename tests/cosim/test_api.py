@@ -103,3 +103,9 @@ def test_every_command_reports_one_json_object_with_json(fmu_dir, tmp_path, caps
     assert entry["alarms"] == {"f1": summary["robots"]["f1"]["alarm_time"]}
     assert entry["line"].startswith("paper1_case2: ok")
     assert one("info", "paper2_covert1", "--fmus", str(fmu_dir))["scenario"] == "paper2_covert1"
+
+
+def test_a_bad_figure_style_is_one_error_before_anything_runs(tmp_path):
+    with pytest.raises(fc.FormationError, match="figure style 'papr'"):
+        fc.run("paper2_covert1", tmp_path / "o", stop=1.0, style="papr")
+    assert not (tmp_path / "o").exists()

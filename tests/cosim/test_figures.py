@@ -7,7 +7,6 @@ import json
 import re
 import struct
 
-import numpy as np
 import pytest
 
 from orchestrator.model.scenario import load_scenario, resolve
@@ -111,14 +110,15 @@ def test_no_figures_writes_results_summary_and_report_without_figures(fmu_dir, t
 
 def test_paper_style_the_comparison_on_the_true_error_and_one_panel_per_channel(fmu_dir, tmp_path, capsys):
     """``--style paper``: a journal column (3.5 in), no titles, PDF too. The mitigation
-    comparison draws the TRUE tracking error: the mean of its linear inset's last 20 s is the
-    table's number (the summary's), for every robot and both runs. The estimation error per
+    comparison draws the TRUE tracking error, read back from the runs' MCAP files: the mean of
+    its linear inset's last 20 s is the table's number (the summary's, computed from the run in
+    memory), for every robot and both runs. The estimation error per
     channel: one panel per state channel, each in its physical unit."""
     from orchestrator.cli import main
 
     out = tmp_path / "p"
     assert main(["run", "paper1_case3", "paper1_case3_nomit", "--stop", "100", "--style", "paper", "-q",
-                 "--out", str(out), "--fmus", str(fmu_dir)]) == 0
+                 "--out", str(out), "--fmus", str(fmu_dir), "--format", "mcap"]) == 0  # the comparison reads MCAP
     figs = out / "paper1_case3" / "figures"
     for fj in figs.glob("*.json"):
         data = json.loads(fj.read_text())
@@ -141,4 +141,6 @@ def test_paper_style_the_comparison_on_the_true_error_and_one_panel_per_channel(
     assert units == ["m", "m", "rad", "rad", "m/s", "rad/s"] and all(ax["yscale"] == "symlog" for ax in ch)
     assert not any("mixed" in ax["ylabel"] for ax in ch)
     leader_x = next(ln for ln in ch[0]["lines"] if ln["label"] == "leader")
-    assert leader_x["points"] == len(np.loadtxt(out / "paper1_case3" / "results.csv", delimiter=",", skiprows=1))
+    from orchestrator.report.compare import load_results
+
+    assert leader_x["points"] == len(load_results(out / "paper1_case3").time) == 2001

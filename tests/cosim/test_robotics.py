@@ -149,3 +149,51 @@ def test_live_serves_every_row_and_the_alarm_to_a_websocket_client(fmu_dir, tmp_
     assert [m["name"] for _, m in alarms] == ["f1.ctrl"], alarms
     assert alarms[0][0] == round(summary["robots"]["f1"]["alarm_time"] * 1e9) == round(2.07e9)
     assert times == sorted(times) and times[-1] == round(4e9)
+
+
+def test_a_diverged_run_keeps_its_mcap_and_its_summary(fmu_dir, tmp_path):
+    """A 10-robot chain diverges within 0.2 s: the run ends with its error (exit 1) and what it
+    computed is kept in results.mcap, every last message valid against its schema, the status
+    in its metadata."""
+    sc = tmp_path / "chain.toml"
+    sc.write_text('name = "chain"\n[formation]\nrobots = 10\ntopology = "chain"\n[run]\nstop = 1.0\n')
+    assert main(["run", str(sc), "--out", str(tmp_path / "o"), "--format", "mcap", "--no-figures", "-q",
+                 "--fmus", str(fmu_dir)]) == 1
+    folder = tmp_path / "o" / "chain"
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["status"] == "error" and "diverged" in summary["error"]
+    with open(folder / "results.mcap", "rb") as f:
+        reader = make_reader(f)
+        info = reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        last = {}
+        for schema, channel, message in reader.iter_messages():
+            last[channel.topic] = (json.loads(schema.data), json.loads(message.data))
+    assert meta["formation-cosim"]["status"] == "error" and json.loads(meta["summary"]["json"])["status"] == "error"
+    for schema, msg in last.values():
+        jsonschema.validate(msg, schema)
+    assert info.statistics.message_count > 0
+
+
+def test_non_finite_values_are_null_in_messages_their_schemas_allow():
+    """A row with NaN and inf (what a diverging run records last): Real fields null, the pose at
+    the origin, every message valid against its schema; the alarm edge and its own time."""
+    from orchestrator.run.topics import AlarmEdges, Layout
+
+    cols = ["time", "r.plant.pose.x", "r.plant.pose.y", "r.plant.pose.theta", "r.ctrl.alarm", "r.ctrl.alarm_time",
+            "r.ctrl.x_hat[2]"]
+    types = ["Real", "Real", "Real", "Real", "Boolean", "Real", "Real"]
+    lay = Layout(cols, ["s", "m", "m", "rad", "", "s", "m"], types, ["r.plant", "r.ctrl"])
+    schemas = lay.all_schemas()
+    msgs = dict(lay.messages([1.0, float("nan"), 2.0, float("inf"), 0, -1.0, 3.0]))
+    assert msgs["/r/plant"] == {"pose_x": None, "pose_y": 2.0, "pose_theta": None}
+    assert msgs["/formation/poses"]["poses"][0]["position"] == {"x": 0.0, "y": 0.0, "z": 0.0}
+    assert msgs["/r/ctrl"]["x_hat_2"] == 3.0 and msgs["/r/ctrl"]["alarm"] is False
+    for topic, m in msgs.items():
+        jsonschema.validate(m, schemas[topic])
+    edges = AlarmEdges(lay)
+    assert edges.feed([1.0, 0, 0, 0, 0, -1.0, 0]) == []
+    ((at, ev),) = edges.feed([1.05, 0, 0, 0, 1, 1.02, 0])
+    assert at == 1.02 and ev["name"] == "r.ctrl" and ev["level"] == 3
+    jsonschema.validate(ev, schemas["/alarms"])
+    assert edges.feed([1.1, 0, 0, 0, 1, 1.02, 0]) == []  # raised once
