@@ -81,7 +81,9 @@ def extracted_once(path: str) -> str:
     """Extract an FMU once per process (shared by all its instances)."""
     key = str(Path(path).resolve())
     extracted = CONTEXT.extracted
-    if key not in extracted:
+    # a folder removed under this process (by hand, by a sweep that judged it stale) is
+    # extracted again: pythonfmu reads its entry module from it at every instantiation
+    if key not in extracted or not os.path.isdir(extracted[key]):
         d = owned_tempdir("fmu")
         try:
             extract(key, d, what="FMU")

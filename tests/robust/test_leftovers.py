@@ -51,3 +51,23 @@ def test_a_sigkilled_process_leaves_nothing_after_the_next_start(fmu_dir, tmp_pa
     finally:
         live.kill()
         live.wait()
+
+
+def test_an_extraction_folder_removed_under_a_running_process_is_extracted_again(fmu_dir):
+    """pythonfmu reads an FMU's entry module from its extraction folder at every instantiation
+    (its library stays loaded): a folder removed under the process (a sweep, by hand) gave
+    "[ctor] findClass" for every later instance. The process extracts it again."""
+    import shutil
+
+    from cosim_core.component import LocalFMU
+    from cosim_core.safezip import extracted_once
+
+    path = str(fmu_dir / "ReferenceCart.fmu")
+    first = LocalFMU("cart", path)
+    first.setup(0.0, 1.0, {}, [], ["pose.x"])
+    first.terminate()
+    shutil.rmtree(extracted_once(path))
+    again = LocalFMU("cart", path)
+    again.setup(0.0, 1.0, {}, [], ["pose.x"])
+    again.step(0.0, 0.01)
+    again.terminate()
