@@ -77,8 +77,9 @@ def report(label: str, m: dict, stepping: dict) -> None:
         inside = f"task / stepping {t['task_per_stepping']:.2f}" if t.get("task_per_stepping") else \
             "task / stepping not reported"
         whole = f"wall x workers / stepping {t['wall'] * workers / step:.2f}" if step else ""
-        print(f"   {label}: {workers} worker(s): {t['n']} runs in {t['wall']:.1f} s, {t['n'] / t['wall']:.2f} runs/s; "
-              f"{inside}; {whole}", flush=True)
+        tasks = f" in {t['tasks']} tasks" if t.get("tasks") else ""
+        print(f"   {label}: {workers} worker(s): {t['n']} runs{tasks} in {t['wall']:.1f} s, {t['n'] / t['wall']:.2f} "
+              f"runs/s; {inside}; {whole}", flush=True)
     print(f"   {label}: 2 workers / 1 worker: {(m[2]['n'] / m[2]['wall']) / (m[1]['n'] / m[1]['wall']):.2f}x",
           flush=True)
 

@@ -214,11 +214,14 @@ class _StopFlag(Observer):
 
 
 class _PipeSink:
-    def __init__(self, conn):
-        self.conn = conn
+    """Row blocks to the parent as arrays: pickled and merged without a Python object per value
+    (the parent shares the cores with the workers; its time is theirs)."""
+
+    def __init__(self, conn, text):
+        self.conn, self.dtype = conn, object if text else float
 
     def write(self, rows):
-        self.conn.send(("rows", rows))
+        self.conn.send(("rows", np.array(rows, dtype=self.dtype)))
 
 
 def _worker(conn, index, system, local, part_of, array, barrier, stop_flag, kw):
@@ -232,7 +235,8 @@ def _worker(conn, index, system, local, part_of, array, barrier, stop_flag, kw):
         master = _PartMaster(system, comps, local, part_of, array, barrier, stop_flag, **kw)
         master.setup()
         conn.send(("ready", master.columns))
-        res = master.run(sink=_PipeSink(conn), observers=[_StopFlag(stop_flag)])
+        text = any(ty == "String" for ty in master.column_types)
+        res = master.run(sink=_PipeSink(conn, text), observers=[_StopFlag(stop_flag)])
         error = res.error
     except BaseException as exc:  # setup failed: the others must not wait for this worker
         error = exc if isinstance(exc, FormationError) else ComponentError("?", 0.0, f"{type(exc).__name__}: {exc}")
@@ -327,7 +331,8 @@ class PartitionedMaster:
 
     def run(self, progress=None, sink=None, observers=()) -> Result:
         wall = _time.perf_counter()
-        blocks = [[] for _ in self.conns]  # rows received per worker, not yet merged
+        blocks = [[] for _ in self.conns]  # row blocks received per worker, not yet merged
+        have = [0] * len(self.conns)
         merged, done, error, steps, stats = [], [False] * len(self.conns), None, 0, {"processes": len(self.conns)}
         with interrupt.guard():
             while not all(done):
@@ -344,35 +349,36 @@ class PartitionedMaster:
                         error = error or ComponentError("?", 0.0, f"partition {i + 1}: the worker process died")
                         continue
                     if msg[0] == "rows":
-                        blocks[i].extend(msg[1])
+                        blocks[i].append(msg[1])
+                        have[i] += len(msg[1])
                     elif msg[0] == "done":
                         done[i] = True
                         if msg[1] is not None and error is None:
                             error = _rebuild(*msg[1])
                         steps = max(steps, msg[2])
-                n = min(len(b) for b in blocks)
+                n = min(have)
                 if n:
-                    rows = self._merge(blocks, n)
-                    merged.extend(rows)
+                    rows = self._merge(blocks, have, n)
+                    merged.append(rows)
                     if sink is not None:
-                        sink.write(rows)
-                    if progress is not None and merged:
-                        progress(int(round((merged[-1][0] - self.kw["start"]) / self.kw["step_size"])),
-                                 self.n_steps)
+                        sink.write(rows.tolist())
+                    if progress is not None:
+                        progress(int(round((rows[-1, 0] - self.kw["start"]) / self.kw["step_size"])), self.n_steps)
         for p in self.procs:
             p.join(timeout=10)
-        data = np.array(merged, dtype=float) if merged else np.zeros((0, len(self.columns)))
+        data = np.concatenate(merged).astype(float) if merged else np.zeros((0, len(self.columns)))
         return Result(self.columns, data, error, _time.perf_counter() - wall, steps, stats, self.column_types,
                       self.column_units)
 
-    def _merge(self, blocks, n):
-        rows = [[0.0] * len(self.columns) for _ in range(n)]
+    def _merge(self, blocks, have, n):
+        """The first ``n`` rows every worker sent, each worker's columns at their places."""
+        text = any(ty == "String" for ty in self.column_types)
+        rows = np.zeros((n, len(self.columns)), dtype=object if text else float)
         for i, b in enumerate(blocks):
-            idx = self.index[i]
-            for row, part in zip(rows, b[:n]):
-                for j, x in zip(idx, part):
-                    row[j] = x
-            del b[:n]
+            part = np.concatenate(b) if len(b) > 1 else b[0]
+            rows[:, self.index[i]] = part[:n]
+            b[:] = [part[n:]] if len(part) > n else []
+            have[i] -= n
         return rows
 
     def terminate(self):

@@ -18,39 +18,36 @@ from .params import AuxParams, RobotParams
 from .robot import friction, rk4
 
 
-def _diag(p: AuxParams):
-    return ((p.m_lsmd, p.J_tsmd), (p.b_lsmd, p.b_tsmd), (p.k_lsmd, p.k_tsmd))
-
-
 def tracking_control(s, p: AuxParams):
     """U_aux of eq. (21) with e, e_dot, r of eqs. (22)-(24)."""
-    M, B, K = _diag(p)
+    lam, k_v = p.lam, p.k_v
     u = []
-    for i in range(2):
+    for i, (m, b, k) in enumerate(((p.m_lsmd, p.b_lsmd, p.k_lsmd), (p.J_tsmd, p.b_tsmd, p.k_tsmd))):
         z1, z2, z1r, z2r = s[i], s[2 + i], s[4 + i], s[6 + i]
         e, ed = z1r - z1, z2r - z2
-        r = ed + p.lam * e
-        z2r_dot = -K[i] / M[i] * z1r  # eq. (19), undamped
-        u.append(K[i] / M[i] * z1 + B[i] / M[i] * z2 + z2r_dot + p.lam * ed + p.k_v * r)
+        r = ed + lam * e
+        z2r_dot = -k / m * z1r  # eq. (19), undamped
+        u.append(k / m * z1 + b / m * z2 + z2r_dot + lam * ed + k_v * r)
     return u
 
 
 def aux_derivative(s, acc, acc_model, p: AuxParams):
     """ds/dt: ``acc`` the true robot acceleration (drives eq. 20), ``acc_model`` the
     observer's M^-1 (tau_hat - F(V_hat)) (eq. 26)."""
-    M, B, K = _diag(p)
     u = tracking_control(s, p)
+    la = p.l_aux
     out = [0.0] * 12
-    for i in range(2):
-        z1, z2, z1r, z2r, z1h, z2h = (s[j * 2 + i] for j in range(6))
+    for i, (m, b, k) in enumerate(((p.m_lsmd, p.b_lsmd, p.k_lsmd), (p.J_tsmd, p.b_tsmd, p.k_tsmd))):
+        z1, z2, z1r, z2r, z1h, z2h = s[i], s[2 + i], s[4 + i], s[6 + i], s[8 + i], s[10 + i]
+        bm, km = -b / m, k / m  # -B/M and K/M as the equations divide them
         out[i] = z2
-        out[2 + i] = -B[i] / M[i] * z2 - K[i] / M[i] * z1 + acc[i] + u[i]  # eq. (20)
+        out[2 + i] = bm * z2 - km * z1 + acc[i] + u[i]  # eq. (20)
         out[4 + i] = z2r
-        out[6 + i] = -K[i] / M[i] * z1r  # eq. (19)
+        out[6 + i] = -k / m * z1r  # eq. (19)
         # eq. (26): observer with output injection L_aux (Z_hat - Z)
-        out[8 + i] = z2h - p.l_aux * (z1h - z1)
-        out[10 + i] = -B[i] / M[i] * z2h - K[i] / M[i] * z1h + acc_model[i] + u[i] - p.l_aux * (z2h - z2)
-    return tuple(out)
+        out[8 + i] = z2h - la * (z1h - z1)
+        out[10 + i] = bm * z2h - km * z1h + acc_model[i] + u[i] - la * (z2h - z2)
+    return out
 
 
 def aux_initial_state(p: AuxParams):

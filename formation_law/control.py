@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,9 +39,9 @@ class ControllerParams:
     flnn: FLNNParams = FLNNParams()
 
 
-@dataclass(frozen=True)
-class ControlTerms:
-    """Everything the control law computes at one instant (for outputs and the step)."""
+class ControlTerms(NamedTuple):
+    """Everything the control law computes at one instant (for outputs and the step); a
+    named tuple: built at every evaluation, faster than a frozen dataclass."""
 
     e: tuple  # (e1_hat, e2_hat, e3_hat) eq. (20)
     vc: tuple  # V_c_hat eq. (26)/(27)
@@ -150,13 +151,13 @@ TERMS = {LEADER: leader_terms, FOLLOWER: follower_terms}
 
 def injection(z, y, gains: ControlGains):
     """Output injection L (x_hat - y) of eq. (18), L = diag(l1..l5)."""
-    ls = (gains.l1, gains.l2, gains.l3, gains.l4, gains.l5)
-    return tuple(li * (a - b) for li, a, b in zip(ls, z[:5], y))
+    return (gains.l1 * (z[0] - y[0]), gains.l2 * (z[1] - y[1]), gains.l3 * (z[2] - y[2]),
+            gains.l4 * (z[3] - y[3]), gains.l5 * (z[4] - y[4]))
 
 
 def residual(z, y):
     """Residual x_tilde = x_hat - y, eq. (19) (Paper II eq. 9 under a sensor attack)."""
-    return tuple(a - b for a, b in zip(z[:5], y))
+    return (z[0] - y[0], z[1] - y[1], z[2] - y[2], z[3] - y[3], z[4] - y[4])
 
 
 def observer_derivative(z, role, tau, inj, ref, extra, p: ControllerParams):
@@ -306,8 +307,8 @@ class ControllerObserver:
             phi = self.nn.basis(y, ref, xt)
             tau_mit = self.nn.tau_mit(self.W, phi, ec, p.robot)
         tau_cmd = (terms.tau[0] - tau_mit[0], terms.tau[1] - tau_mit[1])
-        acc_hat = ((terms.tau[0] - friction(*v_hat, p.robot)[0]) / p.robot.m - inj[3],
-                   (terms.tau[1] - friction(*v_hat, p.robot)[1]) / p.robot.I - inj[4])
+        f_hat = friction(v_hat[0], v_hat[1], p.robot)
+        acc_hat = ((terms.tau[0] - f_hat[0]) / p.robot.m - inj[3], (terms.tau[1] - f_hat[1]) / p.robot.I - inj[4])
         return {
             "terms": terms, "inj": inj, "residual": xt, "residual_norm": math.sqrt(sum(a * a for a in xt)),
             "ec_hat": ec_hat, "ec": ec, "tau_mit": tau_mit, "tau_cmd": tau_cmd, "phi": phi,

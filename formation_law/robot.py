@@ -24,7 +24,12 @@ def sgn(x: float, p: RobotParams) -> float:
 
 def friction(v: float, w: float, p: RobotParams) -> tuple[float, float]:
     """Surface friction F(V) = [mu1 sgn(v) + mu2 v, mu3 sgn(w) + mu4 w] (Paper I, section 5)."""
-    return (p.mu1 * sgn(v, p) + p.mu2 * v, p.mu3 * sgn(w, p) + p.mu4 * w)
+    if p.exact_sign:  # sgn inlined (the hot loop calls this several times per step)
+        sv, sw = (v > 0.0) - (v < 0.0), (w > 0.0) - (w < 0.0)
+    else:
+        eps = p.sign_eps
+        sv, sw = math.tanh(v / eps), math.tanh(w / eps)
+    return (p.mu1 * sv + p.mu2 * v, p.mu3 * sw + p.mu4 * w)
 
 
 def acceleration(v: float, w: float, tau_v: float, tau_w: float, p: RobotParams) -> tuple[float, float]:
@@ -48,15 +53,14 @@ def plant_derivative(x, tau, p: RobotParams):
 
 
 def rk4(f, x, h: float, *args):
-    """One classical Runge-Kutta step of dx/dt = f(x, *args) over h (tuples of floats)."""
+    """One classical Runge-Kutta step of dx/dt = f(x, *args) over h (sequences of floats; the
+    result a tuple). The intermediate states are lists: f indexes or unpacks its state."""
+    hh, h6 = 0.5 * h, h / 6.0  # the factors of a + 0.5 h b and a + h / 6 (...), bit for bit
     k1 = f(x, *args)
-    x2 = tuple(a + 0.5 * h * b for a, b in zip(x, k1))
-    k2 = f(x2, *args)
-    x3 = tuple(a + 0.5 * h * b for a, b in zip(x, k2))
-    k3 = f(x3, *args)
-    x4 = tuple(a + h * b for a, b in zip(x, k3))
-    k4 = f(x4, *args)
-    return tuple(a + h / 6.0 * (b + 2.0 * c + 2.0 * e + g) for a, b, c, e, g in zip(x, k1, k2, k3, k4))
+    k2 = f([a + hh * b for a, b in zip(x, k1)], *args)
+    k3 = f([a + hh * b for a, b in zip(x, k2)], *args)
+    k4 = f([a + h * b for a, b in zip(x, k3)], *args)
+    return tuple([a + h6 * (b + 2.0 * c + 2.0 * e + g) for a, b, c, e, g in zip(x, k1, k2, k3, k4)])
 
 
 def wheeled_derivative(x, t_r: float, t_l: float, p: RobotParams, wheel_inertia: float = 0.0,

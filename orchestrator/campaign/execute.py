@@ -17,7 +17,6 @@ import json
 import logging
 import math
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -26,10 +25,10 @@ import numpy as np
 from cosim_core.errors import FormationError
 from orchestrator.campaign import scoring
 from orchestrator.campaign.cluster import CONNECT_TIMEOUT, connect
+from orchestrator.campaign.dispatch import IN_FLIGHT_PER_WORKER, BatchSizer, Progress
 from orchestrator.campaign.plan import ATTACK_AXES, AXES, Campaign, run_id
 
 logger = logging.getLogger(__name__)
-IN_FLIGHT_PER_WORKER = 4
 
 
 def _summary_rows(res, system, sc, c: Campaign):
@@ -186,33 +185,6 @@ def thresholds_record(c: Campaign, models: dict) -> dict:
     return out
 
 
-class Progress:
-    """count, rate and time left on stderr: one updating line on a terminal, else a line every
-    ``every`` seconds."""
-
-    def __init__(self, total: int, done: int, stream=None, every: float = 10.0):
-        self.total, self.done, self.new, self.t0 = total, done, 0, time.monotonic()
-        self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty()
-        self.every, self.last = every, 0.0
-
-    def update(self, n: int = 1, final: bool = False):
-        self.done += n
-        self.new += n
-        now = time.monotonic()
-        if not final and not self.tty and now - self.last < self.every:
-            return
-        self.last = now
-        rate = self.new / max(now - self.t0, 1e-9)
-        left = (self.total - self.done) / rate if rate > 0 else float("inf")
-        eta = "?" if not np.isfinite(left) else f"{int(left // 60)}:{int(left % 60):02d}"
-        width = 30
-        bar = "#" * int(width * self.done / max(self.total, 1))
-        line = f"[{bar:<{width}}] {self.done}/{self.total} runs, {rate:.2f} runs/s, {eta} left"
-        self.stream.write(("\r" + line + ("\n" if final else "")) if self.tty else line + "\n")
-        self.stream.flush()
-
-
 def _write(out: Path, rid: str, rows, series):
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -259,51 +231,72 @@ def _cut(models: dict, seconds: float, c: Campaign) -> dict:
     return {key: dataclasses.replace(m, mean=m.mean[:k], scale=m.scale[:k]) for key, m in models.items()}
 
 
-def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, timing: dict) -> tuple:
-    """Run ``runs`` on the cluster, writing each into ``out`` as it finishes: (ran, failed).
-    ``models``: per noise level the models that score the runs (None: calibration), sent with
-    each task cut to the run's own steps (scattered data dies with the worker that holds it).
-    ``timing`` sums the runs' stepping and task seconds."""
+def run_batch(c: Campaign, runs: list, fmu_dir, models: list) -> list:
+    """:func:`run_one` for each run of a batch (one task): [(rows, series, timing)]. A run that
+    raises what no run should (a bug) is that run's error row, not its batch's."""
+    out = []
+    for run, m in zip(runs, models):
+        t0 = time.perf_counter()
+        try:
+            out.append(run_one(c, run, fmu_dir, m))
+        except Exception as exc:
+            out.append(([{**row_head(run_id(c, run), run), "robot": None, "status": "error",
+                          "error": f"{type(exc).__name__}: {exc}"}], None,
+                        {"step_s": 0.0, "task_s": time.perf_counter() - t0}))
+    return out
+
+
+def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, timing: dict, sizer) -> tuple:
+    """Run ``runs`` on the cluster, writing each into ``out`` as its task finishes: (ran,
+    failed). Short runs go several to a task (:mod:`.dispatch`). ``models``: per noise level
+    the models that score the runs (None: calibration), sent with each task cut to the run's
+    own steps (scattered data dies with the worker that holds it). ``timing`` sums the runs'
+    stepping and task seconds and counts the tasks."""
     from distributed import as_completed
 
     prefix = "run" if models is not None else "calibration"
+    queue, left = iter(runs), [len(runs)]
+    pending, batch_of = as_completed(), {}
 
-    by_id = {run_id(c, r): r for r in runs}
-    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    queue = iter(runs)
-    pending = as_completed()
-
-    def submit(run):
-        m = None if models is None else _cut(models[run["noise"]], run["stop"] - min(arms(c.base).values()), c)
+    def submit():
+        batch = [r for r in (next(queue, None) for _ in range(sizer.size(left[0]))) if r is not None]
+        if not batch:
+            return
+        left[0] -= len(batch)
+        ms = [None if models is None else _cut(models[r["noise"]], r["stop"] - min(arms(c.base).values()), c)
+              for r in batch]
         # calibration and scored runs apart: a noise-free calibration run is the scored one's twin
-        pending.add(client.submit(run_one, c, run, fmu_dir, m, key=f"{prefix}-{run_id(c, run)}", retries=2))
+        key = f"{prefix}-{run_id(c, batch[0])}" + (f"+{len(batch) - 1}" if len(batch) > 1 else "")
+        fut = client.submit(run_batch, c, batch, fmu_dir, ms, key=key, retries=2)
+        batch_of[fut.key] = batch
+        pending.add(fut)
 
-    for run in (next(queue, None) for _ in range(IN_FLIGHT_PER_WORKER * n_workers)):
-        if run is not None:
-            submit(run)
+    for _ in range(IN_FLIGHT_PER_WORKER * sizer.workers):
+        submit()
     ran = failed = 0
     for fut in pending:
-        rid = fut.key[len(prefix) + 1:]
+        batch = batch_of.pop(fut.key)
         try:
-            rows, series, took = fut.result()
+            results = fut.result()
+        except Exception as exc:  # the task itself failed (its workers died, retries spent)
+            results = [([{**row_head(run_id(c, r), r), "robot": None, "status": "error",
+                          "error": f"{type(exc).__name__}: {exc}"}], None, {}) for r in batch]
+        fut.release()
+        timing["tasks"] = timing.get("tasks", 0) + 1
+        for run, (rows, series, took) in zip(batch, results):
             for k, v in took.items():
                 timing[k] = timing.get(k, 0.0) + v
-        except Exception as exc:  # the task itself failed (its workers died, retries spent)
-            rows, series = [{**row_head(rid, by_id[rid]), "robot": None, "status": "error",
-                             "error": f"{type(exc).__name__}: {exc}"}], None
-        _write(out, rid, rows, series)
-        fut.release()
-        ran += 1
-        failed += rows[0]["status"] != "ok"
-        if bar:
-            bar.update()
-        nxt = next(queue, None)
-        if nxt is not None:
-            submit(nxt)
+            _write(out, run_id(c, run), rows, series)
+            ran += 1
+            failed += rows[0]["status"] != "ok"
+            if bar:
+                bar.update()
+        sizer.observe([took["task_s"] for _, _, took in results if took])
+        submit()
     return ran, failed
 
 
-def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar, timing: dict) -> dict:
+def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar, timing: dict, sizer) -> dict:
     """The calibration runs (run where missing), then the models they give (thresholds.json)."""
     cal = out / "calibration"
     for d in ("table", "series"):
@@ -311,7 +304,7 @@ def _calibrated(client, c: Campaign, out: Path, fmu_dir: str, bar, timing: dict)
     done = finished(cal, retry_failed=True)
     todo = [r for r in c.calibration_runs if run_id(c, r) not in done]
     if todo:
-        _execute(client, c, todo, cal, fmu_dir, None, bar, timing)
+        _execute(client, c, todo, cal, fmu_dir, None, bar, timing, sizer)
     bad = [r for r in read_table(cal).to_pylist() if r["status"] != "ok"]
     if bad:
         raise FormationError(f"calibration run {bad[0]['run_id']} failed ({bad[0]['error']}): the thresholds "
@@ -348,10 +341,11 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
     if on_client is not None and client is not None:
         on_client(client)  # the command line prints the dashboard's link
     try:
-        models = _calibrated(client, c, out, fmu_dir, bar, timing)
+        sizer = BatchSizer(len(client.scheduler_info().get("workers", {}))) if client is not None else None
+        models = _calibrated(client, c, out, fmu_dir, bar, timing, sizer)
         rescored = rescore(c, out, models)
         if todo:
-            ran, failed = _execute(client, c, todo, out, fmu_dir, models, bar, timing)
+            ran, failed = _execute(client, c, todo, out, fmu_dir, models, bar, timing, sizer)
     finally:
         if client is not None:
             client.close()
@@ -379,4 +373,4 @@ def _cost(timing: dict) -> dict:
     stepping, the whole task in its worker, and their ratio (1.0: a run costs its steps)."""
     step, task = timing.get("step_s", 0.0), timing.get("task_s", 0.0)
     return {"stepping_s": round(step, 3), "task_s": round(task, 3),
-            "task_per_stepping": round(task / step, 3) if step > 0 else None}
+            "task_per_stepping": round(task / step, 3) if step > 0 else None, "tasks": timing.get("tasks", 0)}

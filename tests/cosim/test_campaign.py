@@ -15,6 +15,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from orchestrator.campaign import dispatch
 from orchestrator.campaign.execute import finished, read_table, run_campaign
 from orchestrator.campaign.plan import load_campaign
 from orchestrator.run.runner import run_scenario
@@ -91,13 +92,17 @@ def _stop(*procs):
             os.killpg(p.pid, signal.SIGKILL)
 
 
-def test_local_and_external_clusters_give_the_same_table_and_rows_equal_single_runs(fmu_dir, tmp_path):
+def test_local_and_external_clusters_give_the_same_table_and_rows_equal_single_runs(fmu_dir, tmp_path,
+                                                                                     monkeypatch):
     c = load_campaign(campaign_file(tmp_path))
     assert len(c.runs) == 3 * 1 + 3 * 3  # noise-free: one run per attack (the seed changes nothing)
+    monkeypatch.setattr(dispatch, "TASK_TARGET_S", 0.0)  # one run per task
     local = run_campaign(c, tmp_path / "local", workers=2, fmu_dir=fmu_dir, progress=False)
     assert local["in_table"] == 12 and local["rows"] == 36 and local["failed_now"] == 0
+    assert local["tasks"] == 12 + len(c.calibration_runs)
     t_local = read_table(tmp_path / "local")
-    # the same campaign on a cluster of separate processes: the same table
+    # the same campaign on a cluster of separate processes, its runs in batches: the same table
+    monkeypatch.setattr(dispatch, "TASK_TARGET_S", 1e6)  # as many as the runs left allow
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     addr, sched, workers = _cluster(2, env, tmp_path / "scheduler.json")
     try:  # the FMUs in a folder every worker reads (the recipe's shared --fmus)
@@ -106,6 +111,9 @@ def test_local_and_external_clusters_give_the_same_table_and_rows_equal_single_r
     finally:
         _stop(*workers, sched)
     assert ext["in_table"] == 12
+    # the calibration runs one per task (nothing measured yet); the 12 scored runs in 9 tasks
+    # (runs left // (2 x 2 workers): 3, 2, then one each)
+    assert ext["tasks"] == len(c.calibration_runs) + 9
     assert read_table(tmp_path / "ext").equals(t_local)
     for rid in finished(tmp_path / "local"):
         assert pq.read_table(tmp_path / "local" / "series" / f"{rid}.parquet").equals(
