@@ -137,13 +137,14 @@ def before_and_after(rev: str, rounds: int):
     tree = Path(tempfile.mkdtemp(prefix="bench_before_")) / "tree"
     subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev], check=True,
                    capture_output=True)
-    ratios = {"before": [], "after": []}
+    ratios, walls = {"before": [], "after": []}, {"before": [], "after": []}
     try:
         for _ in range(rounds):
             for which, where in (("before", tree), ("after", root)):
                 out = subprocess.run([sys.executable, "-c", _ONE, str(where)], check=True, capture_output=True,
                                      text=True, cwd=where).stdout.split()
                 ratios[which].append(float(out[0]) / float(out[1]))
+                walls[which].append((float(out[0]), float(out[1])))
     finally:
         subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
     b, a = float(np.median(ratios["before"])), float(np.median(ratios["after"]))
@@ -151,6 +152,14 @@ def before_and_after(rev: str, rounds: int):
           "alternated")
     print(f"   before {b:5.2f} (rounds {', '.join(f'{x:.2f}' for x in ratios['before'])}), after {a:5.2f} (rounds "
           f"{', '.join(f'{x:.2f}' for x in ratios['after'])}): after / before {a / b:5.3f}")
+    # the ratio's two terms apart: laws made faster lower its denominator too
+    med = {w: np.median(np.array(v), axis=0) for w, v in walls.items()}
+    per = {w: 1e6 * (c - d) / (13 * 15000) for w, (c, d) in med.items()}
+    for w in ("before", "after"):
+        print(f"   {w:6s}: co-simulated {med[w][0]:6.2f} s, direct {med[w][1]:6.2f} s, overhead per FMU and step "
+              f"{per[w]:5.1f} us (medians)")
+    print(f"   after / before: co-simulated {med['after'][0] / med['before'][0]:5.3f}, direct "
+          f"{med['after'][1] / med['before'][1]:5.3f}, overhead per FMU and step {per['after'] / per['before']:5.3f}")
     print()
 
 

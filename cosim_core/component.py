@@ -23,7 +23,7 @@ from .context import CONTEXT
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
 from .failure import parse_failure
 from .fmi_callbacks import LOGGER, _memory_callbacks, route
-from .fmi_io import groups
+from .fmi_io import groups, pointer_args, raw
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
 from .protocol import Component, SupportsStats  # noqa: F401 (re-exported)
 from .safezip import display, extracted_once
@@ -142,16 +142,14 @@ class LocalFMU(Component):
         # allocate and check per call); all-Real lists (this project's FMUs) take one call each
         dll, c = self.fmu.dll, self.fmu.component
         self._comp = c
-        # prototypes over the raw addresses, arrays passed by address (no per-argument type
-        # checks); a pythonfmu FMU takes the GIL in each call anyway, so its calls are made
+        # functions over the raw addresses, their arguments ctypes objects made once (fmi_io.raw:
+        # no conversion per call; doStep's times change each call: typed); a pythonfmu FMU takes the GIL in each call anyway, so its calls are made
         # without releasing it (PYFUNCTYPE: no release/re-acquire round per call); any other
         # FMU's calls release it, as fmpy's do, so other threads run while it computes
         proto = ctypes.PYFUNCTYPE if self._python_fmu() else ctypes.CFUNCTYPE
-        io = proto(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
         do = proto(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
-        self._raw_set, self._raw_get = io(addr(dll.fmi2SetReal)), io(addr(dll.fmi2GetReal))
-        self._raw_do = do(addr(dll.fmi2DoStep))
+        self._raw_set, self._raw_get = raw(dll, "fmi2SetReal", proto), raw(dll, "fmi2GetReal", proto)
+        self._raw_do = do(ctypes.cast(dll.fmi2DoStep, ctypes.c_void_p).value)
         self._n_in, self._n_out = len(self.in_vrs), len(self.out_vrs)
         self._in_vr = (ctypes.c_uint * max(1, self._n_in))(*self.in_vrs)
         self._in_val = (ctypes.c_double * max(1, self._n_in))()
@@ -165,9 +163,9 @@ class LocalFMU(Component):
         self._n_state = n_state
         self._st_val = (ctypes.c_double * max(1, n_state))()
         at = ctypes.addressof  # the arrays live as long as this component's I/O plan
-        self._a_in_vr, self._a_in_val, self._a_out_vr, self._a_out_val = (
-            at(self._in_vr), at(self._in_val), at(self._out_vr), at(self._out_val))
-        self._a_st_val = at(self._st_val)
+        self._args_in = pointer_args(c, at(self._in_vr), self._n_in, at(self._in_val))
+        self._args_out = pointer_args(c, at(self._out_vr), self._n_out, at(self._out_val))
+        self._args_st = pointer_args(c, at(self._out_vr), n_state, at(self._st_val))
         self._ranges = {}  # (first, end) -> the arrays of get_range
         self._some = {}  # input positions -> [values last set, the one Real group or None, groups]
         self._last_in = None  # the input values last set: setting them again is skipped
@@ -226,7 +224,7 @@ class LocalFMU(Component):
         if self._real_in:
             if self._n_in:
                 self._in_val[: self._n_in] = values
-                status = self._raw_set(self._comp, self._a_in_vr, self._n_in, self._a_in_val)
+                status = self._raw_set(*self._args_in)
                 if status or self.errors:
                     self._status("setReal", status)
             self._last_in = values
@@ -296,7 +294,7 @@ class LocalFMU(Component):
     def get_state_outputs(self):
         """The leading outputs that depend on the state only."""
         n = self._n_state
-        status = self._raw_get(self._comp, self._a_out_vr, n, self._a_st_val)
+        status = self._raw_get(*self._args_st)
         if status or self.errors:
             self._status("output evaluation", status)
         return self._st_val[:n]
@@ -307,9 +305,10 @@ class LocalFMU(Component):
         if plan is None:
             vr = (ctypes.c_uint * (b - a))(*self.out_vrs[a:b])
             val = (ctypes.c_double * (b - a))()
-            plan = self._ranges[(a, b)] = (ctypes.addressof(vr), ctypes.addressof(val), b - a, val, vr)
-        a_vr, a_val, n, val, _ = plan
-        status = self._raw_get(self._comp, a_vr, n, a_val)
+            plan = self._ranges[(a, b)] = (pointer_args(self._comp, ctypes.addressof(vr), b - a,
+                                                        ctypes.addressof(val)), b - a, val, vr)
+        args, n, val, _ = plan
+        status = self._raw_get(*args)
         if status or self.errors:
             self._status("output evaluation", status)
         return val[:n]
@@ -318,7 +317,7 @@ class LocalFMU(Component):
         if self._real_out:
             if not self._n_out:
                 return []
-            status = self._raw_get(self._comp, self._a_out_vr, self._n_out, self._a_out_val)
+            status = self._raw_get(*self._args_out)
             if status or self.errors:
                 self._status("output evaluation", status)
             return self._out_val[: self._n_out]

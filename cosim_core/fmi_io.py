@@ -15,6 +15,18 @@ TO_C = {"Real": float, "Integer": int, "Boolean": lambda v: 1 if v else 0,
          "String": lambda v: str(v).encode("utf-8")}
 
 
+def raw(dll, name: str, proto=ctypes.CFUNCTYPE):
+    """The C function ``name`` of an FMU's library, called with ctypes objects made once
+    (:func:`pointer_args`): no argument types, so no conversion of Python values per call
+    (measured: 1.62 us against 1.87 us per fmi2GetReal of a pythonfmu FMU); returns an int."""
+    return proto(ctypes.c_int)(ctypes.cast(getattr(dll, name), ctypes.c_void_p).value)
+
+
+def pointer_args(comp, vr_address: int, n: int, val_address: int) -> tuple:
+    """The arguments of fmi2Get/Set<Type>(component, vr[], nvr, value[]) as ctypes objects."""
+    return (ctypes.c_void_p(comp), ctypes.c_void_p(vr_address), ctypes.c_size_t(n), ctypes.c_void_p(val_address))
+
+
 class Group:
     """Variables of one FMI type exchanged in one fmi2Get/fmi2Set call: value references and
     a value array allocated once, and the positions of the variables in the exchanged list.
@@ -26,10 +38,8 @@ class Group:
         self.kind, self.positions, self.n = kind, positions, len(vrs)
         self.vr = (ctypes.c_uint * self.n)(*vrs)
         self.val = (CTYPES[kind] * self.n)()
-        fn = getattr(dll, f"fmi2{direction}{kind}")
-        self.fn = proto(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t,
-                        ctypes.c_void_p)(ctypes.cast(fn, ctypes.c_void_p).value)
-        self.args = (comp, ctypes.addressof(self.vr), self.n, ctypes.addressof(self.val))
+        self.fn = raw(dll, f"fmi2{direction}{kind}", proto)
+        self.args = pointer_args(comp, ctypes.addressof(self.vr), self.n, ctypes.addressof(self.val))
         self.comp = comp
         self.to_c, self.from_c = TO_C[kind], FROM_C[kind]
         self.in_order = positions == list(range(len(positions)))  # the group is the whole list
