@@ -21,9 +21,9 @@ from fmpy.logging import addLoggerProxy
 
 from .context import CONTEXT
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
-from .failure import parse_failure
 from .fmi_callbacks import LOGGER, _memory_callbacks, route
 from .fmi_io import groups, pointer_args, raw
+from .fmu_log import FMULog
 from .model import TYPES, VarInfo, describe_fmu, fmi_type  # noqa: F401 (VarInfo, describe_fmu: re-exported)
 from .protocol import Component, SupportsStats  # noqa: F401 (re-exported)
 from .safezip import display, extracted_once
@@ -31,7 +31,7 @@ from .safezip import display, extracted_once
 logger = logging.getLogger(__name__)
 
 
-class LocalFMU(Component):
+class LocalFMU(FMULog, Component):
     """A co-simulation FMU run in this process through fmpy's FMU2Slave."""
 
     typed = True  # every FMI type crosses set_inputs/get_outputs (remote components: Real only)
@@ -43,49 +43,12 @@ class LocalFMU(Component):
         self.md, self.variables = describe_fmu(self.path)
         if self.md.coSimulation is None:
             raise SystemDescriptionError(f"{display(self.path)}: not a co-simulation FMU")
-        self.fmu = None
+        self.fmu, self._kept = None, False  # _kept: terminated, kept for a reset (terminate(keep=True))
         self._comp, self._n_in, self._n_out = None, 0, 0
         self._raw_set = self._raw_get = self._raw_do = self._refuse
         self.messages: list[str] = []
         self.errors: list[str] = []
         self.t = 0.0
-
-    def _logger(self, env, instance, status, category, message):
-        # fmpy's native proxy (addLoggerProxy) has formatted the printf-style message already
-        text = message.decode("utf-8", "replace") if message else ""
-        self.messages.append(text)
-        del self.messages[:-50]
-        if status >= 3:  # fmi2Error, fmi2Fatal: the detail of the failure the call reports
-            self.errors.append(text)
-            del self.errors[:-20]
-            logger.debug("%s: %s", self.name, text)
-
-    def _interrupt_in_log(self):
-        """An interrupt the FMU's Python code caught (it may not cross into pythonfmu) is raised
-        again here, in the host, as the interrupt it was."""
-        for text in self.errors:
-            failure = parse_failure(text)
-            for exc in (KeyboardInterrupt, SystemExit):
-                if failure and failure["error"] == exc.__name__:
-                    self.errors.clear()
-                    raise exc()
-
-    def _check(self, what: str):
-        self._interrupt_in_log()
-        if self.errors:
-            detail = self.errors[-1].strip()
-            self.errors.clear()
-            raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0] if detail else 'error'}",
-                                 detail)
-
-    def _fail(self, what: str, exc: Exception):
-        # the FMU's own last message names instance, time and Python error on its first line;
-        # the traceback that follows goes to the log and the exception's ``detail``
-        self._interrupt_in_log()
-        ours = [m for m in self.errors or self.messages if parse_failure(m)]
-        detail = (ours or self.errors or self.messages or [str(exc)])[-1].strip() or str(exc)
-        logger.debug("%s: %s failed:\n%s", self.name, what, detail)
-        raise ComponentError(self.name, self.t, f"{what}: {detail.splitlines()[0]}", detail) from exc
 
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
         self.t = start_time
@@ -94,6 +57,9 @@ class LocalFMU(Component):
             raise SystemDescriptionError(
                 f"component '{self.name}': no variable named {unknown[0]!r} in {Path(self.path).name} "
                 f"(parameters: {', '.join(n for n, v in self.variables.items() if v.causality == 'parameter')})")
+        if self._kept and self._reset(start_time, stop_time, parameters):
+            self._prepare_io(inputs, outputs)
+            return
         self.callbacks = fmi2CallbackFunctions()
         # the process keeps the callbacks (context.py) until the instance is freed; the logger reaches
         # it through a weak reference, so a run's components are freed with the run (a bound
@@ -143,9 +109,10 @@ class LocalFMU(Component):
         dll, c = self.fmu.dll, self.fmu.component
         self._comp = c
         # functions over the raw addresses, their arguments ctypes objects made once (fmi_io.raw:
-        # no conversion per call; doStep's times change each call: typed); a pythonfmu FMU takes the GIL in each call anyway, so its calls are made
-        # without releasing it (PYFUNCTYPE: no release/re-acquire round per call); any other
-        # FMU's calls release it, as fmpy's do, so other threads run while it computes
+        # no conversion per call; doStep's times change each call: typed); a pythonfmu FMU takes
+        # the GIL in each call anyway, so its calls are made without releasing it (PYFUNCTYPE: no
+        # release/re-acquire round per call); any other FMU's calls release it, as fmpy's do, so
+        # other threads run while it computes
         proto = ctypes.PYFUNCTYPE if self._python_fmu() else ctypes.CFUNCTYPE
         do = proto(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
         self._raw_set, self._raw_get = raw(dll, "fmi2SetReal", proto), raw(dll, "fmi2GetReal", proto)
@@ -192,22 +159,6 @@ class LocalFMU(Component):
                 self.fmu.setBoolean([v.vr], [bool(value)])
             else:
                 self.fmu.setString([v.vr], [str(value)])
-
-    def _slave_failed(self) -> bool:
-        """The status decides (FMI 2.0): a call that returned fmi2OK/fmi2Warning succeeded, even
-        if the FMU logged an error-level line. One exception: this project's slaves, which can
-        only return a status from doStep (pythonfmu answers fmi2OK for every other call whose
-        Python code returns), log their failures as "<Model> instance '<name>' failed in ...";
-        such a line is the failure of the call that logged it."""
-        if any(parse_failure(m) for m in self.errors):
-            return True
-        self.errors.clear()
-        return False
-
-    def _status(self, what: str, status: int):
-        if status > 1 or (self.errors and self._slave_failed()):  # fmi2Discard, fmi2Error, fmi2Fatal
-            self._check(what)
-            raise ComponentError(self.name, self.t, f"{what} returned status {status}")
 
     def set_inputs(self, values, which=None):
         """Set the inputs (``values`` in the order of ``inputs``), or with ``which`` (a tuple of
@@ -386,13 +337,37 @@ class LocalFMU(Component):
             if live[i] is callbacks:
                 del live[i]
 
-    def terminate(self):
+    def terminate(self, keep: bool = False):
+        """fmi2Terminate, then fmi2FreeInstance; with ``keep`` the instance is kept for the next
+        :meth:`setup`, which resets it (fmi2Reset) instead of instantiating anew."""
+        self._kept = False
         if self.fmu is not None and self.fmu.component is not None:
             try:
                 self.fmu.terminate()
+                self._kept = keep
             except Exception:  # an instance that failed may refuse; nothing left to save
                 logger.debug("terminate %s failed", self.name, exc_info=True)
+        if not self._kept:
+            self._free()
+
+    def _reset(self, start_time, stop_time, parameters) -> bool:
+        """A kept instance reset and initialised with ``parameters`` (FMI 2.0: fmi2Reset from the
+        terminated state); False, the instance freed, if it refuses (a fresh one is made)."""
+        self._kept = False
+        self.errors.clear()
+        try:
+            self.fmu.reset()  # pythonfmu: a new slave object of the model's class, as instantiate makes
+            self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+            self.fmu.enterInitializationMode()
+            self._apply(parameters)
+            self.fmu.exitInitializationMode()
+            if not (self.errors and self._slave_failed()):
+                return True
+        except Exception:
+            logger.debug("reset %s failed", self.name, exc_info=True)
         self._free()
+        self.errors.clear()
+        return False
 
     def __del__(self):
         try:

@@ -308,7 +308,13 @@ class Master:
                 error = error or RunInterrupted("run stopped by the user")
         return stats, error
 
-    def terminate(self):
+    def terminate(self, keep: bool = False):
+        """Terminate every component; with ``keep`` local FMUs keep their instances for the
+        next :meth:`setup` (fmi2Reset: see :class:`~.component.LocalFMU`)."""
+        if keep:
+            for c in self.comps:
+                c.terminate(keep=True)
+            return
         terminate_all(self.comps)
 
 

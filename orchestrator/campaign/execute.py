@@ -114,6 +114,17 @@ def rescore(c: Campaign, out: Path, models: dict) -> int:
     return n
 
 
+_KEPT: list = []  # the worker process's KeptMasters, made at its first run
+
+
+def _worker_kept():
+    if not _KEPT:
+        from orchestrator.run.build import KeptMasters
+
+        _KEPT.append(KeptMasters())
+    return _KEPT[0]
+
+
 def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
     """(rows, series, timing) of one run, in a worker: never raises for the run's own failure;
     ``timing``: the seconds of its stepping and of the whole task in the worker.
@@ -128,7 +139,9 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
         fmu_dir = ensure_fmus(fmu_dir if fmu_dir and Path(fmu_dir).is_dir() else None)
         sc = c.scenario(run)
         sc = sc.replace(run={"record_interval": sc.run.step, "record": "detectors"})
-        oc = run_in_memory(sc, fmu_dir, summarize=False)  # in memory: no disk in a worker's hot path
+        # in memory (no disk in a worker's hot path); this project's FMUs (not an SSP system's)
+        # on the instances of the worker's previous run, reset
+        oc = run_in_memory(sc, fmu_dir, summarize=False, kept=_worker_kept() if sc.system is None else None)
         if oc.error is not None:
             raise oc.error
         res = oc.result

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 from pathlib import Path
 
 from cosim_core import checks, planner
@@ -214,10 +215,40 @@ def _master(system, components, processes: int, kw: dict):
         raise
 
 
-def build_run(sc: Scenario, fmu_dir=None, portable: bool | None = None, components=None):
+class KeptMasters:
+    """Masters whose FMU instances a process keeps between runs (a campaign worker): the next
+    run of a system of the same shape (components, FMU files, connections, window, recording;
+    parameters may differ) takes the master, its built schedule, and its instances, which
+    are reset (fmi2Reset) rather than instantiated. One shape is kept: the last."""
+
+    def __init__(self):
+        self._lock, self._kept = threading.Lock(), {}
+
+    @staticmethod
+    def shape(system, kw: dict) -> str:
+        return repr(([(n, c.source, c.remote) for n, c in system.components.items()],
+                     [(c.src, c.dst, c.transform) for c in system.connections], sorted(kw.items())))
+
+    def take(self, key: str):
+        with self._lock:
+            master = self._kept.pop(key, None)
+            others, self._kept = list(self._kept.values()), {}
+        terminate_all([c for m in others for c in m.comps])
+        return master
+
+    def give(self, key: str, master) -> None:
+        master.terminate(keep=True)
+        with self._lock:
+            old, self._kept = list(self._kept.values()), {key: master}
+        terminate_all([c for m in old for c in m.comps])
+
+
+def build_run(sc: Scenario, fmu_dir=None, portable: bool | None = None, components=None,
+              kept: KeptMasters | None = None):
     """(system, experiment, profile, window, master) of one run: the FMUs built if needed, the
     system prepared, its window, and its master (``components``: instances to run instead of
-    the system's own; ``[run] processes`` > 1: a partitioned master)."""
+    the system's own; ``[run] processes`` > 1: a partitioned master). With ``kept``, a kept
+    master of the same shape is taken (``master.shape`` says the key it goes back under)."""
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
     system, experiment, profile = prepare(sc, fmu_dir, portable)
     run, window = sc.run, run_window(sc, system, experiment, profile)
@@ -226,4 +257,12 @@ def build_run(sc: Scenario, fmu_dir=None, portable: bool | None = None, componen
     logger.info("%s: %d components, %d connections (%s profile); t = %g .. %g s, step %g s, %d process(es)", sc.name,
                 len(system.components), len(system.connections), profile.name, window["start"], window["stop"],
                 window["step"], run.processes)
-    return system, experiment, profile, window, _master(system, components, run.processes, kw)
+    local = components is None and run.processes == 1 and not any(c.remote for c in system.components.values())
+    if kept is None or not local:
+        return system, experiment, profile, window, _master(system, components, run.processes, kw)
+    key = KeptMasters.shape(system, kw)
+    master = kept.take(key)
+    if master is None:
+        master = _master(system, None, 1, kw)
+    master.system, master.shape = system, key  # the parameters of this run (setup reads them)
+    return system, experiment, profile, window, master

@@ -63,12 +63,16 @@ def _figures(res, system, profile, sc, meta, summary, folder) -> list:
         return []
 
 
-def _cosimulate(master, progress, observers=(), sink=None) -> Result:
-    """Set up, run (the rows to ``sink`` as they come, if any), close the sink, terminate."""
+def _cosimulate(master, progress, observers=(), sink=None, kept=None) -> Result:
+    """Set up, run (the rows to ``sink`` as they come, if any), close the sink, terminate;
+    with ``kept`` (:class:`~.build.KeptMasters`) a run that ended well leaves its master and
+    instances there for the next run of the same shape."""
+    res = None
     try:
         try:
             master.setup()
-            return master.run(progress, sink=sink, observers=observers)
+            res = master.run(progress, sink=sink, observers=observers)
+            return res
         except (SystemDescriptionError, ScenarioError):
             raise  # bad input (an FMU that does not load, a parameter it lacks): not a run
         except FormationError as exc:  # failed or stopped during setup: nothing computed
@@ -78,7 +82,10 @@ def _cosimulate(master, progress, observers=(), sink=None) -> Result:
             if sink is not None:
                 sink.close()  # the results first: a terminate may wait on a link that is gone
         finally:
-            master.terminate()
+            if kept is not None and res is not None and res.error is None and getattr(master, "shape", None):
+                kept.give(master.shape, master)
+            else:
+                master.terminate()
 
 
 def _run_into(master, stage: Path, progress, observers=()) -> Result:
@@ -88,12 +95,13 @@ def _run_into(master, stage: Path, progress, observers=()) -> Result:
 
 
 def run_in_memory(sc: Scenario, fmu_dir=None, progress=None, components=None, portable: bool | None = None,
-                  observers=(), summarize: bool = True) -> Outcome:
+                  observers=(), summarize: bool = True, kept=None) -> Outcome:
     """Run one scenario with nothing written to disk: the results and (unless ``summarize`` is
     false) the summary in the returned :class:`Outcome` (``out_dir`` None). Failures and
-    interrupts as :func:`run`."""
-    system, _, profile, _, master = build_run(sc, fmu_dir, portable, components)
-    res = _cosimulate(master, progress, observers)
+    interrupts as :func:`run`. ``kept`` (:class:`~.build.KeptMasters`): the FMU instances of
+    the previous run of a system of the same shape are reset and reused, and this run's kept."""
+    system, _, profile, _, master = build_run(sc, fmu_dir, portable, components, kept)
+    res = _cosimulate(master, progress, observers, kept=kept)
     if isinstance(res.error, ResultsError):
         raise res.error
     summary = summary_of(res, system, profile, sc) if summarize else None
