@@ -340,7 +340,10 @@ class LocalFMU(FMULog, Component):
     def terminate(self, keep: bool = False):
         """fmi2Terminate, then fmi2FreeInstance; with ``keep`` the instance is kept for the next
         :meth:`setup`, which resets it (fmi2Reset) instead of instantiating anew."""
-        self._kept = False
+        if self._kept:  # terminated already (kept for a reset): freed, not terminated again
+            self._kept = False
+            self._free()
+            return
         if self.fmu is not None and self.fmu.component is not None:
             try:
                 self.fmu.terminate()
@@ -355,6 +358,7 @@ class LocalFMU(FMULog, Component):
         terminated state); False, the instance freed, if it refuses (a fresh one is made)."""
         self._kept = False
         self.errors.clear()
+        self.messages.clear()  # a failure's detail quotes this run's messages, never the last run's
         try:
             self.fmu.reset()  # pythonfmu: a new slave object of the model's class, as instantiate makes
             self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
@@ -365,6 +369,7 @@ class LocalFMU(FMULog, Component):
                 return True
         except Exception:
             logger.debug("reset %s failed", self.name, exc_info=True)
+        self._interrupt_in_log()  # an interrupt the FMU caught is raised again, as on a fresh instance
         self._free()
         self.errors.clear()
         return False

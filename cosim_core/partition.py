@@ -366,7 +366,9 @@ class PartitionedMaster:
                         progress(int(round((rows[-1, 0] - self.kw["start"]) / self.kw["step_size"])), self.n_steps)
         for p in self.procs:
             p.join(timeout=10)
-        data = np.concatenate(merged).astype(float) if merged else np.zeros((0, len(self.columns)))
+        text = any(ty == "String" for ty in self.column_types)  # object rows, as Recorder.data gives them
+        data = np.concatenate(merged).astype(object if text else float) if merged else \
+            np.zeros((0, len(self.columns)), dtype=object if text else float)
         return Result(self.columns, data, error, _time.perf_counter() - wall, steps, stats, self.column_types,
                       self.column_units)
 

@@ -119,9 +119,12 @@ _KEPT: list = []  # the worker process's KeptMasters, made at its first run
 
 def _worker_kept():
     if not _KEPT:
+        import atexit
+
         from orchestrator.run.build import KeptMasters
 
         _KEPT.append(KeptMasters())
+        atexit.register(_KEPT[0].clear)  # registered after cosim_core.context's: runs before it
     return _KEPT[0]
 
 
@@ -271,11 +274,12 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, ti
     queue, left = iter(runs), [len(runs)]
     pending, batch_of = as_completed(), {}
 
-    def submit():
-        batch = [r for r in (next(queue, None) for _ in range(sizer.size(left[0]))) if r is not None]
+    def submit(batch=None):
+        if batch is None:
+            batch = [r for r in (next(queue, None) for _ in range(sizer.size(left[0]))) if r is not None]
+            left[0] -= len(batch)
         if not batch:
             return
-        left[0] -= len(batch)
         ms = [None if models is None else _cut(models[r["noise"]], r["stop"] - min(arms(c.base).values()), c)
               for r in batch]
         # calibration and scored runs apart: a noise-free calibration run is the scored one's twin
@@ -292,6 +296,11 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, ti
         try:
             results = fut.result()
         except Exception as exc:  # the task itself failed (its workers died, retries spent)
+            fut.release()
+            if len(batch) > 1:  # one run may have killed them: each run again in a task of its own
+                for r in batch:
+                    submit([r])
+                continue
             results = [([{**row_head(run_id(c, r), r), "robot": None, "status": "error",
                           "error": f"{type(exc).__name__}: {exc}"}], None, {}) for r in batch]
         fut.release()
@@ -304,7 +313,7 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, ti
             failed += rows[0]["status"] != "ok"
             if bar:
                 bar.update()
-        sizer.observe([took["task_s"] for _, _, took in results if took])
+        sizer.observe([took["task_s"] for rows, _, took in results if took and rows[0]["status"] == "ok"])
         submit()
     return ran, failed
 

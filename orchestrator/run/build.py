@@ -226,8 +226,20 @@ class KeptMasters:
 
     @staticmethod
     def shape(system, kw: dict) -> str:
-        return repr(([(n, c.source, c.remote) for n, c in system.components.items()],
+        def version(path):  # an FMU rebuilt in place is another FMU
+            try:
+                st = os.stat(path)
+                return st.st_size, st.st_mtime_ns
+            except OSError:
+                return None
+        return repr(([(n, c.source, version(c.source), c.remote) for n, c in system.components.items()],
                      [(c.src, c.dst, c.transform) for c in system.connections], sorted(kw.items())))
+
+    def clear(self) -> None:
+        """Free every kept instance (at the process's exit: before the extraction folders go)."""
+        with self._lock:
+            old, self._kept = list(self._kept.values()), {}
+        terminate_all([c for m in old for c in m.comps])
 
     def take(self, key: str):
         with self._lock:
