@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim_core.errors import FormationError
+from cosim_core.errors import FormationError, RunInterrupted
 from orchestrator.campaign import scoring
 from orchestrator.campaign.cluster import CONNECT_TIMEOUT, connect
 from orchestrator.campaign.dispatch import IN_FLIGHT_PER_WORKER, BatchSizer, Progress
@@ -294,7 +294,9 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, ti
     for fut in pending:
         batch = batch_of.pop(fut.key)
         try:
-            results = fut.result()
+            results = fut.result()  # the results cross from the worker here: a Ctrl-C may land in it
+        except RunInterrupted:
+            raise  # the user's interrupt, never a failed task (it would be retried and swallowed)
         except Exception as exc:  # the task itself failed (its workers died, retries spent)
             fut.release()
             if len(batch) > 1:  # one run may have killed them: each run again in a task of its own
