@@ -26,8 +26,8 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from . import envfind
-from .native import build_loader, check_portable, patch_linux_library, real_name
+from . import envfind, wrapper
+from .native import build_loader, check_portable, real_name
 
 logger = logging.getLogger(__name__)
 
@@ -92,7 +92,8 @@ def _sources():
     """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
     files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / f for f in BUNDLED] + [FMUS_DIR / "envfind.py", FAILURE]
     files += sorted((FMUS_DIR / "sources").glob("*.py"))
-    return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py", FMUS_DIR / "loader.c"]
+    files += sorted(p for p in (FMUS_DIR / "pythonfmu_export" / "src").rglob("*") if p.is_file())
+    return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py", FMUS_DIR / "loader.c", FMUS_DIR / "wrapper.py"]
 
 
 def core_hash() -> str:
@@ -101,6 +102,7 @@ def core_hash() -> str:
     for f in _sources():
         h.update(f.relative_to(ROOT).as_posix().encode())
         h.update(f.read_bytes())
+    h.update(wrapper.kind().encode())  # pythonfmu's library compiled here or the wheel's (fmus/wrapper.py)
     return h.hexdigest()[:10]
 
 
@@ -186,7 +188,7 @@ def _rezip(src: Path, dest: Path, model: str, digest: str, record_env: bool) -> 
     entries["modelDescription.xml"] = _complete_model_description(entries["modelDescription.xml"], model, digest)
     for name in list(entries):
         if name.startswith("binaries/linux64/") and name.endswith(".so"):
-            fixed = patch_linux_library(entries[name], f"{model}.fmu/{name}")
+            fixed = wrapper.library(entries[name], f"{model}.fmu/{name}")
             check_portable(fixed, f"{model}.fmu/{name}")
             if os.environ.get("FORMATION_NO_LIBPYTHON") == "1":
                 entries[name] = fixed

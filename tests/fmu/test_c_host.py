@@ -19,7 +19,8 @@ import pytest
 from cosim_core.component import describe_fmu
 from cosim_core.safezip import extract
 from fmus.build import MODELS, build_fmus
-from fmus.native import is_patched, real_name, recorded_paths
+from fmus.native import real_name, recorded_paths
+from fmus.wrapper import has_exit_fix
 from tests.helpers import valgrind_errors
 
 HERE = Path(__file__).parent / "c_host"
@@ -66,7 +67,7 @@ def unpacked(fmu_dir, model, tmp_path):
     d = extract(fmu_dir / f"{model}.fmu", tmp_path / model, what="FMU")
     md, variables = describe_fmu(fmu_dir / f"{model}.fmu")
     so = d / "binaries" / "linux64" / f"{model}.so"
-    assert is_patched((so.parent / real_name(model)).read_bytes())
+    assert has_exit_fix((so.parent / real_name(model)).read_bytes())
     vin, vout = SIGNALS[model]
     return so, d / "resources", md.guid, str(variables[vin].vr) if vin else "-", str(variables[vout].vr)
 

@@ -1,0 +1,189 @@
+"""pythonfmu's native library, compiled here from its published C++ sources with checked fixes.
+
+pythonfmu 0.7.0's wheel ships its FMI 2.0 export library as a binary only. Its sources are kept
+unchanged in ``fmus/pythonfmu_export`` (origin, commit and license in ``ORIGIN.md`` there). The
+build checks their digest, applies the fixes below to a copy (each one a replacement that must
+match exactly the stated number of times), and compiles that copy into the library every FMU
+ships as ``binaries/linux64/<Model>_pythonfmu.so``, behind the loader of :mod:`fmus.native`.
+
+The fixes:
+
+1. **exit time** (the defect :mod:`fmus.native` describes): ``finalizePythonInterpreter``
+   returns at once. The static ``pyState``'s own destructor already releases the interpreter
+   guard; the ELF destructor's second release was a use after free.
+2. **the cost of a call.** Every fmi2 call of the published library looks its Python method up
+   by a C string (decoded and hashed at each call), builds each value reference and value with
+   ``Py_BuildValue`` (a format string parsed per item) and builds three attribute names to read
+   an empty log queue. Here method names are interned once, values are made with
+   ``PyLong_FromUnsignedLong`` / ``PyFloat_FromDouble``, and an empty log queue returns at once.
+   Which Python methods are called, with which arguments, in which order, is unchanged.
+3. **a reference leak**: ``fmi2SetFMUstate`` dropped the result of ``_set_fmu_state`` without
+   releasing it.
+
+The library is compiled against Python's limited API of 3.11 (``Py_LIMITED_API``), so it runs
+in any Python from 3.11 on, as the published binary does. It needs a C++17 compiler and the
+building Python's headers; without them (or with ``FORMATION_PYTHONFMU_WRAPPER=shipped``) the
+build ships pythonfmu's binary with fix 1 applied to its bytes (:func:`fmus.native.patch_linux_library`).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sysconfig
+import tempfile
+from pathlib import Path
+
+from fmus.native import NativePatchError, check_portable, patch_linux_library
+
+SOURCES = Path(__file__).resolve().parent / "pythonfmu_export"
+# SHA-256 over (relative path, content) of every file under SOURCES/src, in sorted order
+SOURCES_SHA256 = "6de4d96458fb3a7bb63aba8977a0f2cd7717f1b926176a1110a666b77851e602"
+LIMITED_API = "0x030B0000"
+ENV = "FORMATION_PYTHONFMU_WRAPPER"  # "source" (the default where it can be compiled) or "shipped"
+
+_HELPERS = r'''using namespace pythonfmu;
+
+// formation-cosim fix 2 (fmus/wrapper.py): a method name made once per call site, interned
+#define PYFMU_NAME(s) ([]() { static PyObject* const name_ = PyUnicode_InternFromString(s); return name_; }())
+
+namespace
+{
+PyObject* pyfmu_call_dd(PyObject* self, PyObject* name, double a, double b)
+{
+    PyObject* x = PyFloat_FromDouble(a);
+    PyObject* y = PyFloat_FromDouble(b);
+    PyObject* r = (x != nullptr && y != nullptr) ? PyObject_CallMethodObjArgs(self, name, x, y, nullptr) : nullptr;
+    Py_XDECREF(x);
+    Py_XDECREF(y);
+    return r;
+}
+} // namespace
+'''
+
+# (file, pattern, replacement, times it must match, regex?)
+FIXES = [
+    # 1. exit time
+    ("PySlaveInstance.cpp", "void finalizePythonInterpreter()\n{\n    pyState = nullptr;\n}",
+     "void finalizePythonInterpreter()\n{\n    // formation-cosim fix 1 (fmus/wrapper.py): the static's destructor "
+     "releases it\n}", 1, False),
+    # 2. the cost of a call
+    ("PySlaveInstance.cpp", "using namespace pythonfmu;\n", _HELPERS, 1, False),
+    ("PySlaveInstance.cpp", r'PyObject_CallMethod\(pInstance_, "(\w+)", nullptr\)',
+     r'PyObject_CallMethodObjArgs(pInstance_, PYFMU_NAME("\1"), nullptr)', 5, True),
+    ("PySlaveInstance.cpp", r'PyObject_CallMethod\(pInstance_, "(\w+)", "O", (\w+)\)',
+     r'PyObject_CallMethodObjArgs(pInstance_, PYFMU_NAME("\1"), \2, nullptr)', 4, True),
+    ("PySlaveInstance.cpp", r'PyObject_CallMethod\(pInstance_, "(\w+)", "\((?:OO|O)\)", (\w+)(?:, (\w+))?\)',
+     lambda m: f'PyObject_CallMethodObjArgs(pInstance_, PYFMU_NAME("{m[1]}"), {m[2]}, '
+               f'{m[3] + ", " if m[3] else ""}nullptr)', 5, True),
+    ("PySlaveInstance.cpp", 'PyObject_CallMethod(pInstance_, "do_step", "(dd)", currentTime, stepSize)',
+     'pyfmu_call_dd(pInstance_, PYFMU_NAME("do_step"), currentTime, stepSize)', 1, False),
+    ("PySlaveInstance.cpp", 'Py_BuildValue("i", vr[i])', "PyLong_FromUnsignedLong(vr[i])", 8, False),
+    ("PySlaveInstance.cpp", 'Py_BuildValue("d", values[i])', "PyFloat_FromDouble(values[i])", 1, False),
+    ("PySlaveInstance.cpp", 'Py_BuildValue("i", values[i])', "PyLong_FromLong(values[i])", 1, False),
+    ("PySlaveInstance.cpp", '        clearLogStrBuffer();\n\n        PyObject* msgField',
+     "        clearLogStrBuffer();\n"
+     "        if (pMessages_ == nullptr || !PyList_Check(pMessages_) || PyList_Size(pMessages_) == 0) {\n"
+     "            return; // formation-cosim fix 2: nothing to relay\n"
+     "        }\n\n        PyObject* msgField", 1, False),
+    # 3. the leak
+    ("PySlaveInstance.cpp",
+     '[_set_fmu_state] PyObject_CallMethod", gilState);\n            }\n            clearLogBuffer();',
+     '[_set_fmu_state] PyObject_CallMethod", gilState);\n            }\n'
+     '            Py_DECREF(f); // formation-cosim fix 3\n            clearLogBuffer();', 1, False),
+]
+
+
+def sources_digest(root: Path = SOURCES) -> str:
+    h = hashlib.sha256()
+    for f in sorted(p for p in (root / "src").rglob("*") if p.is_file()):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
+def patched_sources(root: Path = SOURCES) -> dict[str, str]:
+    """Relative path -> text of the sources with the fixes applied, each checked."""
+    digest = sources_digest(root)
+    if digest != SOURCES_SHA256:
+        raise NativePatchError(f"{root}: the sources' SHA-256 {digest} is not that of pythonfmu 0.7.0's export "
+                               f"library ({SOURCES_SHA256}), on which fmus/wrapper.py's fixes were established")
+    files = {f.relative_to(root).as_posix(): f.read_bytes().decode("latin-1") for f in sorted((root / "src").rglob("*"))
+             if f.is_file()}  # latin-1: every byte kept (a header has a \xa9)
+    for name, pattern, repl, times, regex in FIXES:
+        key = f"src/pythonfmu/{name}"
+        text = files[key]
+        found = len(re.findall(pattern, text)) if regex else text.count(pattern)
+        if found != times:
+            raise NativePatchError(f"{key}: a fix of fmus/wrapper.py matches {found} times, expected {times}: "
+                                   f"{pattern if isinstance(pattern, str) else ''!r:.80}")
+        files[key] = re.sub(pattern, repl, text) if regex else text.replace(pattern, repl)
+    return files
+
+
+def _compiler() -> str | None:
+    return shutil.which("c++") or shutil.which("g++")
+
+
+def _headers() -> str | None:
+    inc = sysconfig.get_paths().get("include")
+    return inc if inc and os.path.isfile(os.path.join(inc, "Python.h")) else None
+
+
+def kind() -> str:
+    """``source`` (compiled here) or ``shipped`` (pythonfmu's binary, fix 1 in its bytes)."""
+    want = os.environ.get(ENV, "")
+    if want not in ("", "source", "shipped"):
+        raise NativePatchError(f"{ENV}={want!r}: expected 'source' or 'shipped'")
+    if want == "shipped":
+        return "shipped"
+    if _compiler() and _headers():
+        return "source"
+    if want == "source":
+        raise NativePatchError(f"{ENV}=source: compiling pythonfmu's library needs a C++ compiler (c++) and "
+                               "Python's headers (Python.h; Debian: python3-dev)")
+    return "shipped"
+
+
+@functools.lru_cache(maxsize=1)
+def compiled_library() -> bytes:
+    """pythonfmu's library compiled from :func:`patched_sources` (once per process)."""
+    cxx, inc = _compiler(), _headers()
+    if not cxx or not inc:
+        raise NativePatchError("compiling pythonfmu's library needs a C++ compiler (c++) and Python's headers")
+    with tempfile.TemporaryDirectory(prefix="formation_pyfmu_") as td:
+        for rel, text in patched_sources().items():
+            p = Path(td) / rel
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_bytes(text.encode("latin-1"))
+        out = "libpythonfmu-export.so"
+        # relative names only (cwd): no folder of this machine in the output
+        p = subprocess.run([cxx, "-std=c++17", "-O2", "-fPIC", "-shared", f"-DPy_LIMITED_API={LIMITED_API}",
+                            "-fno-ident", "-s", "-I", "src", "-I", inc, "-o", out, "src/pythonfmu/PySlaveInstance.cpp",
+                            "src/pythonfmu/fmi2.cpp", "-pthread", f"-Wl,-soname,{out}", "-Wl,--build-id=none"],
+                           capture_output=True, text=True, cwd=td)
+        if p.returncode != 0:
+            raise NativePatchError(f"compiling pythonfmu's library (fmus/wrapper.py) failed: "
+                                   f"{p.stderr.strip()[-1500:]}")
+        data = (Path(td) / out).read_bytes()
+    check_portable(data, out)
+    return data
+
+
+def library(shipped: bytes, where: str) -> bytes:
+    """The pythonfmu library an FMU ships in place of ``shipped`` (the wheel's binary)."""
+    if kind() == "source":
+        return compiled_library()
+    return patch_linux_library(shipped, where)
+
+
+def has_exit_fix(data: bytes) -> bool:
+    """Fix 1 is in the library: ``finalizePythonInterpreter`` returns at once (``ret``, after
+    ``endbr64`` where the compiler puts one)."""
+    from fmus.native import SYMBOL, _symbol_offset
+
+    off, _ = _symbol_offset(data, SYMBOL)
+    return data[off] == 0xC3 or data[off:off + 5] == bytes.fromhex("f30f1efac3")
