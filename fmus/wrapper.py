@@ -148,28 +148,71 @@ def kind() -> str:
     return "shipped"
 
 
+def _flags(inc: str) -> list:
+    out = "libpythonfmu-export.so"
+    # relative names only (cwd): no folder of this machine in the output
+    return ["-std=c++17", "-O2", "-fPIC", "-shared", f"-DPy_LIMITED_API={LIMITED_API}", "-fno-ident", "-s", "-I", "src",
+            "-I", inc, "-o", out, "src/pythonfmu/PySlaveInstance.cpp", "src/pythonfmu/fmi2.cpp", "-pthread",
+            f"-Wl,-soname,{out}", "-Wl,--build-id=none"]
+
+
+def _cache_key(cxx: str, inc: str, files: dict) -> str:
+    """What decides the compiled bytes: the patched sources, the flags, the compiler, the headers."""
+    h = hashlib.sha256()
+    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
+    for part in [*(f"{k}\0{v}" for k, v in sorted(files.items())), " ".join(_flags(inc)), cxx, version,
+                 Path(inc, "patchlevel.h").read_text(errors="replace")]:
+        h.update(part.encode("latin-1", errors="replace") + b"\0")
+    return h.hexdigest()[:16]
+
+
+def _usable(data: bytes) -> bool:
+    try:
+        check_portable(data, "cached library")
+        from fmus.native import _exports
+
+        return has_exit_fix(data) and len(_exports(data)) == 34
+    except Exception:  # a truncated or foreign file: compiled again
+        return False
+
+
 @functools.lru_cache(maxsize=1)
 def compiled_library() -> bytes:
-    """pythonfmu's library compiled from :func:`patched_sources` (once per process)."""
+    """pythonfmu's library compiled from :func:`patched_sources`: once per machine (kept in
+    ``$FORMATION_FMU_CACHE/../pythonfmu``, by default ``~/.cache/formation-cosim/pythonfmu``,
+    under a key of everything that decides its bytes), once per process after that."""
     cxx, inc = _compiler(), _headers()
     if not cxx or not inc:
         raise NativePatchError("compiling pythonfmu's library needs a C++ compiler (c++) and Python's headers")
+    files = patched_sources()
+    fmu_cache = os.environ.get("FORMATION_FMU_CACHE")
+    base = Path(fmu_cache).parent if fmu_cache else Path.home() / ".cache" / "formation-cosim"
+    cached = base / "pythonfmu" / f"libpythonfmu-export-{_cache_key(cxx, inc, files)}.so"
+    try:
+        data = cached.read_bytes()
+        if _usable(data):
+            return data
+    except OSError:
+        pass
     with tempfile.TemporaryDirectory(prefix="formation_pyfmu_") as td:
-        for rel, text in patched_sources().items():
+        for rel, text in files.items():
             p = Path(td) / rel
             p.parent.mkdir(parents=True, exist_ok=True)
             p.write_bytes(text.encode("latin-1"))
-        out = "libpythonfmu-export.so"
-        # relative names only (cwd): no folder of this machine in the output
-        p = subprocess.run([cxx, "-std=c++17", "-O2", "-fPIC", "-shared", f"-DPy_LIMITED_API={LIMITED_API}",
-                            "-fno-ident", "-s", "-I", "src", "-I", inc, "-o", out, "src/pythonfmu/PySlaveInstance.cpp",
-                            "src/pythonfmu/fmi2.cpp", "-pthread", f"-Wl,-soname,{out}", "-Wl,--build-id=none"],
-                           capture_output=True, text=True, cwd=td)
+        p = subprocess.run([cxx, *_flags(inc)], capture_output=True, text=True, cwd=td)
         if p.returncode != 0:
             raise NativePatchError(f"compiling pythonfmu's library (fmus/wrapper.py) failed: "
                                    f"{p.stderr.strip()[-1500:]}")
-        data = (Path(td) / out).read_bytes()
-    check_portable(data, out)
+        data = (Path(td) / "libpythonfmu-export.so").read_bytes()
+    check_portable(data, "libpythonfmu-export.so")
+    try:  # atomically: a concurrent build reads the old file, none or the whole new one
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".lib.", dir=cached.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, cached)
+    except OSError:  # a read-only cache: compiled again next time
+        pass
     return data
 
 

@@ -18,36 +18,35 @@ from .params import AuxParams, RobotParams
 from .robot import friction, rk4
 
 
-def tracking_control(s, p: AuxParams):
-    """U_aux of eq. (21) with e, e_dot, r of eqs. (22)-(24)."""
-    lam, k_v = p.lam, p.k_v
-    u = []
-    for i, (m, b, k) in enumerate(((p.m_lsmd, p.b_lsmd, p.k_lsmd), (p.J_tsmd, p.b_tsmd, p.k_tsmd))):
-        z1, z2, z1r, z2r = s[i], s[2 + i], s[4 + i], s[6 + i]
-        e, ed = z1r - z1, z2r - z2
-        r = ed + lam * e
-        z2r_dot = -k / m * z1r  # eq. (19), undamped
-        u.append(k / m * z1 + b / m * z2 + z2r_dot + lam * ed + k_v * r)
-    return u
+def _channels(p: AuxParams) -> tuple:
+    """Per channel (LSMD, TSMD): K/M, B/M and -B/M, as the equations divide them."""
+    return tuple((k / m, b / m, -b / m) for m, b, k in ((p.m_lsmd, p.b_lsmd, p.k_lsmd), (p.J_tsmd, p.b_tsmd, p.k_tsmd)))
+
+
+def _derivative(s, acc, acc_model, lam, k_v, la, ch):
+    """:func:`aux_derivative` with the constants of :func:`_channels` given (the hot loop:
+    both channels written out, the same operations in the same order)."""
+    z1a, z1b, z2a, z2b, z1ra, z1rb, z2ra, z2rb, z1ha, z1hb, z2ha, z2hb = s
+    (kma, bpa, bma), (kmb, bpb, bmb) = ch
+    # eq. (21) with e, e_dot, r of eqs. (22)-(24); eq. (19) undamped (-K/M is -(K/M) exactly)
+    eda, edb = z2ra - z2a, z2rb - z2b
+    ra, rb = eda + lam * (z1ra - z1a), edb + lam * (z1rb - z1b)
+    z2r_dot_a, z2r_dot_b = -kma * z1ra, -kmb * z1rb
+    ua = kma * z1a + bpa * z2a + z2r_dot_a + lam * eda + k_v * ra
+    ub = kmb * z1b + bpb * z2b + z2r_dot_b + lam * edb + k_v * rb
+    return [z2a, z2b,
+            bma * z2a - kma * z1a + acc[0] + ua, bmb * z2b - kmb * z1b + acc[1] + ub,  # eq. (20)
+            z2ra, z2rb, z2r_dot_a, z2r_dot_b,
+            # eq. (26): observer with output injection L_aux (Z_hat - Z)
+            z2ha - la * (z1ha - z1a), z2hb - la * (z1hb - z1b),
+            bma * z2ha - kma * z1ha + acc_model[0] + ua - la * (z2ha - z2a),
+            bmb * z2hb - kmb * z1hb + acc_model[1] + ub - la * (z2hb - z2b)]
 
 
 def aux_derivative(s, acc, acc_model, p: AuxParams):
     """ds/dt: ``acc`` the true robot acceleration (drives eq. 20), ``acc_model`` the
     observer's M^-1 (tau_hat - F(V_hat)) (eq. 26)."""
-    u = tracking_control(s, p)
-    la = p.l_aux
-    out = [0.0] * 12
-    for i, (m, b, k) in enumerate(((p.m_lsmd, p.b_lsmd, p.k_lsmd), (p.J_tsmd, p.b_tsmd, p.k_tsmd))):
-        z1, z2, z1r, z2r, z1h, z2h = s[i], s[2 + i], s[4 + i], s[6 + i], s[8 + i], s[10 + i]
-        bm, km = -b / m, k / m  # -B/M and K/M as the equations divide them
-        out[i] = z2
-        out[2 + i] = bm * z2 - km * z1 + acc[i] + u[i]  # eq. (20)
-        out[4 + i] = z2r
-        out[6 + i] = -k / m * z1r  # eq. (19)
-        # eq. (26): observer with output injection L_aux (Z_hat - Z)
-        out[8 + i] = z2h - la * (z1h - z1)
-        out[10 + i] = bm * z2h - km * z1h + acc_model[i] + u[i] - la * (z2h - z2)
-    return out
+    return _derivative(s, acc, acc_model, p.lam, p.k_v, p.l_aux, _channels(p))
 
 
 def aux_initial_state(p: AuxParams):
@@ -117,4 +116,5 @@ class AuxDetector:
         if self.delay_tau or self.delay_vel:
             tau_hat, v_hat = self._delayed(tau_hat, v_hat)
         am = model_acceleration(tau_hat, v_hat, self.robot)
-        self.s = rk4(aux_derivative, self.s, h, tuple(acc), am, self.p)
+        p = self.p
+        self.s = rk4(_derivative, self.s, h, acc, am, p.lam, p.k_v, p.l_aux, _channels(p))

@@ -5,8 +5,8 @@ A Dask task costs the scheduler's round trip, the transfer of its result and the
 event loop beside the run, whatever the run's length. A task of runs that take tens of
 milliseconds each is mostly that cost; a batch of such runs per task pays it once. The batch
 size comes from the runs measured so far: as many runs as fill :data:`TASK_TARGET_S`, at
-most :data:`MAX_BATCH`, and never so many that a worker would wait idle at the end while
-another still has a long batch (the runs left are shared over the tasks in flight). The first
+most :data:`MAX_BATCH`, and never more than the runs left over twice the workers, so that at
+the end no worker waits idle while another still has a long batch. The first
 tasks hold one run each: until a run has been measured nothing is known. A batch's results
 come back together: the runs of a batch its worker did not finish (the worker died) are
 retried with it, so a batch is kept short (a few seconds of work is lost at most).
@@ -28,8 +28,8 @@ class BatchSizer:
     slow run does not shrink every batch after it). One sizer serves a whole campaign: the
     calibration runs measure the scored runs' first batches."""
 
-    def __init__(self, workers: int, target: float | None = None, cap: int | None = None):
-        self.workers, self.target, self.cap = max(1, workers), target, cap
+    def __init__(self, workers: int):
+        self.workers = max(1, workers)
         self.seconds: list = []
 
     def observe(self, run_seconds) -> None:
@@ -39,11 +39,9 @@ class BatchSizer:
     def size(self, remaining: int) -> int:
         if not self.seconds or remaining <= 0:
             return 1
-        target = TASK_TARGET_S if self.target is None else self.target
-        cap = MAX_BATCH if self.cap is None else self.cap
         per_run = max(statistics.median(self.seconds), 1e-6)
         share = remaining // (2 * self.workers)  # the end: no worker idle long while another finishes
-        return max(1, min(cap, int(target / per_run + 1e-9), share))  # 2.0 // 0.1 is 19.0
+        return max(1, min(MAX_BATCH, int(TASK_TARGET_S / per_run + 1e-9), share))  # 2.0 // 0.1 is 19.0
 
 
 class Progress:

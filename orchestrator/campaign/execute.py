@@ -53,6 +53,11 @@ def row_head(rid: str, run: dict) -> dict:
             "stop": run.get("stop"), "attack_robot": None if clean else run["robot"]}
 
 
+def error_row(c, run: dict, exc: BaseException) -> dict:
+    """The one row of a run that ended in an error (no robot scored)."""
+    return {**row_head(run_id(c, run), run), "robot": None, "status": "error", "error": f"{type(exc).__name__}: {exc}"}
+
+
 def arms(sc) -> dict:
     return {"obs": sc.detector.arm_time, "aux": sc.aux_detector.arm_time}
 
@@ -135,8 +140,7 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
     them it is a calibration run (its series only)."""
     from orchestrator.run.runner import ensure_fmus, run_in_memory
 
-    rid = run_id(c, run)
-    head = row_head(rid, run)
+    head = row_head(run_id(c, run), run)
     t0 = time.perf_counter()
     try:
         fmu_dir = ensure_fmus(fmu_dir if fmu_dir and Path(fmu_dir).is_dir() else None)
@@ -163,8 +167,7 @@ def run_one(c: Campaign, run: dict, fmu_dir, models=None) -> tuple:
         # the series as Arrow from the worker: the process that writes them only writes
         return rows, pa.table(series), {"step_s": res.wall_time, "task_s": time.perf_counter() - t0}
     except (FormationError, ValueError, OSError) as exc:
-        return ([{**head, "robot": None, "status": "error", "error": f"{type(exc).__name__}: {exc}"}], None,
-                {"step_s": 0.0, "task_s": time.perf_counter() - t0})
+        return [error_row(c, run, exc)], None, {"step_s": 0.0, "task_s": time.perf_counter() - t0}
 
 
 def calibrate_models(c: Campaign, cal_dir: Path) -> dict:
@@ -256,9 +259,7 @@ def run_batch(c: Campaign, runs: list, fmu_dir, models: list) -> list:
         try:
             out.append(run_one(c, run, fmu_dir, m))
         except Exception as exc:
-            out.append(([{**row_head(run_id(c, run), run), "robot": None, "status": "error",
-                          "error": f"{type(exc).__name__}: {exc}"}], None,
-                        {"step_s": 0.0, "task_s": time.perf_counter() - t0}))
+            out.append(([error_row(c, run, exc)], None, {"step_s": 0.0, "task_s": time.perf_counter() - t0}))
     return out
 
 
@@ -303,8 +304,7 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, ti
                 for r in batch:
                     submit([r])
                 continue
-            results = [([{**row_head(run_id(c, r), r), "robot": None, "status": "error",
-                          "error": f"{type(exc).__name__}: {exc}"}], None, {}) for r in batch]
+            results = [([error_row(c, r, exc)], None, {}) for r in batch]
         fut.release()
         timing["tasks"] = timing.get("tasks", 0) + 1
         for run, (rows, series, took) in zip(batch, results):

@@ -235,24 +235,25 @@ class KeptMasters:
         return repr(([(n, c.source, version(c.source), c.remote) for n, c in system.components.items()],
                      [(c.src, c.dst, c.transform) for c in system.connections], sorted(kw.items())))
 
+    def _swap(self, kept: dict, key: str | None = None):
+        """Keep ``kept`` instead of what is kept; the master under ``key`` is returned, every
+        other one's instances are freed."""
+        with self._lock:
+            old, self._kept = self._kept, kept
+        master = old.pop(key, None) if key is not None else None
+        terminate_all([c for m in old.values() for c in m.comps])
+        return master
+
     def clear(self) -> None:
         """Free every kept instance (at the process's exit: before the extraction folders go)."""
-        with self._lock:
-            old, self._kept = list(self._kept.values()), {}
-        terminate_all([c for m in old for c in m.comps])
+        self._swap({})
 
     def take(self, key: str):
-        with self._lock:
-            master = self._kept.pop(key, None)
-            others, self._kept = list(self._kept.values()), {}
-        terminate_all([c for m in others for c in m.comps])
-        return master
+        return self._swap({}, key)
 
     def give(self, key: str, master) -> None:
         master.terminate(keep=True)
-        with self._lock:
-            old, self._kept = list(self._kept.values()), {key: master}
-        terminate_all([c for m in old for c in m.comps])
+        self._swap({key: master})
 
 
 def build_run(sc: Scenario, fmu_dir=None, portable: bool | None = None, components=None,

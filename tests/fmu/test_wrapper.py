@@ -111,3 +111,21 @@ def test_every_model_is_built_on_the_compiled_library(fmu_dir, tmp_path):
         pytest.skip("no C++ compiler or Python headers here: the FMUs ship pythonfmu's binary")
     for model in MODELS:
         assert _library(fmu_dir, model, tmp_path) == wrapper.compiled_library()
+
+
+def test_a_damaged_cached_library_is_compiled_again(fmu_dir, tmp_path, monkeypatch):
+    if wrapper.kind() != "source":
+        pytest.skip("no C++ compiler or Python headers here")
+    good = wrapper.compiled_library()
+    monkeypatch.setenv("FORMATION_FMU_CACHE", str(tmp_path / "fmus"))
+    wrapper.compiled_library.cache_clear()
+    try:
+        key = wrapper._cache_key(wrapper._compiler(), wrapper._headers(), wrapper.patched_sources())
+        cached = tmp_path / "pythonfmu" / f"libpythonfmu-export-{key}.so"
+        cached.parent.mkdir()
+        cached.write_bytes(good[: len(good) // 2])  # a build cut short
+        assert wrapper.compiled_library() == good and cached.read_bytes() == good
+        wrapper.compiled_library.cache_clear()
+        assert wrapper.compiled_library() == good  # read back from the cache
+    finally:
+        wrapper.compiled_library.cache_clear()
