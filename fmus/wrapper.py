@@ -205,14 +205,16 @@ def compiled_library() -> bytes:
                                    f"{p.stderr.strip()[-1500:]}")
         data = (Path(td) / "libpythonfmu-export.so").read_bytes()
     check_portable(data, "libpythonfmu-export.so")
+    tmp = None
     try:  # atomically: a concurrent build reads the old file, none or the whole new one
         cached.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=".lib.", dir=cached.parent)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, cached)
-    except OSError:  # a read-only cache: compiled again next time
-        pass
+    except OSError:  # a read-only or full cache: compiled again next time, no part file left
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
     return data
 
 
