@@ -21,6 +21,7 @@ from fmpy.logging import addLoggerProxy
 
 from .context import CONTEXT
 from .errors import ComponentError, SystemDescriptionError, TerminationRequested
+from .fastloop import FastIO
 from .fmi_callbacks import LOGGER, _memory_callbacks, route
 from .fmi_io import groups, pointer_args, raw
 from .fmu_log import FMULog
@@ -214,10 +215,32 @@ class LocalFMU(FMULog, Component):
         self.t = t
         status = self._raw_do(self._comp, t, h, 1)
         if status or self.errors:
-            if status == 2:  # fmi2Discard: a request to terminate, or a step the FMU rejects
-                self._discarded(t, h)
-            self._status("doStep", status)
+            self.step_failed(status, t, h)
         self.t = t + h  # the instance is at t + h: a failure read after the step is said at that time
+
+    def step_failed(self, status, t, h):
+        """A step from t answered ``status`` or logged an error: what that means."""
+        if status == 2:  # fmi2Discard: a request to terminate, or a step the FMU rejects
+            self._discarded(t, h)
+        self._status("doStep", status)
+
+    def fast_io(self) -> FastIO | None:
+        """This FMU as the C loop calls it (:mod:`.fastloop`); None unless its inputs and
+        outputs are all Real."""
+        if self.fmu is None or not (self._real_in and self._real_out):
+            return None
+        dll = self.fmu.dll
+
+        def fn(name):
+            return ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
+        return FastIO(fn("fmi2SetReal"), fn("fmi2GetReal"), fn("fmi2DoStep"), self._comp, self.in_vrs, self.out_vrs,
+                      int(self._proto is not ctypes.PYFUNCTYPE))
+
+    def forget_inputs(self) -> None:
+        """Inputs were set by another caller (the C loop): the values last set here are not known."""
+        self._last_in = None
+        for plan in self._some.values():
+            plan[0] = None
 
     def _discarded(self, t, h):
         # pythonfmu answers every do_step that returns False with fmi2Discard and fmi2Terminated;

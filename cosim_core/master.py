@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interrupt, planner
+from . import fastloop, interrupt, planner
 from .component import Component, SupportsStats
 from .errors import (
     ComponentError,
@@ -99,6 +99,7 @@ class Master:
         self.n_steps = int(round((stop - start) / step_size))
         self.rec_every = rec_every(step_size, record_interval)
         self.ended = None  # {"component", "time"} when a component ended the run
+        self._fast = None  # the run's calls made in C (fastloop), where they can be
         # served elsewhere: the outputs it records cross with every step (whether this master
         # reaches it remotely, or plans for the server that hosts it: component_plan)
         self.schedule = planner.build(system, self.variables, self.caps, ordering, record, self.rec_every, served)
@@ -180,6 +181,7 @@ class Master:
             for o in obs:
                 o.started(self)
             outs = self._initial_outputs()
+            self._fast = self._fast_plan()
             for k in range(self.n_steps + 1):
                 t = t0 + k * h
                 self.k = k  # the communication point reached (observers read it)
@@ -206,7 +208,14 @@ class Master:
             return k, exc
         except Exception as exc:  # a component implementation's own bug: still keep the results
             return k, ComponentError("?", t0 + k * h, f"{type(exc).__name__}: {exc}")
+        finally:
+            if self._fast is not None:
+                self._fast.release()
+                self._fast = None
         return k, None
+
+    def _fast_plan(self):
+        return fastloop.plan(self)
 
     def _initial_outputs(self) -> list:
         buf = self.schedule.buffer()
@@ -216,6 +225,8 @@ class Master:
 
     def _resolve_feedthrough(self, buf):
         """At a communication point: direct-feedthrough outputs in dependency order."""
+        if self._fast is not None:
+            return self._fast.resolve(buf, self.k)
         comps, sched, span = self.comps, self.schedule, self._span
         fused, last = sched.fused, self.k >= self.n_steps
         for st in sched.stage_io:
@@ -234,6 +245,8 @@ class Master:
 
     def _step_jacobi(self, buf, t, h):
         """Every input set from the outputs at t, then every component steps (inputs held)."""
+        if self._fast is not None:
+            return self._fast.step(buf, t, h, self.k)
         comps, sched, span = self.comps, self.schedule, self._span
         fused = sched.fused
         for io in sched.step_io:

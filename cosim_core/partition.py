@@ -31,7 +31,7 @@ import traceback
 
 import numpy as np
 
-from . import interrupt, planner
+from . import fastloop, interrupt, planner
 from .component import LocalFMU, describe_fmu
 from .errors import ComponentError, FormationError, RunInterrupted, SystemDescriptionError
 from .master import Master, Result, check_window, rec_every
@@ -135,14 +135,6 @@ class _PartMaster(Master):
         except threading.BrokenBarrierError:
             raise _Broken("another worker stopped") from None
 
-    def _span_of(self, ci, read, a, b):
-        o, e = self._span[ci]
-        if read is Read.RANGE:
-            return o + a, o + b
-        if read is Read.STATE:
-            return o, o + self.schedule.split[ci][0]
-        return (o, e) if read is Read.ALL else (o, o)
-
     def _publish(self, r, ci, buf, read, a=0, b=0):
         """A local component's read of the plan (as the single process makes it), published."""
         comp = self.comps[ci]
@@ -150,14 +142,14 @@ class _PartMaster(Master):
             return
         values = comp.get_range(a, b) if read is Read.RANGE else comp.get_state_outputs() if read is Read.STATE \
             else comp.get_outputs()
-        lo, hi = self._span_of(ci, read, a, b)
+        lo, hi = self.schedule.span_of(ci, read, a, b)
         buf[lo:hi] = values
         self.shared.put(r, lo, values)
 
     def _fetch(self, r, ci, buf, read, a=0, b=0):
         """The same values of another worker's component, from the shared buffer."""
         if read is not Read.NONE:
-            lo, hi = self._span_of(ci, read, a, b)
+            lo, hi = self.schedule.span_of(ci, read, a, b)
             buf[lo:hi] = self.shared.get(r, lo, hi)
 
     def _initial_outputs(self):
@@ -169,7 +161,12 @@ class _PartMaster(Master):
             self._fetch(0, ci, buf, Read.ALL)
         return buf
 
+    def _fast_plan(self):
+        return fastloop.plan_partition(self, self._waves)
+
     def _resolve_feedthrough(self, buf):
+        if self._fast is not None:
+            return self._fast.resolve(buf, self.k, self.sync)
         r, io, comps = self.k, self.schedule.stage_io, self.comps
         for wave in self._waves:
             for j in wave:
@@ -184,6 +181,8 @@ class _PartMaster(Master):
                     self._fetch(r, st.comp, buf, st.read, st.a, st.b)
 
     def _step_jacobi(self, buf, t, h):
+        if self._fast is not None:
+            return self._fast.step(buf, t, h, self.k, self.sync)
         comps, r = self.comps, self.k + 1
         for io in self.schedule.step_io:
             if self.is_local[io.comp]:

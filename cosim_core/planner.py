@@ -128,18 +128,19 @@ class _Draft:
         over the value buffer, the connections' transformations applied to their values."""
         route = self.routes[ci]
         positions = range(len(route)) if which is None else which
-        get = getter(self.offsets[route[j].src] + route[j].pos for j in positions)
+        places = tuple(self.offsets[route[j].src] + route[j].pos for j in positions)
+        get = getter(places)
         fns = dict(self.transforms[ci])
         used = tuple((k, fns[j]) for k, j in enumerate(positions) if j in fns)
         if not used:
-            return Inputs(ci, which, lambda buf: list(get(buf)))
+            return Inputs(ci, which, lambda buf: list(get(buf)), places)
 
         def gather(buf):
             values = list(get(buf))
             for k, fn in used:
                 values[k] = fn(values[k])
             return values
-        return Inputs(ci, which, gather)
+        return Inputs(ci, which, gather, places, False)
 
 
 def plan(m):

@@ -66,6 +66,8 @@ class Inputs(NamedTuple):
     comp: int
     which: tuple | None
     gather: Callable  # value buffer -> the values, in the order of ``which``
+    positions: tuple = ()  # the values' places in the value buffer
+    plain: bool = True  # no connection transforms a value (gather only reads)
 
     def apply(self, comps, buf) -> None:
         if self.which is None:
@@ -134,6 +136,15 @@ class Schedule:
         """The value buffer position of an output read every step."""
         ci = self.names.index(comp)
         return self.offsets[ci] + self.outputs[comp].index(var)
+
+    def span_of(self, ci: int, read: Read, a: int = 0, b: int = 0) -> tuple:
+        """The value buffer positions [lo, hi) a read of component ``ci`` fills."""
+        o = self.offsets[ci]
+        if read is Read.RANGE:
+            return o + a, o + b
+        if read is Read.STATE:
+            return o, o + self.split[ci][0]
+        return (o, o + len(self.outputs[self.names[ci]])) if read is Read.ALL else (o, o)
 
     def place(self, col: Column) -> int:
         base = self.extra_offsets if col.extra else self.offsets

@@ -32,12 +32,9 @@ import functools
 import hashlib
 import os
 import re
-import shutil
-import subprocess
-import sysconfig
-import tempfile
 from pathlib import Path
 
+from cosim_core import cbuild
 from fmus.native import NativePatchError, check_portable, patch_linux_library
 
 SOURCES = Path(__file__).resolve().parent / "pythonfmu_export"
@@ -125,12 +122,11 @@ def patched_sources(root: Path = SOURCES) -> dict[str, str]:
 
 
 def _compiler() -> str | None:
-    return shutil.which("c++") or shutil.which("g++")
+    return cbuild.compiler(cpp=True)
 
 
 def _headers() -> str | None:
-    inc = sysconfig.get_paths().get("include")
-    return inc if inc and os.path.isfile(os.path.join(inc, "Python.h")) else None
+    return cbuild.python_headers()
 
 
 def kind() -> str:
@@ -157,13 +153,7 @@ def _flags(inc: str) -> list:
 
 
 def _cache_key(cxx: str, inc: str, files: dict) -> str:
-    """What decides the compiled bytes: the patched sources, the flags, the compiler, the headers."""
-    h = hashlib.sha256()
-    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
-    for part in [*(f"{k}\0{v}" for k, v in sorted(files.items())), " ".join(_flags(inc)), cxx, version,
-                 Path(inc, "patchlevel.h").read_text(errors="replace")]:
-        h.update(part.encode("latin-1", errors="replace") + b"\0")
-    return h.hexdigest()[:16]
+    return cbuild.key(cxx, inc, files, _flags(inc))
 
 
 def _usable(data: bytes) -> bool:
@@ -185,36 +175,20 @@ def compiled_library() -> bytes:
     if not cxx or not inc:
         raise NativePatchError("compiling pythonfmu's library needs a C++ compiler (c++) and Python's headers")
     files = patched_sources()
-    fmu_cache = os.environ.get("FORMATION_FMU_CACHE")
-    base = Path(fmu_cache).parent if fmu_cache else Path.home() / ".cache" / "formation-cosim"
-    cached = base / "pythonfmu" / f"libpythonfmu-export-{_cache_key(cxx, inc, files)}.so"
+    cached = cbuild.cache_dir("pythonfmu") / f"libpythonfmu-export-{_cache_key(cxx, inc, files)}.so"
     try:
         data = cached.read_bytes()
         if _usable(data):
             return data
     except OSError:
         pass
-    with tempfile.TemporaryDirectory(prefix="formation_pyfmu_") as td:
-        for rel, text in files.items():
-            p = Path(td) / rel
-            p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_bytes(text.encode("latin-1"))
-        p = subprocess.run([cxx, *_flags(inc)], capture_output=True, text=True, cwd=td)
-        if p.returncode != 0:
-            raise NativePatchError(f"compiling pythonfmu's library (fmus/wrapper.py) failed: "
-                                   f"{p.stderr.strip()[-1500:]}")
-        data = (Path(td) / "libpythonfmu-export.so").read_bytes()
+    try:
+        data = cbuild.compile_files(cxx, files, _flags(inc), "libpythonfmu-export.so",
+                                    "pythonfmu's library (fmus/wrapper.py)")
+    except cbuild.CompileError as exc:
+        raise NativePatchError(str(exc)) from None
     check_portable(data, "libpythonfmu-export.so")
-    tmp = None
-    try:  # atomically: a concurrent build reads the old file, none or the whole new one
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".lib.", dir=cached.parent)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, cached)
-    except OSError:  # a read-only or full cache: compiled again next time, no part file left
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
+    cbuild.store(cached, data)
     return data
 
 

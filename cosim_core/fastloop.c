@@ -1,0 +1,143 @@
+/* The master's per-step FMI calls, executed in C (cosim_core/fastloop.py plans them).
+
+   The Python master plans a run (cosim_core/planner.py) and, at every communication point,
+   makes the same calls on every FMU: set inputs gathered from the value buffer, read outputs
+   into it, step. Here those calls are a list of operations made once per run and executed
+   over the FMUs' own fmi2SetReal / fmi2GetReal / fmi2DoStep, with the value buffer the same
+   Python list the master's observers and recorder read. The values, the calls and their order
+   are those of the Python loop (cosim_core/master.py, partition.py), the skipped repeated
+   sets included (component.py: a set of the values an FMU holds is not made).
+
+   Loaded with ctypes.PyDLL: called holding the GIL, as the Python loop is. A call into an FMU
+   that does not run in this interpreter releases it (as fmpy's calls do); a pythonfmu FMU's
+   call keeps it (its library takes it anyway).
+
+   fl_run returns at the first call whose status is not fmi2OK or after which an FMU logged an
+   error (*logged set by the logger callback): the caller reads the status, decides as the
+   Python loop does, and goes on from the next operation. A buffer shorter than the positions
+   the operations name (``need``), or a value in it that is not a number, sets a Python
+   exception (ctypes raises it) and returns -1. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+typedef int (*fl_set_fn)(void *, const unsigned *, size_t, const double *);
+typedef int (*fl_get_fn)(void *, const unsigned *, size_t, double *);
+typedef int (*fl_do_fn)(void *, double, double, int);
+
+enum { FL_SET = 0, FL_GET = 1, FL_DO = 2, FL_FETCH = 3 };
+
+/* what a set remembers: the values it set last, valid while no set of the other kind (a
+   subset's after a full one, a full one's after a subset) reached the same FMU: the rule of
+   LocalFMU.set_inputs / _set_some */
+typedef struct {
+    double *val;       /* the values last set */
+    long long seen;    /* the FMU's counter of sets of the other kind then; -1: nothing set */
+} fl_memory;
+
+typedef struct {
+    int kind;
+    int release;       /* release the GIL around the call */
+    int n;             /* values */
+    int lo;            /* GET / FETCH: first position in the buffer (and in the shared array) */
+    int publish;       /* GET: 0 no, 1 into shared buffer k, 2 into k + 1; FETCH: 1 or 2 */
+    int full;          /* SET: 1 all the FMU's inputs, 0 a subset */
+    long long *mine;   /* SET: the FMU's counter of sets of this kind */
+    long long *other;  /* SET: the FMU's counter of sets of the other kind */
+    fl_memory *mem;    /* SET */
+    void *fn;
+    void *comp;
+    const unsigned *vr;
+    const Py_ssize_t *pos;  /* SET: the buffer positions of the values */
+    double *val;       /* GET: the values read; SET: scratch */
+} fl_op;
+
+static int fl_set(fl_op *op, PyObject *buf) {
+    fl_memory *m = op->mem;
+    int same = m->seen == *op->other;
+    for (int i = 0; i < op->n; i++) {
+        PyObject *o = PyList_GET_ITEM(buf, op->pos[i]);
+        double v = PyFloat_CheckExact(o) ? PyFloat_AS_DOUBLE(o) : PyFloat_AsDouble(o);
+        if (v == -1.0 && PyErr_Occurred())
+            return -1;
+        if (!(v == m->val[i]))
+            same = 0;
+        op->val[i] = v;
+    }
+    if (same)
+        return -2;  /* the values the FMU holds: not set */
+    memcpy(m->val, op->val, sizeof(double) * (size_t)op->n);
+    m->seen = *op->other;
+    *op->mine += 1;
+    return 0;
+}
+
+static int fl_store(PyObject *buf, Py_ssize_t at, double v) {
+    PyObject *f = PyFloat_FromDouble(v);
+    if (f == NULL)
+        return -1;
+    PyObject *old = PyList_GET_ITEM(buf, at);
+    PyList_SET_ITEM(buf, at, f);
+    Py_XDECREF(old);
+    return 0;
+}
+
+int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, double *shared_k, double *shared_k1,
+           double t, double h, volatile int *logged, int *status) {
+    if (!PyList_CheckExact(buf) || PyList_GET_SIZE(buf) < need) {  /* every position an operation names */
+        PyErr_Format(PyExc_ValueError, "the value buffer is not a list of %zd values", need);
+        return -1;
+    }
+    for (int i = start; i < end; i++) {
+        fl_op *op = &ops[i];
+        int st = 0;
+        if (op->kind == FL_SET) {
+            int r = fl_set(op, buf);
+            if (r == -1)
+                return -1;
+            if (r == -2)
+                continue;
+            if (op->release) {
+                Py_BEGIN_ALLOW_THREADS
+                st = ((fl_set_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
+                Py_END_ALLOW_THREADS
+            } else {
+                st = ((fl_set_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
+            }
+        } else if (op->kind == FL_GET) {
+            if (op->release) {
+                Py_BEGIN_ALLOW_THREADS
+                st = ((fl_get_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
+                Py_END_ALLOW_THREADS
+            } else {
+                st = ((fl_get_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
+            }
+            for (int j = 0; j < op->n; j++)
+                if (fl_store(buf, op->lo + j, op->val[j]) < 0)
+                    return -1;
+            if (op->publish) {
+                double *dst = (op->publish == 1 ? shared_k : shared_k1) + op->lo;
+                memcpy(dst, op->val, sizeof(double) * (size_t)op->n);
+            }
+        } else if (op->kind == FL_DO) {
+            if (op->release) {
+                Py_BEGIN_ALLOW_THREADS
+                st = ((fl_do_fn)op->fn)(op->comp, t, h, 1);
+                Py_END_ALLOW_THREADS
+            } else {
+                st = ((fl_do_fn)op->fn)(op->comp, t, h, 1);
+            }
+        } else {  /* FL_FETCH: another worker's values, published before the barrier both passed */
+            const double *src = (op->publish == 1 ? shared_k : shared_k1) + op->lo;
+            for (int j = 0; j < op->n; j++)
+                if (fl_store(buf, op->lo + j, src[j]) < 0)
+                    return -1;
+            continue;
+        }
+        if (st != 0 || *logged) {
+            *status = st;
+            return i;
+        }
+    }
+    return end;
+}
