@@ -9,7 +9,7 @@ import os
 import threading
 from pathlib import Path
 
-from cosim_core import checks, planner
+from cosim_core import cbuild, checks, planner
 from cosim_core.component import LocalFMU, describe_fmu
 from cosim_core.errors import FormationError, ScenarioError
 from cosim_core.master import Master, rec_every
@@ -29,8 +29,8 @@ logger = logging.getLogger(__name__)
 def fmu_cache_dir() -> Path:
     from fmus.build import core_hash
 
-    base = Path(os.environ.get("FORMATION_FMU_CACHE", Path.home() / ".cache" / "formation-cosim" / "fmus"))
-    return base / core_hash()
+    env = os.environ.get(cbuild.CACHE_ENV)
+    return (Path(env) if env else cbuild.cache_dir("fmus")) / core_hash()
 
 
 def ensure_fmus(fmu_dir=None) -> Path:
