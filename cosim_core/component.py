@@ -49,6 +49,7 @@ class LocalFMU(FMULog, Component):
         self._raw_set = self._raw_get = self._raw_do = self._refuse
         self.messages: list[str] = []
         self.errors: list[str] = []
+        self._logged = ctypes.c_int(0)  # an error logged and not yet looked at (fastloop.c reads it)
         self.t = 0.0
 
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
@@ -233,8 +234,9 @@ class LocalFMU(FMULog, Component):
 
         def fn(name):
             return ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
+        self._logged.value = 1 if self.errors else 0
         return FastIO(fn("fmi2SetReal"), fn("fmi2GetReal"), fn("fmi2DoStep"), self._comp, self.in_vrs, self.out_vrs,
-                      int(self._proto is not ctypes.PYFUNCTYPE))
+                      int(self._proto is not ctypes.PYFUNCTYPE), ctypes.addressof(self._logged))
 
     def forget_inputs(self) -> None:
         """Inputs were set by another caller (the C loop): the values last set here are not known."""

@@ -12,11 +12,12 @@
    that does not run in this interpreter releases it (as fmpy's calls do); a pythonfmu FMU's
    call keeps it (its library takes it anyway).
 
-   fl_run returns at the first call whose status is not fmi2OK or after which an FMU logged an
-   error (*logged set by the logger callback): the caller reads the status, decides as the
-   Python loop does, and goes on from the next operation. A buffer shorter than the positions
-   the operations name (``need``), or a value in it that is not a number, sets a Python
-   exception (ctypes raises it) and returns -1. */
+   fl_run returns at the first call whose status is not fmi2OK or after which the FMU holds a
+   logged error (its flag, set by the logger callback, as LocalFMU looks at its ``errors``
+   after each call): the caller reads the status, decides as the Python loop does, and goes
+   on from the next operation. A buffer shorter than the positions the operations name
+   (``need``, checked again after every call that released the GIL), or a value in it that is
+   not a number, sets a Python exception (ctypes raises it) and returns -1. */
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -41,7 +42,7 @@ typedef struct {
     int n;             /* values */
     int lo;            /* GET / FETCH: first position in the buffer (and in the shared array) */
     int publish;       /* GET: 0 no, 1 into shared buffer k, 2 into k + 1; FETCH: 1 or 2 */
-    int full;          /* SET: 1 all the FMU's inputs, 0 a subset */
+    volatile int *logged;  /* the FMU's flag: an error logged and not yet looked at */
     long long *mine;   /* SET: the FMU's counter of sets of this kind */
     long long *other;  /* SET: the FMU's counter of sets of the other kind */
     fl_memory *mem;    /* SET */
@@ -82,12 +83,17 @@ static int fl_store(PyObject *buf, Py_ssize_t at, double v) {
     return 0;
 }
 
+static int fl_buffer_ok(PyObject *buf, Py_ssize_t need) {
+    if (PyList_CheckExact(buf) && PyList_GET_SIZE(buf) >= need)  /* every position an operation names */
+        return 1;
+    PyErr_Format(PyExc_ValueError, "the value buffer is not a list of %zd values", need);
+    return 0;
+}
+
 int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, double *shared_k, double *shared_k1,
-           double t, double h, volatile int *logged, int *status) {
-    if (!PyList_CheckExact(buf) || PyList_GET_SIZE(buf) < need) {  /* every position an operation names */
-        PyErr_Format(PyExc_ValueError, "the value buffer is not a list of %zd values", need);
+           double t, double h, int *status) {
+    if (!fl_buffer_ok(buf, need))
         return -1;
-    }
     for (int i = start; i < end; i++) {
         fl_op *op = &ops[i];
         int st = 0;
@@ -101,6 +107,8 @@ int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, doubl
                 Py_BEGIN_ALLOW_THREADS
                 st = ((fl_set_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
                 Py_END_ALLOW_THREADS
+                if (!fl_buffer_ok(buf, need))
+                    return -1;
             } else {
                 st = ((fl_set_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
             }
@@ -109,6 +117,8 @@ int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, doubl
                 Py_BEGIN_ALLOW_THREADS
                 st = ((fl_get_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
                 Py_END_ALLOW_THREADS
+                if (!fl_buffer_ok(buf, need))  /* another thread ran meanwhile */
+                    return -1;
             } else {
                 st = ((fl_get_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
             }
@@ -124,6 +134,8 @@ int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, doubl
                 Py_BEGIN_ALLOW_THREADS
                 st = ((fl_do_fn)op->fn)(op->comp, t, h, 1);
                 Py_END_ALLOW_THREADS
+                if (!fl_buffer_ok(buf, need))
+                    return -1;
             } else {
                 st = ((fl_do_fn)op->fn)(op->comp, t, h, 1);
             }
@@ -134,7 +146,7 @@ int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, doubl
                     return -1;
             continue;
         }
-        if (st != 0 || *logged) {
+        if (st != 0 || *op->logged) {
             *status = st;
             return i;
         }

@@ -27,7 +27,6 @@ from typing import NamedTuple
 
 from . import cbuild
 from .errors import TerminationRequested
-from .fmu_log import LOGGED
 from .schedule import Read
 
 logger = logging.getLogger(__name__)
@@ -48,6 +47,7 @@ class FastIO(NamedTuple):
     in_vrs: list
     out_vrs: list
     release: int  # the GIL released around its calls (an FMU not run by this interpreter)
+    logged: int  # the address of its flag: an error logged, not yet looked at (FMULog)
 
 
 class _Memory(ctypes.Structure):
@@ -55,8 +55,8 @@ class _Memory(ctypes.Structure):
 
 
 class _Op(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_int) for n in ("kind", "release", "n", "lo", "publish", "full")] + \
-        [(n, ctypes.c_void_p) for n in ("mine", "other", "mem", "fn", "comp", "vr", "pos", "val")]
+    _fields_ = [(n, ctypes.c_int) for n in ("kind", "release", "n", "lo", "publish")] + \
+        [(n, ctypes.c_void_p) for n in ("logged", "mine", "other", "mem", "fn", "comp", "vr", "pos", "val")]
 
 
 @functools.lru_cache(maxsize=1)
@@ -83,7 +83,7 @@ def library():
         return None
     fn = lib.fl_run
     fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.py_object, ctypes.c_ssize_t, ctypes.c_void_p,
-                   ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p]
+                   ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_void_p]
     fn.restype = ctypes.c_int
     return fn
 
@@ -124,15 +124,13 @@ class Plan:
         io = self.io.get(ci)
         op = _Op(kind=kind, n=kw.get("n", 0), lo=kw.get("lo", 0), publish=kw.get("publish", 0))
         if io is not None:
-            op.release, op.comp = io.release, io.comp
+            op.release, op.comp, op.logged = io.release, io.comp, io.logged
             op.fn = {SET: io.set, GET: io.get, DO: io.do}.get(kind, 0)
         for name in ("vr", "pos", "val", "mem", "mine", "other"):
             if name in kw:
                 setattr(op, name, ctypes.addressof(kw[name]))
-        if "full" in kw:
-            op.full = kw["full"]
         self._ops.append(op)
-        self._meta.append((kind, ci, what))
+        self._meta.append((kind, ci, what, kw.get("after", False)))
 
     def add_set(self, inputs) -> None:
         ci, which = inputs.comp, inputs.which
@@ -146,10 +144,10 @@ class Plan:
         self._add(SET, ci, "setReal", n=len(vrs), vr=self._array(ctypes.c_uint, vrs),
                   pos=self._array(ctypes.c_ssize_t, inputs.positions),
                   val=self._array(ctypes.c_double, [0.0] * len(vrs)), mem=self._memory(ci, which, len(vrs)),
-                  mine=ctypes.c_longlong.from_buffer(c, 8 * mine), other=ctypes.c_longlong.from_buffer(c, 8 * other),
-                  full=int(full))
+                  mine=ctypes.c_longlong.from_buffer(c, 8 * mine), other=ctypes.c_longlong.from_buffer(c, 8 * other))
 
-    def add_get(self, ci, read, a=0, b=0, publish=0) -> None:
+    def add_get(self, ci, read, a=0, b=0, publish=0, after=False) -> None:
+        """A read into the buffer (``after``: after the step, the FMU then at t + h)."""
         if read is Read.NONE:
             return
         io = self.io[ci]
@@ -157,7 +155,7 @@ class Plan:
         if read is Read.ALL and hi == lo:
             return  # get_outputs of no output makes no call
         vrs = io.out_vrs[lo - self.sched.offsets[ci]:hi - self.sched.offsets[ci]]
-        self._add(GET, ci, "output evaluation", n=len(vrs), lo=lo, publish=publish,
+        self._add(GET, ci, "output evaluation", n=len(vrs), lo=lo, publish=publish, after=after,
                   vr=self._array(ctypes.c_uint, vrs), val=self._array(ctypes.c_double, [0.0] * len(vrs)))
 
     def add_fetch(self, ci, read, a=0, b=0, publish=1) -> None:
@@ -188,28 +186,34 @@ class Plan:
             return 0, 0
         return self.shared + (r % 2) * self.width, self.shared + ((r + 1) % 2) * self.width
 
-    def run(self, a, b, buf, t, h, r):
-        """Operations a..b-1; what a failed call means is decided as LocalFMU does."""
+    def run(self, a, b, buf, t, h, r, ended=None):
+        """Operations a..b-1; what a failed call means is decided as LocalFMU does. The
+        components that asked to end the run in this step go into ``ended``; the first such
+        request is returned."""
         fn, arr, status = self._fn, self.array, self._status
         base_k, base_k1 = self._bases(r)
-        ended, i = None, a
+        first, i = None, a
         while True:
-            LOGGED.value = 0
-            i = fn(arr, i, b, buf, self.need, base_k, base_k1, t, h, ctypes.addressof(LOGGED), ctypes.addressof(status))
+            i = fn(arr, i, b, buf, self.need, base_k, base_k1, t, h, ctypes.addressof(status))
             if i >= b:
-                break
-            kind, ci, what = self._meta[i]
+                return first
+            kind, ci, what, after = self._meta[i]
             comp, st = self.comps[ci], status.value
-            if kind == DO:
+            if kind == DO:  # as LocalFMU.step: the instance is at t while it steps, at t + h after
                 comp.t = t
                 try:
                     comp.step_failed(st, t, h)
+                    comp.t = t + h
                 except TerminationRequested as exc:  # the others still reach t + h
-                    ended = ended or exc
+                    first = first or exc
+                    if ended is not None:
+                        ended.add(ci)
             else:
+                if after and (ended is None or ci not in ended):
+                    comp.t = t + h
                 comp._status(what, st)
+            comp._logged.value = 1 if comp.errors else 0  # what LocalFMU looks at after each call
             i += 1
-        return ended
 
     def resolve(self, buf, k, sync=None):
         for j, (a, b) in enumerate(self.resolve_segments):
@@ -218,18 +222,17 @@ class Plan:
             self.run(a, b, buf, 0.0, 0.0, k)
 
     def step(self, buf, t, h, k, sync=None):
-        ended = None
+        first, ended = None, set()
         for j, (a, b) in enumerate(self.step_segments):
             if j and sync is not None:
                 sync()
-            ended = self.run(a, b, buf, t, h, k) or ended
-            if j == 0:
+            first = self.run(a, b, buf, t, h, k, ended) or first
+            if j == 0:  # every FMU is at t + h now, those that ended at their end
                 for ci in self.local:
-                    self.comps[ci].t = t + h
-                if ended is not None:
-                    self.comps[self.master.names.index(ended.component)].t = ended.time
-        if ended is not None:
-            raise ended
+                    if ci not in ended:
+                        self.comps[ci].t = t + h
+        if first is not None:
+            raise first
 
     def release(self) -> None:
         """The loop ends: what the FMUs hold is no longer what the Python side last set."""
@@ -261,7 +264,7 @@ def plan(master):
     for ci in local:
         p.add_step(ci)
     for ci in local:
-        p.add_get(ci, sched.after_step[ci])
+        p.add_get(ci, sched.after_step[ci], after=True)
     p.cut(p.step_segments)
     return p.freeze()
 
@@ -291,7 +294,7 @@ def plan_partition(master, waves):
     for ci in local:
         p.add_step(ci)
     for ci in local:
-        p.add_get(ci, sched.after_step[ci], publish=2)
+        p.add_get(ci, sched.after_step[ci], publish=2, after=True)
     p.cut(p.step_segments)
     for ci in master.foreign:
         p.add_fetch(ci, sched.after_step[ci], publish=2)

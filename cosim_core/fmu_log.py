@@ -4,17 +4,12 @@ host, and a failure turned into a ComponentError that names the component and th
 
 from __future__ import annotations
 
-import ctypes
 import logging
 
 from .errors import ComponentError
 from .failure import parse_failure
 
 logger = logging.getLogger("cosim_core.component")
-
-# set when any instance logs an error: the C loop (fastloop.c) sees it after each call, as the
-# Python loop looks at the instance's ``errors`` after each call
-LOGGED = ctypes.c_int(0)
 
 
 class FMULog:
@@ -28,7 +23,7 @@ class FMULog:
         if status >= 3:  # fmi2Error, fmi2Fatal: the detail of the failure the call reports
             self.errors.append(text)
             del self.errors[:-20]
-            LOGGED.value = 1
+            self._logged.value = 1  # the C loop (fastloop.c) looks at it after each call
             logger.debug("%s: %s", self.name, text)
 
     def _interrupt_in_log(self):

@@ -33,7 +33,7 @@ import numpy as np
 
 from . import fastloop, interrupt, planner
 from .component import LocalFMU, describe_fmu
-from .errors import ComponentError, FormationError, RunInterrupted, SystemDescriptionError
+from .errors import ComponentError, FormationError, RunInterrupted, SystemDescriptionError, TerminationRequested
 from .master import Master, Result, check_window, rec_every
 from .observers import Observer
 from .protocol import capabilities, terminate_all
@@ -187,14 +187,20 @@ class _PartMaster(Master):
         for io in self.schedule.step_io:
             if self.is_local[io.comp]:
                 io.apply(comps, buf)
+        ended = None
         for ci in self.local:
-            comps[ci].step(t, h)
+            try:
+                comps[ci].step(t, h)
+            except TerminationRequested as exc:  # the others still reach t + h (as Master does)
+                ended = ended or exc
         after = self.schedule.after_step
         for ci in self.local:
             self._publish(r, ci, buf, after[ci])
         self.sync()
         for ci in self.foreign:
             self._fetch(r, ci, buf, after[ci])
+        if ended is not None:
+            raise ended
 
 
 class _StopFlag(Observer):

@@ -93,9 +93,27 @@ def _fail_steps_from(victim, when, monkeypatch):
     victim._raw_do = hook
 
 
-def test_a_failure_in_the_c_loop_reads_as_in_python(fmu_dir, tmp_path, monkeypatch):
-    """A doStep that fails (fmi2Error from the FMU's C interface) ends the run with the component,
-    the time and the call named, the rows before it kept: the same error in both loops."""
+def _fail_reads_from(victim, call, monkeypatch):
+    """``victim``'s fmi2GetReal answers fmi2Error from its ``call``-th call on, in both loops."""
+    real_get = victim.fmu.dll.fmi2GetReal
+    proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+    calls = [0]
+
+    def failing(comp, vr, n, val):
+        calls[0] += 1
+        return 3 if calls[0] >= call else real_get(comp, ctypes.cast(vr, ctypes.POINTER(ctypes.c_uint)), n,
+                                                   ctypes.cast(val, ctypes.POINTER(ctypes.c_double)))
+    hook = proto(failing)
+    io = LocalFMU.fast_io(victim)
+    monkeypatch.setattr(victim, "fast_io", lambda: io._replace(get=ctypes.cast(hook, ctypes.c_void_p).value))
+    victim._raw_get = hook
+
+
+@pytest.mark.parametrize("call", ["doStep", "getReal after the step"])
+def test_a_failure_in_the_c_loop_reads_as_in_python(call, fmu_dir, tmp_path, monkeypatch):
+    """A doStep that fails (fmi2Error from the FMU's C interface), or the read after a step
+    (the cart's only read), ends the run with the component, the time and the call named, the
+    rows before it kept: the same error in both loops."""
     errors = {}
     for loop in ("c", "py"):
         if loop == "py":
@@ -104,7 +122,10 @@ def test_a_failure_in_the_c_loop_reads_as_in_python(fmu_dir, tmp_path, monkeypat
         comps = make_components(system)
         m = Master(system, comps, step_size=0.01, stop=1.0, record="all")
         m.setup()
-        _fail_steps_from(comps["f2.plant"], 0.5, monkeypatch)
+        if call == "doStep":
+            _fail_steps_from(comps["f2.plant"], 0.5, monkeypatch)
+        else:  # its first read is the initial one, the 51st the one after the step to 0.5 s
+            _fail_reads_from(comps["cart"], 51, monkeypatch)
         res = m.run()
         m.terminate()
         errors[loop] = (type(res.error), str(res.error), res.steps, len(res.data))
@@ -112,8 +133,11 @@ def test_a_failure_in_the_c_loop_reads_as_in_python(fmu_dir, tmp_path, monkeypat
     fastloop.library.cache_clear()
     assert errors["c"] == errors["py"]
     kind, text, steps, rows = errors["c"]
-    assert kind is ComponentError and "f2.plant" in text and "doStep" in text and "t=0.5" in text
-    assert steps == 50 and rows == 51
+    if call == "doStep":
+        assert kind is ComponentError and "'f2.plant' failed at t=0.5 s: doStep" in text
+        assert steps == 50 and rows == 51
+    else:
+        assert kind is ComponentError and "'cart' failed at t=0.5 s: output evaluation" in text
 
 
 def test_runs_the_c_loop_cannot_make_run_in_python(fmu_dir, tmp_path):
