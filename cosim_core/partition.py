@@ -164,6 +164,12 @@ class _PartMaster(Master):
     def _fast_plan(self):
         return fastloop.plan_partition(self, self._waves)
 
+    def _terminated(self, exc, k, outs, obs):
+        # the other workers do not know of the request: their next rows would be of another
+        # time; the run stops with one error (its rows up to t_k kept) rather than mix them
+        raise SystemDescriptionError(f"{exc}: a component that ends the run is not supported in partitions "
+                                     f"(run with processes = 1)") from None
+
     def _resolve_feedthrough(self, buf):
         if self._fast is not None:
             return self._fast.resolve(buf, self.k, self.sync)

@@ -125,6 +125,20 @@ def test_integer_boolean_string_signals(ordering, c_fmus, tmp_path):
     assert summary["outputs"]["c2.text"]["final"] == f"two:{int(want[-1, 1])}"
 
 
+def test_termination_request_in_partitions_stops_with_one_error_not_mixed_rows(c_fmus, tmp_path, capsys):
+    """The other worker does not know of the request (its next rows would be of another time):
+    the run stops with one error naming the case, the rows up to the request kept, no hang."""
+    comps = [component("st", "Stopper", {"stop_at": 0.505}), component("fo", "FirstOrder", {"T": 0.5, "u": 1.0})]
+    text = ssd("ends2", comps, [connection(("fo", "y"), ("st", "u"))], stop=5.0, step=0.01)
+    status, out = run_system(tmp_path, "ends2", text, {"Stopper": c_fmus["Stopper"],
+                             "FirstOrder": c_fmus["FirstOrder"]}, run_extra="processes = 2\n")
+    cap = capsys.readouterr()
+    err = cap.out + cap.err  # the run's line (stdout) and nothing else
+    assert status != 0 and "not supported in partitions" in err and "Traceback" not in err
+    r = results(out / "results.csv")
+    assert r["time"][-1] == pytest.approx(0.5, abs=1e-12) and len(r["time"]) == 51
+
+
 @pytest.mark.parametrize("ordering", ORDERINGS)
 def test_termination_request_ends_the_run_ok_with_its_last_sample(ordering, c_fmus, tmp_path, capsys):
     comps = [component("st", "Stopper", {"stop_at": 0.505}), component("fo", "FirstOrder", {"T": 0.5, "u": 1.0})]
