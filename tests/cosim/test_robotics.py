@@ -90,30 +90,37 @@ def test_mcap_holds_every_recorded_value_of_results_csv_and_the_alarms(fmu_dir, 
     jsonschema.validate(alarms[0][1], schemas["/alarms"])
 
 
-def _client(url, limit=60.0):
-    """A Foxglove WebSocket client: subscribes to every channel advertised in one request and
-    collects the message frames until the server closes. Returns ({topic: [(time, msg)]},
-    [server time])."""
+def _client(url, limit=60.0, quiet=1.0):
+    """A Foxglove WebSocket client: subscribes, in one request, to every channel advertised
+    until ``quiet`` seconds pass without a new one (as a client subscribes to its layout's
+    topics once it knows them), then collects the message frames until the server closes.
+    Returns ({topic: [(time, msg)]}, [server time])."""
+    from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
 
-    topics, got, times = {}, {}, []
+    topics, got, times, pending, sub = {}, {}, [], [], {}
     with connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], open_timeout=limit) as ws:
-        sub = {}
-        while True:
+        idle = 0.0
+        while idle < limit:
             try:
-                frame = ws.recv(timeout=limit)
-            except Exception:  # closed by the server at the end of the run (or nothing within limit)
+                frame = ws.recv(timeout=quiet)
+            except TimeoutError:  # quiet: subscribe to what was advertised; nothing for `limit`: give up
+                idle += quiet
+                if pending:
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": len(sub) + i + 1, "channelId": c["id"]} for i, c in enumerate(pending)]}))
+                    sub.update({len(sub) + i + 1: c["topic"] for i, c in enumerate(pending)})
+                    pending = []
+                continue
+            except ConnectionClosed:  # closed by the server at the end of the run
                 break
+            idle = 0.0
             if isinstance(frame, str):
                 op = json.loads(frame)
                 if op["op"] == "advertise":
                     new = [c for c in op["channels"] if c["id"] not in topics]
-                    for c in new:
-                        topics[c["id"]] = c["topic"]
-                        sub[len(sub) + 1] = c["topic"]
-                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                        {"id": i, "channelId": c["id"]} for i, c in zip(range(len(sub) - len(new) + 1, len(sub) + 1),
-                                                                        new)]}))
+                    topics.update({c["id"]: c["topic"] for c in new})
+                    pending += new
                 continue
             if frame[0] == 1:  # message data: subscription id, log time, payload
                 sid, ns = struct.unpack_from("<IQ", frame, 1)
