@@ -39,6 +39,13 @@ class LocalFMU(FMULog, Component):
     split_reads = True  # state-only and feedthrough outputs can be read apart (parts)
     lazy_outputs = True  # recorded outputs no input reads are read at recording instants only
 
+    def __new__(cls, name: str, path):
+        if cls is LocalFMU and describe_fmu(str(path))[0].fmiVersion.startswith("3"):
+            from .component3 import LocalFMU3  # an FMI 3.0 FMU: the same component, FMI 3.0's calls
+
+            cls = LocalFMU3
+        return super().__new__(cls)
+
     def __init__(self, name: str, path):
         self.name, self.path = name, str(path)
         self.md, self.variables = describe_fmu(self.path)
@@ -62,6 +69,41 @@ class LocalFMU(FMULog, Component):
         if self._kept and self._reset(start_time, stop_time, parameters):
             self._prepare_io(inputs, outputs)
             return
+        self._load()
+        try:
+            self._instantiate()
+            self._initialise(start_time, stop_time, parameters)
+            if self.errors and self._slave_failed():
+                self._check("initialisation")
+        except ComponentError:
+            self._free()
+            raise
+        except Exception as exc:
+            self._free()
+            self._fail("initialisation", exc)
+        self._prepare_io(inputs, outputs)
+
+    _slave_class = FMU2Slave
+
+    def _load(self):
+        """The FMU's library loaded (fmpy), its callbacks made: ``self.fmu``, not instantiated."""
+        self._make_callbacks()
+        unzipped = extracted_once(self.path)
+        cwd = os.getcwd()
+        try:
+            self.fmu = self._slave_class(guid=self.md.guid, unzipDirectory=unzipped,
+                                         modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                         instanceName=self.name)
+        except Exception as exc:  # no binary for this platform, a library that does not load
+            # fmpy changes into the binaries' folder to load them and stays there when that fails:
+            # the folder goes with the extraction, and a process in a removed folder loads no FMU
+            os.chdir(cwd)
+            fmu = display(self.path)  # the file the user gave, never the extraction folder
+            detail = str(exc).replace(unzipped + os.sep, f"{fmu}!").replace(unzipped, fmu)
+            raise SystemDescriptionError(f"component '{self.name}': {fmu} cannot be loaded on this platform "
+                                         f"({type(exc).__name__}: {detail})") from None
+
+    def _make_callbacks(self):
         self.callbacks = fmi2CallbackFunctions()
         # the process keeps the callbacks (context.py) until the instance is freed; the logger reaches
         # it through a weak reference, so a run's components are freed with the run (a bound
@@ -72,34 +114,16 @@ class LocalFMU(FMULog, Component):
         self.callbacks.allocateMemory, self.callbacks.freeMemory = _memory_callbacks()
         addLoggerProxy(ctypes.byref(self.callbacks))  # formats the printf-style messages in C
         CONTEXT.callbacks.append(self.callbacks)
-        unzipped = extracted_once(self.path)
-        cwd = os.getcwd()
-        try:
-            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipped,
-                                 modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
-        except Exception as exc:  # no binary for this platform, a library that does not load
-            # fmpy changes into the binaries' folder to load them and stays there when that fails:
-            # the folder goes with the extraction, and a process in a removed folder loads no FMU
-            os.chdir(cwd)
-            fmu = display(self.path)  # the file the user gave, never the extraction folder
-            detail = str(exc).replace(unzipped + os.sep, f"{fmu}!").replace(unzipped, fmu)
-            raise SystemDescriptionError(f"component '{self.name}': {fmu} cannot be loaded on this platform "
-                                         f"({type(exc).__name__}: {detail})") from None
-        try:
-            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-            self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-            self.fmu.enterInitializationMode()
-            self._apply(parameters)
-            self.fmu.exitInitializationMode()
-            if self.errors and self._slave_failed():
-                self._check("initialisation")
-        except ComponentError:
-            self._free()
-            raise
-        except Exception as exc:
-            self._free()
-            self._fail("initialisation", exc)
-        self._prepare_io(inputs, outputs)
+
+    def _instantiate(self):
+        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+
+    def _initialise(self, start_time, stop_time, parameters):
+        """From instantiated (or reset) to stepping: the experiment, the parameters, initialisation."""
+        self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        self.fmu.enterInitializationMode()
+        self._apply(parameters)
+        self.fmu.exitInitializationMode()
 
     def _prepare_io(self, inputs, outputs):
         self.in_vrs = [self.variables[n].vr for n in inputs]
@@ -386,10 +410,7 @@ class LocalFMU(FMULog, Component):
         self.messages.clear()  # a failure's detail quotes this run's messages, never the last run's
         try:
             self.fmu.reset()  # pythonfmu: a new slave object of the model's class, as instantiate makes
-            self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-            self.fmu.enterInitializationMode()
-            self._apply(parameters)
-            self.fmu.exitInitializationMode()
+            self._initialise(start_time, stop_time, parameters)
             if not (self.errors and self._slave_failed()):
                 return True
         except Exception:

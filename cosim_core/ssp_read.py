@@ -23,6 +23,7 @@ from xml.etree import ElementTree as ET
 from . import checks
 from .component import describe_fmu
 from .errors import SystemDescriptionError
+from .model import elements
 from .ssp_names import FMU_TYPE, NAMES, OSP, REMOTE, SEARCH_ENV, SSC, SSD, SSM, SSV, _q, _tag  # noqa: F401
 from .ssp_values import Units, _bool, _compose, _parse_value, _transform
 from .system import ComponentSpec, Connection, System
@@ -147,7 +148,7 @@ class Reader:
     def _connectors(self, comp, name, variables):
         for c in comp.iterfind(f"{_q(SSD, 'Connectors')}/{_q(SSD, 'Connector')}"):
             cname = c.get("name")
-            v = variables.get(cname)
+            v = _var(variables, cname)
             where = f"component '{name}' connector '{cname}'"
             if v is None:
                 self.fail(f"{where}: the FMU has no variable of that name")
@@ -155,9 +156,10 @@ class Reader:
                      "calculatedParameter": ("calculatedParameter",), "inout": ("input", "output")}
             if c.get("kind") in kinds and v.causality not in kinds[c.get("kind")]:
                 self.fail(f"{where}: kind {c.get('kind')} but the FMU's variable is a {v.causality}")
-            types = [_tag(t) for t in c if _tag(t) in ("Real", "Integer", "Boolean", "String", "Enumeration")]
-            if types and types[0] != v.type and {types[0], v.type} != {"Integer", "Enumeration"}:
-                self.fail(f"{where}: declared {types[0]} but the FMU's variable is {v.type}")
+            types = [_tag(t) for t in c if _tag(t) in ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")]
+            vtype = "Binary" if v.base == "Binary" else v.type
+            if types and types[0] != vtype and {types[0], vtype} != {"Integer", "Enumeration"}:
+                self.fail(f"{where}: declared {types[0]} but the FMU's variable is {v.base or v.type}")
             real = c.find(_q(SSC, "Real"))
             if real is not None and real.get("unit"):
                 self.connector_units[(name, cname)] = real.get("unit")
@@ -286,7 +288,7 @@ class Reader:
                 if comp not in self.names:
                     self.fail(f"{where}: no component named '{comp}' (components: {', '.join(self.names)})")
             a[0], a[2] = self.names[a[0]], self.names[a[2]]
-            src, dst = self.fmus[a[0]][1].get(a[1]), self.fmus[a[2]][1].get(a[3])
+            src, dst = _var(self.fmus[a[0]][1], a[1]), _var(self.fmus[a[2]][1], a[3])
             transform = _transform(c, f"{self.where}: {where}")
             suppress = _bool(c.get("suppressUnitConversion", "false"), f"{where} suppressUnitConversion")
             if src is not None and dst is not None and src.type == "Real" and not suppress:
@@ -322,3 +324,9 @@ def search_folders() -> list:
 def read_ssd(path, base_dir=None, label=None) -> tuple[System, dict]:
     """Parse an SSD file: (System, experiment dict with start/stop/step where given)."""
     return Reader(path, base_dir, label).read()
+
+
+def _var(variables, name):
+    """The variable ``name``, or for an FMI 3.0 array its first element (None if neither)."""
+    names = elements(variables, name)
+    return variables[names[0]] if names else None

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 from .checks import did_you_mean
 from .errors import AlgebraicLoopError, SystemDescriptionError
+from .model import elements
 
 
 @dataclass
@@ -70,8 +71,41 @@ class System:
         self.connections.append(Connection(tuple(src), tuple(dst), transform))
 
 
-def _family(vtype):
-    return "Integer" if vtype == "Enumeration" else vtype
+def _family(v):
+    """What a connection joins: the type family (an Enumeration is an Integer; an FMI 3.0
+    Binary is apart from String, though both travel as text)."""
+    return "Binary" if v.base == "Binary" else "Integer" if v.type == "Enumeration" else v.type
+
+
+def expand_arrays(system: System, variables: dict) -> None:
+    """Connections and parameters that name a whole FMI 3.0 array, made per element: an array
+    output to an array input of the same size, an array parameter given a list of values."""
+    conns = []
+    for c in system.connections:
+        (sc, sv), (dc, dv) = c.src, c.dst
+        if sc not in variables or dc not in variables or (sv in variables[sc] and dv in variables[dc]):
+            conns.append(c)
+            continue
+        a, b = elements(variables[sc], sv), elements(variables[dc], dv)
+        if not a or not b or len(a) != len(b):
+            if a and b:
+                raise SystemDescriptionError(f'connection "{sc}"."{sv}" -> "{dc}"."{dv}": {len(a)} elements to '
+                                             f"{len(b)} (an array connects to an array of its size)")
+            conns.append(c)  # the check below names what is missing
+            continue
+        conns.extend(Connection((sc, x), (dc, y), c.transform) for x, y in zip(a, b))
+    system.connections[:] = conns
+    for name, spec in system.components.items():
+        for p, value in list(spec.parameters.items()):
+            if p in variables.get(name, {}) or not isinstance(value, list | tuple):
+                continue
+            names = elements(variables[name], p)
+            if names and len(names) != len(value):
+                raise SystemDescriptionError(f"component '{name}': parameter '{p}' has {len(names)} elements, "
+                                             f"{len(value)} values given")
+            if names:
+                del spec.parameters[p]
+                spec.parameters.update(zip(names, value))
 
 
 def _names(variables, causality):
@@ -91,6 +125,7 @@ def check(system: System, variables: dict) -> None:
 
 
 def _check(system: System, variables: dict) -> None:
+    expand_arrays(system, variables)
     seen_dst = {}
     for c in system.connections:
         (sc, sv), (dc, dv) = c.src, c.dst
@@ -107,10 +142,11 @@ def _check(system: System, variables: dict) -> None:
         if dst is None or dst.causality != "input":
             raise SystemDescriptionError(f"{where}: no input named '{dv}' in {dc} (inputs: "
                                          f"{_names(variables[dc], 'input')})")
-        if _family(src.type) != _family(dst.type):
-            raise SystemDescriptionError(f"{where}: type mismatch, {src.type} output to {dst.type} input (a "
-                                         f"connection joins connectors of one type; an Enumeration is an Integer)")
-        if isinstance(c.transform, Linear) and _family(src.type) != "Real":
+        if _family(src) != _family(dst):
+            raise SystemDescriptionError(f"{where}: type mismatch, {src.base or src.type} output to "
+                                         f"{dst.base or dst.type} input (a connection joins connectors of one "
+                                         f"type; an Enumeration is an Integer, a Float32 a Real)")
+        if isinstance(c.transform, Linear) and _family(src) != "Real":
             raise SystemDescriptionError(f"{where}: a linear transformation applies to Real connections only, "
                                          f"not {src.type}")
         if c.dst in seen_dst:
