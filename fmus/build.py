@@ -26,7 +26,9 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from . import envfind, wrapper
+from cosim_core.errors import ScenarioError
+
+from . import build3, envfind, wrapper, wrapper3
 from .native import build_loader, check_portable, real_name
 
 logger = logging.getLogger(__name__)
@@ -70,7 +72,8 @@ from {pkg}.envfind import ensure as _ensure  # noqa: E402
 _ensure(_os.path.dirname(_os.path.abspath(__file__)))
 
 from {pkg}.sources.{module} import {model} as _Impl  # noqa: E402
-
+'''
+_SCRIPT2 = '''
 # pythonfmu 0.7.0 (findClass in PySlaveInstance.cpp) runs this file a second time at every
 # fmi2Instantiate, with this module's dict as globals and a fresh dict as locals, then calls
 # Py_DECREF on that dict although PyModule_GetDict returned a borrowed reference. Each
@@ -88,26 +91,30 @@ class {model}(_Impl):
 '''
 
 
-def _sources():
+def _sources(fmi: int = 2):
     """Every file whose content decides an FMU's bytes (bundled or used by the build)."""
     files = sorted(LAW_DIR.glob("*.py")) + [FMUS_DIR / f for f in BUNDLED] + [FMUS_DIR / "envfind.py", FAILURE]
     files += sorted((FMUS_DIR / "sources").glob("*.py"))
-    files += sorted(p for p in (FMUS_DIR / "pythonfmu_export" / "src").rglob("*") if p.is_file())
+    export = "pythonfmu3_export" if fmi == 3 else "pythonfmu_export"
+    files += sorted(p for p in (FMUS_DIR / export / "src").rglob("*") if p.is_file())
+    if fmi == 3:
+        return files + [FMUS_DIR / f for f in ("build.py", "build3.py", "wrapper.py", "wrapper3.py")]
     return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py", FMUS_DIR / "loader.c", FMUS_DIR / "wrapper.py"]
 
 
-def core_hash() -> str:
+def core_hash(fmi: int = 2) -> str:
     """Hash of everything an FMU bundles (first 10 hex digits of a SHA-256)."""
     h = hashlib.sha256()
-    for f in _sources():
+    for f in _sources(fmi):
         h.update(f.relative_to(ROOT).as_posix().encode())
         h.update(f.read_bytes())
-    h.update(wrapper.kind().encode())  # pythonfmu's library compiled here or the wheel's (fmus/wrapper.py)
+    # pythonfmu's library compiled here or the wheel's (fmus/wrapper.py); FMI 3.0: compiled here
+    h.update(wrapper.kind().encode() if fmi == 2 else b"fmi3")
     return h.hexdigest()[:10]
 
 
 # the adapter modules bundled next to the law (they import only each other and pythonfmu)
-BUNDLED = ("slave.py", "layout.py", "names.py", "fmustate.py")
+BUNDLED = ("slave.py", "layout.py", "names.py", "fmustate.py", "typed_io.py", "flavour.py")
 
 
 def _rewrite(text: str, pkg: str) -> str:
@@ -142,11 +149,11 @@ def _source_date() -> str:
     return datetime.datetime.fromtimestamp(epoch, datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def _complete_model_description(xml: bytes, model: str, digest: str) -> bytes:
+def _complete_model_description(xml: bytes, model: str, digest: str, fmi: int = 2) -> bytes:
     cls = getattr(importlib.import_module(f"fmus.sources.{MODELS[model]}"), model)
     table = {v.name: v for v in cls.VARS}
     root = ET.fromstring(xml)
-    root.set("guid", "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"formation-cosim/{model}/{digest}")) + "}")
+    token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"formation-cosim/{model}/{digest}")) + "}"
     root.set("generationDateAndTime", _source_date())
     root.set("version", digest)
     units = sorted({v.unit for v in table.values() if v.unit})
@@ -163,6 +170,17 @@ def _complete_model_description(xml: bytes, model: str, digest: str) -> bytes:
         root.insert(pos, de)
     for k, val in DEFAULT_EXPERIMENT.items():
         de.set(k, val)
+    if fmi == 3:
+        build3.complete(root, table, token)
+    else:
+        _complete2(root, table, token)
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+
+
+def _complete2(root, table, token):
+    """FMI 2.0: the GUID, units on the Real elements, each output's dependencies by index."""
+    root.set("guid", token)
     index = {}
     for i, sv in enumerate(root.find("ModelVariables"), start=1):
         name = sv.get("name")
@@ -178,14 +196,15 @@ def _complete_model_description(xml: bytes, model: str, digest: str) -> bytes:
             var = table[by_index[int(unk.get("index"))]]
             deps = sorted(index[d] for d in (var.depends or ()))
             unk.set("dependencies", " ".join(str(d) for d in deps))
-    ET.indent(root)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 
-def _rezip(src: Path, dest: Path, model: str, digest: str, record_env: bool) -> None:
+def _rezip(src: Path, dest: Path, model: str, digest: str, record_env: bool, fmi: int = 2) -> None:
     with zipfile.ZipFile(src) as zin:
         entries = {n: zin.read(n) for n in zin.namelist() if "__pycache__" not in n and not n.endswith("/")}
-    entries["modelDescription.xml"] = _complete_model_description(entries["modelDescription.xml"], model, digest)
+    entries["modelDescription.xml"] = _complete_model_description(entries["modelDescription.xml"], model, digest, fmi)
+    if fmi == 3:  # pythonfmu3's library compiled here with the fixes; its unpatched sources are not what runs
+        entries = {n: v for n, v in entries.items() if not n.startswith("sources/")}
+        entries[f"{build3.BINARIES}/{model}.so"] = wrapper3.compiled_library()
     for name in list(entries):
         if name.startswith("binaries/linux64/") and name.endswith(".so"):
             fixed = wrapper.library(entries[name], f"{model}.fmu/{name}")
@@ -211,31 +230,42 @@ def _rezip(src: Path, dest: Path, model: str, digest: str, record_env: bool) -> 
     tmp.replace(dest)  # atomic: a reader sees the old file or the whole new one
 
 
-def build_fmus(out_dir, models=None, record_env: bool = False) -> dict[str, Path]:
+def build_fmus(out_dir, models=None, record_env: bool = False, fmi: int = 2) -> dict[str, Path]:
     """Build the given models (default: all) into ``out_dir``; returns model -> FMU path.
     ``record_env``: write the build environment's paths into each FMU
     (``resources/python_env.json``, step 3 of :mod:`fmus.envfind`); the FMUs then differ from
-    one machine to another."""
-    from pythonfmu import FmuBuilder
+    one machine to another. ``fmi``: 2 (pythonfmu) or 3 (pythonfmu3, :mod:`fmus.build3`)."""
+    if fmi == 3:
+        try:
+            from pythonfmu3 import FmuBuilder
+        except ImportError:
+            raise ScenarioError("building FMI 3.0 FMUs needs pythonfmu3: pip install 'formation-cosim[fmi3]'") from None
+        options = {"canGetAndSetFMUState": True, "canSerializeFMUState": True}
+        tail = build3.SCRIPT_TAIL
+    else:
+        from pythonfmu import FmuBuilder
 
+        options = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+        tail = _SCRIPT2
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    digest = core_hash()
+    digest = core_hash(fmi)
     pkg = f"_fcore_{digest}"
     result = {}
     with tempfile.TemporaryDirectory(prefix="formation_build_") as td:
         tmp = Path(td)
         stage = tmp / "stage"
         core = _stage_core(stage, pkg)
+        if fmi == 3:
+            build3.stage_flavour(core)
         saved_path = list(sys.path)
         try:
             for model in models or MODELS:
                 script = stage / f"fmu_{MODELS[model]}_{digest}.py"
-                script.write_text(_SCRIPT.format(pkg=pkg, module=MODELS[model], model=model))
-                raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model}.raw.fmu", project_files=[core],
-                                           canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                script.write_text((_SCRIPT + tail).format(pkg=pkg, module=MODELS[model], model=model))
+                raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model}.raw.fmu", project_files=[core], **options)
                 dest = out_dir / f"{model}.fmu"
-                _rezip(Path(raw), dest, model, digest, record_env)
+                _rezip(Path(raw), dest, model, digest, record_env, fmi)
                 result[model] = dest
                 logger.info("built %s", dest)
         finally:

@@ -1,10 +1,11 @@
-"""Thin pythonfmu adapter shared by every FMU of the project.
+"""Thin pythonfmu adapter shared by every FMU of the project (pythonfmu for FMI 2.0,
+pythonfmu3 for FMI 3.0: :mod:`fmus.flavour`).
 
 An FMU declares its variables once in a table of :class:`Var` (name, type, causality, start,
 unit, description and, for outputs, the inputs they depend on directly). The adapter
 registers them, keeps their values in one list at their value references, recomputes
-outputs lazily when an input or the state changed, saves/restores the whole state (internal state included) for
-fmi2GetFMUstate/SetFMUstate, and turns a Python exception into an FMU log message naming the
+outputs lazily when an input or the state changed, saves/restores the whole state (internal
+state included) for fmi2GetFMUstate/SetFMUstate, and turns a Python exception into an FMU log message naming the
 instance, the simulation time and the error (pythonfmu would otherwise report a bare
 "fatal").
 
@@ -19,20 +20,18 @@ import math
 import os
 import traceback
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
-from pythonfmu.enums import Fmi2Initial, Fmi2Status
-from pythonfmu.variables import Boolean, Integer, Real, String
-
 from cosim_core.failure import failure_line
 from fmus import names
+from fmus.flavour import FMI, Boolean, Causality, Initial, Integer, Real, Slave, Status, String, Variability
 from fmus.fmustate import FmuState
 from fmus.layout import CAST as _CAST
 from fmus.layout import In, Out, P, Var, array, layout, read_plan, write_plan  # noqa: F401 (the table, re-exported)
+from fmus.typed_io import TypedIO
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
 
-class LawSlave(FmuState, Fmi2Slave):
+class LawSlave(FmuState, TypedIO, Slave):
     """Base of the project's FMUs. Subclasses set VARS, DESCRIPTION, SLOTS and implement
     ``setup()`` (build the model from parameters, read from ``self.v``), ``compute(t)`` (all
     outputs from state and inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``.
@@ -98,6 +97,9 @@ class LawSlave(FmuState, Fmi2Slave):
             self._register(var)
         if [var.value_reference for var in self.vars.values()] != list(range(len(self.VARS))):
             raise TypeError(f"{type(self).__name__}: value references are not the VARS positions")
+        if FMI == 3:  # FMI 3.0 asks for the independent variable; last, so the others keep the VARS positions
+            self.register_variable(Real("time", causality=Causality.independent, variability=Variability.continuous,
+                                        description="simulation time", getter=lambda: self.t), nested=False)
 
     @property
     def v(self) -> dict:
@@ -107,16 +109,16 @@ class LawSlave(FmuState, Fmi2Slave):
     # -- registration -------------------------------------------------------------------
     def _register(self, var: Var) -> None:
         i = len(self.vars)
-        kw = {"causality": getattr(Fmi2Causality, var.causality), "description": var.description or None}
+        kw = {"causality": getattr(Causality, var.causality), "description": var.description or None}
         if var.causality == "parameter":
-            kw["variability"] = Fmi2Variability.tunable if var.tunable else Fmi2Variability.fixed
+            kw["variability"] = Variability.tunable if var.tunable else Variability.fixed
             kw["setter"] = self._setter(i, var.type)
         elif var.causality == "input":
             kw["setter"] = self._setter(i, var.type)
         else:
-            kw["initial"] = Fmi2Initial.exact
+            kw["initial"] = Initial.exact
         if var.type in ("Integer", "Boolean", "String") and var.causality != "parameter":
-            kw["variability"] = Fmi2Variability.discrete
+            kw["variability"] = Variability.discrete
         if var.causality == "output":
             kw["getter"] = self._out_getter(i, var.depends is None)
         else:
@@ -168,6 +170,16 @@ class LawSlave(FmuState, Fmi2Slave):
     # the value references of a call are planned once per distinct list (a master asks for the
     # same lists every step): runs of consecutive references become slices of ``fv``
     def _get_plan(self, vrs):
+        n = len(self.VARS)
+        if n in vrs:  # FMI 3.0's time (the last reference): the others as planned, time from self.t
+            read, state, parts = read_plan(self._layout(), [vr for vr in vrs if vr != n], self.SPLIT)
+            at = [vr == n for vr in vrs]
+
+            def with_time(fv):
+                it = iter(read(fv))
+                return [self.t if is_t else next(it) for is_t in at]
+            plan = self._get_plans[tuple(vrs)] = (with_time, state, parts)
+            return plan
         plan = self._get_plans[tuple(vrs)] = read_plan(self._layout(), vrs, self.SPLIT)
         return plan
 
@@ -210,46 +222,7 @@ class LawSlave(FmuState, Fmi2Slave):
         except BaseException as exc:
             self._fail("setReal", self.t, exc)
 
-    def _typed_get(self, where, cls, cast, default, vrs):
-        try:
-            out = []
-            for vr in vrs:
-                var = self.vars.get(vr)
-                if not isinstance(var, cls):
-                    raise TypeError(f"value reference {vr} is not a {cls.__name__} variable")
-                out.append(cast(var.getter()))
-            return out
-        except BaseException as exc:
-            self._fail(where, self.t, exc)
-            return [default] * len(vrs)
-
-    def _typed_set(self, where, cls, vrs, values):
-        try:
-            for vr, x in zip(vrs, values):
-                var = self.vars.get(vr)
-                if not isinstance(var, cls) or var.causality == Fmi2Causality.output or var.setter is None:
-                    raise TypeError(f"value reference {vr} is not a settable {cls.__name__} variable")
-                var.setter(x)
-        except BaseException as exc:
-            self._fail(where, self.t, exc)
-
-    def get_integer(self, vrs):
-        return self._typed_get("getInteger", Integer, int, 0, vrs)
-
-    def get_boolean(self, vrs):
-        return self._typed_get("getBoolean", Boolean, bool, False, vrs)
-
-    def get_string(self, vrs):
-        return self._typed_get("getString", String, str, "", vrs)
-
-    def set_integer(self, vrs, values):
-        self._typed_set("setInteger", Integer, vrs, values)
-
-    def set_boolean(self, vrs, values):
-        self._typed_set("setBoolean", Boolean, vrs, values)
-
-    def set_string(self, vrs, values):
-        self._typed_set("setString", String, vrs, values)
+    get_float64, set_float64 = get_real, set_real  # FMI 3.0's names of the calls (pythonfmu3)
 
     # -- FMI callbacks ---------------------------------------------------------------------
     def _fail(self, where: str, t: float, exc: BaseException) -> None:
@@ -264,8 +237,9 @@ class LawSlave(FmuState, Fmi2Slave):
         # varargs for a '%': crash. The FMU's loader relays every message as text; without it
         # (FORMATION_NO_LIBPYTHON=1, Windows) it is escaped here.
         lib = names.pythonfmu_library(type(self).__name__)
-        relayed = self.resources and os.path.isfile(os.path.join(self.resources, os.pardir, "binaries", "linux64", lib))
-        self.log(text if relayed else text.replace("%", "%%"), Fmi2Status.error, "logStatusError")
+        relayed = FMI == 3 or (  # an FMI 3.0 message is text, never a format
+            self.resources and os.path.isfile(os.path.join(self.resources, os.pardir, "binaries", "linux64", lib)))
+        self.log(text if relayed else text.replace("%", "%%"), Status.error, "logStatusError")
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         try:

@@ -102,23 +102,34 @@ def sources_digest(root: Path = SOURCES) -> str:
     return h.hexdigest()
 
 
-def patched_sources(root: Path = SOURCES) -> dict[str, str]:
-    """Relative path -> text of the sources with the fixes applied, each checked."""
-    digest = sources_digest(root)
-    if digest != SOURCES_SHA256:
-        raise NativePatchError(f"{root}: the sources' SHA-256 {digest} is not that of pythonfmu 0.7.0's export "
-                               f"library ({SOURCES_SHA256}), on which fmus/wrapper.py's fixes were established")
-    files = {f.relative_to(root).as_posix(): f.read_bytes().decode("latin-1") for f in sorted((root / "src").rglob("*"))
-             if f.is_file()}  # latin-1: every byte kept (a header has a \xa9)
-    for name, pattern, repl, times, regex in FIXES:
-        key = f"src/pythonfmu/{name}"
+def read_sources(root: Path, digest: str, what: str) -> dict[str, str]:
+    """Relative path -> text of every file under ``root/src``, once their SHA-256 is ``digest``."""
+    found = sources_digest(root)
+    if found != digest:
+        raise NativePatchError(f"{root}: the sources' SHA-256 {found} is not that of {what} ({digest}), on "
+                               f"which the fixes were established")
+    return {f.relative_to(root).as_posix(): f.read_bytes().decode("latin-1") for f in sorted((root / "src").rglob("*"))
+            if f.is_file()}  # latin-1: every byte kept (a header has a \xa9)
+
+
+def apply_fixes(files: dict, fixes, module: str) -> dict:
+    """``files`` with each fix (file under src/pythonfmu or a path under src, pattern,
+    replacement, times it must match, regex?) applied; a count that differs is an error."""
+    for name, pattern, repl, times, regex in fixes:
+        key = f"src/{name}" if "/" in name else f"src/pythonfmu/{name}"
         text = files[key]
         found = len(re.findall(pattern, text)) if regex else text.count(pattern)
         if found != times:
-            raise NativePatchError(f"{key}: a fix of fmus/wrapper.py matches {found} times, expected {times}: "
+            raise NativePatchError(f"{key}: a fix of {module} matches {found} times, expected {times}: "
                                    f"{pattern if isinstance(pattern, str) else ''!r:.80}")
         files[key] = re.sub(pattern, repl, text) if regex else text.replace(pattern, repl)
     return files
+
+
+def patched_sources(root: Path = SOURCES) -> dict[str, str]:
+    """Relative path -> text of the sources with the fixes applied, each checked."""
+    return apply_fixes(read_sources(root, SOURCES_SHA256, "pythonfmu 0.7.0's export library"), FIXES,
+                       "fmus/wrapper.py")
 
 
 def _compiler() -> str | None:
@@ -175,19 +186,25 @@ def compiled_library() -> bytes:
     if not cxx or not inc:
         raise NativePatchError("compiling pythonfmu's library needs a C++ compiler (c++) and Python's headers")
     files = patched_sources()
-    cached = cbuild.cache_dir("pythonfmu") / f"libpythonfmu-export-{_cache_key(cxx, inc, files)}.so"
+    return compile_cached("pythonfmu", f"libpythonfmu-export-{_cache_key(cxx, inc, files)}.so", cxx, files,
+                          _flags(inc), "libpythonfmu-export.so", "pythonfmu's library (fmus/wrapper.py)", _usable)
+
+
+def compile_cached(folder: str, name: str, cxx: str, files: dict, flags: list, out: str, label: str, usable) -> bytes:
+    """A library compiled from ``files`` with ``flags``, kept as ``name`` in the cache folder
+    ``folder`` (a cached file ``usable`` rejects is compiled again)."""
+    cached = cbuild.cache_dir(folder) / name
     try:
         data = cached.read_bytes()
-        if _usable(data):
+        if usable(data):
             return data
     except OSError:
         pass
     try:
-        data = cbuild.compile_files(cxx, files, _flags(inc), "libpythonfmu-export.so",
-                                    "pythonfmu's library (fmus/wrapper.py)")
+        data = cbuild.compile_files(cxx, files, flags, out, label)
     except cbuild.CompileError as exc:
         raise NativePatchError(str(exc)) from None
-    check_portable(data, "libpythonfmu-export.so")
+    check_portable(data, out)
     cbuild.store(cached, data)
     return data
 

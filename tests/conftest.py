@@ -77,3 +77,13 @@ def run_all(fmu_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("run_all")
     assert main(["run", "all", "--out", str(out), "--fmus", str(fmu_dir)]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def fmu3_dir(tmp_path_factory):
+    """The six FMUs built for FMI 3.0 (pythonfmu3), once per session."""
+    from fmus.build import build_fmus
+
+    d = tmp_path_factory.mktemp("fmus3")
+    build_fmus(d, fmi=3)
+    return d

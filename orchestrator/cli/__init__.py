@@ -5,7 +5,7 @@
     formation info FILE                     an FMU's, a system's or a scenario's variables and parameters
     formation export SCENARIO --out F.ssp   the scenario's system as SSP (.ssp or .ssd)
     formation validate FILE...              check scenario (.toml) or system (.ssp/.ssd) files
-    formation build-fmus --out DIR          build every FMU, reproducibly
+    formation build-fmus --out DIR [--fmi 3] build every FMU (FMI 2.0 or 3.0), reproducibly
     formation serve --zenoh INSTANCE=MODEL  serve components to a remote master (bridges)
     formation dbc SCENARIO COMPONENT --out F.dbc   the CAN layout of a component
 """
@@ -17,6 +17,7 @@ import logging
 import os
 import sys
 import threading
+from pathlib import Path
 
 from cosim_core import interrupt
 from cosim_core.errors import FormationError, RunInterrupted, ScenarioError
@@ -105,9 +106,14 @@ def _validate_fmu(path) -> None:
 def cmd_build(args) -> int:
     from fmus.build import build_fmus, core_hash
 
-    paths = build_fmus(args.out, record_env=args.record_env)
-    emit(args, {"fmus": {m: str(p) for m, p in paths.items()}, "core": core_hash()},
-         "\n".join([*(f"{m}: {p}" for m, p in paths.items()), f"core {core_hash()}"]))
+    versions = FMI_CHOICES[args.fmi]
+    out, lines = {}, []
+    for fmi in versions:  # both: DIR/fmi2 and DIR/fmi3
+        folder = Path(args.out) / f"fmi{fmi}" if len(versions) > 1 else Path(args.out)
+        paths = build_fmus(folder, record_env=args.record_env, fmi=fmi)
+        out[f"fmi{fmi}"] = {"fmus": {m: str(p) for m, p in paths.items()}, "core": core_hash(fmi)}
+        lines += [*(f"{m}: {p}" for m, p in paths.items()), f"core {core_hash(fmi)} (FMI {fmi}.0)"]
+    emit(args, out[f"fmi{versions[0]}"] if len(versions) == 1 else out, "\n".join(lines))
     return 0
 
 
@@ -191,6 +197,8 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
                    help="record this Python environment's paths in each FMU (resources/python_env.json), so a "
                         "C host on this machine finds numpy without FORMATION_PYTHON_ENV; the FMUs then differ "
                         "between machines")
+    b.add_argument("--fmi", choices=sorted(FMI_CHOICES), default="2",
+                   help="FMI 2.0 (pythonfmu, the default), FMI 3.0 (pythonfmu3), or both (into DIR/fmi2 and DIR/fmi3)")
     b.set_defaults(func=cmd_build)
     from orchestrator.cli.serve import add_command as add_serve
 
@@ -210,6 +218,9 @@ def _add_run_command(sub) -> None:
                         "their default experiment, as fmpy simulate does), or 'all'")
     r.add_argument("--out", default="out", help="output folder (default: out)")
     r.add_argument("--fmus", help=FMUS_HELP)
+    r.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="without --fmus: run the FMI 2.0 FMUs (the default) or the FMI 3.0 ones, built into the cache "
+                        "on first use")
     r.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
     r.add_argument("--portable", action="store_true", default=None,
                    help="portable mode: no output depends on an input (docs/tutorial/another-tool.md)")
@@ -241,6 +252,7 @@ def _add_run_command(sub) -> None:
 
 
 SSP_PATH_HELP = "a folder outside the package an SSP may also name files in (repeatable)"
+FMI_CHOICES = {"2": (2,), "3": (3,), "both": (2, 3)}
 FMUS_HELP = "folder of built FMUs (default: this version's, built into a cache on first use)"
 LOG_LEVELS = ("debug", "info", "warning", "error")
 

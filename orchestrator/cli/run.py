@@ -125,7 +125,7 @@ def cmd_run(args) -> int:
     out = Path(args.out)
     check_out(out)
     # this project's FMUs are built only for what uses them (a system file brings its own)
-    fmu_dir = ensure_fmus(args.fmus) if any(sc.system is None for sc in scenarios) else args.fmus
+    fmu_dir = ensure_fmus(args.fmus, args.fmi) if any(sc.system is None for sc in scenarios) else args.fmus
     scenarios, live = live_server(args, scenarios)
     try:
         return _run_each(args, scenarios, out, fmu_dir, [live] if live else [])

@@ -26,18 +26,18 @@ from orchestrator.run.profile import profile_of
 logger = logging.getLogger(__name__)
 
 
-def fmu_cache_dir() -> Path:
+def fmu_cache_dir(fmi: int = 2) -> Path:
     from fmus.build import core_hash
 
     env = os.environ.get(cbuild.CACHE_ENV)
-    return (Path(env) if env else cbuild.cache_dir("fmus")) / core_hash()
+    return (Path(env) if env else cbuild.cache_dir("fmus")) / core_hash(fmi)
 
 
-def ensure_fmus(fmu_dir=None) -> Path:
-    """The folder with this version's FMUs, built on first use."""
+def ensure_fmus(fmu_dir=None, fmi: int = 2) -> Path:
+    """The folder with this version's FMUs (FMI ``fmi``: 2 or 3), built on first use."""
     from fmus.build import MODELS, build_fmus
 
-    d = Path(fmu_dir) if fmu_dir else fmu_cache_dir()
+    d = Path(fmu_dir) if fmu_dir else fmu_cache_dir(fmi)
     if all((d / f"{m}.fmu").is_file() for m in MODELS):
         return d
     import fcntl
@@ -47,8 +47,8 @@ def ensure_fmus(fmu_dir=None) -> Path:
     with open(d.parent / f".{d.name}.build-lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not all((d / f"{m}.fmu").is_file() for m in MODELS):
-            logger.info("building FMUs into %s", d)
-            build_fmus(d)
+            logger.info("building FMI %d.0 FMUs into %s", fmi, d)
+            build_fmus(d, fmi=fmi)
     return d
 
 
