@@ -81,6 +81,34 @@ def thesis_scenario(fmu_dir, out):
           f"of which overhead {1e6 * (wall_loop - wall_direct) / (n_fmu * 15000):6.1f} us")
 
 
+def fmi3_against_fmi2(rounds: int, robots: int, duration: float):
+    """The thesis scenario and an n-robot formation on the FMI 3.0 FMUs and on the FMI 2.0 ones,
+    alternated in one run; the results must be identical."""
+    dirs = {2: ensure_fmus(fmi=2), 3: ensure_fmus(fmi=3)}
+    print("4. the FMI 3.0 FMUs (pythonfmu3) against the FMI 2.0 FMUs (pythonfmu), "
+          f"{rounds} rounds alternated")
+    walls, data = {2: [], 3: []}, {}
+    sc = load_scenario(resolve("paper2_covert1"))
+    for _ in range(rounds):
+        for fmi in (2, 3):
+            with tempfile.TemporaryDirectory() as out:
+                oc = run_scenario(sc, out, dirs[fmi], make_figures=False)
+                walls[fmi].append(oc.result.wall_time)
+                data[fmi] = oc.result.data
+    med = {f: sorted(w)[len(w) // 2] for f, w in walls.items()}
+    print(f"   paper2_covert1 (13 FMUs, 150 s): FMI 2.0 {med[2]:6.2f} s, FMI 3.0 {med[3]:6.2f} s (medians; rounds "
+          f"{', '.join(f'{a:.2f}/{b:.2f}' for a, b in zip(walls[2], walls[3]))}); 3.0 / 2.0 {med[3] / med[2]:5.2f}")
+    same = np.array_equal(data[2], data[3])
+    print(f"   results bit-identical: {'yes' if same else 'NO'}")
+    parents = tree_parents(robots, "tree", branching_for(robots))
+    sc = load_scenario(resolve("attack_free"))
+    res = {f: cosim(formation_system(parents, dirs[f]), sc, duration, 1)[0] for f in (2, 3)}
+    print(f"   {robots} robots, {duration:g} s, 1 process: FMI 2.0 {res[2].wall_time:6.2f} s, FMI 3.0 "
+          f"{res[3].wall_time:6.2f} s; 3.0 / 2.0 {res[3].wall_time / res[2].wall_time:5.2f}; bit-identical: "
+          f"{'yes' if np.array_equal(res[2].data, res[3].data) else 'NO'}")
+    return same and np.array_equal(res[2].data, res[3].data)
+
+
 def large(fmu_dir, n, duration, compare_direct=True):
     sc = load_scenario(resolve("attack_free"))
     k = branching_for(n)
@@ -172,12 +200,18 @@ def main():
     ap.add_argument("--huge", type=int, default=300)
     ap.add_argument("--huge-duration", type=float, default=5.0)
     ap.add_argument("--skip-large", action="store_true")
+    ap.add_argument("--fmi3", action="store_true", help="also: the FMI 3.0 FMUs against the FMI 2.0 ones")
+    ap.add_argument("--fmi3-robots", type=int, default=20)
     args = ap.parse_args()
     if args.before:
         before_and_after(args.before, args.rounds)
     fmu_dir = ensure_fmus()
     with tempfile.TemporaryDirectory() as out:
         thesis_scenario(fmu_dir, out)
+    if args.fmi3:
+        print()
+        if not fmi3_against_fmi2(args.rounds, args.fmi3_robots, args.duration_large):
+            raise SystemExit("the FMI 3.0 FMUs' results differ from the FMI 2.0 ones")
     if args.skip_large:
         return
     print()

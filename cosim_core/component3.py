@@ -14,6 +14,8 @@ calls.
   instantiated with event mode used) is handled at once: Event Mode, fmi3UpdateDiscreteStates
   until no update is needed, Step Mode. Early return is not allowed at instantiation (the master
   keeps its communication grid), so an early return is a failure.
+- An FMU whose inputs and outputs are scalar Float64 runs in the master's C loop
+  (:mod:`.fastloop`), the others in its Python loop; the results are the same.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3LogMessageC
 
 from .component import LocalFMU
 from .errors import ComponentError, TerminationRequested
+from .fastloop import FastIO
 from .fmi3_io import groups3
 from .fmi_callbacks import _dispatch, route
 
@@ -204,28 +207,33 @@ class LocalFMU3(LocalFMU):
         self.t = t
         flags = self._flags
         status = self._raw_do(self._comp, t, h, True, *self._do_flags)
-        if status or self.errors:
+        if status or self.errors or flags[0] or flags[1] or flags[2]:
             self.step_failed(status, t, h)
-        if flags[1]:  # terminateSimulation
-            self._terminated(t, h)
-        if flags[2]:
-            raise ComponentError(self.name, t, f"doStep returned early at t={self._last.value:g} (early return "
-                                               f"was not allowed at instantiation)")
         self.t = t + h
-        if flags[0] and self._event_mode:  # eventHandlingNeeded
-            self._event(t + h)
 
     def step_failed(self, status, t, h):
+        """After a step from t that answered ``status``, logged an error or set a flag of
+        fmi3DoStep (also what the C loop calls then): what it means, as FMI 3.0 says."""
+        flags = self._flags
         if status == 2:  # fmi3Discard: a request to terminate, or a step the FMU could not complete
             if self.errors and self._slave_failed():
                 self._check("doStep")
-            if self._flags[1]:
+            if flags[1]:
                 self._terminated(t, h)
             self._check("doStep")
             raise ComponentError(self.name, t, f"doStep returned fmi3Discard at t={self._last.value:g}: the FMU "
                                                f"could not complete the step of {h:g} s (this master does not "
                                                f"repeat a step with a smaller size)")
-        self._status("doStep", status)
+        if status or self.errors:
+            self._status("doStep", status)
+        if flags[1]:  # terminateSimulation
+            self._terminated(t, h)
+        if flags[2]:
+            raise ComponentError(self.name, t, f"doStep returned early at t={self._last.value:g} (early return "
+                                               f"was not allowed at instantiation)")
+        if flags[0] and self._event_mode:  # eventHandlingNeeded
+            self.t = t + h
+            self._event(t + h)
 
     def _terminated(self, t, h):
         when = self._last.value
@@ -258,4 +266,16 @@ class LocalFMU3(LocalFMU):
                                            f"fmi3UpdateDiscreteStates calls")
 
     def fast_io(self):
-        return None  # the C loop calls FMI 2.0 functions: an FMI 3.0 FMU runs in the Python loop
+        """The C loop's view (:mod:`.fastloop`) of an FMU whose inputs and outputs are all
+        scalar Float64 (this project's); None otherwise (the Python loop runs)."""
+        if self.fmu is None or any(v.base != "Float64" or v.array for v in (
+                *(self.variables[n] for n in self.inputs), *(self.variables[n] for n in self.outputs))):
+            return None
+        dll = self.fmu.dll
+
+        def fn(name):
+            return ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
+        self._logged.value = 1 if self.errors else 0
+        return FastIO(fn("fmi3SetFloat64"), fn("fmi3GetFloat64"), fn("fmi3DoStep"), self._comp, self.in_vrs,
+                      self.out_vrs, int(self._proto is not ctypes.PYFUNCTYPE), ctypes.addressof(self._logged),
+                      fmi3=1, flags=ctypes.addressof(self._flags), last=ctypes.addressof(self._last))

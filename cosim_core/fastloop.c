@@ -4,7 +4,9 @@
    makes the same calls on every FMU: set inputs gathered from the value buffer, read outputs
    into it, step. Here those calls are a list of operations made once per run and executed
    over the FMUs' own fmi2SetReal / fmi2GetReal / fmi2DoStep, with the value buffer the same
-   Python list the master's observers and recorder read. The values, the calls and their order
+   Python list the master's observers and recorder read. An FMI 3.0 FMU's calls are
+   fmi3SetFloat64 / fmi3GetFloat64 (scalars: as many values as references) / fmi3DoStep, whose
+   flags (eventHandlingNeeded, terminateSimulation, earlyReturn) hand back to Python when set. The values, the calls and their order
    are those of the Python loop (cosim_core/master.py, partition.py), the skipped repeated
    sets included (component.py: a set of the values an FMU holds is not made).
 
@@ -21,10 +23,14 @@
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <stdbool.h>
 
 typedef int (*fl_set_fn)(void *, const unsigned *, size_t, const double *);
 typedef int (*fl_get_fn)(void *, const unsigned *, size_t, double *);
 typedef int (*fl_do_fn)(void *, double, double, int);
+typedef int (*fl_set3_fn)(void *, const unsigned *, size_t, const double *, size_t);
+typedef int (*fl_get3_fn)(void *, const unsigned *, size_t, double *, size_t);
+typedef int (*fl_do3_fn)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
 enum { FL_SET = 0, FL_GET = 1, FL_DO = 2, FL_FETCH = 3 };
 
@@ -51,7 +57,24 @@ typedef struct {
     const unsigned *vr;
     const Py_ssize_t *pos;  /* SET: the buffer positions of the values */
     double *val;       /* GET: the values read; SET: scratch */
+    int fmi3;          /* the FMU's calls are FMI 3.0's */
+    bool *flags;       /* FMI 3.0 DO: eventHandlingNeeded, terminateSimulation, earlyReturn */
+    double *last;      /* FMI 3.0 DO: lastSuccessfulTime */
 } fl_op;
+
+/* the operation's FMI call (no Python object touched: made with or without the GIL) */
+static int fl_call(const fl_op *op, double t, double h) {
+    size_t n = (size_t)op->n;
+    if (op->kind == FL_SET)
+        return op->fmi3 ? ((fl_set3_fn)op->fn)(op->comp, op->vr, n, op->val, n)
+                        : ((fl_set_fn)op->fn)(op->comp, op->vr, n, op->val);
+    if (op->kind == FL_GET)
+        return op->fmi3 ? ((fl_get3_fn)op->fn)(op->comp, op->vr, n, op->val, n)
+                        : ((fl_get_fn)op->fn)(op->comp, op->vr, n, op->val);
+    if (op->fmi3)
+        return ((fl_do3_fn)op->fn)(op->comp, t, h, true, &op->flags[0], &op->flags[1], &op->flags[2], op->last);
+    return ((fl_do_fn)op->fn)(op->comp, t, h, 1);
+}
 
 static int fl_set(fl_op *op, PyObject *buf) {
     fl_memory *m = op->mem;
@@ -97,31 +120,30 @@ int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, doubl
     for (int i = start; i < end; i++) {
         fl_op *op = &ops[i];
         int st = 0;
+        if (op->kind == FL_FETCH) {  /* another worker's values, published before the barrier both passed */
+            const double *src = (op->publish == 1 ? shared_k : shared_k1) + op->lo;
+            for (int j = 0; j < op->n; j++)
+                if (fl_store(buf, op->lo + j, src[j]) < 0)
+                    return -1;
+            continue;
+        }
         if (op->kind == FL_SET) {
             int r = fl_set(op, buf);
             if (r == -1)
                 return -1;
             if (r == -2)
                 continue;
-            if (op->release) {
-                Py_BEGIN_ALLOW_THREADS
-                st = ((fl_set_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
-                Py_END_ALLOW_THREADS
-                if (!fl_buffer_ok(buf, need))
-                    return -1;
-            } else {
-                st = ((fl_set_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
-            }
-        } else if (op->kind == FL_GET) {
-            if (op->release) {
-                Py_BEGIN_ALLOW_THREADS
-                st = ((fl_get_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
-                Py_END_ALLOW_THREADS
-                if (!fl_buffer_ok(buf, need))  /* another thread ran meanwhile */
-                    return -1;
-            } else {
-                st = ((fl_get_fn)op->fn)(op->comp, op->vr, (size_t)op->n, op->val);
-            }
+        }
+        if (op->release) {
+            Py_BEGIN_ALLOW_THREADS
+            st = fl_call(op, t, h);
+            Py_END_ALLOW_THREADS
+            if (!fl_buffer_ok(buf, need))  /* another thread ran meanwhile */
+                return -1;
+        } else {
+            st = fl_call(op, t, h);
+        }
+        if (op->kind == FL_GET) {
             for (int j = 0; j < op->n; j++)
                 if (fl_store(buf, op->lo + j, op->val[j]) < 0)
                     return -1;
@@ -129,22 +151,9 @@ int fl_run(fl_op *ops, int start, int end, PyObject *buf, Py_ssize_t need, doubl
                 double *dst = (op->publish == 1 ? shared_k : shared_k1) + op->lo;
                 memcpy(dst, op->val, sizeof(double) * (size_t)op->n);
             }
-        } else if (op->kind == FL_DO) {
-            if (op->release) {
-                Py_BEGIN_ALLOW_THREADS
-                st = ((fl_do_fn)op->fn)(op->comp, t, h, 1);
-                Py_END_ALLOW_THREADS
-                if (!fl_buffer_ok(buf, need))
-                    return -1;
-            } else {
-                st = ((fl_do_fn)op->fn)(op->comp, t, h, 1);
-            }
-        } else {  /* FL_FETCH: another worker's values, published before the barrier both passed */
-            const double *src = (op->publish == 1 ? shared_k : shared_k1) + op->lo;
-            for (int j = 0; j < op->n; j++)
-                if (fl_store(buf, op->lo + j, src[j]) < 0)
-                    return -1;
-            continue;
+        } else if (op->kind == FL_DO && op->fmi3 && (op->flags[0] || op->flags[1] || op->flags[2])) {
+            *status = st;  /* FMI 3.0: an event, a request to end, an early return: Python decides */
+            return i;
         }
         if (st != 0 || *op->logged) {
             *status = st;

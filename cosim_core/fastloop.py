@@ -48,6 +48,9 @@ class FastIO(NamedTuple):
     out_vrs: list
     release: int  # the GIL released around its calls (an FMU not run by this interpreter)
     logged: int  # the address of its flag: an error logged, not yet looked at (FMULog)
+    fmi3: int = 0  # FMI 3.0's calls (fmi3SetFloat64, fmi3GetFloat64, fmi3DoStep)
+    flags: int = 0  # FMI 3.0: the address of doStep's three flags (c_bool)
+    last: int = 0  # FMI 3.0: the address of doStep's lastSuccessfulTime (c_double)
 
 
 class _Memory(ctypes.Structure):
@@ -56,7 +59,8 @@ class _Memory(ctypes.Structure):
 
 class _Op(ctypes.Structure):
     _fields_ = [(n, ctypes.c_int) for n in ("kind", "release", "n", "lo", "publish")] + \
-        [(n, ctypes.c_void_p) for n in ("logged", "mine", "other", "mem", "fn", "comp", "vr", "pos", "val")]
+        [(n, ctypes.c_void_p) for n in ("logged", "mine", "other", "mem", "fn", "comp", "vr", "pos", "val")] + \
+        [("fmi3", ctypes.c_int), ("flags", ctypes.c_void_p), ("last", ctypes.c_void_p)]
 
 
 @functools.lru_cache(maxsize=1)
@@ -125,6 +129,7 @@ class Plan:
         op = _Op(kind=kind, n=kw.get("n", 0), lo=kw.get("lo", 0), publish=kw.get("publish", 0))
         if io is not None:
             op.release, op.comp, op.logged = io.release, io.comp, io.logged
+            op.fmi3, op.flags, op.last = io.fmi3, io.flags, io.last
             op.fn = {SET: io.set, GET: io.get, DO: io.do}.get(kind, 0)
         for name in ("vr", "pos", "val", "mem", "mine", "other"):
             if name in kw:

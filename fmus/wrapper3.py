@@ -36,6 +36,11 @@ The fixes, each read in the sources and each tested (``tests/fmu/test_fmi3_fmus.
    releasing it; the log relay never released the four attributes it reads of each message.
 8. **the serialized state**: ``fmi3SerializeFMUState`` copied ``size`` bytes from the
    slave's bytes without checking that they are that long; a size that differs fails the call.
+9. **the cost of a call** (fix 2 of :mod:`fmus.wrapper`): every call looked its Python method
+   up by a C string and built its values with ``Py_BuildValue``, and built four attribute
+   names to read an empty log queue. Method names are interned once, values made with
+   ``PyFloat_FromDouble``, and an empty log queue returns at once; the same Python methods are
+   called with the same arguments.
 """
 
 from __future__ import annotations
@@ -55,6 +60,19 @@ N_EXPORTS = 75  # the fmi3 functions the library defines
 
 _HELPERS = r'''namespace pythonfmu
 {
+
+// formation-cosim fix 9 (fmus/wrapper3.py): a method name made once per call site, interned
+#define PYFMU_NAME(s) ([]() { static PyObject* const name_ = PyUnicode_InternFromString(s); return name_; }())
+
+inline PyObject* pyfmu_call_dd(PyObject* self, PyObject* name, double a, double b)
+{
+    PyObject* x = PyFloat_FromDouble(a);
+    PyObject* y = PyFloat_FromDouble(b);
+    PyObject* r = (x != nullptr && y != nullptr) ? PyObject_CallMethodObjArgs(self, name, x, y, nullptr) : nullptr;
+    Py_XDECREF(x);
+    Py_XDECREF(y);
+    return r;
+}
 
 // formation-cosim fix 4 (fmus/wrapper3.py): what a get_* method returned, checked before it is read
 inline void pyfmu_check_values(PyObject* refs, std::size_t n, bool text, const char* what, PyGILState_STATE gilState)
@@ -148,6 +166,20 @@ FIXES = [
      "                const_cast<cppfmu::Logger&>(logger_).Log(statusValue, categoryStr, msgStr);\n            }\n"
      "            Py_XDECREF(debugAttr); // formation-cosim fix 7\n            Py_XDECREF(msgAttr);\n"
      "            Py_XDECREF(categoryAttr);\n            Py_XDECREF(statusAttr);\n", 1, False),
+    # 9. the cost of a call
+    ("PySlaveInstance.cpp", r'PyObject_CallMethod\(pInstance_, "(\w+)", nullptr\)',
+     r'PyObject_CallMethodObjArgs(pInstance_, PYFMU_NAME("\1"), nullptr)', 11, True),
+    ("PySlaveInstance.cpp", r'PyObject_CallMethod\(pInstance_, "(\w+)", "O", (\w+)\)',
+     r'PyObject_CallMethodObjArgs(pInstance_, PYFMU_NAME("\1"), \2, nullptr)', 6, True),
+    ("PySlaveInstance.cpp", r'PyObject_CallMethod\(pInstance_, "(\w+)", "\(OO\)", vrs, refs\)',
+     r'PyObject_CallMethodObjArgs(pInstance_, PYFMU_NAME("\1"), vrs, refs, nullptr)', 6, True),
+    ("PySlaveInstance.cpp", 'PyObject_CallMethod(pInstance_, "do_step", "(dd)", currentTime, stepSize)',
+     'pyfmu_call_dd(pInstance_, PYFMU_NAME("do_step"), currentTime, stepSize)', 1, False),
+    ("PySlaveInstance.cpp", 'Py_BuildValue("d", values[i])', "PyFloat_FromDouble(values[i])", 1, False),
+    ("PySlaveInstance.cpp", "    clearLogStrBuffer();\n\n    PyObject* debugField",
+     "    clearLogStrBuffer();\n"
+     "    if (pMessages_ == nullptr || !PyList_Check(pMessages_) || PyList_Size(pMessages_) == 0) {\n"
+     "        return; // formation-cosim fix 9: nothing to relay\n    }\n\n    PyObject* debugField", 1, False),
     # 8. the serialized state
     ("PySlaveInstance.cpp",
      '            handle_py_exception("[SerializeFMUstate] PyBytes_AsString", gilState);\n        }\n',

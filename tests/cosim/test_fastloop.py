@@ -11,6 +11,7 @@ import pytest
 
 from cosim_core import fastloop
 from cosim_core.component import LocalFMU
+from cosim_core.component3 import LocalFMU3
 from cosim_core.errors import ComponentError
 from cosim_core.master import Master
 from orchestrator.model.scenario import load_scenario
@@ -48,8 +49,15 @@ def _python_loop(monkeypatch):
     fastloop.library.cache_clear()
 
 
+@pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
+def fmus(request):
+    """The FMI 2.0 FMUs, or the FMI 3.0 ones (the C loop calls fmi3SetFloat64 and the rest)."""
+    return request.getfixturevalue("fmu_dir" if request.param == 2 else "fmu3_dir")
+
+
 @pytest.mark.parametrize("processes", [1, 2])
-def test_c_loop_equals_python_loop_bit_for_bit(processes, fmu_dir, tmp_path, monkeypatch):
+def test_c_loop_equals_python_loop_bit_for_bit(processes, fmus, tmp_path, monkeypatch):
+    fmu_dir = fmus
     c = run_scenario(scenario(tmp_path, "c", processes), tmp_path / "c", fmu_dir, make_figures=False)
     _python_loop(monkeypatch)
     try:
@@ -61,17 +69,18 @@ def test_c_loop_equals_python_loop_bit_for_bit(processes, fmu_dir, tmp_path, mon
     assert c.result.steps == py.result.steps == 200
 
 
-def test_the_c_loop_makes_the_calls(fmu_dir, tmp_path, monkeypatch):
-    """No FMU call of the run goes through LocalFMU's Python methods once the loop runs."""
+def test_the_c_loop_makes_the_calls(fmus, tmp_path, monkeypatch):
+    """No FMU call of the run goes through LocalFMU's (or LocalFMU3's) Python methods once the loop runs."""
     calls = {"py": 0}
-    for name in ("set_inputs", "get_range", "get_state_outputs", "step"):
-        orig = getattr(LocalFMU, name)
+    for cls in (LocalFMU, LocalFMU3):
+        for name in ("set_inputs", "get_range", "get_state_outputs", "step"):
+            orig = getattr(cls, name)
 
-        def counted(self, *a, _orig=orig, **kw):
-            calls["py"] += 1
-            return _orig(self, *a, **kw)
-        monkeypatch.setattr(LocalFMU, name, counted)
-    system, _ = scenario_system(scenario(tmp_path, "n", 1), fmu_dir)
+            def counted(self, *a, _orig=orig, **kw):
+                calls["py"] += 1
+                return _orig(self, *a, **kw)
+            monkeypatch.setattr(cls, name, counted)
+    system, _ = scenario_system(scenario(tmp_path, "n", 1), fmus)
     m = Master(system, make_components(system), step_size=0.01, stop=1.0, record=[])
     m.setup()
     res = m.run()
