@@ -98,8 +98,9 @@ def _sources(fmi: int = 2):
     export = "pythonfmu3_export" if fmi == 3 else "pythonfmu_export"
     files += sorted(p for p in (FMUS_DIR / export / "src").rglob("*") if p.is_file())
     if fmi == 3:
-        return files + [FMUS_DIR / f for f in ("build.py", "build3.py", "wrapper.py", "wrapper3.py")]
-    return files + [FMUS_DIR / "build.py", FMUS_DIR / "native.py", FMUS_DIR / "loader.c", FMUS_DIR / "wrapper.py"]
+        return files + [FMUS_DIR / f for f in ("build.py", "build3.py", "native.py", "loader3.c", "loader_common.h",
+                                               "wrapper.py", "wrapper3.py")]
+    return files + [FMUS_DIR / f for f in ("build.py", "native.py", "loader.c", "loader_common.h", "wrapper.py")]
 
 
 def core_hash(fmi: int = 2) -> str:
@@ -109,7 +110,7 @@ def core_hash(fmi: int = 2) -> str:
         h.update(f.relative_to(ROOT).as_posix().encode())
         h.update(f.read_bytes())
     # pythonfmu's library compiled here or the wheel's (fmus/wrapper.py); FMI 3.0: compiled here
-    h.update(wrapper.kind().encode() if fmi == 2 else b"fmi3")
+    h.update(wrapper.kind().encode() if fmi == 2 else b"fmi3" + os.environ.get("FORMATION_NO_LIBPYTHON", "").encode())
     return h.hexdigest()[:10]
 
 
@@ -204,7 +205,12 @@ def _rezip(src: Path, dest: Path, model: str, digest: str, record_env: bool, fmi
     entries["modelDescription.xml"] = _complete_model_description(entries["modelDescription.xml"], model, digest, fmi)
     if fmi == 3:  # pythonfmu3's library compiled here with the fixes; its unpatched sources are not what runs
         entries = {n: v for n, v in entries.items() if not n.startswith("sources/")}
-        entries[f"{build3.BINARIES}/{model}.so"] = wrapper3.compiled_library()
+        lib = wrapper3.compiled_library()
+        if os.environ.get("FORMATION_NO_LIBPYTHON") == "1":
+            entries[f"{build3.BINARIES}/{model}.so"] = lib
+        else:  # the loader finds a libpython, then opens pythonfmu3's library (fmus/loader3.c)
+            entries[f"{build3.BINARIES}/{real_name(model)}"] = lib
+            entries[f"{build3.BINARIES}/{model}.so"] = build_loader(model, lib, fmi=3)
     for name in list(entries):
         if name.startswith("binaries/linux64/") and name.endswith(".so"):
             fixed = wrapper.library(entries[name], f"{model}.fmu/{name}")

@@ -135,6 +135,8 @@ def _dynamic(data: bytes) -> tuple[list[str], list[str]]:
 
 
 LOADER_C = os.path.join(os.path.dirname(os.path.abspath(__file__)), "loader.c")
+LOADER3_C = os.path.join(os.path.dirname(os.path.abspath(__file__)), "loader3.c")  # FMI 3.0
+LOADER_H = os.path.join(os.path.dirname(os.path.abspath(__file__)), "loader_common.h")
 
 
 def libpython_soname() -> str:
@@ -151,13 +153,14 @@ def real_name(model: str) -> str:
     return names.pythonfmu_library(model)
 
 
-def _exports(data: bytes) -> set[str]:
-    """The defined fmi2 functions of an ELF64 shared object's dynamic symbol table."""
-    return {fn.decode() for fn, _, _ in _functions(data) if fn.startswith(b"fmi2")}
+def _exports(data: bytes, prefix: str = "fmi2") -> set[str]:
+    """The defined fmi2 (or fmi3) functions of an ELF64 shared object's dynamic symbol table."""
+    return {fn.decode() for fn, _, _ in _functions(data) if fn.startswith(prefix.encode())}
 
 
-def build_loader(model: str, pythonfmu_library: bytes) -> bytes:
-    """The loader of the module doc (2) for ``model``, checked against pythonfmu's library."""
+def build_loader(model: str, pythonfmu_library: bytes, fmi: int = 2) -> bytes:
+    """The loader of the module doc (2) for ``model``, checked against pythonfmu's library
+    (FMI 3.0: ``loader3.c``, against pythonfmu3's)."""
     import fmpy
 
     cc = shutil.which("cc") or shutil.which("gcc")
@@ -166,7 +169,9 @@ def build_loader(model: str, pythonfmu_library: bytes) -> bytes:
                                "or set FORMATION_NO_LIBPYTHON=1")
     headers = os.path.join(os.path.dirname(fmpy.__file__), "c-code")
     with tempfile.TemporaryDirectory(prefix="formation_elf_") as td:
-        shutil.copy(LOADER_C, os.path.join(td, "loader.c"))  # compiled by a relative name: no folder in the output
+        # compiled by a relative name: no folder in the output
+        shutil.copy(LOADER3_C if fmi == 3 else LOADER_C, os.path.join(td, "loader.c"))
+        shutil.copy(LOADER_H, os.path.join(td, "loader_common.h"))
         out = f"{model}.so"
         stdlib = f"python{sys.version_info[0]}.{sys.version_info[1]}"
         p = subprocess.run([cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-fno-ident", "-s",
@@ -179,9 +184,10 @@ def build_loader(model: str, pythonfmu_library: bytes) -> bytes:
         with open(os.path.join(td, out), "rb") as f:
             data = f.read()
     check_portable(data, f"{model}.so")
-    if _exports(data) != _exports(pythonfmu_library):
-        raise NativePatchError(f"{model}.so: the loader exports {sorted(_exports(data) ^ _exports(pythonfmu_library))} "
-                               f"differently from pythonfmu's library")
+    prefix = f"fmi{fmi}"
+    if _exports(data, prefix) != _exports(pythonfmu_library, prefix):
+        diff = sorted(_exports(data, prefix) ^ _exports(pythonfmu_library, prefix))
+        raise NativePatchError(f"{model}.so: the loader exports {diff} differently from pythonfmu's library")
     return data
 
 

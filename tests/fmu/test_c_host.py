@@ -245,3 +245,74 @@ def test_c_host_under_valgrind_no_invalid_access(fmu_dir, host, tmp_path):
     invalid = [b for b in valgrind_errors(p.stderr) if "is_dst (dl-load.c" not in b]
     assert not invalid, invalid[:3]
     assert "ERROR SUMMARY" in p.stderr
+
+
+# -- FMI 3.0 -------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def host3(tmp_path_factory):
+    """The FMI 3.0 host (c_host/host3.c): dlopen and the fmi3 calls only; not linked to libpython."""
+    import fmpy
+
+    out = tmp_path_factory.mktemp("c_host3") / "host3"
+    subprocess.run(["gcc", "-O1", "-Wall", "-I", str(Path(fmpy.__file__).parent / "c-code"), str(HERE / "host3.c"),
+                    "-o", str(out), "-ldl"], check=True)
+    assert "libpython" not in subprocess.run(["ldd", str(out)], capture_output=True, text=True).stdout
+    return out
+
+
+def unpacked3(fmu3_dir, model, tmp_path):
+    d = extract(fmu3_dir / f"{model}.fmu", tmp_path / f"{model}3", what="FMU")
+    md, variables = describe_fmu(fmu3_dir / f"{model}.fmu")
+    assert md.fmiVersion == "3.0"
+    so = d / "binaries" / "x86_64-linux" / f"{model}.so"
+    vin, vout = SIGNALS[model]
+    return so, d / "resources", md.guid, str(variables[vin].vr) if vin else "-", str(variables[vout].vr)
+
+
+@pytest.mark.parametrize("model", list(MODELS))
+def test_each_fmi3_fmu_alone_in_a_c_host(fmu_dir, fmu3_dir, host, host3, tmp_path, model):
+    """Two instances, 1,000 steps, the state calls across them, terminate, free, dlclose, under
+    glibc's heap checks: exit 0, every doStep flag written false, and the numbers of the FMI 2.0
+    FMU in the FMI 2.0 host, to the last bit."""
+    p = run_host(host3, unpacked3(fmu3_dir, model, tmp_path), 1000, env())
+    assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
+    y, at_save, replay, size = p.stdout.split()
+    assert float(at_save) == float(replay) and int(size) > 100 and mapped(p.stderr) == [os.path.realpath(OURS)]
+    two = run_host(host, unpacked(fmu_dir, model, tmp_path), 1000, env())
+    assert two.returncode == 0 and two.stdout.split()[:3] == [y, at_save, replay]
+
+
+def test_fmi3_c_host_under_valgrind_no_invalid_access(fmu3_dir, host3, tmp_path):
+    """Instantiate, steps, state get/set/serialize/deserialize/free, terminate, free, dlclose, the
+    process's exit: no access to freed or unallocated memory (the same exceptions as the FMI
+    2.0 host's test above)."""
+    if shutil.which("valgrind") is None:
+        pytest.fail("valgrind is needed (Debian: valgrind)")
+    so, res, token, vin, vout = unpacked3(fmu3_dir, "LeaderController", tmp_path)
+    e = env(PYTHONMALLOC="malloc")
+    e.pop("MALLOC_CHECK_")
+    p = subprocess.run(["valgrind", "--leak-check=no", str(host3), str(so), str(res), token, "20", vin, vout], env=e,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    invalid = [b for b in valgrind_errors(p.stderr) if "is_dst (dl-load.c" not in b]
+    assert not invalid, invalid[:3]
+    assert "ERROR SUMMARY" in p.stderr
+
+
+def test_fmi3_libraries_record_no_folder_and_no_libpython(fmu3_dir, tmp_path):
+    """readelf: no RUNPATH/RPATH, no libpython, no absolute path; the loader exports the 75 fmi3
+    functions of pythonfmu3's library."""
+    for model in MODELS:
+        d = extract(fmu3_dir / f"{model}.fmu", tmp_path / model, what="FMU") / "binaries" / "x86_64-linux"
+        libs = sorted(d.glob("*.so"))
+        assert [p.name for p in libs] == sorted([f"{model}.so", real_name(model)])
+        for lib in libs:
+            out = subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True, check=True).stdout
+            entries = [ln for ln in out.splitlines() if "(NEEDED)" in ln or "PATH)" in ln]
+            assert entries and not any("PATH)" in ln or "/" in ln or "libpython" in ln for ln in entries), entries
+
+        def exported(lib):
+            out = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
+            return {ln.split()[-1] for ln in out.splitlines() if " T fmi3" in ln}
+        assert exported(d / f"{model}.so") == exported(d / real_name(model)) and len(exported(d / f"{model}.so")) == 75
