@@ -115,7 +115,7 @@ def core_hash(fmi: int = 2) -> str:
 
 
 # the adapter modules bundled next to the law (they import only each other and pythonfmu)
-BUNDLED = ("slave.py", "layout.py", "names.py", "fmustate.py", "typed_io.py", "flavour.py")
+BUNDLED = ("slave.py", "layout.py", "names.py", "fmustate.py", "typed_io.py", "flavour.py", "arrays3.py")
 
 
 def _rewrite(text: str, pkg: str) -> str:

@@ -40,10 +40,22 @@ def stage_flavour(core: Path) -> None:
     path.write_text(text.replace(old, new))
 
 
+def _entries(table: dict, name: str) -> list:
+    """The table's variables an FMI 3.0 variable stands for: itself, or an array's elements."""
+    if name in table:
+        return [table[name]]
+    out, i = [], 1
+    while f"{name}[{i}]" in table:
+        out.append(table[f"{name}[{i}]"])
+        i += 1
+    return out
+
+
 def complete(root: ET.Element, table: dict, token: str) -> None:
     """The FMI 3.0 modelDescription of pythonfmu3 completed in place: the instantiation token,
     the CoSimulation capabilities, units on the variables, each output's direct dependencies
-    by value reference (the inputs it reads; none: it depends on the state only)."""
+    by value reference (the inputs it reads, an array's if any element of it; none: it depends
+    on the state only)."""
     root.set("instantiationToken", token)
     cs = root.find("CoSimulation")
     for k, v in CO_SIMULATION.items():
@@ -52,14 +64,15 @@ def complete(root: ET.Element, table: dict, token: str) -> None:
     for el in root.find("ModelVariables"):
         name = el.get("name")
         vr_of[name] = el.get("valueReference")
-        var = table.get(name)
-        if var is not None and var.unit and el.tag == "Float64":
-            el.set("unit", var.unit)
-    structure = root.find("ModelStructure")
+        units = {v.unit for v in _entries(table, name)}  # an array has one unit, if its elements share it
+        if len(units) == 1 and "" not in units and el.tag == "Float64":
+            el.set("unit", units.pop())
+
+    def vr_of_input(d):  # an element of an array input is the array's reference
+        return vr_of[d] if d in vr_of else vr_of[d[: d.rindex("[")]]
     by_vr = {vr: name for name, vr in vr_of.items()}
-    for unk in structure.findall("Output"):
-        var = table[by_vr[unk.get("valueReference")]]
-        unk.set("dependencies", " ".join(vr_of[d] for d in sorted(var.depends or (), key=lambda d: int(vr_of[d]))))
-        unk.set("dependenciesKind", " ".join("dependent" for _ in (var.depends or ())))
-        if not unk.get("dependenciesKind"):
-            del unk.attrib["dependenciesKind"]
+    for unk in root.find("ModelStructure").findall("Output"):
+        deps = {vr_of_input(d) for var in _entries(table, by_vr[unk.get("valueReference")]) for d in var.depends or ()}
+        unk.set("dependencies", " ".join(sorted(deps, key=int)))
+        if deps:
+            unk.set("dependenciesKind", " ".join("dependent" for _ in deps))

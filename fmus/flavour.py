@@ -13,7 +13,7 @@ if FMI == 3:
     from pythonfmu3 import Fmi3Variability as Variability  # noqa: F401
     from pythonfmu3.enums import Fmi3Initial as Initial  # noqa: F401
     from pythonfmu3.enums import Fmi3Status as Status  # noqa: F401
-    from pythonfmu3.variables import Boolean, String  # noqa: F401
+    from pythonfmu3.variables import Boolean, Dimension, String  # noqa: F401
     from pythonfmu3.variables import Float64 as Real  # noqa: F401
     from pythonfmu3.variables import Int32 as Integer  # noqa: F401
 else:
@@ -23,3 +23,5 @@ else:
     from pythonfmu.enums import Fmi2Initial as Initial  # noqa: F401
     from pythonfmu.enums import Fmi2Status as Status  # noqa: F401
     from pythonfmu.variables import Boolean, Integer, Real, String  # noqa: F401
+
+    Dimension = None  # FMI 2.0 has no arrays

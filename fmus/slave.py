@@ -22,7 +22,8 @@ import traceback
 
 from cosim_core.failure import failure_line
 from fmus import names
-from fmus.flavour import FMI, Boolean, Causality, Initial, Integer, Real, Slave, Status, String, Variability
+from fmus.arrays3 import Fmi3Arrays
+from fmus.flavour import FMI, Boolean, Causality, Dimension, Initial, Integer, Real, Slave, Status, String, Variability
 from fmus.fmustate import FmuState
 from fmus.layout import CAST as _CAST
 from fmus.layout import In, Out, P, Var, array, layout, read_plan, write_plan  # noqa: F401 (the table, re-exported)
@@ -31,7 +32,7 @@ from fmus.typed_io import TypedIO
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
 
-class LawSlave(FmuState, TypedIO, Slave):
+class LawSlave(FmuState, TypedIO, Fmi3Arrays, Slave):
     """Base of the project's FMUs. Subclasses set VARS, DESCRIPTION, SLOTS and implement
     ``setup()`` (build the model from parameters, read from ``self.v``), ``compute(t)`` (all
     outputs from state and inputs), ``advance(t, h)`` and ``model_state()/restore_model_state()``.
@@ -93,13 +94,13 @@ class LawSlave(FmuState, TypedIO, Slave):
         # portable mode (parameter io.portable): the outputs that depend on inputs are held
         self._held = False
         self._held_idx = [i for i, var in enumerate(self.VARS) if var.causality == "output" and var.depends]
-        for var in self.VARS:
-            self._register(var)
+        if FMI == 3:  # arrays, FMI 3.0's time last (fmus/arrays3.py)
+            self._register3(Real, Causality, Variability, Dimension)
+            return
+        for i, var in enumerate(self.VARS):
+            self._register(var, i)
         if [var.value_reference for var in self.vars.values()] != list(range(len(self.VARS))):
             raise TypeError(f"{type(self).__name__}: value references are not the VARS positions")
-        if FMI == 3:  # FMI 3.0 asks for the independent variable; last, so the others keep the VARS positions
-            self.register_variable(Real("time", causality=Causality.independent, variability=Variability.continuous,
-                                        description="simulation time", getter=lambda: self.t), nested=False)
 
     @property
     def v(self) -> dict:
@@ -107,8 +108,11 @@ class LawSlave(FmuState, TypedIO, Slave):
         return dict(zip(self._names, self.fv))
 
     # -- registration -------------------------------------------------------------------
-    def _register(self, var: Var) -> None:
-        i = len(self.vars)
+    def _register(self, var: Var, i: int) -> None:
+        """``var``, at position ``i`` of the table, registered with pythonfmu."""
+        self.register_variable(_TYPES[var.type](var.name, start=self.fv[i], **self._variable_kw(var, i)), nested=False)
+
+    def _variable_kw(self, var: Var, i: int) -> dict:
         kw = {"causality": getattr(Causality, var.causality), "description": var.description or None}
         if var.causality == "parameter":
             kw["variability"] = Variability.tunable if var.tunable else Variability.fixed
@@ -123,7 +127,7 @@ class LawSlave(FmuState, TypedIO, Slave):
             kw["getter"] = self._out_getter(i, var.depends is None)
         else:
             kw["getter"] = self._getter(i)
-        self.register_variable(_TYPES[var.type](var.name, start=self.fv[i], **kw), nested=False)
+        return kw
 
     def _getter(self, i):
         return lambda: self.fv[i]
@@ -221,8 +225,6 @@ class LawSlave(FmuState, TypedIO, Slave):
                         stale[p] = True
         except BaseException as exc:
             self._fail("setReal", self.t, exc)
-
-    get_float64, set_float64 = get_real, set_real  # FMI 3.0's names of the calls (pythonfmu3)
 
     # -- FMI callbacks ---------------------------------------------------------------------
     def _fail(self, where: str, t: float, exc: BaseException) -> None:

@@ -153,9 +153,17 @@ def test_fmi3_fmus_are_valid_and_simulate_in_fmpy_as_the_fmi2_ones(fmu_dir, fmu3
         kw = dict(stop_time=2.0, step_size=0.01, output_interval=0.01)
         r2 = fmpy.simulate_fmu(str(fmu_dir / f"{model}.fmu"), **kw)
         r3 = fmpy.simulate_fmu(str(fmu3_dir / f"{model}.fmu"), **kw)
-        assert r2.dtype.names == r3.dtype.names and len(r2) == len(r3) == 201, model
-        for name in r2.dtype.names:
-            assert np.array_equal(r2[name], r3[name]), (model, name)
+        assert len(r2) == len(r3) == 201, model
+        seen = []
+        for name in r3.dtype.names:  # an FMI 3.0 array (fmpy: one field of n columns) is the 2.0 FMU's x[1]..x[n]
+            cols = r3[name].reshape(len(r3), -1)
+            names = [name] if r3[name].ndim == 1 else [f"{name}[{i + 1}]" for i in range(cols.shape[1])]
+            for j, n in enumerate(names):
+                assert np.array_equal(r2[n], cols[:, j]), (model, n)
+            seen += names
+        assert sorted(seen) == sorted(r2.dtype.names), model
+        arrays = [v.name for v in md3.modelVariables if v.dimensions]
+        assert arrays or model in ("ReferenceCart", "RobotPlant", "Attacker"), model
 
 
 def test_seven_scenarios_with_fmi3_fmus_are_bit_identical_to_fmi2(run_all, fmu3_dir, tmp_path):
@@ -164,3 +172,22 @@ def test_seven_scenarios_with_fmi3_fmus_are_bit_identical_to_fmi2(run_all, fmu3_
     assert len(names) == 7
     for name in names:
         assert filecmp.cmp(run_all / name / "results.csv", tmp_path / name / "results.csv", shallow=False), name
+
+
+def test_an_array_parameter_is_set_whole_and_read_as_its_elements(fmu3_dir):
+    """init.x_hat, one FMI 3.0 Float64[5], given as a list: the observer starts there (x_hat at
+    t = 0 is what was set, element by element)."""
+    from cosim_core.master import Master
+    from cosim_core.system import System
+
+    system = System("one", {}, [])
+    system.add("ctrl", str(fmu3_dir / "LeaderController.fmu"), **{"init.x_hat": [0.1, 0.2, 0.3, 0.4, 0.5]})
+    from orchestrator.run.runner import make_components
+
+    m = Master(system, make_components(system), step_size=0.01, stop=0.01,
+               record=[("ctrl", f"x_hat[{i}]") for i in range(1, 6)])
+    m.setup()
+    res = m.run()
+    m.terminate()
+    assert res.error is None
+    assert list(res.data[0][1:]) == [0.1, 0.2, 0.3, 0.4, 0.5]
