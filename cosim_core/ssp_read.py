@@ -75,6 +75,9 @@ class Reader:
     def read(self) -> tuple[System, dict]:
         root = self._xml(self.path, "the SSD")
         if root.tag != _q(SSD, "SystemStructureDescription"):
+            if "ssp-standard.org/SSP2/" in root.tag:
+                self.fail("an SSP 2.0 system: this master reads SSP 1.0 (its FMUs may be FMI 2.0 or 3.0); "
+                          "SSP 2.0 is not read")
             self.fail(f"root element is {root.tag}, expected ssd:SystemStructureDescription")
         sysel = root.find(_q(SSD, "System"))
         if sysel is None:

@@ -191,3 +191,25 @@ def test_an_array_parameter_is_set_whole_and_read_as_its_elements(fmu3_dir):
     m.terminate()
     assert res.error is None
     assert list(res.data[0][1:]) == [0.1, 0.2, 0.3, 0.4, 0.5]
+
+
+def test_an_ssp_1_0_system_of_fmi3_fmus_exports_and_runs_as_the_scenario(fmu3_dir, tmp_path):
+    """formation export with the FMI 3.0 FMUs writes an SSP 1.0 package that names them; run
+    from that file, every column the scenario's run records is the same, value for value."""
+    import csv
+
+    ssp = tmp_path / "p.ssp"
+    assert main(["export", "paper1_case2", "--out", str(ssp), "--fmus", str(fmu3_dir)]) == 0
+    with zipfile.ZipFile(ssp) as z:
+        fmus = [n for n in z.namelist() if n.endswith(".fmu")]
+        assert fmus and all(b'fmiVersion="3.0"' in zipfile.ZipFile(z.open(n)).read("modelDescription.xml")
+                            for n in fmus)
+    assert main(["run", str(ssp), "--out", str(tmp_path / "ssp"), "--no-figures", "-q"]) == 0
+    assert main(["run", "paper1_case2", "--fmus", str(fmu3_dir), "--out", str(tmp_path / "sc"), "--no-figures",
+                 "-q"]) == 0
+    a = list(csv.reader(open(next((tmp_path / "ssp").glob("*/results.csv")))))
+    b = list(csv.reader(open(tmp_path / "sc" / "paper1_case2" / "results.csv")))
+    common = [c for c in b[0] if c in a[0]]
+    assert len(common) == len(b[0]) and len(a) == len(b) > 100
+    ia, ib = [a[0].index(c) for c in common], [b[0].index(c) for c in common]
+    assert all([ra[i] for i in ia] == [rb[i] for i in ib] for ra, rb in zip(a[1:], b[1:]))

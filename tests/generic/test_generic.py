@@ -235,6 +235,8 @@ REFUSED = {
                         "no component named 'nobody'"),
     "parameter type": (ssd("n", [component("c", "Counter", {"period": 1.5})]),
                        "parameter 'period' of component 'c' is Integer, the value is Real"),
+    "ssp 2.0": (ssd("n", [component("fo", "FirstOrder")]).replace("/SSP1/", "/SSP2/"),
+                "an SSP 2.0 system: this master reads SSP 1.0 (its FMUs may be FMI 2.0 or 3.0); SSP 2.0 is not read"),
     "bad unit": (ssd("n", ['<ssd:Component name="fo" source="resources/FirstOrder.fmu"><ssd:Connectors>'
                            '<ssd:Connector name="y" kind="output"><ssc:Real unit="s"/></ssd:Connector>'
                            '</ssd:Connectors></ssd:Component>', component("g", "Gain")],
