@@ -6,7 +6,6 @@ adapter into every FMU; used by its FMI 3.0 flavour only."""
 
 from __future__ import annotations
 
-import math
 import re
 
 ELEMENT = re.compile(r"^(.*)\[(\d+)\]$")
@@ -44,11 +43,11 @@ def common_description(texts) -> str:
 
 class Fmi3Arrays:
     """A mixin of :class:`fmus.slave.LawSlave`: the FMI 3.0 registration (arrays, and FMI 3.0's
-    independent variable ``time`` last) and the Float64 calls, whose value references name a
-    scalar or a whole array, turned into the table's positions (planned once per list)."""
+    independent variable ``time`` last), and the table's positions of the value references of
+    a Float64 call, each a scalar or a whole array (LawSlave plans a call once per list)."""
 
     def _register3(self, Real, Causality, Variability, Dimension) -> None:  # noqa: N803 (pythonfmu3's classes)
-        self._fmi3_pos, self._fmi3_plans = {}, {}
+        self._fmi3_pos = {}
         for name, pos in groups(self.VARS):
             if name is None:
                 self._register(self.VARS[pos[0]], pos[0])
@@ -83,25 +82,6 @@ class Fmi3Arrays:
                                     **kw), nested=False)
 
     def _positions(self, vrs) -> list:
-        key = tuple(vrs)
-        plan = self._fmi3_plans.get(key)
-        if plan is None:
-            where = self._fmi3_pos
-            plan = self._fmi3_plans[key] = [p for vr in vrs for p in where[vr]]
-        return plan
-
-    def get_float64(self, vrs):
-        try:
-            positions = self._positions(vrs)
-        except BaseException as exc:
-            self._fail("getFloat64", self.t, exc)
-            return [math.nan] * len(vrs)
-        return self.get_real(positions)
-
-    def set_float64(self, vrs, values):
-        try:
-            positions = self._positions(vrs)
-        except BaseException as exc:
-            self._fail("setFloat64", self.t, exc)
-            return
-        self.set_real(positions, values)
+        """The table's positions of FMI 3.0 references (a KeyError for one the FMU has not)."""
+        where = self._fmi3_pos
+        return [p for vr in vrs for p in where[vr]]

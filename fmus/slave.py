@@ -174,17 +174,19 @@ class LawSlave(FmuState, TypedIO, Fmi3Arrays, Slave):
     # the value references of a call are planned once per distinct list (a master asks for the
     # same lists every step): runs of consecutive references become slices of ``fv``
     def _get_plan(self, vrs):
-        n = len(self.VARS)
-        if n in vrs:  # FMI 3.0's time (the last reference): the others as planned, time from self.t
-            read, state, parts = read_plan(self._layout(), [vr for vr in vrs if vr != n], self.SPLIT)
-            at = [vr == n for vr in vrs]
+        """The plan of a get of ``vrs``, kept under ``vrs`` (FMI 3.0: references of scalars or
+        whole arrays, turned into the table's positions here: fmus/arrays3.py)."""
+        pos, n = (self._positions(vrs) if FMI == 3 else vrs), len(self.VARS)
+        if n in pos:  # FMI 3.0's time (the last reference): the others as planned, time from self.t
+            read, state, parts = read_plan(self._layout(), [vr for vr in pos if vr != n], self.SPLIT)
+            at = [vr == n for vr in pos]
 
             def with_time(fv):
                 it = iter(read(fv))
                 return [self.t if is_t else next(it) for is_t in at]
             plan = self._get_plans[tuple(vrs)] = (with_time, state, parts)
             return plan
-        plan = self._get_plans[tuple(vrs)] = read_plan(self._layout(), vrs, self.SPLIT)
+        plan = self._get_plans[tuple(vrs)] = read_plan(self._layout(), pos, self.SPLIT)
         return plan
 
     def get_real(self, vrs):
@@ -203,7 +205,7 @@ class LawSlave(FmuState, TypedIO, Fmi3Arrays, Slave):
             return [math.nan] * len(vrs)
 
     def _set_plan(self, vrs):
-        plan = self._set_plans[tuple(vrs)] = write_plan(self._layout(), vrs)
+        plan = self._set_plans[tuple(vrs)] = write_plan(self._layout(), self._positions(vrs) if FMI == 3 else vrs)
         return plan
 
     def set_real(self, vrs, values):
@@ -225,6 +227,8 @@ class LawSlave(FmuState, TypedIO, Fmi3Arrays, Slave):
                         stale[p] = True
         except BaseException as exc:
             self._fail("setReal", self.t, exc)
+
+    get_float64, set_float64 = get_real, set_real  # FMI 3.0's names of the calls (pythonfmu3)
 
     # -- FMI callbacks ---------------------------------------------------------------------
     def _fail(self, where: str, t: float, exc: BaseException) -> None:
