@@ -316,3 +316,13 @@ def test_fmi3_libraries_record_no_folder_and_no_libpython(fmu3_dir, tmp_path):
             out = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
             return {ln.split()[-1] for ln in out.splitlines() if " T fmi3" in ln}
         assert exported(d / f"{model}.so") == exported(d / real_name(model)) and len(exported(d / f"{model}.so")) == 75
+
+
+def test_fmi3_fmu_without_numpy_fails_its_instantiation_with_one_message(fmu3_dir, host3, tmp_path):
+    """A Python that does not import numpy (a PYTHONHOME without site-packages) and no
+    FORMATION_PYTHON_ENV: fmi3InstantiateCoSimulation returns NULL after one message that says
+    what was looked for; the host exits normally."""
+    fmu = unpacked3(fmu3_dir, "AuxDetector", tmp_path)
+    p = run_host(host3, fmu, 50, env(PYTHONHOME=str(fake_home(tmp_path)), FORMATION_PYTHON_ENV=str(tmp_path / "no")))
+    assert p.returncode == 4, (p.returncode, p.stderr[-2000:])
+    assert "does not import numpy" in p.stderr and "fmi3InstantiateCoSimulation failed" in p.stderr

@@ -213,3 +213,18 @@ def test_an_ssp_1_0_system_of_fmi3_fmus_exports_and_runs_as_the_scenario(fmu3_di
     assert len(common) == len(b[0]) and len(a) == len(b) > 100
     ia, ib = [a[0].index(c) for c in common], [b[0].index(c) for c in common]
     assert all([ra[i] for i in ia] == [rb[i] for i in ib] for ra, rb in zip(a[1:], b[1:]))
+
+
+def test_a_formation_of_fmi2_and_fmi3_fmus_is_the_fmi2_formation(fmu_dir, fmu3_dir, tmp_path):
+    """The plants and the detectors FMI 3.0, the controllers, the cart and the attacker FMI 2.0,
+    in one system: the covert attack's run is byte for byte the all-FMI 2.0 one."""
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    for model in MODELS:
+        src = fmu3_dir if model in ("RobotPlant", "AuxDetector") else fmu_dir
+        (mixed / f"{model}.fmu").symlink_to(src / f"{model}.fmu")
+    for name, d in (("two", fmu_dir), ("mixed", mixed)):
+        assert main(["run", "paper2_covert2", "--fmus", str(d), "--out", str(tmp_path / name), "--no-figures",
+                     "-q"]) == 0
+    assert filecmp.cmp(tmp_path / "two" / "paper2_covert2" / "results.csv",
+                       tmp_path / "mixed" / "paper2_covert2" / "results.csv", shallow=False)
