@@ -254,13 +254,15 @@ class LocalFMU(FMULog, Component):
         outputs are all Real."""
         if self.fmu is None or not (self._real_in and self._real_out):
             return None
-        dll = self.fmu.dll
+        return self._fast_io(("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"))
 
-        def fn(name):
-            return ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
+    def _fast_io(self, names, **extra) -> FastIO:
+        """The FastIO of the C functions ``names`` (set, get, doStep) of this instance."""
+        dll = self.fmu.dll
+        fns = [ctypes.cast(getattr(dll, n), ctypes.c_void_p).value for n in names]
         self._logged.value = 1 if self.errors else 0
-        return FastIO(fn("fmi2SetReal"), fn("fmi2GetReal"), fn("fmi2DoStep"), self._comp, self.in_vrs, self.out_vrs,
-                      int(self._proto is not ctypes.PYFUNCTYPE), ctypes.addressof(self._logged))
+        return FastIO(*fns, self._comp, self.in_vrs, self.out_vrs, int(self._proto is not ctypes.PYFUNCTYPE),
+                      ctypes.addressof(self._logged), **extra)
 
     def forget_inputs(self) -> None:
         """Inputs were set by another caller (the C loop): the values last set here are not known."""

@@ -27,7 +27,6 @@ from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3LogMessageC
 
 from .component import LocalFMU
 from .errors import ComponentError, TerminationRequested
-from .fastloop import FastIO
 from .fmi3_io import groups3
 from .fmi_callbacks import _dispatch, route
 
@@ -271,11 +270,5 @@ class LocalFMU3(LocalFMU):
         if self.fmu is None or any(v.base != "Float64" or v.array for v in (
                 *(self.variables[n] for n in self.inputs), *(self.variables[n] for n in self.outputs))):
             return None
-        dll = self.fmu.dll
-
-        def fn(name):
-            return ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
-        self._logged.value = 1 if self.errors else 0
-        return FastIO(fn("fmi3SetFloat64"), fn("fmi3GetFloat64"), fn("fmi3DoStep"), self._comp, self.in_vrs,
-                      self.out_vrs, int(self._proto is not ctypes.PYFUNCTYPE), ctypes.addressof(self._logged),
-                      fmi3=1, flags=ctypes.addressof(self._flags), last=ctypes.addressof(self._last))
+        return self._fast_io(("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep"), fmi3=1,
+                             flags=ctypes.addressof(self._flags), last=ctypes.addressof(self._last))
