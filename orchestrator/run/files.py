@@ -1,9 +1,10 @@
 """Files of a run beside results.csv: metadata.json (with the revision), summary.json,
-results.parquet."""
+results.parquet or results.mcap (from results.csv, the journal, kept when they cannot be written)."""
 
 from __future__ import annotations
 
 import json
+import os
 import platform
 from importlib import metadata
 from pathlib import Path
@@ -26,10 +27,7 @@ def write_parquet(res, path) -> None:
         cols.append(arr)
         fields.append(pa.field(name, arr.type, metadata={"unit": (res.units[j] if res.units else "") or "",
                                                          "type": ty}))
-    try:
-        pq.write_table(pa.Table.from_arrays(cols, schema=pa.schema(fields)), path)
-    except OSError as exc:
-        raise ResultsError(f"{path}: cannot be written ({exc})") from None
+    pq.write_table(pa.Table.from_arrays(cols, schema=pa.schema(fields)), path)
 
 
 def revision():
@@ -82,14 +80,23 @@ def run_metadata(sc, system, experiment, window) -> dict:
 def write_records(res, system, profile, sc, meta, stage) -> dict:
     """metadata.json and summary.json of a run, into the staging folder. A Ctrl-C or SIGTERM
     while they are written waits until they are (then the command stops before the figures):
-    what was computed is never left without its summary."""
+    what was computed is never left without its summary. Results as Parquet or MCAP that
+    cannot be written (a full disk) raise :class:`FormatNotWritten` once the records say so:
+    the rows stay in the journal, results.csv."""
     with interrupt.guard():
-        summary = _summarize_into(res, system, profile, sc, meta, stage)
+        summary, lost = _summarize_into(res, system, profile, sc, meta, stage)
         got = interrupt.pending()
     if got is not None:
         raise RunInterrupted(f"stopped by {interrupt.describe(got)} after the run had finished (results and "
                              f"summary written, no figures)", got)
+    if lost is not None:
+        raise lost
     return summary
+
+
+class FormatNotWritten(ResultsError):
+    """results.parquet or results.mcap could not be written: the run is kept with its rows in
+    results.csv (the journal) and status "error"."""
 
 
 def status_of(res) -> str:
@@ -110,24 +117,42 @@ def summary_of(res, system, profile, sc) -> dict:
     return summary
 
 
-def _summarize_into(res, system, profile, sc, meta, stage) -> dict:
+def _summarize_into(res, system, profile, sc, meta, stage) -> tuple:
     meta["status"] = status_of(res)
     meta["error"] = None if res.error is None else str(res.error)
     meta["wall_time_s"] = res.wall_time
     meta["stats"] = res.stats
     meta["units"] = dict(zip(res.columns, res.units)) if res.units else {}
-    if sc.run.format == "parquet":
-        write_parquet(res, stage / "results.parquet")
-        (stage / "results.csv").unlink()  # the CSV was the journal while running
-    write_json(stage / "metadata.json", meta)
     summary = summary_of(res, system, profile, sc)
-    if sc.run.format == "mcap":
-        from orchestrator.run.mcap_log import write_mcap
-
-        write_mcap(res, system, sc, meta, summary, stage / "results.mcap")
-        (stage / "results.csv").unlink()
+    lost = None
+    if sc.run.format in ("parquet", "mcap"):
+        lost = _convert(res, system, sc, meta, summary, stage)
+    if lost is not None:  # the records say what is missing, before anything else is written
+        for record in (meta, summary):
+            record.update(status="error", error=str(lost))
+    write_json(stage / "metadata.json", meta)
     write_json(stage / "summary.json", summary)
-    return summary
+    return summary, lost
+
+
+def _convert(res, system, sc, meta, summary, stage):
+    """The journal (results.csv) into results.<format>, then removed; None, or (the file
+    could not be written) :class:`FormatNotWritten` with the cut file removed and the
+    journal kept."""
+    path = stage / f"results.{sc.run.format}"
+    try:
+        if sc.run.format == "parquet":
+            write_parquet(res, path)
+        else:
+            from orchestrator.run.mcap_log import write_mcap
+
+            write_mcap(res, system, sc, meta, summary, path)
+    except OSError as exc:  # pyarrow's errors name no strerror, only their errno in the text
+        path.unlink(missing_ok=True)
+        why = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc))
+        return FormatNotWritten(f"{path.name} cannot be written ({why}); the rows are kept in results.csv")
+    (stage / "results.csv").unlink()
+    return None
 
 
 def read_summary(out_dir):

@@ -28,7 +28,7 @@ from orchestrator.run.build import (
     run_window,
     scenario_system,
 )
-from orchestrator.run.files import read_summary, run_metadata, summary_of, write_records
+from orchestrator.run.files import FormatNotWritten, read_summary, run_metadata, summary_of, write_records
 
 logger = logging.getLogger(__name__)
 
@@ -138,14 +138,14 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
             raise res.error
         try:
             summary = write_records(res, system, profile, sc, meta, stage)
-        except RunInterrupted as exc:  # the results and summary are complete
+        except (RunInterrupted, FormatNotWritten) as exc:  # the results (or their journal) and summary
             publish(stage, out_dir)
-            return Outcome(sc, read_summary(out_dir), res, [], out_dir, system, exc, profile)
+            error = exc if isinstance(exc, RunInterrupted) else ResultsError(f"{out_dir}: {exc}")
+            return Outcome(sc, read_summary(out_dir), res, [], out_dir, system, error, profile)
         publish(stage, out_dir)
-    except ResultsError as exc:  # named for the user's folder, never the staging folder
+    except ResultsError as exc:
         discard(stage)
-        exc.args = tuple(str(a).replace(str(stage), str(out_dir)) for a in exc.args) or exc.args
-        raise
+        raise _named(exc, stage, out_dir) from None
     except BaseException:
         discard(stage)
         raise
@@ -159,6 +159,12 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
         return Outcome(sc, read_summary(out_dir), res, [], out_dir, system, error, profile)
     logger.info("%s: %d rows in %s (%.2f s)", sc.name, len(res.time), out_dir, res.wall_time)
     return Outcome(sc, summary, res, figs, out_dir, system, res.error, profile)
+
+
+def _named(exc, stage, out_dir):
+    """``exc`` naming the user's folder, never the staging folder."""
+    exc.args = tuple(str(a).replace(str(stage), str(out_dir)) for a in exc.args) or exc.args
+    return exc
 
 
 def run_scenario(*args, **kw) -> Outcome:

@@ -1,5 +1,6 @@
 """The short version of scripts/soak.py (the full one: 200 runs, 10 signals of each kind), and
-a run on a full disk: one error, earlier results intact."""
+a run on a full disk: one error, earlier results intact; a disk that fills while the journal
+becomes results.mcap or results.parquet: one line, the journal kept."""
 
 import json
 import os
@@ -54,6 +55,34 @@ def test_full_disk_one_error_earlier_results_intact(small_disk, fmu_dir):
     assert after == before  # the earlier results are untouched and readable
     assert json.loads(after["summary.json"])["status"] == "ok"
     assert not list((small_disk / "out").glob(".s.partial-*"))  # the staging folder was removed
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "parquet"])
+def test_full_disk_while_converting_keeps_the_journal(fmt, small_disk, fmu_dir, tmp_path):
+    # 200 KiB left: the journal of a 5 s run (150 KB of results.csv) fits, results.<fmt> then does not
+    sc = small_disk / "s.toml"
+    sc.write_text(f'name = "s"\n[run]\nstop = 5.0\nformat = "{fmt}"\n')
+    free = os.statvfs(small_disk).f_bavail * os.statvfs(small_disk).f_frsize
+    with open(small_disk / "filler", "wb") as f:
+        f.write(bytes(max(0, free - (200 << 10))))
+    p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(sc), "--out", str(small_disk / "out"),
+                        "--fmus", str(fmu_dir)], capture_output=True, text=True, timeout=300)
+    d = small_disk / "out" / "s"
+    assert p.returncode == 1 and "Traceback" not in p.stderr + p.stdout, p.stderr[-2000:]
+    assert len(p.stderr.strip().splitlines()) <= 1, p.stderr
+    line = next(ln for ln in p.stdout.splitlines() if ln.startswith("s: "))
+    assert f"{d}: results.{fmt} cannot be written" in line and "No space left on device" in line, line
+    assert "rows are kept in results.csv" in line and ".partial" not in p.stdout + p.stderr, line
+    assert sorted(f.name for f in d.iterdir()) == ["metadata.json", "results.csv", "summary.json"]
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["status"] == "error" and f"results.{fmt} cannot be written" in summary["error"]
+    assert json.loads((d / "metadata.json").read_text())["status"] == "error"
+    # the journal holds every row, as the same run as CSV on a disk with room writes them
+    sc_csv = tmp_path / "s.toml"
+    sc_csv.write_text('name = "s"\n[run]\nstop = 5.0\n')
+    subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(sc_csv), "--out", str(tmp_path / "out"),
+                    "--fmus", str(fmu_dir), "--no-figures"], check=True, capture_output=True, timeout=300)
+    assert (d / "results.csv").read_bytes() == (tmp_path / "out" / "s" / "results.csv").read_bytes()
 
 
 def test_concurrent_first_runs_share_one_fmu_build(tmp_path):
