@@ -56,6 +56,9 @@ def bus_kwargs(v, where, err):
     return tuple(sorted((k, tuple(x) if isinstance(x, list) else x) for k, x in v.items()))
 
 
+bus_kwargs.paths = {"config": "read"}  # the zenoh interface's configuration file (cosim_core.checks.path_fields)
+
+
 def can_base_id(v, where, err):
     """A CAN id block start: a multiple of 0x80 in 0x000..0x780 (int or "0x100")."""
     value = integer(v, where, 0, 0x780, err)

@@ -8,8 +8,10 @@ annotations arrive as strings and are converted here.
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import field
+from pathlib import Path
 
 from .errors import ScenarioError
 
@@ -144,3 +146,72 @@ def did_you_mean(key: str, known, what: str = "known") -> str:
 
     close = difflib.get_close_matches(key, list(known), n=1)
     return f" (did you mean '{close[0]}'?)" if close else f" ({what}: {', '.join(sorted(known))})"
+
+
+# -- paths named in the user's files (docs/reference/scenario-files.md, "Files") ----------------
+# The rule, once: a file a run WRITES is named relative to the run's output folder and stays
+# inside it (no absolute path, no '..' out of it, no symlink out of it); a file a run READS is
+# named relative to the folder of the file that names it (a scenario, a system file) and stays
+# inside that folder (or another folder the user allowed). A transport's option that is a path
+# says which with its check: ``checks.opt(None, checks.read_path)`` or ``checks.written_path``.
+def read_path(v, where, err):
+    """A field check: a file the run reads (where it may be: :func:`read_inside`)."""
+    return text(v, where, err)
+
+
+def written_path(v, where, err):
+    """A field check: a file the run writes (where it may be: :func:`written_inside`)."""
+    return text(v, where, err)
+
+
+PATH_CHECKS = {read_path: "read", written_path: "write"}
+
+
+def path_fields(cls) -> dict:
+    """{field: "read" or "write"} of the options dataclass ``cls``: its fields that are paths; a
+    table of keyword arguments whose check has ``paths`` ({key: "read" or "write"}): that."""
+    import dataclasses
+
+    out = {}
+    for f in dataclasses.fields(cls):
+        check = f.metadata.get("check")
+        kind = PATH_CHECKS.get(check) or getattr(check, "paths", None)
+        if kind:
+            out[f.name] = kind
+    return out
+
+
+def read_inside(value, base, where, err=ScenarioError, roots=()) -> Path:
+    """The file ``value`` names, relative to ``base`` (the folder of the file naming it), if it is
+    inside ``base`` or one of ``roots`` with its symlinks followed; else ``err``."""
+    p = Path(text(value, where, err))
+    full = Path(os.path.abspath(p if p.is_absolute() else Path(base) / p))
+    allowed = [Path(os.path.realpath(r)) for r in (base, *roots)]
+    if not any(Path(os.path.realpath(full)).is_relative_to(r) for r in allowed):
+        link = " (through a symbolic link)" if any(full.is_relative_to(os.path.abspath(r)) for r in (base, *roots)) \
+            else ""
+        raise err(f"{where}: {value!r} is outside {Path(base).resolve()}{link}, the folder of the file that names it: "
+                  f"a file a run reads must be in that folder{' or in ' + ', '.join(map(str, roots)) if roots else ''}")
+    return full
+
+
+def written_inside(value, folder, where, err=ScenarioError, shown=None) -> Path:
+    """The file ``value`` names inside ``folder`` (the run's output folder; None: not known yet,
+    the name alone is checked, and returned normalized), its symlinks followed; else ``err``.
+    ``shown``: the folder's name in the message (the staging folder is never named)."""
+    p = Path(text(value, where, err))
+    shown = shown or folder or "the run's output folder"
+    if p.is_absolute():
+        raise err(f"{where}: {value!r} is an absolute path: a file a run writes is named relative to its output "
+                  f"folder and stays inside it (e.g. {p.name!r})")
+    rel = Path(os.path.normpath(p))
+    if not rel.parts or rel.parts[0] == "..":
+        raise err(f"{where}: {value!r} leads out of {shown}: a file a run writes stays inside its output folder")
+    if folder is None:
+        return rel
+    root = Path(os.path.realpath(folder))
+    full = Path(os.path.realpath(root / rel))
+    if full == root or not full.is_relative_to(root):
+        raise err(f"{where}: {value!r} leads out of {shown} (through a symbolic link): a file a run writes stays "
+                  f"inside its output folder")
+    return Path(os.path.abspath(folder)) / rel

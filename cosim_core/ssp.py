@@ -203,7 +203,7 @@ def read_ssp(path) -> tuple[System, dict]:
     d = Path(owned_tempdir("ssp"))
     CONTEXT.ssp_dirs.append(d)  # removed at exit (context.py)
     safe_extract(path, d, what="SSP package")
-    return read_ssd(d / "SystemStructure.ssd", label=f"{path}!SystemStructure.ssd")
+    return read_ssd(d / "SystemStructure.ssd", label=f"{path}!SystemStructure.ssd", home=path.parent)
 
 
 def fmu_system(path) -> tuple[System, dict]:

@@ -27,7 +27,7 @@ from .model import elements
 from .ssp_names import FMU_TYPE, NAMES, OSP, REMOTE, SEARCH_ENV, SSC, SSD, SSM, SSV, _q, _tag  # noqa: F401
 from .ssp_values import Units, _bool, _compose, _parse_value, _transform
 from .system import ComponentSpec, Connection, System
-from .transports import parse_options
+from .transports import from_file
 
 logger = logging.getLogger(__name__)
 
@@ -35,9 +35,10 @@ logger = logging.getLogger(__name__)
 class Reader:
     """One SSD file (and the files it refers to)."""
 
-    def __init__(self, path, base_dir=None, label=None):
+    def __init__(self, path, base_dir=None, label=None, home=None):
         self.path = Path(path)
         self.base = Path(base_dir) if base_dir else self.path.parent
+        self.home = Path(home) if home else self.path.parent  # the user's file's folder (an .ssp's, not its package's)
         self.where = label or str(self.path)  # errors name the user's file, never a temporary folder
         self.units = Units()
         self.fmus = {}  # component -> (model description, variables)
@@ -142,8 +143,9 @@ class Reader:
         remote = None
         for ann in comp.iter(_q(SSC, "Annotation")):
             if ann.get("type") == REMOTE and ann.find("remote") is not None:
-                remote = dict(ann.find("remote").attrib)
-                parse_options(remote, f"{self.where}: component '{name}' remote annotation", SystemDescriptionError)
+                where = f"{self.where}: component '{name}' remote annotation"
+                remote = from_file(dict(ann.find("remote").attrib), where, SystemDescriptionError, self.home,
+                                   search_folders())
         system.components[name] = ComponentSpec(name, str(src_path), {}, remote)
         self._connectors(comp, name, variables)
         self._bindings(comp, system, name)
@@ -324,9 +326,10 @@ def search_folders() -> list:
     return [Path(d).expanduser().resolve() for d in os.environ.get(SEARCH_ENV, "").split(os.pathsep) if d]
 
 
-def read_ssd(path, base_dir=None, label=None) -> tuple[System, dict]:
-    """Parse an SSD file: (System, experiment dict with start/stop/step where given)."""
-    return Reader(path, base_dir, label).read()
+def read_ssd(path, base_dir=None, label=None, home=None) -> tuple[System, dict]:
+    """Parse an SSD file: (System, experiment dict with start/stop/step where given); ``home``:
+    the folder of the user's file (default the SSD's), where the files its remotes read are."""
+    return Reader(path, base_dir, label, home).read()
 
 
 def _var(variables, name):

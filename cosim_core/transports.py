@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from importlib import metadata
 from typing import Callable
 
+from . import checks
 from .checks import typed_table
 from .context import CONTEXT
 from .errors import ScenarioError
@@ -143,3 +144,32 @@ def parse_options(table, where: str, err=ScenarioError):
     transport = get(table.get("transport"), where, err)
     rest = {k: v for k, v in table.items() if k != "transport"}
     return transport, typed_table(transport.options, rest, where, err, f" for transport {transport.name!r}")
+
+
+def from_file(table, where: str, err, home, roots=()) -> dict:
+    """A ``[remote.*]`` table (or SSP annotation) of a user's file, checked (:func:`parse_options`),
+    its paths under the rule of :mod:`.checks`: each file it reads (an option checked by
+    ``checks.read_path``) resolved in ``home``, the folder of that file, or one of ``roots``;
+    each file it writes (``checks.written_path``) kept relative, the run's output folder's
+    (placed there when the run knows it). Paths set from Python are not this function's."""
+    transport, _ = parse_options(table, where, err)
+
+    def confined(value, kind, at):
+        if kind == "read":
+            return str(checks.read_inside(value, home, at, err, roots))
+        return str(checks.written_inside(value, None, at, err))
+
+    out = dict(table)
+    for key, kind in checks.path_fields(transport.options).items():
+        value = out.get(key)
+        if isinstance(kind, dict) and isinstance(value, dict):  # e.g. bus = { config = "..." }
+            out[key] = {k: confined(v, kind[k], f"{where} {key}.{k}") if k in kind else v for k, v in value.items()}
+        elif isinstance(kind, str) and value is not None:
+            out[key] = confined(value, kind, f"{where} {key}")
+    return out
+
+def written(table, err=ScenarioError) -> dict:
+    """{option: path} of the files a ``[remote.*]`` table says the run writes."""
+    transport, _ = parse_options(table, "remote", err)
+    return {k: table[k] for k, kind in checks.path_fields(transport.options).items()
+            if kind == "write" and table.get(k) is not None}

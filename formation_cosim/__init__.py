@@ -138,7 +138,9 @@ def run(scenario: str | Path | Scenario, out: str | Path | None = None, *, fmus:
     returned :class:`Run`; with a folder, it holds what ``formation run`` writes, figures
     included unless ``figures=False``, drawn in ``style`` (``"screen"`` or ``"paper"``: a journal
     column, no titles, PDF too). ``fmus``: a folder of built FMUs (default: this
-    version's, built on first use); ``progress(k, n)`` is called as the run goes."""
+    version's, built on first use); ``progress(k, n)`` is called as the run goes. Files the
+    scenario's remotes write (a Zenoh ``log``, a CAN ``record``) go into ``out``, or without it
+    into the current directory (docs/reference/scenario-files.md, "Files")."""
     from orchestrator.run.runner import run as run_one
 
     sc = load(scenario, **changes)
@@ -171,6 +173,9 @@ def campaign(name_or_path: str | Path, out: str | Path, *, workers: int = 2, sch
     kept (a campaign resumes). Returns the totals; the table is ``out/table`` (Parquet)."""
     from orchestrator.campaign.execute import run_campaign
     from orchestrator.campaign.plan import load_campaign
+    from orchestrator.run.paths import refuse_in_campaign
 
-    return run_campaign(load_campaign(name_or_path), Path(out), workers=workers, scheduler=scheduler, fmu_dir=fmus,
+    c = load_campaign(name_or_path)
+    refuse_in_campaign(c.base, str(name_or_path))  # its runs write no file of their own
+    return run_campaign(c, Path(out), workers=workers, scheduler=scheduler, fmu_dir=fmus,
                         retry_failed=retry_failed, progress=progress)

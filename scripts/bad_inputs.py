@@ -20,9 +20,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tests.robust.bad_inputs import (  # noqa: E402
+    BAD_PATHS,
     BAD_SCENARIOS,
     DIVERGING_CHAIN,
     OUTSIDE,
+    bad_path_files,
     broken_library,
     fmu_folder_with,
     no_binaries,
@@ -150,6 +152,24 @@ def run_cases(work: Path, fmus: Path) -> list:
     return out
 
 
+def path_cases(work: Path, fmus: Path) -> dict:
+    """Issue 42: an SSP (and a campaign on it) whose remote names a file out of bounds (written out
+    of the run's output folder, read out of the SSP's): name -> (CLI arguments, what the line names).
+    The victim, ``work/victim.txt``, must stay as it was (counted as data lost)."""
+    ssps = bad_path_files(work, fmus)
+    out = {}
+    for case, ssp in ssps.items():
+        where = f"{ssp.name}!SystemStructure.ssd: component 'cart' {BAD_PATHS[case][1]}"
+        out[f"validate SSP {case}"] = (["validate", str(ssp)], where)
+        out[f"run SSP {case}"] = (["run", str(ssp), "--out", str(work / "elsewhere" / "out")], where)
+    camp = work / "paths_campaign.toml"
+    first = next(iter(ssps))
+    camp.write_text(f'[campaign]\nscenario = "{ssps[first]}"\n')
+    out[f"campaign on the SSP {first}"] = (["campaign", str(camp), "--out", str(work / "c")],
+                                           f"{ssps[first].name}!SystemStructure.ssd: component 'cart'")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--fmus")
@@ -169,6 +189,8 @@ def main(argv=None) -> int:
         line = text.strip().splitlines()[-1][:40].replace("|", "/")
         cases[f"validate {name} (`{line}`)"] = (["validate", *fmu_args, str(f)], needle, f)
         cases[f"run {name}"] = (["run", str(f), "--out", str(work / "out"), *fmu_args], needle, f)
+    for name, (cli, needle) in path_cases(work, fmus).items():  # issue 42: paths in the user's files
+        cases[name] = (cli, needle, None)
     for name, cli in file_cases(work, fmus).items():
         cases[name] = (cli + (fmu_args if cli[0] in ("dbc", "serve") or cli[0] == "validate" and "--fmus" not in cli
                               else []), NAMES.get(name, ""), None)
@@ -183,7 +205,8 @@ def main(argv=None) -> int:
         tb = int("Traceback" in p.stderr or "Traceback" in p.stdout)
         crash = int(p.returncode < 0 or p.returncode in (134, 139))
         silent = int(p.returncode == 0)
-        lost = int(not sentinel.is_file() or sentinel.read_text() != "earlier results\n")
+        lost = int(not sentinel.is_file() or sentinel.read_text() != "earlier results\n"
+                   or (work / "victim.txt").read_text() != "mine\n")
         one_line = (p.returncode == 2 and len(err) == 1 and needle in err[0] and "formation_fmu_" not in err[0]
                     and ".partial-" not in err[0])
         totals = [a + b for a, b in zip(totals, (tb, crash, silent, lost))]

@@ -83,10 +83,10 @@ class CanOptions:
     mode: str = checks.opt("lockstep", checks.one_of("lockstep", "free-running"))
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] deadline of one exchange, from the first answer on
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a node still booting
-    dbc: str | None = checks.opt(None, checks.text_value)  # a DBC to use instead of the generated layout
+    dbc: str | None = checks.opt(None, checks.read_path)  # a DBC to use instead of the generated layout
     signals: str = checks.opt("all", checks.one_of("all", "used"))
-    record: str | None = checks.opt(None, checks.text_value)  # python-can log of the run's frames
-    replay: str | None = checks.opt(None, checks.text_value)  # a recorded log: no node needed
+    record: str | None = checks.opt(None, checks.written_path)  # python-can log of the run's frames
+    replay: str | None = checks.opt(None, checks.read_path)  # a recorded log: no node needed
 
 
 def _remote(name, spec, system_name, options, index):

@@ -367,7 +367,7 @@ class CiA402Options:
     node_ids: tuple = checks.opt((2, 3), options.canopen_node_ids)  # right, left (CANopen node ids 1..127)
     timeout: float = checks.opt(0.5, checks.positive(3600.0))  # [s] each step and each state change
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a drive still booting
-    eds: str | None = checks.opt(None, checks.text_value)  # the drives' EDS (default: the shipped one)
+    eds: str | None = checks.opt(None, checks.read_path)  # the drives' EDS (default: the shipped one)
     rated_torque: object = checks.opt(None, options.per_wheel(0.0, 1e6))  # [N m] for a drive without 6076
     encoder_resolution: object = checks.opt(None, options.per_wheel(0.0, 1e12))  # increments/rev, without 608F
     master_node_id: int = checks.opt(127, checks.whole(1, 127))  # the node id of this master's heartbeat

@@ -381,14 +381,14 @@ class ODriveOptions:
     stale_steps: int = checks.opt(10, checks.whole(1, 10 ** 9))  # stale steps in a row that stop the run
     heartbeat_rate_ms: int | None = checks.opt(None, checks.whole(1, 60000))  # the drives' (read from 0.6 drives)
     watchdog_timeout: float = checks.opt(0.2, checks.real(0.0, 60.0))  # [s] the axis watchdog (0: left alone)
-    endpoints: str | None = checks.opt(None, checks.text_value)  # flat_endpoints.json of the drives' firmware
+    endpoints: str | None = checks.opt(None, checks.read_path)  # flat_endpoints.json of the drives' firmware
     stall_torque: float = checks.opt(0.05, checks.real(0.0, 1e6))  # [N m] plausibility: commanded at least this
     stall_time: float = checks.opt(2.0, checks.positive(1e6))  # [s] ... this long while the wheel stands: a warning
     gear_ratio: object = checks.opt(1.0, options.per_wheel(0.0, 1e6))  # motor turns per wheel turn
     direction: object = checks.opt(1, options.per_wheel_sign)  # +1, or -1 for a motor mounted reversed
     torque_limit: object = checks.opt(math.inf, options.per_wheel(0.0, math.inf))  # [N m] at the motor
-    record: str | None = checks.opt(None, checks.text_value)  # python-can log of the run's frames
-    replay: str | None = checks.opt(None, checks.text_value)  # a recorded log: no drive needed
+    record: str | None = checks.opt(None, checks.written_path)  # python-can log of the run's frames
+    replay: str | None = checks.opt(None, checks.read_path)  # a recorded log: no drive needed
 
 
 TRANSPORT = Transport("odrive", ODriveOptions,

@@ -78,8 +78,8 @@ class ZenohOptions:
     retry: float = checks.opt(0.2, checks.positive(3600.0))  # [s] no valid answer: the same request sent again
     start_timeout: float = checks.opt(START_TIMEOUT, checks.positive(86400.0))  # [s] a server still starting
     max_age: float | None = checks.opt(None, checks.positive(3600.0))  # [s] free-running: older samples count
-    log: str | None = checks.opt(None, checks.text_value)  # CSV of every exchanged sample
-    config: str | None = checks.opt(None, checks.text_value)  # Zenoh configuration file (TLS, ACL)
+    log: str | None = checks.opt(None, checks.written_path)  # CSV of every exchanged sample
+    config: str | None = checks.opt(None, checks.read_path)  # Zenoh configuration file (TLS, ACL)
     # lockstep: the session's credentials (up to 16 hex digits; default: drawn at random per run):
     # a master restarted with the same one takes its component over at once, without waiting for
     # the server's lease of the dead master's session

@@ -61,6 +61,7 @@ def cmd_validate(args) -> int:
     from cosim_core.ssp import read_ssp
     from cosim_core.system import check
     from orchestrator.model.scenario import SYSTEM_SUFFIXES, load_scenario, resolve
+    from orchestrator.run.paths import listing
     from orchestrator.run.runner import ensure_fmus, scenario_system
 
     bad, report = 0, []
@@ -69,14 +70,15 @@ def cmd_validate(args) -> int:
             p = resolve(f)
             if p.suffix.lower() == ".fmu":
                 _validate_fmu(p)
+            sc = load_scenario(p)
             if p.suffix.lower() in SYSTEM_SUFFIXES:
                 system, _ = read_ssp(p)
             else:
-                sc = load_scenario(p)
                 system, _ = scenario_system(sc, ensure_fmus(args.fmus) if sc.system is None else None)
             variables = {n: describe_fmu(s.source)[1] for n, s in system.components.items() if not s.remote}
             if set(variables) == set(system.components):
                 check(system, variables)
+            writes = listing(sc, system, args.out)  # what a run would write (formation run --out OUT)
         except FormationError as exc:
             if not args.json:
                 print(f"formation: error: {exc}", file=sys.stderr)
@@ -86,9 +88,11 @@ def cmd_validate(args) -> int:
         ignored = system.annotations.get("ignored_parameters")
         note = f"; parameter values for no variable, ignored as SSP says: {', '.join(ignored)}" if ignored else ""
         report.append({"file": f, "ok": True, "components": len(system.components),
-                       "connections": len(system.connections), "ignored_parameters": list(ignored or [])})
+                       "connections": len(system.connections), "ignored_parameters": list(ignored or []),
+                       "writes": [{"path": path, "what": what} for path, what in writes]})
         if not args.json:
             print(f"{f}: ok ({len(system.components)} components, {len(system.connections)} connections){note}")
+            print("\n".join(f"  writes {path} ({what})" for path, what in writes))
     if args.json:
         emit(args, {"files": report, "ok": not bad}, "")
     return 2 if bad else 0
@@ -190,6 +194,7 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     v.add_argument("files", nargs="+", help="scenario names or .toml files, .ssp/.ssd systems, .fmu files")
     v.add_argument("--fmus", help=FMUS_HELP)
     v.add_argument("--ssp-path", action="append", metavar="DIR", help=SSP_PATH_HELP)
+    v.add_argument("--out", default="out", help="list the files a run with this --out would write (default: out)")
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("build-fmus", help="build all FMUs into a folder")
     b.add_argument("--out", required=True, metavar="DIR", help="the folder the six FMUs are written to")

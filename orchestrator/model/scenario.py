@@ -14,7 +14,7 @@ from pathlib import Path
 
 from cosim_core import checks
 from cosim_core.errors import ScenarioError
-from cosim_core.transports import parse_options
+from cosim_core.transports import from_file, parse_options
 from orchestrator.model.formation import ACCEL_SOURCES, TOPOLOGIES
 
 SYSTEM_SUFFIXES = (".ssp", ".ssd", ".fmu")  # files run as they are (a single FMU: as fmpy simulate does)
@@ -193,7 +193,7 @@ class Scenario:
         """A copy with ``changes`` (fields of the scenario) and ``run`` (fields of [run]); the
         remote tables given are checked as on load."""
         if "remote" in changes:
-            changes["remote"] = _remote_tables(self.path or Path("."), changes["remote"])
+            changes["remote"] = _remote_tables(self.path or Path("."), changes["remote"], confined=False)
         if run:
             checked = checks.typed_table(RunConfig, run, f"{self.path}: [run]")
             changes["run"] = dataclasses.replace(self.run, **{k: getattr(checked, k) for k in run})
@@ -327,15 +327,23 @@ def _attack(a, where) -> Attack:
     return Attack(**kw)
 
 
-def _remote_tables(path, remote) -> dict:
+def _remote_tables(path, remote, confined: bool = True) -> dict:
+    """The ``[remote.*]`` tables, every key checked now (used at run time). From the file
+    (``confined``): its paths under the rule of :func:`cosim_core.transports.from_file` (read
+    in the scenario's folder, written in the run's); given in Python (:meth:`Scenario.replace`):
+    the files read relative to the scenario's folder, any path taken as given."""
     if not isinstance(remote, dict):
         raise ScenarioError(f'{path}: remote must be tables [remote."<component>"], got {remote!r}')
     out = {}
     for comp, spec in remote.items():
-        parse_options(spec, f'{path}: [remote."{comp}"]')  # every key checked now; used at run time
+        where = f'{path}: [remote."{comp}"]'
+        if confined:
+            out[comp] = from_file(spec, where, ScenarioError, path.parent)
+            continue
+        transport, _ = parse_options(spec, where)
         spec = dict(spec)
-        for key in ("config", "dbc", "replay"):  # files the run reads: relative to the scenario file
-            if isinstance(spec.get(key), str) and not Path(spec[key]).is_absolute():
+        for key, kind in checks.path_fields(transport.options).items():
+            if kind == "read" and isinstance(spec.get(key), str) and not Path(spec[key]).is_absolute():
                 spec[key] = str(path.parent / spec[key])
         out[comp] = spec
     return out

@@ -21,6 +21,7 @@ from fmus.names import ATTACKER, CART, ROLES, component
 from orchestrator.model.formation import formation_system, tree_parents
 from orchestrator.model.scenario import Scenario
 from orchestrator.report.analysis import leader_of, robots_of
+from orchestrator.run.paths import RunFolder, place_files
 from orchestrator.run.profile import profile_of
 
 logger = logging.getLogger(__name__)
@@ -257,14 +258,17 @@ class KeptMasters:
 
 
 def build_run(sc: Scenario, fmu_dir=None, portable: bool | None = None, components=None,
-              kept: KeptMasters | None = None):
+              kept: KeptMasters | None = None, files: RunFolder | None = None):
     """(system, experiment, profile, window, master) of one run: the FMUs built if needed, the
-    system prepared, its window, and its master (``components``: instances to run instead of
-    the system's own; ``[run] processes`` > 1: a partitioned master). With ``kept``, a kept
-    master of the same shape is taken (``master.shape`` says the key it goes back under)."""
+    system prepared, its window, the files its remotes write placed in ``files`` (the run's
+    output folder; default the current directory, :mod:`.paths`), and its master
+    (``components``: instances to run instead of the system's own; ``[run] processes`` > 1: a
+    partitioned master). With ``kept``, a kept master of the same shape is taken
+    (``master.shape`` says the key it goes back under)."""
     fmu_dir = ensure_fmus(fmu_dir) if sc.system is None else fmu_dir
     system, experiment, profile = prepare(sc, fmu_dir, portable)
     run, window = sc.run, run_window(sc, system, experiment, profile)
+    place_files(sc, system, files)
     kw = dict(step_size=window["step"], start=window["start"], stop=window["stop"], ordering=run.ordering,
               record=profile.record(sc, system), record_interval=window["record_interval"], realtime=run.realtime)
     logger.info("%s: %d components, %d connections (%s profile); t = %g .. %g s, step %g s, %d process(es)", sc.name,

@@ -48,8 +48,8 @@ def write_mcap(res, system, sc, meta, summary, path) -> Path:
             for at, ev in edges.feed(row):
                 ta = log_time(at)
                 w.add_message(ids[TOPIC_ALARMS], log_time=ta, publish_time=ta, data=encode(ev), sequence=seq)
-        for comp, spec in sorted(sc.remote.items()):
-            if spec.get("record"):
+        for comp, spec in sorted((n, c.remote or {}) for n, c in system.components.items()):
+            if spec.get("record"):  # as the run placed it (orchestrator.run.paths)
                 _can_frames(w, comp, spec["record"], float(res.time[0]) if len(res.time) else 0.0)
         w.add_metadata("formation-cosim", {
             "scenario": sc.name, "title": sc.title or "", "status": str(meta.get("status")),

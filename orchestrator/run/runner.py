@@ -11,7 +11,7 @@ import numpy as np
 
 from cosim_core.errors import FormationError, ResultsError, RunInterrupted, ScenarioError, SystemDescriptionError
 from cosim_core.master import Result
-from cosim_core.results import FiguresNotWritten, ResultsWriter, discard, figures_not_written, publish, staging_dir
+from cosim_core.results import FiguresNotWritten, ResultsWriter, discard, figures_not_written, publish
 from orchestrator.model.formation import robot_names
 from orchestrator.model.scenario import Scenario
 from orchestrator.report.style import check as check_style
@@ -29,6 +29,7 @@ from orchestrator.run.build import (
     scenario_system,
 )
 from orchestrator.run.files import FormatNotWritten, read_summary, run_metadata, summary_of, write_records
+from orchestrator.run.paths import Staged
 
 logger = logging.getLogger(__name__)
 
@@ -128,10 +129,16 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
         from orchestrator.run.mcap_log import check_available
 
         check_available(sc.name)
-    system, experiment, profile, window, master = build_run(sc, fmu_dir, portable, components)
     out_dir = Path(out_dir)
+    staged = Staged(out_dir)  # the files the remotes write go there too (orchestrator.run.paths)
+    try:
+        system, experiment, profile, window, master = build_run(sc, fmu_dir, portable, components,
+                                                                files=staged.folder)
+    except BaseException:
+        staged.discard()
+        raise
     meta = run_metadata(sc, system, experiment, window)
-    stage = staging_dir(out_dir)
+    stage = staged()
     try:
         res = _run_into(master, stage, progress, observers)
         if isinstance(res.error, ResultsError):

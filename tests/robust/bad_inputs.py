@@ -75,3 +75,55 @@ def broken_library(name, data):
 OUTSIDE = "../" * 12  # from any extraction folder up to the root
 DIVERGING_CHAIN = ('name = "chain10"\n[formation]\nrobots = 10\ntopology = "chain"\n[run]\nstop = 2.0\n',
                    "f9.ctrl.gain.k4=1e200")  # a controller whose torque is not finite at its first step
+
+
+def remote_ssp(path, fmus, remote: dict, name: str = "cart", model: str = "ReferenceCart"):
+    """An .ssp at ``path`` of one component ``name`` (``model``'s FMU) served elsewhere: its
+    ``org.formation-cosim.remote`` annotation has the attributes ``remote``."""
+    import zipfile
+    from xml.sax.saxutils import quoteattr
+
+    attrs = " ".join(f"{k}={quoteattr(str(v))}" for k, v in remote.items())
+    ssd = (f'<ssd:SystemStructureDescription {SSD_NS} xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
+           f'version="1.0" name="s"><ssd:System name="s"><ssd:Elements><ssd:Component name="{name}" '
+           f'source="resources/{model}.fmu"><ssd:Annotations><ssc:Annotation type="org.formation-cosim.remote">'
+           f'<remote {attrs}/></ssc:Annotation></ssd:Annotations></ssd:Component></ssd:Elements></ssd:System>'
+           '</ssd:SystemStructureDescription>')
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("SystemStructure.ssd", ssd)
+        z.write(fmus / f"{model}.fmu", f"resources/{model}.fmu")
+    return path
+
+
+# remotes of an SSP that name a file out of bounds: case -> (annotation, the option the one line names)
+ZENOH = {"transport": "zenoh", "connect": "tcp/127.0.0.1:9", "start_timeout": "2.0", "timeout": "1.0"}
+CAN = {"transport": "can", "interface": "virtual", "channel": "paths", "start_timeout": "2.0"}
+BAD_PATHS = {
+    "zenoh log= absolute": ({**ZENOH, "log": "{victim}"}, "remote annotation log"),
+    "zenoh log= ../../": ({**ZENOH, "log": "../../victim.txt"}, "remote annotation log"),
+    "zenoh log= the run's results.csv": ({**ZENOH, "log": "results.csv"}, "remote annotation log"),
+    "CAN record= absolute": ({**CAN, "record": "{victim}"}, "remote annotation record"),
+    "CAN record= ../": ({**CAN, "record": "../victim.log"}, "remote annotation record"),
+    "zenoh config= outside the SSP's folder": ({**ZENOH, "config": "{outside}"}, "remote annotation config"),
+    "zenoh config= a symlink out of the folder": ({**ZENOH, "config": "link.json5"}, "remote annotation config"),
+    "CAN replay= ../": ({**CAN, "replay": "../victim.log"}, "remote annotation replay"),
+}
+
+
+def bad_path_files(work, fmus) -> dict:
+    """The SSPs of :data:`BAD_PATHS` in ``work/ssp`` (with ``link.json5`` there, a symlink to a
+    file outside), the victim ``work/victim.txt`` and a campaign on the first: case -> SSP."""
+    import os
+
+    folder = work / "ssp"
+    folder.mkdir(parents=True, exist_ok=True)
+    victim, outside = work / "victim.txt", work / "outside.json5"
+    victim.write_text("mine\n")
+    outside.write_text("{}\n")
+    if not (folder / "link.json5").is_symlink():
+        os.symlink(outside, folder / "link.json5")
+    out = {}
+    for i, (case, (remote, _)) in enumerate(BAD_PATHS.items()):
+        remote = {k: v.format(victim=victim, outside=outside) for k, v in remote.items()}
+        out[case] = remote_ssp(folder / f"bad{i}.ssp", fmus, remote)
+    return out
