@@ -81,6 +81,8 @@ class Counters:
     saturated: int = 0  # ODrive: torque commands clipped to the axis's torque limit
     resent: int = 0  # start-up requests sent again before the other side answered
     corrupt: int = 0  # messages that failed their checksum (bridges.integrity), dropped
+    forged: int = 0  # messages whose checksum held and whose authentication tag did not (bridges.auth), refused
+    replayed: int = 0  # Zenoh: a SETUP seen before (its key exchange offer), refused
     retried: int = 0  # lockstep requests sent again (same sequence number): no valid answer within `retry`
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
     owner: str = field(default="", repr=False, compare=False)  # named in the log lines
@@ -182,6 +184,7 @@ class HostedComponent:
         self._last_seen = 0.0
         self.lock = threading.Lock()
         self.deferred_error = None  # the failure of a step made after its exchange was answered
+        self.compromised = None  # why the session was closed: a request of it failed its authentication
         self._pending_step = None
 
     @property
@@ -198,6 +201,8 @@ class HostedComponent:
         if self.deferred_error is not None:  # a step made after its answer failed: said now
             error, self.deferred_error = self.deferred_error, None
             raise BridgeStateError(f"{self.name}: {what} refused: {error}")
+        if self.compromised is not None and session == self.session:
+            raise BridgeStateError(f"{self.name}: {what} refused: {self.compromised}")
         if self.state != "ready":
             self.counters.add("out_of_order")
             raise BridgeStateError(f"{self.name}: {what} refused: the component is not set up (state {self.state})")
@@ -222,7 +227,7 @@ class HostedComponent:
                 self.component.terminate()
             self.component.setup(start, stop, parameters, inputs, outputs)
             self.inputs, self.outputs = list(inputs), list(outputs)
-            self.last_seq, self.last_reply = -1, None
+            self.last_seq, self.last_reply, self.compromised = -1, None, None
             self.state, self.session, self._last_seen = "ready", session, time.monotonic()
             return list(self.component.get_outputs())
 
@@ -312,6 +317,17 @@ class HostedComponent:
         if self.log is not None:
             self.log.write("rx", self.name, kind, seq, step, t, inputs)
             self.log.write("tx", self.name, kind, seq, step, t, outputs)
+
+    def compromise(self, reason: str) -> None:
+        """Close the bound session: a request with its id failed its authentication tag, so
+        someone else knows the id; every later request of it is refused with ``reason``."""
+        with self.lock:
+            if self.compromised is None:
+                warn_later("%s: %s", self.name, reason)
+            self.compromised = reason
+            if self.state == "ready":  # free for another master at once
+                self.state = "idle"
+                self.component.terminate()
 
     def terminate(self, session: int | None = None):
         """End the session (``session`` None: the server shuts down, whoever is bound)."""

@@ -35,6 +35,7 @@ from bridges import options
 from cosim_core import checks
 from cosim_core.transports import Transport
 
+from ..auth import load_key
 from ..common import START_TIMEOUT, BridgeError, SampleLog
 from .protocol import (
     DESCRIBE,
@@ -80,6 +81,9 @@ class ZenohOptions:
     max_age: float | None = checks.opt(None, checks.positive(3600.0))  # [s] free-running: older samples count
     log: str | None = checks.opt(None, checks.written_path)  # CSV of every exchanged sample
     config: str | None = checks.opt(None, checks.read_path)  # Zenoh configuration file (TLS, ACL)
+    # a key file shared with the server (formation serve --key-file; formation keygen writes one):
+    # only its holders set the component up, and the master knows the server holds it (bridges.auth)
+    key_file: str | None = checks.opt(None, checks.text_value)
     # lockstep: the session's credentials (up to 16 hex digits; default: drawn at random per run):
     # a master restarted with the same one takes its component over at once, without waiting for
     # the server's lease of the dead master's session
@@ -102,6 +106,11 @@ def add_arguments(group) -> None:
                        help="seconds a silent master keeps its session before another may set the component up")
     group.add_argument("--publish-variables", action="store_true", help="also publish every output on its own key")
     group.add_argument("--log", help="CSV log of every exchanged sample")
+    group.add_argument("--key-file", help="key file shared with the masters (formation keygen writes one): only its "
+                                          "holders set a component up")
+    group.add_argument("--open", action="store_true",
+                       help="serve beyond loopback without a key file: anyone who reaches the endpoint may set a "
+                            "component up")
 
 
 def serve(hosts: dict, args, plans: dict) -> ZenohServer:
@@ -112,10 +121,11 @@ def serve(hosts: dict, args, plans: dict) -> ZenohServer:
     checks.safe_name(args.system, "serve --system", BridgeError)
     checks.number(args.lease, "serve --lease", 0.0, 86400.0, lo_open=True, err=BridgeError)
     default_listen = [] if args.zenoh_config else ["tcp/127.0.0.1:7447"]
+    psk = load_key(args.key_file, "serve --key-file", BridgeError) if args.key_file else None
     server = ZenohServer(hosts, system=args.system, listen=args.listen or default_listen, connect=args.connect,
                          config_file=args.zenoh_config, lease=args.lease, free_running=args.free_running,
                          rate=args.rate, publish_variables=args.publish_variables,
-                         log=SampleLog(args.log) if args.log else None)
+                         log=SampleLog(args.log) if args.log else None, psk=psk, open_link=args.open)
     where = ", ".join(args.listen or default_listen) or f"the endpoints of {args.zenoh_config}"
     for n in hosts:
         print(f"serving {n} on {server.prefix(n)}/rpc at {where}"

@@ -12,13 +12,14 @@ import zenoh
 
 from bridges.options import is_loopback
 
+from ..auth import TAG_SIZE, Forged, check, tag
 from ..common import BridgeError
 from ..integrity import Corrupt, seal, unseal
 
 logger = logging.getLogger(__name__)
 
 HDR = struct.Struct("<2sBBBIQQddH")
-MAGIC, VERSION = b"FC", 3  # 3: every message ends in a CRC-32C (bridges.integrity)
+MAGIC, VERSION = b"FC", 4  # 3: every message ends in a CRC-32C (bridges.integrity); 4: and a tag (bridges.auth)
 DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA, EVAL_STEP, EVAL_THEN_STEP = 1, 2, 3, 4, 5, 6, 7, 8, 9
 OK, ERROR, MALFORMED, STALE, CORRUPT = 0, 1, 2, 3, 4  # CORRUPT: the request failed its checksum
 KINDS = {DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA, EVAL_STEP, EVAL_THEN_STEP}
@@ -35,6 +36,17 @@ class Corrupted(Malformed, Corrupt):
     counter = "corrupt"
 
 
+class Unauthentic(Malformed, Forged):
+    """A message whose checksum holds and whose tag does not: made without the session's key
+    (``message``: what it claims to be)."""
+
+    counter = "forged"
+
+    def __init__(self, text, message):
+        super().__init__(text)
+        self.message = message
+
+
 class Message(NamedTuple):
     kind: int
     status: int
@@ -47,32 +59,53 @@ class Message(NamedTuple):
     session: int
 
 
-def encode(kind, status, seq, step, t, dt, values=(), text: str = "", session: int = 0) -> bytes:
+def encode(kind, status, seq, step, t, dt, values=(), text: str = "", session: int = 0, key: bytes = b"") -> bytes:
+    """A message: header, values, text, the tag under ``key`` (:mod:`bridges.auth`), CRC-32C."""
     n = len(values)
-    return seal(HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, session & 0xFFFFFFFFFFFFFFFF,
-                         step & 0xFFFFFFFFFFFFFFFF, t, dt, n)
-                + struct.pack(f"<{n}d", *values) + text.encode())
+    body = (HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, session & 0xFFFFFFFFFFFFFFFF,
+                     step & 0xFFFFFFFFFFFFFFFF, t, dt, n)
+            + struct.pack(f"<{n}d", *values) + text.encode())
+    return seal(body + tag(key, body))
 
 
-def decode(buf: bytes) -> Message:
-    """The message in ``buf``; raises :class:`Malformed` (:class:`Corrupted`: checksum)."""
+def decode(buf: bytes, key=None) -> Message:
+    """The message in ``buf``; raises :class:`Malformed` (:class:`Corrupted`: checksum,
+    :class:`Unauthentic`: tag). ``key``: the key its tag is checked with (bytes), a function of
+    the message giving it (None: not checked here, :func:`authenticate` later), or None."""
     try:
         buf = unseal(buf)
     except Corrupt as exc:
         raise Corrupted(str(exc)) from None
-    if len(buf) < HDR.size:
-        raise Malformed(f"{len(buf)} bytes, shorter than the {HDR.size}-byte header")
+    if len(buf) < HDR.size + TAG_SIZE:
+        raise Malformed(f"{len(buf)} bytes, shorter than the {HDR.size}-byte header and the {TAG_SIZE}-byte tag")
     magic, version, kind, status, seq, session, step, t, dt, n = HDR.unpack_from(buf)
     if magic != MAGIC or version != VERSION:
         raise Malformed(f"magic/version {magic!r}/{version}, expected {MAGIC!r}/{VERSION}")
     if kind not in KINDS:
         raise Malformed(f"unknown kind {kind}")
-    end = HDR.size + 8 * n
-    if len(buf) < end:
-        raise Malformed(f"{len(buf)} bytes for {n} values (need {end})")
+    end, signed = HDR.size + 8 * n, len(buf) - TAG_SIZE
+    if signed < end:
+        raise Malformed(f"{len(buf)} bytes for {n} values and the tag (need {end + TAG_SIZE})")
     values = list(struct.unpack_from(f"<{n}d", buf, HDR.size))
-    text = bytes(buf[end:]).decode("utf-8", "replace")
-    return Message(kind, status, seq, step, t, dt, values, text, session)
+    text = bytes(buf[end:signed]).decode("utf-8", "replace")
+    m = Message(kind, status, seq, step, t, dt, values, text, session)
+    k = key(m) if callable(key) else key
+    if k is not None:
+        try:
+            check(k, buf[:signed], buf[signed:])
+        except Forged as exc:
+            raise Unauthentic(str(exc), m) from None
+    return m
+
+
+def authenticate(buf: bytes, key: bytes) -> None:
+    """Raises :class:`Unauthentic` unless the tag of the (checksummed) message ``buf`` is right
+    under ``key``: for a reply whose key its own text gives (SETUP)."""
+    body = memoryview(buf)[:-4]
+    try:
+        check(key, body[:-TAG_SIZE], body[-TAG_SIZE:])
+    except Forged as exc:
+        raise Unauthentic(str(exc), None) from None
 
 
 def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
@@ -101,6 +134,13 @@ def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
         logger.warning("Zenoh listens on %s without TLS: anyone who reaches it can join the session (give a Zenoh "
                        "configuration with TLS, see docs/how-to/secure-links.md)", ", ".join(exposed))
     return c
+
+
+def exposed_endpoints(c: zenoh.Config) -> list:
+    """The endpoints of ``c`` that reach beyond loopback: where it listens, and where it
+    connects to (a router there forwards to anyone who reaches it)."""
+    return [ep for key in ("listen/endpoints", "connect/endpoints") for ep in _config_list(c, key)
+            if not is_loopback(ep) and not ep.startswith("unixsock-stream/")]
 
 
 def _config_list(c: zenoh.Config, key: str) -> list:
@@ -164,17 +204,21 @@ def close_session(session, where: str = "") -> None:
         logger.warning("Zenoh session%s did not close cleanly: %s", f" on {where}" if where else "", exc)
 
 
-def accept_sample(payload: bytes, session: int, n_values: int, last_seq, counters) -> Message | None:
+def accept_sample(payload: bytes, session: int, n_values: int, last_seq, counters, key: bytes = b"") -> Message | None:
     """A free-running SAMPLE of ``session`` with ``n_values`` values newer than ``last_seq``
-    (None: the first), else None with the reason counted (malformed, foreign, duplicate, stale)."""
+    (None: the first) and a right tag under ``key``, else None with the reason counted
+    (malformed, corrupt, forged, foreign, duplicate, stale). A SAMPLE of the session with an
+    ERROR status (the other side stopped) is returned for the caller to raise."""
     try:
-        m = decode(payload)
+        m = decode(payload, key=lambda h: key if h.session == session else None)
     except Malformed as exc:
         counters.reject(exc.counter, "sample", exc)
         return None
     if m.session != session:
         counters.add("foreign")
         return None
+    if m.kind == SAMPLE and m.status == ERROR:
+        return m
     if m.kind != SAMPLE or len(m.values) != n_values:
         counters.add("malformed")
         return None

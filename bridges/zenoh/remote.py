@@ -14,6 +14,7 @@ import zenoh
 from cosim_core.component import Component
 from cosim_core.transports import parse_options
 
+from ..auth import Exchange, load_key, setup_key
 from ..common import (
     BridgeError,
     BridgeProtocolError,
@@ -40,8 +41,10 @@ from .protocol import (
     STEP,
     TERMINATE,
     Malformed,
+    Unauthentic,
     accept_sample,
     acquire_session,
+    authenticate,
     decode,
     encode,
     release_session,
@@ -85,6 +88,12 @@ class ZenohRemote(RemoteInputs, Component):
         self.config_file = o.config
         self.session = session or acquire_session(list(o.listen) or ([] if o.config else [DEFAULT_LISTEN]),
                                                   self.connect, o.config)
+        self.psk = load_key(o.key_file, f"component '{name}' remote key_file", BridgeError) if o.key_file else None
+        self.setup_key = setup_key(self.psk)
+        self._keys = (self.setup_key, self.setup_key)  # (send, receive): the session's, from setup on
+        self._exchange = None  # the key exchange of a setup under way
+        self._offered: dict = {}  # replier -> the keys its setup reply derives
+        self._remote_error = None  # free-running: the server stopped the session (its reason)
         self.log = SampleLog(o.log) if o.log else None
         self.counters = Counters(owner=name)
         self.seq = 0
@@ -134,7 +143,8 @@ class ZenohRemote(RemoteInputs, Component):
             self._extra_at = None  # extras brought by an exchange hold until the next one
         self.seq += 1
         seq = self.seq
-        msg = encode(kind, OK, seq, step, t, dt, values, text, session=self.session_id)
+        msg = encode(kind, OK, seq, step, t, dt, values, text, session=self.session_id,
+                     key=self.setup_key if kind in (DESCRIBE, SETUP) else self._keys[0])
         if self.log is not None:
             self.log.write("tx", self.name, what or str(kind), seq, step, t, values)
         deadline = time.monotonic() + self.timeout
@@ -162,7 +172,7 @@ class ZenohRemote(RemoteInputs, Component):
 
     def _bad_counts(self) -> str:
         c = self.counters
-        return f"{c.corrupt} corrupt, {c.malformed} malformed, {c.foreign} foreign replies so far"
+        return f"{c.corrupt} corrupt, {c.malformed} malformed, {c.foreign} foreign, {c.forged} forged replies so far"
 
     def _ask(self, msg, kind, seq, t, what):
         """One round of the querier: (values, text, replier) of the valid reply or None, the
@@ -176,24 +186,30 @@ class ZenohRemote(RemoteInputs, Component):
             if self.server_id is not None and replier != self.server_id:
                 self.counters.add("foreign")  # another participant answering on our key
                 continue
+            payload = reply.ok.payload.to_bytes()
             try:
-                m = decode(reply.ok.payload.to_bytes())
+                m = decode(payload)
+                if m.status == CORRUPT:  # our request failed the server's checksum: sent again
+                    garbled = True
+                    continue
+                if m.seq != seq or m.kind != kind or m.session != self.session_id:
+                    self.counters.add("stale" if m.seq < seq else "foreign")
+                    continue
+                self._authentic(payload, m, replier)
+            except Unauthentic as exc:
+                self.counters.reject("forged", f"reply to {what}", exc)
+                raise BridgeProtocolError(self.name, t, f"{what}: a reply on {self.where()} fails its authentication "
+                                                        f"tag{self._forged_hint(kind)}; stopped") from None
             except Malformed as exc:
                 self.counters.reject(exc.counter, f"reply to {what}", exc)
                 garbled = True
-                continue
-            if m.status == CORRUPT:  # our request failed the server's checksum: sent again
-                garbled = True
-                continue
-            if m.seq != seq or m.kind != kind or m.session != self.session_id:
-                self.counters.add("stale" if m.seq < seq else "foreign")
                 continue
             if m.status == MALFORMED:
                 self.counters.add("malformed")
                 refused = refused or f"{what}: the server rejected the request: {m.text}"
                 continue
             if m.status != OK:
-                refused = refused or f"{what} failed on the server: {m.text}"
+                refused = refused or f"{what} failed on the server ({self.where()}): {m.text}"
                 continue
             repliers.add(replier)
             got = (m.values, m.text, replier)
@@ -205,14 +221,46 @@ class ZenohRemote(RemoteInputs, Component):
                                                     "which one is the server")
         return got, (refused if got is None else None), garbled
 
+    def _authentic(self, payload, m, replier) -> None:
+        """Raises :class:`Unauthentic` unless the reply's tag is right: an answer under the
+        session's key (of a SETUP: the key its own offer derives; of DESCRIBE: the setup key).
+        A refusal carries no value and only stops the run or sends the request again: the
+        setup key is enough for it (a restarted server has no session key any more)."""
+        if m.kind == SETUP and m.status == OK:
+            try:
+                keys = self._exchange.keys(json.loads(m.text)["auth"], self.session_id, master=True)
+            except (ValueError, KeyError, TypeError):
+                raise Unauthentic("the setup reply carries no key exchange offer", m) from None
+            authenticate(payload, keys[1])
+            self._offered[replier] = keys
+        elif m.kind == DESCRIBE or m.status != OK:
+            try:
+                authenticate(payload, self.setup_key)
+            except Unauthentic:
+                if m.status == OK:
+                    raise
+                authenticate(payload, self._keys[1])
+        else:
+            authenticate(payload, self._keys[1])
+
+    def _forged_hint(self, kind) -> str:
+        if kind in (DESCRIBE, SETUP):
+            return (": the server holds another key file than this master's" if self.psk is not None else
+                    ": the server holds a key file (give this master the same with key_file), or someone else "
+                    "answers for it")
+        return ": someone else answers for the server, or the link changes messages past their checksum"
+
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
         self.t, self.k = start_time, 0
         self.inputs, self.outputs = list(inputs), list(outputs)
         self.in_values = [0.0] * len(inputs)
-        req = {"start": start_time, "stop": stop_time, "parameters": parameters, "inputs": inputs, "outputs": outputs}
+        self._exchange, self._offered = Exchange(self.psk), {}
+        req = {"start": start_time, "stop": stop_time, "parameters": parameters, "inputs": inputs, "outputs": outputs,
+               "auth": self._exchange.offer()}
         self.session_id = self.credentials or secrets.randbits(64) | 1
         self.server_id = None
         self.out_values, _, self.server_id = self._call(SETUP, 0, start_time, 0.0, [], json.dumps(req), what="setup")
+        self._keys, self._exchange = self._offered[self.server_id], None
         if len(self.out_values) != len(outputs):
             raise BridgeProtocolError(self.name, start_time, f"setup: {len(self.out_values)} outputs answered, "
                                                              f"expected {len(outputs)}")
@@ -228,8 +276,10 @@ class ZenohRemote(RemoteInputs, Component):
     def _on_sample(self, sample):
         with self._latest_lock:
             m = accept_sample(sample.payload.to_bytes(), self.session_id, len(self.outputs),
-                              None if self._latest is None else self._latest[0], self.counters)
-            if m is not None:
+                              None if self._latest is None else self._latest[0], self.counters, self._keys[1])
+            if m is not None and m.status != OK:
+                self._remote_error = self._remote_error or m.text
+            elif m is not None:
                 self._latest = (m.seq, time.perf_counter(), m.t, m.values)
                 if self.log is not None:
                     self.log.write("rx", self.name, "sample", m.seq, m.step, m.t, m.values)
@@ -257,8 +307,15 @@ class ZenohRemote(RemoteInputs, Component):
                 self._extra_at = (self.k, want, json.loads(text))  # read after the step, at t + h
             self._dirty = False
         else:
+            if self.counters.forged or self._remote_error:
+                raise BridgeProtocolError(self.name, t, f"{self.key}/out: "
+                                                        + (f"the server stopped the session: {self._remote_error}"
+                                                           if self._remote_error else
+                                                           "a sample fails its authentication tag: someone else "
+                                                           "publishes for the server; stopped"))
             self._in_seq += 1
-            self._pub.put(encode(SAMPLE, OK, self._in_seq, self.k, t, h, self.in_values, session=self.session_id))
+            self._pub.put(encode(SAMPLE, OK, self._in_seq, self.k, t, h, self.in_values, session=self.session_id,
+                                 key=self._keys[0]))
             if self.log is not None:
                 self.log.write("tx", self.name, "sample", self._in_seq, self.k, t, self.in_values)
             now = time.perf_counter()
@@ -331,6 +388,9 @@ class ZenohRemote(RemoteInputs, Component):
 
     def terminate(self):
         if self.session is None:
+            return
+        if self._exchange is not None:  # setup never completed: no key to terminate with (the server's lease frees it)
+            self._close()
             return
         try:
             self._call(TERMINATE, self.k, self.t, 0.0, [], what="terminate")

@@ -10,6 +10,7 @@ import time
 
 import zenoh
 
+from ..auth import Exchange, setup_key
 from ..common import BridgeError, BridgeStateError, HostedComponent, SampleLog, warn_later
 from .protocol import (
     CORRUPT,
@@ -29,36 +30,61 @@ from .protocol import (
     TERMINATE,
     Malformed,
     Message,
+    Unauthentic,
     _as_list,
     accept_sample,
     close_session,
     decode,
     encode,
+    exposed_endpoints,
     zenoh_config,
 )
 
 logger = logging.getLogger(__name__)
 
+_KIND_NAMES = {DESCRIBE: "describe", SETUP: "setup", EVAL: "evaluate", STEP: "step", TERMINATE: "terminate",
+               EXTRA: "get_extra", EVAL_STEP: "evaluate and step", EVAL_THEN_STEP: "evaluate, then step"}
+
 
 # --- serving side --------------------------------------------------------------------------
 
 
+class _Keys:
+    """A served component's session keys (:mod:`bridges.auth`): of ``session``, set up with
+    the offer whose nonce is ``nonce``, answered with ``reply``."""
+
+    def __init__(self, session, send, recv, nonce, reply):
+        self.session, self.send, self.recv, self.nonce, self.reply = session, send, recv, nonce, reply
+
+
 class ZenohServer:
-    """Serves components over Zenoh: lockstep (queryable) or free-running (own clock)."""
+    """Serves components over Zenoh: lockstep (queryable) or free-running (own clock).
+
+    ``psk``: the shared key of a key file (:func:`bridges.auth.load_key`); without one, a
+    server whose endpoints reach beyond loopback refuses to start unless ``open_link``."""
 
     def __init__(self, hosts: dict, system: str = "formation", listen=None, connect=None,
                  free_running: bool = False, rate: float = 100.0, publish_variables: bool = False,
                  log: SampleLog | None = None, session: zenoh.Session | None = None, config_file=None,
-                 lease: float = 10.0):
+                 lease: float = 10.0, psk: bytes | None = None, open_link: bool = False):
         self.hosts = {n: (h if isinstance(h, HostedComponent) else HostedComponent(n, h, log, lease))
                       for n, h in hosts.items()}
         self.system, self.free_running, self.rate = system, free_running, rate
         self.publish_variables = publish_variables
+        self.psk, self.setup_key = psk, setup_key(psk)
+        self._keys: dict = {}  # component -> _Keys of its bound session
+        self._offers: dict = {}  # component -> nonces of the setups it has seen (a replay is refused)
         self._own = session is None
         if session is None:
             try:
-                session = zenoh.open(zenoh_config(_as_list(listen) or ([] if config_file else [DEFAULT_LISTEN]),
-                                                  _as_list(connect), config_file))
+                config = zenoh_config(_as_list(listen) or ([] if config_file else [DEFAULT_LISTEN]),
+                                      _as_list(connect), config_file)
+                exposed = exposed_endpoints(config)
+                if exposed and psk is None and not open_link:
+                    raise BridgeError(f"refusing to serve on {', '.join(exposed)} (beyond loopback) without a key "
+                                      "file: give --key-file (formation keygen writes one), or --open to serve "
+                                      "anyone who reaches it")
+                session = zenoh.open(config)
             except BridgeError:
                 raise
             except Exception as exc:
@@ -79,7 +105,16 @@ class ZenohServer:
         return f"formation/{self.system}/{name}"
 
     def _reply(self, query, *args, **kw):
-        query.reply(query.key_expr, encode(*args, **kw))
+        query.reply(query.key_expr, encode(*args, key=kw.pop("key", self.setup_key), **kw))
+
+    def _recv_key(self, name, m: Message):
+        """The key a request's tag is checked with: the setup key for DESCRIBE and SETUP, the
+        bound session's for its requests; None (not checked) for another session's, which
+        are refused as foreign."""
+        if m.kind in (DESCRIBE, SETUP):
+            return self.setup_key
+        keys = self._keys.get(name)
+        return keys.recv if keys is not None and m.session == keys.session else None
 
     def _on_query(self, name, host: HostedComponent, prefix):
         rpc = f"{prefix}/rpc"
@@ -92,7 +127,10 @@ class ZenohServer:
                     return
                 buf = query.payload.to_bytes() if query.payload is not None else b""
                 try:
-                    m = decode(buf)
+                    m = decode(buf, key=lambda h: self._recv_key(name, h))
+                except Unauthentic as exc:
+                    self._forged(query, name, host, exc)
+                    return
                 except Malformed as exc:  # a corrupt request: the master sends it again at once
                     host.counters.reject(exc.counter, "request", exc)
                     self._reply(query, DESCRIBE, CORRUPT if exc.counter == "corrupt" else MALFORMED, 0, 0, 0.0, 0.0,
@@ -109,9 +147,30 @@ class ZenohServer:
 
         return handler
 
+    def _forged(self, query, name, host, exc: Unauthentic) -> None:
+        """A request whose tag is wrong: refused and counted; one of the bound session (or a
+        SETUP in its name) closes that session, whose master then stops with the reason."""
+        m = exc.message
+        host.counters.reject("forged", f"request ({_KIND_NAMES.get(m.kind, m.kind)}, seq {m.seq})", exc)
+        keys = self._keys.get(name)
+        if m.kind == SETUP and self.psk is not None:
+            text = "setup refused: its authentication tag does not match this server's key file"
+        else:
+            text = f"{_KIND_NAMES.get(m.kind, m.kind)} refused: its authentication tag does not match"
+            if keys is not None and m.session == keys.session:
+                host.compromise("session closed: a request with its id and a wrong authentication tag arrived "
+                                "(someone else knows the session id, or the link changed a message past its "
+                                "checksum)")
+        self._reply(query, m.kind, ERROR, m.seq, m.step, m.t, m.dt, text=text, session=m.session)
+
     def _dispatch(self, query, name, host, m: Message):
+        keys = self._keys.get(name)
+        bound = keys is not None and m.session == keys.session and m.kind not in (DESCRIBE, SETUP)
+        key = keys.send if bound else self.setup_key
+
         def reply(status, values=(), text=""):
-            self._reply(query, m.kind, status, m.seq, m.step, m.t, m.dt, values, text=text, session=m.session)
+            self._reply(query, m.kind, status, m.seq, m.step, m.t, m.dt, values, text=text, session=m.session,
+                        key=key)
 
         handler = {DESCRIBE: self._describe, SETUP: self._setup, EXTRA: self._extra, TERMINATE: self._terminate,
                    EVAL: self._exchange, STEP: self._exchange, EVAL_STEP: self._exchange,
@@ -144,11 +203,36 @@ class ZenohServer:
             reply(MALFORMED, text="setup without a session id")
             return
         try:
+            ex = Exchange(self.psk)
+            nonce = bytes.fromhex(req["auth"]["nonce"])
+            ex_offer = req["auth"]
+        except (KeyError, TypeError, ValueError):
+            host.counters.add("malformed")
+            reply(MALFORMED, text="setup without a key exchange offer")
+            return
+        keys = self._keys.get(name)
+        if keys is not None and keys.session == m.session and keys.nonce == nonce:  # sent again: answered again
+            host.counters.add("duplicate")
+            query.reply(query.key_expr, keys.reply)
+            return
+        seen = self._offers.setdefault(name, set())
+        if nonce in seen:
+            host.counters.add("replayed")
+            reply(ERROR, text="setup refused: this key exchange offer was used before (a replayed setup)")
+            return
+        try:
+            send, recv = ex.keys(ex_offer, m.session, master=False)
             out = host.setup(*args, session=m.session)
         except Exception as exc:
             reply(ERROR, text=str(exc))
             return
-        reply(OK, out)
+        if len(seen) > 4096:
+            seen.clear()  # a bound on memory; an offer is 128 random bits, never drawn twice
+        seen.add(nonce)
+        rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, json.dumps({"auth": ex.offer()}), session=m.session,
+                     key=send)
+        self._keys[name] = _Keys(m.session, send, recv, nonce, rep)
+        query.reply(query.key_expr, rep)
         if self.free_running:
             self._start_clock(name, host, args[0])
 
@@ -200,7 +284,8 @@ class ZenohServer:
                                              names if isinstance(names, list) else None)
                 try:
                     text = json.dumps(extras) if extras is not None else ""
-                    rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, text, session=m.session)
+                    rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, text, session=m.session,
+                                 key=self._keys[name].send)
                     host.last_seq, host.last_reply = m.seq, rep
                     host.counters.add("sent")
                     query.reply(query.key_expr, rep)
@@ -215,7 +300,7 @@ class ZenohServer:
         except Exception as exc:
             reply(ERROR, text=str(exc))
             return
-        rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, text, session=m.session)
+        rep = encode(m.kind, OK, m.seq, m.step, m.t, m.dt, out, text, session=m.session, key=self._keys[name].send)
         host.last_seq, host.last_reply = m.seq, rep
         host.counters.add("sent")
         query.reply(query.key_expr, rep)
@@ -224,9 +309,13 @@ class ZenohServer:
     def _on_input(self, name, host):
         def handler(sample):
             last = self._latest_in.get(name)
+            keys = self._keys.get(name)
+            forged = host.counters.forged
             m = accept_sample(sample.payload.to_bytes(), host.session, len(host.inputs),
-                              None if last is None else last[0], host.counters)
-            if m is not None:
+                              None if last is None else last[0], host.counters, b"" if keys is None else keys.recv)
+            if host.counters.forged > forged:
+                host.compromise("session closed: an input sample with its id and a wrong authentication tag arrived")
+            if m is not None and m.status == OK:
                 self._latest_in[name] = (m.seq, m.values)
         return handler
 
@@ -238,6 +327,7 @@ class ZenohServer:
         def loop():
             dt, k, t = 1.0 / self.rate, 0, t0
             wall0 = time.perf_counter()
+            key = self._keys[name].send
             while not self._stop.is_set() and host.ready:
                 latest = self._latest_in.get(name)
                 inputs = latest[1] if latest else None
@@ -248,9 +338,10 @@ class ZenohServer:
                         out = host.evaluate(k, k, t, [0.0] * len(host.inputs), host.session) if host.inputs else \
                             host.step(k, k, t, dt, [], host.session)
                 except Exception:
-                    logger.exception("%s: free-running step failed", name)
+                    if host.compromised is None:
+                        logger.exception("%s: free-running step failed", name)
                     break
-                pub.put(encode(SAMPLE, OK, k, k, t, dt, out, session=host.session))
+                pub.put(encode(SAMPLE, OK, k, k, t, dt, out, session=host.session, key=key))
                 for p, v in zip(var_pubs, out):
                     p.put(struct.pack("<d", v))
                 host.counters.add("sent")
@@ -259,6 +350,8 @@ class ZenohServer:
                 delay = wall0 + k * dt - time.perf_counter()
                 if delay > 0:
                     time.sleep(delay)
+            if host.compromised is not None:  # the master stops with the reason
+                pub.put(encode(SAMPLE, ERROR, k, k, t, dt, text=host.compromised, session=host.session, key=key))
 
         th = threading.Thread(target=loop, name=f"free-running {name}", daemon=True)
         th.start()

@@ -17,6 +17,7 @@ from orchestrator.run.topics import TOPIC_ALARMS, AlarmEdges, Layout, log_time
 logger = logging.getLogger(__name__)
 DEFAULT = "127.0.0.1:8765"
 SETTLE = 0.25  # s without a new subscription: the client has subscribed to what it shows
+STOP_GRACE = 0.5  # [s] the server has to stop before the connections it still holds are cut
 NEEDS = "--live needs the Foxglove SDK: pip install 'formation-cosim[foxglove]'"
 
 
@@ -60,6 +61,7 @@ class LiveServer(Observer):
         self.host, self.port = parse_address(address)
         self.name, self.wait = name, wait
         self.listener = _listener()
+        logging.getLogger("foxglove.websocket.server").removeFilter(_cut_off)  # this server's failures are shown
         self.context = foxglove.Context()
         try:
             self.server = foxglove.start_server(name=f"formation-cosim: {name}", host=self.host, port=self.port,
@@ -113,5 +115,51 @@ class LiveServer(Observer):
         return None
 
     def close(self) -> None:
+        """Stop the server: its clients are told, and the command does not wait for one that
+        never finished its WebSocket handshake (the SDK's stop would, as long as it keeps its
+        socket open): after :data:`STOP_GRACE` its connection is shut down."""
         self.finished(None)
-        self.server.stop()
+        stopping = threading.Thread(target=self.server.stop, name="live-stop", daemon=True)
+        stopping.start()
+        stopping.join(STOP_GRACE)
+        if stopping.is_alive():
+            logging.getLogger("foxglove.websocket.server").addFilter(_cut_off)  # the line below says it once
+            n = hang_up(self.port)
+            stopping.join(STOP_GRACE)
+            logger.warning("%s: %s", self.url, f"cut off {n} connection(s) that had not finished the WebSocket "
+                           f"handshake {STOP_GRACE:g} s after the run" if not stopping.is_alive() else
+                           "the server did not stop; going on without it")
+
+
+def _cut_off(record) -> bool:
+    """Not the SDK's line for each connection :func:`hang_up` cut off."""
+    return "handshake failed" not in record.getMessage()
+
+
+def hang_up(port: int) -> int:
+    """Shut down this process's TCP connections accepted on ``port`` (Linux: its open sockets
+    in /proc/self/fd); the number shut down."""
+    import os
+    import socket
+
+    n = 0
+    try:
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        return 0
+    for fd in fds:
+        try:
+            if not os.readlink(f"/proc/self/fd/{fd}").startswith("socket:"):
+                continue
+            sock = socket.socket(fileno=os.dup(int(fd)))  # a copy: closing it leaves the server's fd
+        except (OSError, ValueError):
+            continue
+        with sock:
+            try:
+                if sock.type == socket.SOCK_STREAM and sock.family in (socket.AF_INET, socket.AF_INET6) \
+                        and sock.getsockname()[1] == port and sock.getpeername():
+                    sock.shutdown(socket.SHUT_RDWR)
+                    n += 1
+            except OSError:  # the listener (no peer), or gone meanwhile
+                pass
+    return n

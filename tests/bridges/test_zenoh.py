@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from bridges.auth import Exchange
 from bridges.common import BridgeTimeout
 from bridges.integrity import seal
 from bridges.zenoh import MAGIC, SETUP, STEP, ZenohServer, decode, encode, zenoh_config
@@ -129,7 +130,8 @@ def test_bad_traffic_rejected_counted_and_the_run_goes_on(fmu_dir, tmp_path):
         m = decode(q.payload.to_bytes())
         q.reply(q.key_expr, encode(m.kind, 0, m.seq, m.step, m.t, m.dt, [0.123] * 12, session=m.session))
 
-    setup = json.dumps({"start": 0.0, "stop": 6.0, "parameters": {}, "inputs": ["y.x"], "outputs": ["torque.tau_v"]})
+    setup = json.dumps({"start": 0.0, "stop": 6.0, "parameters": {}, "inputs": ["y.x"], "outputs": ["torque.tau_v"],
+                        "auth": Exchange().offer()})
 
     def attack(k, n):
         if k == 300:
@@ -234,7 +236,8 @@ def test_impostor_present_before_setup_stops_the_run(fmu_dir, tmp_path):
     try:
         from bridges.common import BridgeProtocolError
 
-        with pytest.raises(BridgeProtocolError, match="2 participants answer"):
+        # two answers to describe, or the impostor's setup answer without the key exchange
+        with pytest.raises(BridgeProtocolError, match="2 participants answer|setup: a reply .* fails its authentication"):
             run_scenario(covert1({"leader.ctrl": remote_spec(port)}, stop=1.0), tmp_path / "r", fmu_dir,
                          make_figures=False)
     finally:

@@ -204,3 +204,33 @@ def test_non_finite_values_are_null_in_messages_their_schemas_allow():
     assert at == 1.02 and ev["name"] == "r.ctrl" and ev["level"] == 3
     jsonschema.validate(ev, schemas["/alarms"])
     assert edges.feed([1.1, 0, 0, 0, 1, 1.02, 0]) == []  # raised once
+
+
+def test_live_exits_after_the_run_with_clients_that_never_finish_the_handshake(fmu_dir, tmp_path):
+    # two TCP clients held open through the run: one sends nothing, one half a WebSocket upgrade
+    # (before: the process waited for them as long as they kept their sockets open)
+    import socket
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "attack_free", "--stop", "1",
+                             "--realtime", "2", "--no-figures", "--fmus", str(fmu_dir), "--out", str(tmp_path / "o"),
+                             "--live", "127.0.0.1:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    clients = []
+    try:
+        port = int(proc.stdout.readline().split()[1].rsplit(":", 1)[1])
+        clients = [socket.create_connection(("127.0.0.1", port), timeout=5) for _ in range(2)]
+        clients[1].sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upg")
+        line = proc.stdout.readline()
+        ran = time.monotonic()
+        assert line.startswith("attack_free: ok"), line
+        proc.wait(timeout=15)
+        after = time.monotonic() - ran
+        err = proc.stderr.read()
+        assert [c.recv(16) for c in clients] == [b"", b""]  # each was closed by the server
+    finally:
+        proc.kill()
+        for c in clients:
+            c.close()
+    assert proc.returncode == 0 and after < 2.5, (proc.returncode, after, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "cut off 2 connection(s) that had not finished the WebSocket handshake" in lines[0], err

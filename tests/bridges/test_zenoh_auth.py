@@ -1,0 +1,155 @@
+"""A second Zenoh peer on the server's endpoint, as an attacker: it reads every request of a run
+(its queryable on the component's key gets each one), then injects a changed request with the
+sniffed session id, replays sniffed requests, or sets the component up in the sniffed session.
+Each run ends bit-identical to the all-local run, or with one error that names the link; never
+with changed values. The refused requests are counted on the server."""
+
+import json
+
+import numpy as np
+import pytest
+import zenoh
+
+from bridges.auth import Exchange, load_key, write_key
+from bridges.common import BridgeError, BridgeProtocolError
+from bridges.zenoh import SETUP, ZenohServer, decode, encode, zenoh_config
+from cosim_core.component import LocalFMU
+from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.run.runner import run_scenario
+from tests.helpers import free_port
+
+KEY = "formation/paper2_covert1/leader.ctrl/rpc"
+STOP, AT = 2.0, 100  # the attack at step 100 (t = 1 s) of 200
+
+
+def covert1(remote=None):
+    return load_scenario(resolve("paper2_covert1")).replace(run={"stop": STOP}, remote=remote or {})
+
+
+@pytest.fixture(scope="module")
+def local_run(fmu_dir, tmp_path_factory):
+    return run_scenario(covert1(), tmp_path_factory.mktemp("local"), fmu_dir, make_figures=False).result.data
+
+
+class Attacker:
+    """A peer of its own on the server's endpoint, with no key: a queryable on the component's
+    key that answers nothing and keeps every request it receives."""
+
+    def __init__(self, port):
+        self.session = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
+        self.seen = []
+        self.q = self.session.declare_queryable(KEY, lambda q: self.seen.append(q.payload.to_bytes()))
+        self.answers = []
+
+    def send(self, payload):
+        for rep in self.session.get(KEY, payload=payload, timeout=2.0, target=zenoh.QueryTarget.ALL,
+                                    consolidation=zenoh.ConsolidationMode.NONE):
+            if rep.ok is not None:
+                self.answers.append(decode(rep.ok.payload.to_bytes()))
+
+    def last(self, kind=None):
+        ms = [(p, decode(p)) for p in self.seen]
+        return [(p, m) for p, m in ms if kind is None or m.kind == kind][-1]
+
+    def act(self, attack):
+        payload, m = self.last()
+        if attack == "inject":  # the next request, inputs changed by +0.001, the tag made up
+            self.send(encode(m.kind, 0, m.seq + 1, m.step + 1, m.t + m.dt, m.dt, [v + 0.001 for v in m.values],
+                             m.text, session=m.session))
+        elif attack == "replay":  # the last request and the first three again, verbatim
+            for p in [payload] + self.seen[:3]:
+                self.send(p)
+        elif attack == "hijack":  # a setup in the sniffed session, with a key exchange of its own
+            _, s = self.last(SETUP)
+            req = json.loads(s.text)
+            req["auth"] = Exchange().offer()
+            self.send(encode(SETUP, 0, m.seq + 1, 0, 0.0, 0.0, [], json.dumps(req), session=s.session))
+
+    def close(self):
+        self.q.undeclare()
+        self.session.close()
+
+
+@pytest.mark.parametrize("keyed", [False, True], ids=["no key file", "key file"])
+@pytest.mark.parametrize("attack", ["read", "replay", "inject", "hijack"])
+def test_a_second_peer_never_changes_a_run(fmu_dir, tmp_path, local_run, attack, keyed):
+    port = free_port()
+    key_file = write_key(tmp_path / "link.key") if keyed else None
+    psk = load_key(key_file, "test") if keyed else None
+    server = ZenohServer({"leader.ctrl": LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")},
+                         system="paper2_covert1", listen=[f"tcp/127.0.0.1:{port}"], psk=psk)
+    spy = Attacker(port)
+    remote = {"transport": "zenoh", "connect": f"tcp/127.0.0.1:{port}", "pipelined": False, "start_timeout": 30.0}
+    if keyed:
+        remote["key_file"] = str(key_file)
+    try:
+        def progress(k, n):
+            if k == AT:
+                assert len(spy.seen) >= AT, "the attacker's queryable did not receive the run's requests"
+                spy.act(attack)
+
+        try:
+            oc = run_scenario(covert1({"leader.ctrl": remote}), tmp_path / "r", fmu_dir, progress=progress,
+                              make_figures=False)
+            outcome = oc.result.data
+        except BridgeProtocolError as exc:
+            outcome = exc
+        c = server.hosts["leader.ctrl"].counters
+        stopped = attack == "inject" or (attack == "hijack" and not keyed)
+        if stopped:  # one line that names the link and says why
+            assert isinstance(outcome, BridgeProtocolError), f"{attack}: the run went on"
+            text = str(outcome)
+            assert "\n" not in text and f"{KEY} via tcp/127.0.0.1:{port}" in text, text
+            assert "authentication" in text or "someone else knows the session id" in text, text
+            assert c.forged >= 1
+        else:  # every value as in the local run
+            assert not isinstance(outcome, Exception), f"{attack}: {outcome}"
+            assert np.array_equal(outcome, local_run)
+        if attack == "replay":
+            assert c.duplicate + c.stale >= 3 and c.forged == 0
+        if attack == "hijack" and keyed:  # its setup fails the key file's tag; the session goes on
+            assert c.forged == 1 and [a.status for a in spy.answers] == [1]
+        if attack == "inject":  # refused: the server never answered the changed request with values
+            assert all(a.status != 0 for a in spy.answers) and c.forged == 1
+    finally:
+        spy.close()
+        server.close()
+
+
+def test_a_master_with_another_key_file_is_refused_in_one_line(fmu_dir, tmp_path):
+    port = free_port()
+    server = ZenohServer({"leader.ctrl": LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")},
+                         system="paper2_covert1", listen=[f"tcp/127.0.0.1:{port}"],
+                         psk=load_key(write_key(tmp_path / "server.key"), "test"))
+    remote = {"transport": "zenoh", "connect": f"tcp/127.0.0.1:{port}", "start_timeout": 30.0,
+              "key_file": str(write_key(tmp_path / "master.key"))}
+    try:
+        with pytest.raises(BridgeProtocolError, match="describe: a reply .* fails its authentication tag: the "
+                                                      "server holds another key file"):
+            run_scenario(covert1({"leader.ctrl": remote}), tmp_path / "r", fmu_dir, make_figures=False)
+        remote.pop("key_file")  # and one without any
+        with pytest.raises(BridgeProtocolError, match="holds a key file"):
+            run_scenario(covert1({"leader.ctrl": remote}), tmp_path / "r2", fmu_dir, make_figures=False)
+    finally:
+        server.close()
+
+
+def test_key_files(tmp_path):
+    p = write_key(tmp_path / "k")
+    assert len(load_key(p, "t")) == 32 and (p.stat().st_mode & 0o777) == 0o600
+    with pytest.raises(ValueError, match="k: File exists"):
+        write_key(p)
+    for text, mode, why in (("ab" * 8, 0o600, "expected 32 to 128 hex digits"),
+                            ("zz" * 16, 0o600, "expected 32 to 128 hex digits"),
+                            ("ab" * 16, 0o644, "readable or writable by others.*chmod 600")):
+        q = tmp_path / "bad"
+        q.write_text(text)
+        q.chmod(mode)
+        with pytest.raises(BridgeError, match=f"serve --key-file: key file {q}: {why}"):
+            load_key(q, "serve --key-file", BridgeError)
+
+
+def test_a_server_beyond_loopback_without_a_key_refuses_to_start(fmu_dir):
+    fmu = LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")
+    with pytest.raises(BridgeError, match=r"refusing to serve on tcp/0\.0\.0\.0:\d+ \(beyond loopback\) without a key"):
+        ZenohServer({"leader.ctrl": fmu}, listen=[f"tcp/0.0.0.0:{free_port()}"])
