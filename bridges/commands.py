@@ -1,7 +1,8 @@
 """The ``formation`` commands of this package's transports, registered as entry points
-(``formation_cosim.commands``): ``dbc`` (the CAN layout of a component) and ``can-gateway`` (a
-CAN channel of this machine joined to Zenoh). Only the standard library and the core are
-imported here: python-can, cantools and Zenoh are imported when a command runs."""
+(``formation_cosim.commands``): ``dbc`` (the CAN layout of a component), ``can-gateway`` (a
+CAN channel of this machine joined to Zenoh) and ``keygen`` (a key file for the Zenoh links).
+Only the standard library and the core are imported here: python-can, cantools and Zenoh are
+imported when a command runs."""
 
 from __future__ import annotations
 
@@ -78,6 +79,22 @@ def _gateway(args, app) -> int:
     return run_gateway(args, app.emit)
 
 
+def _keygen_arguments(k) -> None:
+    k.add_argument("file", help="the key file to write (never over an existing one); give it to `formation serve "
+                                "--key-file` and to the master's key_file")
+
+
+def _keygen(args, app) -> int:
+    from bridges.auth import write_key
+
+    path = write_key(args.file, FormationError)
+    app.emit(args, {"path": str(path), "bits": 256},
+             f"wrote {path}: a 256-bit key, readable by you only; copy it to the other end over a channel you trust")
+    return 0
+
+
 DBC = Command("dbc", "write the DBC of a component of a scenario's system", _dbc_arguments, _dbc)
+KEYGEN = Command("keygen", "write a new key file for authenticated Zenoh links (formation serve --key-file)",
+                 _keygen_arguments, _keygen)
 CAN_GATEWAY = Command("can-gateway", "join a CAN channel of this machine to Zenoh (a test rig's end)",
                       _gateway_arguments, _gateway)

@@ -1,5 +1,6 @@
 """Helpers shared by the test tiers."""
 
+import json
 import subprocess
 import sys
 import time
@@ -165,3 +166,36 @@ def valgrind_errors(stderr: str) -> list[str]:
         blocks.append("\n".join(cur))
     return blocks
 
+
+
+class HandMaster:
+    """The master's end of a Zenoh lockstep session written out by hand: a SETUP with a key
+    exchange offer (:mod:`bridges.auth`), then requests under the session key."""
+
+    def __init__(self, session: int, psk: bytes | None = None):
+        from bridges.auth import Exchange, setup_key
+
+        self.session, self.exchange, self.setup_key = session, Exchange(psk), setup_key(psk)
+        self.send = self.recv = None
+
+    def setup(self, seq: int, request: dict) -> bytes:
+        from bridges.zenoh import SETUP, encode
+
+        return encode(SETUP, 0, seq, 0, 0.0, 0.0, [], json.dumps({**request, "auth": self.exchange.offer()}),
+                      session=self.session, key=self.setup_key)
+
+    def accepted(self, reply: bytes):
+        """The setup reply, its tag checked under the derived key (kept for the requests after)."""
+        from bridges.zenoh import decode
+
+        m = decode(reply)
+        if m.status == 0:
+            self.send, self.recv = self.exchange.keys(json.loads(m.text)["auth"], self.session, master=True)
+            decode(reply, key=self.recv)
+        return m
+
+    def request(self, kind: int, seq: int, values=(), text: str = "", t: float = 0.0, dt: float = 0.01) -> bytes:
+        from bridges.zenoh import DESCRIBE, encode
+
+        key = self.setup_key if kind == DESCRIBE or self.send is None else self.send
+        return encode(kind, 0, seq, 0, t, dt, list(values), text, session=self.session, key=key)

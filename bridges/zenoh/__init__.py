@@ -83,7 +83,7 @@ class ZenohOptions:
     config: str | None = checks.opt(None, checks.read_path)  # Zenoh configuration file (TLS, ACL)
     # a key file shared with the server (formation serve --key-file; formation keygen writes one):
     # only its holders set the component up, and the master knows the server holds it (bridges.auth)
-    key_file: str | None = checks.opt(None, checks.text_value)
+    key_file: str | None = checks.opt(None, checks.read_path)
     # lockstep: the session's credentials (up to 16 hex digits; default: drawn at random per run):
     # a master restarted with the same one takes its component over at once, without waiting for
     # the server's lease of the dead master's session

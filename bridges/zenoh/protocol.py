@@ -108,7 +108,29 @@ def authenticate(buf: bytes, key: bytes) -> None:
         raise Unauthentic(str(exc), None) from None
 
 
-def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
+def credentials(text, name) -> int | None:
+    """The ``session`` option: a nonzero 64-bit number in hex, or None (drawn per run)."""
+    if text is None:
+        return None
+    try:
+        value = int(text, 16)
+    except ValueError:
+        value = -1
+    if not 0 < value < 2**64:
+        raise BridgeError(f"component '{name}' remote: session must be 1 to 16 hex digits, not zero ({text!r})")
+    return value
+
+
+def forged_hint(kind: int, keyed: bool) -> str:
+    """Why a reply to ``kind`` fails its tag, as the master of a key file (``keyed``) or not sees it."""
+    if kind in (DESCRIBE, SETUP):
+        return (": the server holds another key file than this master's" if keyed else
+                ": the server holds a key file (give this master the same with key_file), or someone else answers "
+                "for it")
+    return ": someone else answers for the server, or the link changes messages past their checksum"
+
+
+def zenoh_config(listen=None, connect=None, config_file=None, warn: bool = True) -> zenoh.Config:
     """A peer on explicit endpoints with multicast scouting off.
 
     ``config_file``: a Zenoh configuration file (JSON5) for what this project does not set
@@ -129,11 +151,17 @@ def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
         c.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
     if config_file is None:  # a server not up yet is connected to within 1 s of its start (Zenoh's default: 4 s)
         c.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}')
+    if warn:
+        warn_exposed(c)
+    return c
+
+
+def warn_exposed(c: zenoh.Config) -> None:
+    """A warning if ``c`` listens beyond loopback without TLS."""
     exposed = [ep for ep in _config_list(c, "listen/endpoints") if not ep.startswith("tls/") and not is_loopback(ep)]
     if exposed:
         logger.warning("Zenoh listens on %s without TLS: anyone who reaches it can join the session (give a Zenoh "
                        "configuration with TLS, see docs/how-to/secure-links.md)", ", ".join(exposed))
-    return c
 
 
 def exposed_endpoints(c: zenoh.Config) -> list:

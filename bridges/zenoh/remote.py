@@ -45,8 +45,10 @@ from .protocol import (
     accept_sample,
     acquire_session,
     authenticate,
+    credentials,
     decode,
     encode,
+    forged_hint,
     release_session,
 )
 
@@ -57,19 +59,6 @@ logger = logging.getLogger(__name__)
 
 
 # --- master side ---------------------------------------------------------------------------
-
-
-def _credentials(text, name) -> int | None:
-    """The ``session`` option: a nonzero 64-bit number in hex, or None (drawn per run)."""
-    if text is None:
-        return None
-    try:
-        value = int(text, 16)
-    except ValueError:
-        value = -1
-    if not 0 < value < 2**64:
-        raise BridgeError(f"component '{name}' remote: session must be 1 to 16 hex digits, not zero ({text!r})")
-    return value
 
 
 class ZenohRemote(RemoteInputs, Component):
@@ -100,7 +89,7 @@ class ZenohRemote(RemoteInputs, Component):
         self.t = 0.0
         self.k = 0
         self.session_id = 0  # drawn at setup
-        self.credentials = _credentials(o.session, name)
+        self.credentials = credentials(o.session, name)
         self.server_id = None  # Zenoh id of the server bound at setup
         # every queryable on the key answers (a rogue one cannot hide the server); we pick the
         # valid reply
@@ -196,10 +185,11 @@ class ZenohRemote(RemoteInputs, Component):
                     self.counters.add("stale" if m.seq < seq else "foreign")
                     continue
                 self._authentic(payload, m, replier)
-            except Unauthentic as exc:
-                self.counters.reject("forged", f"reply to {what}", exc)
+            except Unauthentic:
+                self.counters.add("forged")  # said in the error, not logged too
+                hint = forged_hint(kind, self.psk is not None)
                 raise BridgeProtocolError(self.name, t, f"{what}: a reply on {self.where()} fails its authentication "
-                                                        f"tag{self._forged_hint(kind)}; stopped") from None
+                                                        f"tag{hint}; stopped") from None
             except Malformed as exc:
                 self.counters.reject(exc.counter, f"reply to {what}", exc)
                 garbled = True
@@ -242,13 +232,6 @@ class ZenohRemote(RemoteInputs, Component):
                 authenticate(payload, self._keys[1])
         else:
             authenticate(payload, self._keys[1])
-
-    def _forged_hint(self, kind) -> str:
-        if kind in (DESCRIBE, SETUP):
-            return (": the server holds another key file than this master's" if self.psk is not None else
-                    ": the server holds a key file (give this master the same with key_file), or someone else "
-                    "answers for it")
-        return ": someone else answers for the server, or the link changes messages past their checksum"
 
     def setup(self, start_time, stop_time, parameters, inputs, outputs):
         self.t, self.k = start_time, 0

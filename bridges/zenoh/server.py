@@ -37,6 +37,7 @@ from .protocol import (
     decode,
     encode,
     exposed_endpoints,
+    warn_exposed,
     zenoh_config,
 )
 
@@ -78,12 +79,13 @@ class ZenohServer:
         if session is None:
             try:
                 config = zenoh_config(_as_list(listen) or ([] if config_file else [DEFAULT_LISTEN]),
-                                      _as_list(connect), config_file)
+                                      _as_list(connect), config_file, warn=False)
                 exposed = exposed_endpoints(config)
                 if exposed and psk is None and not open_link:
                     raise BridgeError(f"refusing to serve on {', '.join(exposed)} (beyond loopback) without a key "
                                       "file: give --key-file (formation keygen writes one), or --open to serve "
                                       "anyone who reaches it")
+                warn_exposed(config)
                 session = zenoh.open(config)
             except BridgeError:
                 raise

@@ -237,7 +237,7 @@ def test_impostor_present_before_setup_stops_the_run(fmu_dir, tmp_path):
         from bridges.common import BridgeProtocolError
 
         # two answers to describe, or the impostor's setup answer without the key exchange
-        with pytest.raises(BridgeProtocolError, match="2 participants answer|setup: a reply .* fails its authentication"):
+        with pytest.raises(BridgeProtocolError, match="2 participants answer|setup: a reply .* fails its authenticat"):
             run_scenario(covert1({"leader.ctrl": remote_spec(port)}, stop=1.0), tmp_path / "r", fmu_dir,
                          make_figures=False)
     finally:

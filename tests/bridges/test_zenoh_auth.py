@@ -153,3 +153,48 @@ def test_a_server_beyond_loopback_without_a_key_refuses_to_start(fmu_dir):
     fmu = LocalFMU("leader.ctrl", fmu_dir / "LeaderController.fmu")
     with pytest.raises(BridgeError, match=r"refusing to serve on tcp/0\.0\.0\.0:\d+ \(beyond loopback\) without a key"):
         ZenohServer({"leader.ctrl": fmu}, listen=[f"tcp/0.0.0.0:{free_port()}"])
+
+
+def test_a_key_file_through_the_cli(fmu_dir, tmp_path):
+    """`formation keygen`, `formation serve --key-file` and a scenario's key_file (relative to
+    the scenario's folder): the run is the local run's values; a master without the file is
+    refused in one line, exit 1; a server without one beyond loopback refuses to start, exit 2."""
+    import subprocess
+    import sys
+
+    from tests.helpers import start_server, stop_server
+
+    def formation(*args):
+        return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
+                              timeout=300)
+
+    (tmp_path / "sc").mkdir()
+    assert formation("keygen", str(tmp_path / "sc" / "link.key")).returncode == 0
+    port = free_port()
+    proc = start_server(["--zenoh", "--listen", f"tcp/127.0.0.1:{port}", "--system", "paper2_covert1", "--fmus",
+                         str(fmu_dir), "--key-file", str(tmp_path / "sc" / "link.key"), "leader.ctrl=LeaderController"])
+    try:
+        remote = (f'[remote."leader.ctrl"]\ntransport = "zenoh"\nconnect = "tcp/127.0.0.1:{port}"\n'
+                  'system = "paper2_covert1"\n')
+        shipped = resolve("paper2_covert1").read_text().replace("stop = 150.0", "stop = 1.0")
+        for name, extra in (("keyed", 'key_file = "link.key"\n'), ("open", "")):
+            text = shipped.replace('name = "paper2_covert1"', f'name = "{name}"')
+            (tmp_path / "sc" / f"{name}.toml").write_text(f"{text}\n{remote}{extra}")
+        ok = formation("run", str(tmp_path / "sc" / "keyed.toml"), "--out", str(tmp_path / "o"), "--fmus",
+                       str(fmu_dir), "--no-figures", "-q")
+        assert ok.returncode == 0, ok.stdout + ok.stderr
+        local = formation("run", "paper2_covert1", "--stop", "1", "--out", str(tmp_path / "l"), "--fmus",
+                          str(fmu_dir), "--no-figures", "-q")
+        assert local.returncode == 0, local.stderr
+        assert (tmp_path / "o" / "keyed" / "results.csv").read_bytes() == \
+            (tmp_path / "l" / "paper2_covert1" / "results.csv").read_bytes()
+        bad = formation("run", str(tmp_path / "sc" / "open.toml"), "--out", str(tmp_path / "o"), "--fmus",
+                        str(fmu_dir), "--no-figures", "-q")
+        lines = (bad.stdout + bad.stderr).strip().splitlines()
+        assert bad.returncode == 1 and len(lines) == 1 and "the server holds a key file" in lines[0], lines
+    finally:
+        stop_server(proc)
+    refused = formation("serve", "--zenoh", "--listen", f"tcp/0.0.0.0:{free_port()}", "--fmus", str(fmu_dir),
+                        "leader.ctrl=LeaderController")
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        refused.stderr.strip()] and "without a key file" in refused.stderr and "--open" in refused.stderr

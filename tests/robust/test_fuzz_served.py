@@ -10,6 +10,7 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bridges.auth import Exchange
 from bridges.can import CanNode, layout_for
 from bridges.common import HostedComponent
 from bridges.zenoh import (
@@ -25,18 +26,19 @@ from bridges.zenoh import (
     zenoh_config,
 )
 from cosim_core.component import LocalFMU
-from tests.helpers import free_port
+from tests.helpers import HandMaster, free_port
 
 KEY = "formation/fuzz/leader.ctrl/rpc"
-SETUP_TEXT = json.dumps({"start": 0.0, "stop": 1.0, "parameters": {}, "inputs": ["y.x", "y.y"],
-                         "outputs": ["torque.tau_v"]})
+SETUP_REQUEST = {"start": 0.0, "stop": 1.0, "parameters": {}, "inputs": ["y.x", "y.y"], "outputs": ["torque.tau_v"]}
+# a setup with a key exchange offer (sent again by the fuzzer: a replay), and one without
+SETUP_TEXT = json.dumps({**SETUP_REQUEST, "auth": Exchange().offer()})
 
 request = st.tuples(
     st.sampled_from([DESCRIBE, SETUP, EVAL, STEP, TERMINATE, EXTRA, 6, 99]),
     st.sampled_from([0, 1, 2, 2**64 - 1]),  # session
     st.integers(0, 2**32 - 1),  # seq
     st.integers(0, 3),  # number of values
-    st.sampled_from(["", SETUP_TEXT, "{", '["alarm"]', "null", "\udcff"[:0] + "[1,2]"]),
+    st.sampled_from(["", SETUP_TEXT, json.dumps(SETUP_REQUEST), "{", '["alarm"]', "null", "\udcff"[:0] + "[1,2]"]),
     st.floats(allow_nan=True, allow_infinity=True),
 )
 
@@ -60,13 +62,13 @@ def test_random_requests_never_kill_the_zenoh_server(fmu_dir, requests):
             decode(replies[0].ok.payload.to_bytes())
         # a proper master is still served (after the lease of any session the sequence bound)
         time.sleep(0.6)
-        ok = []
+        ok, master = [], HandMaster(5)
         for kind, seq in ((SETUP, 10**6), (STEP, 10**6 + 1), (TERMINATE, 10**6 + 2)):
-            text = SETUP_TEXT if kind == SETUP else ""
             vals = [0.5, 0.1] if kind == STEP else []
-            rep = next(iter(peer.get(KEY, payload=encode(kind, 0, seq, 0, 0.0, 0.01, vals, text, session=5),
-                                     timeout=5.0)))
-            ok.append(decode(rep.ok.payload.to_bytes()).status)
+            payload = master.setup(seq, SETUP_REQUEST) if kind == SETUP else master.request(kind, seq, vals)
+            rep = next(iter(peer.get(KEY, payload=payload, timeout=5.0)))
+            ok.append(master.accepted(rep.ok.payload.to_bytes()).status if kind == SETUP else
+                      decode(rep.ok.payload.to_bytes(), key=master.recv).status)
         assert ok == [0, 0, 0]
     finally:
         peer.close()
@@ -103,12 +105,12 @@ def test_serve_process_answers_setup_terminate_step_with_an_error_and_lives(fmu_
                          "leader.ctrl=LeaderController"])
     peer = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
     try:
-        answers = []
-        for kind, seq, vals, text in ((SETUP, 1, [], SETUP_TEXT), (TERMINATE, 2, [], ""), (STEP, 3, [0.5, 0.1], ""),
-                                      (EVAL, 4, [0.5, 0.1], ""), (DESCRIBE, 5, [], "")):
-            rep = next(iter(peer.get(KEY, payload=encode(kind, 0, seq, 0, 0.0, 0.01, vals, text, session=9),
-                                     timeout=10.0)))
-            m = decode(rep.ok.payload.to_bytes())
+        answers, master = [], HandMaster(9)
+        for kind, seq, vals in ((SETUP, 1, []), (TERMINATE, 2, []), (STEP, 3, [0.5, 0.1]), (EVAL, 4, [0.5, 0.1]),
+                                (DESCRIBE, 5, [])):
+            payload = master.setup(seq, SETUP_REQUEST) if kind == SETUP else master.request(kind, seq, vals)
+            rep = next(iter(peer.get(KEY, payload=payload, timeout=10.0)))
+            m = master.accepted(rep.ok.payload.to_bytes()) if kind == SETUP else decode(rep.ok.payload.to_bytes())
             answers.append((m.status, "not set up" in m.text))
         assert answers == [(0, False), (0, False), (1, True), (1, True), (0, False)]
         assert proc.poll() is None  # alive
