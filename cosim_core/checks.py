@@ -116,18 +116,18 @@ def typed_table(cls, table, where: str, err=ScenarioError, what: str = ""):
         raise err(f"{where}: {exc}") from None
 
 
-def real(lo: float, hi: float, lo_open: bool = False):
-    """A field check: a number (not a string) in [lo, hi]."""
-    def check(v, where, err):
+def real(lo: float, hi: float, lo_open: bool = False, allow_inf: bool = False):
+    """A field check: a number (not a string: the numbers of a TOML file) in [lo, hi]."""
+    def check(v, where, err=ScenarioError):
         if isinstance(v, str):
             raise err(f"{where}: expected a number, got str {v!r}")
-        return number(v, where, lo, hi, lo_open=lo_open, err=err)
+        return number(v, where, lo, hi, lo_open=lo_open, allow_inf=allow_inf, err=err)
     return check
 
 
 def whole(lo: int, hi: int):
     """A field check: an integer (not a string, not a bool) in [lo, hi]."""
-    def check(v, where, err):
+    def check(v, where, err=ScenarioError):
         if isinstance(v, str):
             raise err(f"{where}: expected an integer, got str {v!r}")
         return integer(v, where, lo, hi, err)

@@ -35,6 +35,7 @@ remaining combination). [random]: ``n`` draws per combination of the [sweep] axe
 in each [lo, hi] given. The calibration runs are attack-free runs of the same base scenario
 at each noise level of the sweep, with seeds the sweep does not use: the detectors'
 thresholds come from them alone (orchestrator.campaign.scoring), never from the runs they score.
+Every number is checked as [score]'s are (checks.real, checks.whole): a string is refused.
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ def _axis(name, value, where):
     if isinstance(value, dict):
         if set(value) != {"range"} or not isinstance(value["range"], list) or len(value["range"]) not in (2, 3):
             raise ScenarioError(f"{where}: expected a list or {{range = [start, stop, step]}}, got {value!r}")
-        start, stop, *step = (checks.number(x, where) for x in value["range"])
+        start, stop, *step = (checks.real(-math.inf, math.inf)(x, where) for x in value["range"])
         step = step[0] if step else 1.0
         if step <= 0 or (stop - start) / step > MAX_RUNS:
             raise ScenarioError(f"{where}: range needs a positive step and at most {MAX_RUNS} values")
@@ -123,9 +124,9 @@ def _value(name, v, where):
     if name == "robot":
         return checks.safe_name(v, where)
     if name == "seed":
-        return checks.integer(v, where, 0, 2 ** 32 - 1)
+        return checks.whole(0, 2 ** 32 - 1)(v, where)
     lo = {"magnitude": -1e6, "frequency": 0.0, "duration": 0.0, "noise": 0.0, "onset": 0.0}[name]
-    return checks.number(v, where, lo, 1e9, lo_open=name == "duration", allow_inf=name == "duration")
+    return checks.real(lo, 1e9, lo_open=name == "duration", allow_inf=name == "duration")(v, where)
 
 
 def _expand(path, sweep, rnd):
@@ -138,8 +139,8 @@ def _expand(path, sweep, rnd):
     axes = {k: _axis(k, v, f"{path}: [sweep] {k}") for k, v in sweep.items()}
     spans, n, gen = {}, 1, None
     if rnd:
-        n = checks.integer(rnd.get("n", 1), f"{path}: [random] n", 1, MAX_RUNS)
-        gen = np.random.default_rng(checks.integer(rnd.get("seed", 0), f"{path}: [random] seed", 0, 2 ** 32 - 1))
+        n = checks.whole(1, MAX_RUNS)(rnd.get("n", 1), f"{path}: [random] n")
+        gen = np.random.default_rng(checks.whole(0, 2 ** 32 - 1)(rnd.get("seed", 0), f"{path}: [random] seed"))
         for k, v in rnd.items():
             if k in ("n", "seed"):
                 continue
@@ -196,9 +197,9 @@ def load_campaign(path) -> Campaign:
     name = str(c["scenario"])
     base = load_scenario(Path(name) if Path(name).is_absolute() else
                          path.parent / name if name.endswith(".toml") else resolve(name))
-    stop = checks.number(c.get("stop", base.run.stop), f"{path}: [campaign] stop", 0.0, 1e9, lo_open=True)
-    free_stop = checks.number(c.get("attack_free_stop", stop), f"{path}: [campaign] attack_free_stop", 0.0, 1e9,
-                              lo_open=True)
+    stop = checks.real(0.0, 1e9, lo_open=True)(c.get("stop", base.run.stop), f"{path}: [campaign] stop")
+    free_stop = checks.real(0.0, 1e9, lo_open=True)(c.get("attack_free_stop", stop),
+                                                     f"{path}: [campaign] attack_free_stop")
     prof = c.get("profile", {})
     if not isinstance(prof, dict) or set(prof) - {"offset", "amplitude"}:
         raise ScenarioError(f"{path}: [campaign.profile] takes offset and amplitude (pairs)")
@@ -222,7 +223,7 @@ def load_campaign(path) -> Campaign:
             raise ScenarioError(f"{path}: [sweep] robot {run['robot']!r} is not a robot of {base.name} "
                                 f"({', '.join(robots)})")
     return Campaign(name=checks.safe_name(c.get("name", path.stem), f"{path}: [campaign] name"), path=path, base=base,
-                    stop=stop, noise=_noise(path, c.get("noise", {})),
+                    stop=stop, noise=_noise(path, c.get("noise", {}), "campaign.noise"),
                     offset=_pair(prof.get("offset", [1.0, 0.25]), f"{path}: [campaign.profile] offset"),
                     amplitude=_pair(prof.get("amplitude", [0.5, 0.125]), f"{path}: [campaign.profile] amplitude"),
                     runs=tuple(runs), score=dataclasses.asdict(score), text=text,
@@ -233,12 +234,12 @@ def _calibration(path, cal, runs, longest: float) -> tuple:
     """The attack-free calibration runs of every noise level of ``runs``."""
     if not isinstance(cal, dict) or set(cal) - {"runs", "stop", "seed"}:
         raise ScenarioError(f"{path}: [calibration] takes runs, stop and seed")
-    k = checks.integer(cal.get("runs", 8), f"{path}: [calibration] runs", 2, 100_000)
-    cstop = checks.number(cal.get("stop", longest), f"{path}: [calibration] stop", 0.0, 1e9, lo_open=True)
+    k = checks.whole(2, 100_000)(cal.get("runs", 8), f"{path}: [calibration] runs")
+    cstop = checks.real(0.0, 1e9, lo_open=True)(cal.get("stop", longest), f"{path}: [calibration] stop")
     if cstop < longest:
         raise ScenarioError(f"{path}: [calibration] stop {cstop:g} s is shorter than the runs it calibrates "
                             f"({longest:g} s)")
-    seed = checks.integer(cal.get("seed", 1_000_000), f"{path}: [calibration] seed", 0, 2 ** 32 - 1 - k)
+    seed = checks.whole(0, 2 ** 32 - 1 - k)(cal.get("seed", 1_000_000), f"{path}: [calibration] seed")
     used = {r["seed"] for r in runs}
     out = []
     for level in sorted({r["noise"] for r in runs}):

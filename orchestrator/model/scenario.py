@@ -114,8 +114,8 @@ class NoiseConfig:
             getattr(self, c) for c in NOISE_CHANNELS)
 
 
-def _noise(path, table) -> NoiseConfig:
-    where = f"{path}: [noise]"
+def _noise(path, table, section: str = "noise") -> NoiseConfig:
+    where = f"{path}: [{section}]"
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: must be a table")
     own = {k: v for k, v in table.items() if isinstance(v, dict)}
@@ -124,8 +124,8 @@ def _noise(path, table) -> NoiseConfig:
     for robot, t in own.items():
         checks.safe_name(robot, f"{where} robot")
         if "seed" in t:
-            raise ScenarioError(f"{path}: [noise.{robot}]: the seed is the [noise] table's (one per run)")
-        checked = checks.typed_table(NoiseConfig, t, f"{path}: [noise.{robot}]")
+            raise ScenarioError(f"{path}: [{section}.{robot}]: the seed is the [{section}] table's (one per run)")
+        checked = checks.typed_table(NoiseConfig, t, f"{path}: [{section}.{robot}]")
         robots.append((robot, {c: getattr(checked, c) for c in t}))
     return dataclasses.replace(base, robots=tuple(robots))
 
@@ -215,7 +215,7 @@ def _typed(value, want, where):
 def _pair(value, where):
     if not isinstance(value, list) or len(value) != 2:
         raise ScenarioError(f"{where}: expected a pair of numbers [v, w], got {value!r}")
-    return (checks.number(value[0], where, -1e6, 1e6), checks.number(value[1], where, -1e6, 1e6))
+    return (real(-1e6, 1e6)(value[0], where), real(-1e6, 1e6)(value[1], where))
 
 
 def system_scenario(path) -> Scenario:
@@ -317,10 +317,10 @@ def _attack(a, where) -> Attack:
     if not isinstance(a["type"], str) or a["type"] not in ATTACK_TYPES:
         raise ScenarioError(f"{where}: type must be one of {sorted(ATTACK_TYPES)}, got {a['type']!r}")
     kw = {"robot": checks.safe_name(a["robot"], f"{where} robot"), "type": a["type"],
-          "onset": checks.number(a["onset"], f"{where} onset", 0.0, 1e9)}
+          "onset": real(0.0, 1e9)(a["onset"], f"{where} onset")}
     for key, forever in (("duration", True), ("sensor_onset", False), ("sensor_duration", True)):
         if key in a:
-            kw[key] = checks.number(a[key], f"{where} {key}", 0.0, 1e9, lo_open=forever, allow_inf=forever)
+            kw[key] = real(0.0, 1e9, lo_open=forever, allow_inf=forever)(a[key], f"{where} {key}")
     for key in ("offset", "amplitude", "frequency", "phase"):
         if key in a:
             kw[key] = _pair(a[key], f"{where} {key}")

@@ -21,6 +21,29 @@ BAD_SCENARIOS = {
     "robots_10000": ("[formation]\nrobots = 10000\n", "[formation] robots"),
     "name_traversal": ('name = "../../x"\n', "not a safe name"),
     "topology": ('[formation]\ntopology = "ring"\n', "[formation] topology"),
+    # a number of a TOML file is never a string (checks.real, checks.whole)
+    "stop_string": ('[run]\nstop = "10"\n', "[run] stop: expected a number, got str '10'"),
+    "onset_string": ('[[attack]]\nrobot = "f1"\ntype = "fdi"\nonset = "12"\n', "onset: expected a number, got str"),
+    "offset_string": ('[[attack]]\nrobot = "f1"\ntype = "fdi"\nonset = 12\noffset = ["1.0", 0.25]\n',
+                      "offset: expected a number, got str '1.0'"),
+}
+
+# campaign files with a string for a number: (file text, what the one line must say)
+_CAMPAIGN = '[campaign]\nscenario = "attack_free"\nstop = 20.0\n'
+BAD_CAMPAIGNS = {
+    "calibration_runs_string": (_CAMPAIGN + '[calibration]\nruns = "8"\n', "[calibration] runs: expected an integer"),
+    "calibration_stop_string": (_CAMPAIGN + '[calibration]\nstop = "380"\n', "[calibration] stop: expected a number"),
+    "calibration_seed_string": (_CAMPAIGN + '[calibration]\nseed = "7"\n', "[calibration] seed: expected an integer"),
+    "score_window_string": (_CAMPAIGN + '[score]\nwindow = "20"\n', "[score] window: expected an integer"),
+    "campaign_stop_string": ('[campaign]\nscenario = "attack_free"\nstop = "20"\n', "[campaign] stop: expected a"),
+    "attack_free_stop_string": (_CAMPAIGN + 'attack_free_stop = "150"\n', "[campaign] attack_free_stop: expected a"),
+    "profile_string": (_CAMPAIGN + '[campaign.profile]\noffset = ["1.0", 0.25]\n', "profile] offset: expected"),
+    "noise_string": (_CAMPAIGN + '[campaign.noise]\nx = "0.01"\n', "[campaign.noise] x: expected a"),
+    "sweep_onset_string": (_CAMPAIGN + '[sweep]\nonset = ["13.0"]\n', "[sweep] onset: expected a number"),
+    "sweep_range_string": (_CAMPAIGN + '[sweep]\nonset = {range = ["13.0", 17.0]}\n', "[sweep] onset: expected a"),
+    "sweep_seed_string": (_CAMPAIGN + '[sweep]\nseed = ["1"]\n', "[sweep] seed: expected an integer"),
+    "random_n_string": (_CAMPAIGN + '[random]\nn = "4"\n', "[random] n: expected an integer"),
+    "random_span_string": (_CAMPAIGN + '[random]\nonset = [13.0, "14.0"]\n', "[random] onset: expected a number"),
 }
 
 

@@ -7,7 +7,7 @@ import zipfile
 
 import pytest
 
-from tests.robust.bad_inputs import BAD_SCENARIOS
+from tests.robust.bad_inputs import BAD_CAMPAIGNS, BAD_SCENARIOS
 
 
 def formation(*args, cwd=None):
@@ -132,6 +132,24 @@ def test_bad_campaign_files_one_line_exit_2(tmp_path):
         f.write_text(text)
         one_line_exit_2(formation("campaign", str(f), "--out", str(tmp_path / "o")), needle,
                         "" if name == "base" else f.name)
+
+
+def test_every_number_of_a_campaign_file_refuses_a_string(tmp_path):
+    # as [score] window always did: one line naming the file and the key; the same file with
+    # the numbers unquoted loads (the string, not the value, is refused)
+    import re
+
+    from orchestrator.campaign.plan import load_campaign
+
+    for name, (text, needle) in sorted(BAD_CAMPAIGNS.items()):
+        f = tmp_path / f"{name}.toml"
+        f.write_text(text)
+        p = formation("campaign", str(f), "--out", str(tmp_path / "o"))
+        one_line_exit_2(p, needle, f.name)
+        assert "got str" in p.stderr, p.stderr
+        f.write_text(re.sub(r'"([0-9.]+)"', r"\1", text))
+        assert load_campaign(f).runs
+    assert not (tmp_path / "o").exists()
 
 
 def test_validate_takes_names_and_reports_every_bad_file_and_verbose_is_ours_only(tmp_path, fmu_dir):
