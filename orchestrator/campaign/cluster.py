@@ -4,6 +4,7 @@ local cluster of worker processes that leave the co-simulation the GIL."""
 from __future__ import annotations
 
 import logging
+import signal
 from pathlib import Path
 
 from cosim_core.errors import FormationError
@@ -40,9 +41,40 @@ def connect(workers: int, scheduler: str | None, scheduler_file: str | None = No
                                  f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no answer'})"
                                  ) from None
         return client, None
+    cluster = _local_cluster(LocalCluster, workers)
+    try:
+        return Client(cluster), cluster
+    except BaseException:
+        cluster.close()
+        raise
+
+
+def _local_cluster(make, workers: int):
+    """A local cluster whose worker processes never see Ctrl-C. A terminal sends SIGINT to its
+    whole process group, the workers too: each then printed its tracebacks (KeyboardInterrupt,
+    CancelledError) before the command had stopped them. The cluster's thread is started with
+    SIGINT blocked, and so is every worker process it starts (a blocked signal stays blocked
+    across fork and exec), restarted ones too; the command's own thread gets it back after, and
+    a Ctrl-C meanwhile is acted on then. (multiprocessing's resource tracker, which the first
+    worker process starts, unblocks SIGINT in the thread that starts it: it is started here,
+    before.)"""
+    from multiprocessing import resource_tracker
+
     import dask
 
-    with dask.config.set(QUIET_WORKERS):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR)
-    return Client(cluster), cluster
+    resource_tracker.ensure_running()
+    mask = getattr(signal, "pthread_sigmask", lambda how, signals: set())  # POSIX
+    old = mask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        with dask.config.set(QUIET_WORKERS):
+            cluster = make(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                           silence_logs=logging.ERROR)
+    except BaseException:
+        mask(signal.SIG_SETMASK, old)
+        raise
+    try:
+        mask(signal.SIG_SETMASK, old)  # a Ctrl-C of the start is raised here
+        return cluster
+    except BaseException:
+        cluster.close()
+        raise

@@ -167,20 +167,26 @@ def test_a_worker_killed_mid_campaign_has_its_runs_retried(fmu_dir, tmp_path):
 
 
 def test_ctrl_c_then_a_rerun_executes_only_the_missing_runs(fmu_dir, tmp_path):
+    # Ctrl-C as a terminal sends it: SIGINT to the command's process group, its Dask workers too
+    # (before: each worker printed its KeyboardInterrupt and CancelledError tracebacks)
     f = campaign_file(tmp_path, stop=14.0, seeds=6)
     n = len(load_campaign(f).runs)
     out = tmp_path / "c"
-    cmd = [sys.executable, "-m", "orchestrator.cli", "campaign", str(f), "--out", str(out), "--workers", "1",
+    cmd = [sys.executable, "-m", "orchestrator.cli", "campaign", str(f), "--out", str(out), "--workers", "2",
            "--fmus", str(fmu_dir), "--no-report"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         start_new_session=True)
     deadline = time.monotonic() + 300
     while len(list((out / "table").glob("*.parquet"))) < 3 and time.monotonic() < deadline:
         time.sleep(0.05)
-    p.send_signal(signal.SIGINT)
+    os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err[-2000:]
-    assert "Traceback" not in err and "run the same command again" in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert "Traceback" not in err and "Error" not in err, err[-3000:]
+    assert lines[-1] == "formation: stopped by Ctrl-C (SIGINT)" and "run the same command again" in lines[-2], lines
+    assert all(ln.startswith(("dashboard: ", "[")) for ln in lines[:-2]), lines  # else the progress bar alone
     assert re.search(r"^dashboard: http://\S+/status$", err, re.M), err[-2000:]  # bokeh draws it
     done = len(finished(out))
     assert 3 <= done < n
@@ -189,6 +195,12 @@ def test_ctrl_c_then_a_rerun_executes_only_the_missing_runs(fmu_dir, tmp_path):
     assert len(again.stdout.strip().splitlines()) == 1  # --json: one object, the report's path and claims in it
     totals = json.loads(again.stdout)
     assert totals["ran_now"] == n - done and totals["in_table"] == n and totals["rows"] == 3 * n
+    # nothing lost: the table and the series are those of the campaign run whole
+    run_campaign(load_campaign(f), tmp_path / "whole", workers=2, fmu_dir=fmu_dir, progress=False)
+    assert read_table(out).equals(read_table(tmp_path / "whole"))
+    for rid in finished(out):
+        assert pq.read_table(out / "series" / f"{rid}.parquet").equals(
+            pq.read_table(tmp_path / "whole" / "series" / f"{rid}.parquet"))
 
 
 SCORED = """
