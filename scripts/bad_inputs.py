@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tests.robust.bad_inputs import (  # noqa: E402
+    BAD_CAMPAIGNS,
     BAD_PATHS,
     BAD_SCENARIOS,
     DIVERGING_CHAIN,
@@ -170,6 +171,117 @@ def path_cases(work: Path, fmus: Path) -> dict:
     return out
 
 
+# issue 42, four ways to lose rows or block: each one line, nothing already computed lost
+def campaign_number_cases(work: Path) -> dict:
+    """A campaign file with a string for a number: name -> (CLI arguments, what the line names)."""
+    out = {}
+    for name, (text, needle) in sorted(BAD_CAMPAIGNS.items()):
+        f = work / f"{name}.toml"
+        f.write_text(text)
+        out[f"campaign {name}"] = (["campaign", str(f), "--out", str(work / "c_numbers")], needle)
+    return out
+
+
+def lose_or_block_cases(work: Path, fmus: Path) -> list:
+    """Rows as :func:`run_cases`: MCAP on a disk that fills (root: a tmpfs), --live with clients
+    that never finish the WebSocket handshake, Ctrl-C to a campaign's process group."""
+    return [*_mcap_disk_fills(work, fmus), _live_stuck_clients(work, fmus), _campaign_ctrl_c(work, fmus)]
+
+
+def _mcap_disk_fills(work: Path, fmus: Path) -> list:
+    if os.geteuid() != 0:
+        return []
+    ref = formation("run", "attack_free", "--stop", "5", "--no-figures", "--fmus", str(fmus), "--out",
+                    str(work / "ref"))
+    mnt = work / "disk_mcap"
+    mnt.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=6m", "tmpfs", str(mnt)], check=True)
+    try:  # 200 KiB left: the journal (150 KB) fits, results.mcap then does not
+        free = os.statvfs(mnt).f_bavail * os.statvfs(mnt).f_frsize
+        (mnt / "filler").write_bytes(bytes(max(0, free - (200 << 10))))
+        p = formation("run", "attack_free", "--stop", "5", "--format", "mcap", "--fmus", str(fmus), "--out",
+                      str(mnt / "o"))
+        said, d = p.stdout + p.stderr, mnt / "o" / "attack_free"
+        line = next((ln for ln in said.splitlines() if ln.startswith("attack_free:")), said[-200:])
+        kept = (d / "results.csv").is_file() and ref.returncode == 0 and (d / "results.csv").read_bytes() == (
+            work / "ref" / "attack_free" / "results.csv").read_bytes()
+        says_ok = (d / "summary.json").is_file() and '"status": "ok"' in (d / "summary.json").read_text()
+        right = (p.returncode == 1 and "results.mcap cannot be written (No space left on device)" in line
+                 and len(p.stderr.strip().splitlines()) <= 1 and ".partial" not in said)
+        return [("--format mcap, disk fills while results.mcap is written", p, line, right, int("Traceback" in said),
+                 int(says_ok), int(not kept))]
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def _live_stuck_clients(work: Path, fmus: Path) -> tuple:
+    import socket
+    import time
+    from types import SimpleNamespace
+
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "attack_free", "--stop", "1",
+                             "--realtime", "2", "--no-figures", "--fmus", str(fmus), "--out", str(work / "live"),
+                             "--live", "127.0.0.1:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    clients, after = [], float("inf")
+    try:  # one client sends nothing, one half a WebSocket upgrade; both keep their sockets open
+        port = int(proc.stdout.readline().split()[1].rsplit(":", 1)[1])
+        clients = [socket.create_connection(("127.0.0.1", port), timeout=5) for _ in range(2)]
+        clients[1].sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n")
+        ran = proc.stdout.readline()
+        t0 = time.monotonic()
+        proc.wait(timeout=120)
+        after = time.monotonic() - t0
+    except (subprocess.TimeoutExpired, OSError, ValueError, IndexError):
+        proc.kill()
+        ran = ""
+    finally:
+        for c in clients:
+            c.close()
+    err = proc.stderr.read()
+    lines = err.strip().splitlines()
+    right = proc.returncode == 0 and ran.startswith("attack_free: ok") and after < 2.5 and len(lines) == 1
+    line = f"exits {after:.1f} s after its run; {lines[-1] if lines else ''}"
+    lost = not (work / "live" / "attack_free" / "results.csv").is_file()
+    return ("--live, two clients that never finish the WebSocket handshake", SimpleNamespace(
+        returncode=proc.returncode), line, right, int("Traceback" in err), 0, int(lost))
+
+
+def _campaign_ctrl_c(work: Path, fmus: Path) -> tuple:
+    import re
+    import signal
+    import time
+    import tomllib
+    from types import SimpleNamespace
+
+    noise = tomllib.loads((ROOT / "orchestrator" / "campaigns" / "detectors.toml").read_text())["campaign"]["noise"]
+    f = work / "ctrl_c.toml"
+    f.write_text('[campaign]\nname = "small"\nscenario = "attack_free"\nstop = 14.0\n[campaign.noise]\n'
+                 + "".join(f"{k} = {v}\n" for k, v in noise.items()) + '[sweep]\nattack = ["none", "fdi", "covert"]\n'
+                 'onset = [12.5]\nnoise = [0.0, 1.0]\nseed = {range = [0, 6]}\n[calibration]\nruns = 2\n')
+    out, whole = work / "ctrl_c", work / "ctrl_c_whole"
+    cmd = [sys.executable, "-m", "orchestrator.cli", "campaign", str(f), "--fmus", str(fmus), "--no-report", "--out"]
+    p = subprocess.Popen([*cmd, str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)  # as from a terminal: SIGINT to the group, the workers too
+    deadline = time.monotonic() + 300
+    while len(list((out / "table").glob("*.parquet"))) < 3 and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=300)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    again = subprocess.run([*cmd, str(out), "-q"], capture_output=True, text=True, timeout=600)
+    subprocess.run([*cmd, str(whole), "-q"], capture_output=True, text=True, timeout=600)
+    from orchestrator.campaign.execute import read_table
+
+    same = again.returncode == 0 and read_table(out).equals(read_table(whole))
+    right = p.returncode == 130 and bool(lines) and lines[-1] == "formation: stopped by Ctrl-C (SIGINT)" and \
+        "Error" not in err
+    kept = next((m.group(0) for m in [re.search(r"\d+ of \d+ runs", "\n".join(lines))] if m), "?")
+    line = (f"{lines[-1] if lines else err[-100:]}; {kept} kept; the rerun's table is "
+            + ("the whole campaign's" if same else "NOT the whole campaign's"))
+    return ("Ctrl-C to a campaign's process group, then the same command", SimpleNamespace(returncode=p.returncode),
+            line, right, int("Traceback" in err or "Traceback" in again.stderr), 0, int(not same))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--fmus")
@@ -190,6 +302,8 @@ def main(argv=None) -> int:
         cases[f"validate {name} (`{line}`)"] = (["validate", *fmu_args, str(f)], needle, f)
         cases[f"run {name}"] = (["run", str(f), "--out", str(work / "out"), *fmu_args], needle, f)
     for name, (cli, needle) in path_cases(work, fmus).items():  # issue 42: paths in the user's files
+        cases[name] = (cli, needle, None)
+    for name, (cli, needle) in campaign_number_cases(work).items():  # issue 42: strings for numbers
         cases[name] = (cli, needle, None)
     for name, cli in file_cases(work, fmus).items():
         cases[name] = (cli + (fmu_args if cli[0] in ("dbc", "serve") or cli[0] == "validate" and "--fmus" not in cli
@@ -215,7 +329,7 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     print(f"| **{len(cases)} inputs** | | | {totals[0]} | {totals[1]} | {totals[2]} | {totals[3]} |")
-    runs = run_cases(work, fmus)
+    runs = run_cases(work, fmus) + lose_or_block_cases(work, fmus)
     print("\n| run that fails | exit | what it says | right | tracebacks | silently wrong | data lost |")
     print("|---|---|---|---|---|---|---|")
     for case, p, line, right, tb, wrong, lost in runs:
