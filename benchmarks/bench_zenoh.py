@@ -144,9 +144,6 @@ def before_and_after(fmu_dir, rev: str, rounds: int = 3):
     import tempfile
     from pathlib import Path
 
-    from bridges.integrity import crc32c
-    from bridges.zenoh.protocol import EVAL_THEN_STEP, encode
-
     root = Path(__file__).resolve().parents[1]
     tree = Path(tempfile.mkdtemp(prefix="bench_before_")) / "tree"
     subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev], check=True,
@@ -161,20 +158,41 @@ def before_and_after(fmu_dir, rev: str, rounds: int = 3):
     finally:
         subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
     b, a = float(np.median(before)), float(np.median(after))
-    request = encode(EVAL_THEN_STEP, 0, 7, 7, 0.07, 0.01, [0.1] * 5)
-    reply = encode(EVAL_THEN_STEP, 0, 7, 7, 0.07, 0.01, [0.1] * 12)
-    n = 20000
-    t = time.perf_counter()
-    for _ in range(n):  # seal and check of the request and of the reply: 4 CRCs per exchange
-        crc32c(request), crc32c(request), crc32c(reply), crc32c(reply)
-    crc = (time.perf_counter() - t) / n
-    print(f"integrity: {rev} (no checksums, no retries) against this checkout, served controller, pipelined, "
-          f"{rounds} rounds alternated")
+    print(f"{rev} against this checkout, served controller, pipelined, {rounds} rounds alternated")
     print(f"  before {b * 1e3:7.3f} ms/step, after {a * 1e3:7.3f} ms/step: x{a / b:5.3f} "
           f"({(a - b) * 1e6:+6.1f} us/step; rounds {', '.join(f'{x * 1e3:.3f}' for x in before)} / "
           f"{', '.join(f'{x * 1e3:.3f}' for x in after)} ms)")
+    message_costs(a)
+
+
+def message_costs(step_s: float, n: int = 20000):
+    """What the checks of one exchange cost: the CRC-32C and the tag of the request and of the
+    reply, each made once and checked once; and the key exchange of a setup."""
+    from bridges.auth import Exchange, check, tag
+    from bridges.integrity import crc32c
+    from bridges.zenoh.protocol import EVAL_THEN_STEP, encode
+
+    request = encode(EVAL_THEN_STEP, 0, 7, 7, 0.07, 0.01, [0.1] * 5)
+    reply = encode(EVAL_THEN_STEP, 0, 7, 7, 0.07, 0.01, [0.1] * 12)
+    key = bytes(range(32))
+    t = time.perf_counter()
+    for _ in range(n):
+        crc32c(request), crc32c(request), crc32c(reply), crc32c(reply)
+    crc = (time.perf_counter() - t) / n
+    tq, tr = tag(key, request[:-20]), tag(key, reply[:-20])
+    t = time.perf_counter()
+    for _ in range(n):
+        tag(key, request[:-20]), check(key, request[:-20], tq), tag(key, reply[:-20]), check(key, reply[:-20], tr)
+    auth = (time.perf_counter() - t) / n
+    t = time.perf_counter()
+    for _ in range(200):
+        m, s_ = Exchange(), Exchange()
+        m.keys(s_.offer(), 7, master=True), s_.keys(m.offer(), 7, master=False)
+    kx = (time.perf_counter() - t) / 200
     print(f"  the 4 CRC-32C of an exchange ({len(request)} + {len(reply)} bytes): {crc * 1e6:6.2f} us/step "
-          f"({crc / a * 100:5.2f} % of a step); a retry costs nothing until a request goes unanswered")
+          f"({crc / step_s * 100:5.2f} % of a step)")
+    print(f"  the 4 tags of an exchange (keyed BLAKE2b-128, made and checked): {auth * 1e6:6.2f} us/step "
+          f"({auth / step_s * 100:5.2f} % of a step); the key exchange of a setup (both ends): {kx * 1e3:5.2f} ms once")
 
 
 def main():

@@ -32,6 +32,8 @@ import secrets
 import stat
 from pathlib import Path
 
+from .integrity import Corrupt, seal, unseal
+
 TAG_SIZE = 16  # bytes of every tag (128 bits)
 KEY_BYTES = (16, 64)  # a key file's key: 128 to 512 bits
 _INFO = b"formation-cosim zenoh v4"
@@ -67,6 +69,27 @@ def _hkdf(ikm: bytes, salt: bytes, info: bytes, n: int) -> bytes:
 def setup_key(psk: bytes | None) -> bytes:
     """The key of DESCRIBE and SETUP: from the shared key file, or b"" without one."""
     return _hkdf(psk, b"", _INFO + b" setup", 32) if psk else b""
+
+
+def bus_key(psk: bytes | None, key_expr: str) -> bytes:
+    """The key of the samples of the CAN bus over Zenoh under ``key_expr`` (a tag made for one
+    bus is not valid on another): from the shared key file, or b"" without one."""
+    return _hkdf(psk, b"", b"formation-cosim zcan v4 " + key_expr.encode(), 32) if psk else b""
+
+
+def sign(body: bytes, key: bytes) -> bytes:
+    """``body``, its tag under ``key`` and the CRC-32C of both (:mod:`bridges.integrity`)."""
+    return seal(body + tag(key, body))
+
+
+def verify(buf: bytes, key: bytes) -> memoryview:
+    """The body of a signed message; raises :class:`bridges.integrity.Corrupt` (checksum) or
+    :class:`Forged` (tag)."""
+    body = unseal(buf)
+    if len(body) < TAG_SIZE:
+        raise Corrupt(f"{len(body)} bytes, shorter than the {TAG_SIZE}-byte tag")
+    check(key, body[:-TAG_SIZE], body[-TAG_SIZE:])
+    return body[:-TAG_SIZE]
 
 
 class Exchange:

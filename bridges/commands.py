@@ -70,6 +70,10 @@ def _gateway_arguments(g) -> None:
     g.add_argument("--listen", action="append", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
     g.add_argument("--connect", action="append", help="Zenoh endpoint to connect to")
     g.add_argument("--zenoh-config", help="Zenoh configuration file (JSON5): TLS, access control")
+    g.add_argument("--key-file", help="key file shared with the clients (formation keygen writes one): every sample "
+                                      "authenticated, frames of anyone without it never reach the bus")
+    g.add_argument("--open", action="store_true",
+                   help="join the bus to Zenoh beyond loopback without a key file: anyone who reaches it may send")
 
 
 def _gateway(args, app) -> int:

@@ -34,10 +34,11 @@ import time
 import can
 import zenoh
 
+from .auth import Forged, bus_key, load_key, sign, verify
 from .common import BridgeError
-from .integrity import Corrupt, seal, unseal
+from .integrity import Corrupt
 from .zcan import SeqCheck, count_corrupt, decode_frames, decode_sample, encode_frames  # noqa: F401 (re-exported)
-from .zenoh.protocol import acquire_session, release_session
+from .zenoh.protocol import acquire_session, refuse_exposed, release_session, zenoh_config
 
 logger = logging.getLogger(__name__)
 
@@ -64,16 +65,23 @@ def split_channel(channel: str) -> tuple[str, list]:
 
 
 class CanGateway:
-    """The rig's end: one python-can bus joined to Zenoh under ``key`` (module doc)."""
+    """The rig's end: one python-can bus joined to Zenoh under ``key`` (module doc). ``psk``:
+    the key of a key file; without one, a gateway reaching beyond loopback refuses to start
+    unless ``open_link``."""
 
-    def __init__(self, bus, key: str, listen=(), connect=(), config_file=None):
+    def __init__(self, bus, key: str, listen=(), connect=(), config_file=None, psk: bytes | None = None,
+                 open_link: bool = False):
         self.bus, self.key = bus, key
-        self.sender = random.getrandbits(32)
+        refuse_exposed(zenoh_config(list(listen), list(connect), config_file, warn=False), psk is not None, open_link,
+                       f"join {key} to Zenoh")
+        self.keyed, self.bkey = psk is not None, bus_key(psk, key)
+        self.sender = random.getrandbits(32) | 1
         self.session = acquire_session(list(listen), list(connect), config_file)
         self.seq = 0
         self._seq_lock = threading.Lock()
         self.filters: dict = {}  # client -> list of filters
-        self.rx_frames = self.tx_frames = self.refused = self.malformed = self.corrupt = 0
+        self.rx_frames = self.tx_frames = self.refused = self.malformed = self.corrupt = self.forged = 0
+        self.replayed = 0  # with a key file: samples made for another run of this gateway (its id), dropped
         self.check = SeqCheck()
         self._stop = threading.Event()
         self._pub = self.session.declare_publisher(f"{key}/bus")
@@ -91,9 +99,11 @@ class CanGateway:
             self.filters.pop(client, None)
             return
         try:
-            flt = json.loads(bytes(unseal(sample.payload.to_bytes())))
+            flt = json.loads(bytes(verify(sample.payload.to_bytes(), self.bkey)))
             self.filters[client] = [{"can_id": int(f["can_id"]), "can_mask": int(f["can_mask"]),
                                      **({"extended": bool(f["extended"])} if "extended" in f else {})} for f in flt]
+        except Forged as exc:
+            self.forged = count_corrupt(self.forged, "filters", exc)
         except Corrupt as exc:
             self.corrupt = count_corrupt(self.corrupt, "filters", exc)
         except Exception:
@@ -105,12 +115,18 @@ class CanGateway:
 
     def _on_send(self, sample):
         try:
-            sender, seq, msgs = decode_frames(sample.payload.to_bytes())
+            sender, seq, to, msgs = decode_sample(sample.payload.to_bytes(), self.bkey)
+        except Forged as exc:
+            self.forged = count_corrupt(self.forged, "frames to send", exc)
+            return
         except Corrupt as exc:
             self.corrupt = count_corrupt(self.corrupt, "frames to send", exc)
             return
         except ValueError:
             self.malformed += 1
+            return
+        if self.keyed and to != self.sender:  # made for another run of this gateway: a replay
+            self.replayed += 1
             return
         if not self.check.accept(sender, seq):
             return
@@ -149,16 +165,16 @@ class CanGateway:
         order (the bus reader and the send callback both publish)."""
         with self._seq_lock:
             self.seq += 1
-            self._pub.put(encode_frames(self.sender, self.seq, msgs, origin))
+            self._pub.put(encode_frames(self.sender, self.seq, msgs, origin, self.bkey))
 
     def _heartbeat(self):
         while not self._stop.wait(ALIVE_S):
-            self._alive.put(seal(json.dumps(self.stats()).encode()))
+            self._alive.put(sign(json.dumps({**self.stats(), "gateway": self.sender}).encode(), self.bkey))
 
     def stats(self) -> dict:
         return {"bus_to_zenoh": self.rx_frames, "zenoh_to_bus": self.tx_frames, "refused": self.refused,
-                "malformed": self.malformed, "corrupt": self.corrupt, "lost": self.check.lost,
-                "reordered": self.check.reordered,
+                "malformed": self.malformed, "corrupt": self.corrupt, "forged": self.forged,
+                "replayed": self.replayed, "lost": self.check.lost, "reordered": self.check.reordered,
                 "clients": len(self.filters)}
 
     def close(self):
@@ -175,11 +191,19 @@ class CanGateway:
 class ZenohCanBus(can.BusABC):
     """python-can interface ``zenoh``: the bus of a :class:`CanGateway` (module doc)."""
 
-    def __init__(self, channel, can_filters=None, connect=None, listen=None, config=None, wait=5.0, **kwargs):
+    def __init__(self, channel, can_filters=None, connect=None, listen=None, config=None, wait=5.0, key_file=None,
+                 **kwargs):
         """``wait``: seconds to wait for the gateway's first heartbeat (as opening a missing
         socketcan interface fails, a bus no gateway serves fails: CanInitializationError);
-        0: do not wait (``last_alive`` tells when the gateway is heard)."""
+        0: do not wait (``last_alive`` tells when the gateway is heard). ``key_file``: the
+        gateway's key file (``formation can-gateway --key-file``): every sample is then
+        authenticated, and frames wait for the gateway's first heartbeat before they go."""
         key, eps = split_channel(channel)
+        psk = load_key(key_file, f"zenoh CAN channel {channel}: key_file", can.CanInitializationError) \
+            if key_file else None
+        self.keyed, self.bkey = psk is not None, bus_key(psk, key)
+        self.gateway_id = 0  # the gateway's id, from its heartbeat: the sends are made for it
+        self.forged, self._gateway_forged = 0, None
         connect = list(connect or []) + eps
         self.key = key
         self.channel_info = f"zenoh:{key}" + (f"@{','.join(connect)}" if connect else "")
@@ -213,7 +237,7 @@ class ZenohCanBus(can.BusABC):
         self._filters = filters
         flt = [{"can_id": f["can_id"], "can_mask": f["can_mask"],
                 **({"extended": f["extended"]} if "extended" in f else {})} for f in (filters or [])]
-        self.session.put(f"{self.key}/filters/{self._client}", seal(json.dumps(flt).encode()))
+        self.session.put(f"{self.key}/filters/{self._client}", sign(json.dumps(flt).encode(), self.bkey))
 
     def _apply_filters(self, filters):
         super()._apply_filters(filters)
@@ -221,23 +245,34 @@ class ZenohCanBus(can.BusABC):
             self._declare_filters(filters)
 
     def _on_alive(self, sample):
+        try:
+            stats = json.loads(bytes(verify(sample.payload.to_bytes(), self.bkey)))
+            gateway = int(stats.get("gateway", 0))
+        except Forged as exc:  # not the gateway's: no sign of its life
+            self.forged = count_corrupt(self.forged, "heartbeat", exc)
+            return
+        except Corrupt as exc:
+            self.corrupt = count_corrupt(self.corrupt, "heartbeat", exc)
+            return
+        except (ValueError, TypeError, AttributeError):
+            self.malformed += 1
+            return
         now = time.monotonic()
-        if self.last_alive is None or now - self.last_alive > 10 * ALIVE_S:
+        if self.last_alive is None or now - self.last_alive > 10 * ALIVE_S or gateway != self.gateway_id:
             # first heartbeat, or the gateway is back: a declaration put before the link was up
             # (a forwarded port accepts before the rig listens) or before a restart is lost
             self._redeclare = True
             self._wake.set()
-        self.last_alive = now
-        try:
-            self.gateway_stats = json.loads(bytes(unseal(sample.payload.to_bytes())))
-        except Corrupt as exc:
-            self.corrupt = count_corrupt(self.corrupt, "heartbeat", exc)
-        except ValueError:
-            self.malformed += 1
+        if self._gateway_forged is None or gateway != self.gateway_id:
+            self._gateway_forged = int(stats.get("forged", 0))
+        self.last_alive, self.gateway_stats, self.gateway_id = now, stats, gateway
 
     def _on_bus(self, sample):
         try:
-            sender, seq, origin, msgs = decode_sample(sample.payload.to_bytes())
+            sender, seq, origin, msgs = decode_sample(sample.payload.to_bytes(), self.bkey)
+        except Forged as exc:
+            self.forged = count_corrupt(self.forged, "bus frames", exc)
+            return
         except Corrupt as exc:
             self.corrupt = count_corrupt(self.corrupt, "bus frames", exc)
             return
@@ -263,11 +298,13 @@ class ZenohCanBus(can.BusABC):
 
     def _flush(self):
         with self._lock:  # numbered and put under one lock: the numbers go out in order
+            if self.keyed and not self.gateway_id:
+                return  # made for the gateway's id: they wait for its first heartbeat
             batch, self._pending = self._pending, []
             if not batch:
                 return
             self.seq += 1
-            self._pub.put(encode_frames(self.sender, self.seq, batch))
+            self._pub.put(encode_frames(self.sender, self.seq, batch, self.gateway_id, self.bkey))
 
     def _flusher(self):
         while not self._closing:
@@ -281,15 +318,25 @@ class ZenohCanBus(can.BusABC):
                 self._declare_filters(self._filters)
 
     def _recv_internal(self, timeout):
+        self._check_forged()
         self._flush()
         try:
             return self._q.get(timeout=timeout) if timeout is None or timeout > 0 else self._q.get_nowait(), False
         except queue.Empty:
             return None, False
 
+    def _check_forged(self):
+        """Someone without the key publishes on this bus (here, or to the gateway, which said so
+        in its heartbeat): the bus stops with one error that names it."""
+        theirs = int(self.gateway_stats.get("forged", 0)) - (self._gateway_forged or 0)
+        if self.forged or theirs > 0:
+            raise can.CanOperationError(f"{self.channel_info}: {self.forged + max(theirs, 0)} samples failed their "
+                                        "authentication tag (someone without the key file publishes on "
+                                        f"{self.key}); stopped")
+
     def stats(self) -> dict:
         return {"lost": self.check.lost, "reordered": self.check.reordered, "malformed": self.malformed,
-                "corrupt": self.corrupt}
+                "corrupt": self.corrupt, "forged": self.forged}
 
     def shutdown(self):
         self._flush()
@@ -319,8 +366,15 @@ def run_gateway(args, emit=None) -> int:
         if eps:
             options.endpoints(eps, f"can-gateway {opt}", BridgeError)
     listen = args.listen or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"])
+    psk = load_key(args.key_file, "can-gateway --key-file", BridgeError) if args.key_file else None
+    refuse_exposed(zenoh_config(listen, args.connect or [], args.zenoh_config, warn=False), psk is not None,
+                   args.open, f"join {args.key} to Zenoh")
     bus = open_bus(args.interface, args.channel)
-    gw = CanGateway(bus, args.key, listen, args.connect or [], args.zenoh_config)
+    try:
+        gw = CanGateway(bus, args.key, listen, args.connect or [], args.zenoh_config, psk, args.open)
+    except BaseException:
+        bus.shutdown()
+        raise
     text = (f"can-gateway {args.key}: {args.interface}:{args.channel} <-> Zenoh at "
             f"{', '.join(listen) or 'the endpoints of ' + str(args.zenoh_config)}")
     ready = {"event": "ready", "key": args.key, "interface": args.interface, "channel": args.channel, "listen": listen}

@@ -56,7 +56,8 @@ def bus_kwargs(v, where, err):
     return tuple(sorted((k, tuple(x) if isinstance(x, list) else x) for k, x in v.items()))
 
 
-bus_kwargs.paths = {"config": "read"}  # the zenoh interface's configuration file (cosim_core.checks.path_fields)
+# the zenoh interface's configuration and key files (cosim_core.checks.path_fields)
+bus_kwargs.paths = {"config": "read", "key_file": "read"}
 
 
 def can_base_id(v, where, err):

@@ -8,19 +8,21 @@ import struct
 
 import can
 
+from .auth import Forged, sign, verify
 from .common import warn_later
-from .integrity import seal, unseal
 
 logger = logging.getLogger(__name__)
 
-MAGIC, VERSION = b"ZCAN", 3  # 3: each sample ends in a CRC-32C (bridges.integrity)
+MAGIC, VERSION = b"ZCAN", 4  # 3: each sample ends in a CRC-32C (bridges.integrity); 4: and a tag (bridges.auth)
 HEAD = struct.Struct("<4sBIIIH")  # magic, version, sender, seq, origin, count
 FRAME = struct.Struct("<dIBBB")  # timestamp, arbitration id, flags, dlc, data length
 EXT, RTR, ERR, FD, BRS, ESI = 1, 2, 4, 8, 16, 32
 
 
-def encode_frames(sender: int, seq: int, msgs, origin: int = 0) -> bytes:
-    """A sample of ``msgs``; ``origin``: the client whose frames these are (0: the bus's)."""
+def encode_frames(sender: int, seq: int, msgs, origin: int = 0, key: bytes = b"") -> bytes:
+    """A sample of ``msgs``, tagged under ``key`` (:func:`bridges.auth.bus_key`); ``origin``:
+    on the bus, the client whose frames these are (0: the bus's); sent to the gateway, the
+    gateway's id (0: not heard yet)."""
     out = [HEAD.pack(MAGIC, VERSION, sender, seq, origin, len(msgs))]
     for m in msgs:
         flags = ((EXT if m.is_extended_id else 0) | (RTR if m.is_remote_frame else 0) | (ERR if m.is_error_frame else 0)
@@ -28,20 +30,20 @@ def encode_frames(sender: int, seq: int, msgs, origin: int = 0) -> bytes:
         data = bytes(m.data or b"")
         out.append(FRAME.pack(float(m.timestamp or 0.0), m.arbitration_id, flags, m.dlc, len(data)))
         out.append(data)
-    return seal(b"".join(out))
+    return sign(b"".join(out), key)
 
 
-def decode_frames(buf: bytes) -> tuple[int, int, list]:
+def decode_frames(buf: bytes, key: bytes = b"") -> tuple[int, int, list]:
     """(sender, seq, [can.Message]); ValueError for anything else (:func:`decode_sample` also
     gives the origin)."""
-    sender, seq, _, msgs = decode_sample(buf)
+    sender, seq, _, msgs = decode_sample(buf, key)
     return sender, seq, msgs
 
 
-def decode_sample(buf: bytes) -> tuple[int, int, int, list]:
+def decode_sample(buf: bytes, key: bytes = b"") -> tuple[int, int, int, list]:
     """(sender, seq, origin, [can.Message]); ValueError for anything else (:class:`Corrupt`: its
-    checksum does not match)."""
-    buf = unseal(buf)
+    checksum does not match, :class:`bridges.auth.Forged`: its tag under ``key``)."""
+    buf = verify(buf, key)
     if len(buf) < HEAD.size:
         raise ValueError(f"{len(buf)} bytes: not a ZCAN sample")
     magic, version, sender, seq, origin, count = HEAD.unpack_from(buf)
@@ -67,11 +69,12 @@ def decode_sample(buf: bytes) -> tuple[int, int, int, list]:
 
 
 def count_corrupt(count: int, what: str, exc) -> int:
-    """A sample that failed its checksum: dropped (its frames never reach a bus or a client),
-    counted, logged (the first 5, then every 1000th)."""
+    """A sample that failed its checksum or its tag: dropped (its frames never reach a bus or a
+    client), counted, logged (the first 5, then every 1000th)."""
     count += 1
     if count <= 5 or count % 1000 == 0:
-        warn_later("can-gateway: %s failed the checksum, dropped (%s; %d so far)", what, exc, count)
+        check = "authentication tag" if isinstance(exc, Forged) else "checksum"
+        warn_later("can-gateway: %s failed the %s, dropped (%s; %d so far)", what, check, exc, count)
     return count
 
 

@@ -10,10 +10,11 @@ Key expressions (``<prefix>`` = ``formation/<system>/<instance>``, e.g.
 | ``<prefix>/out`` | server publishes | free-running: the outputs, at the server's own rate |
 | ``<prefix>/var/<variable>`` | server publishes | free-running: each output alone (float64 LE), for other tools |
 
-Messages are binary, little-endian: header ``<2sBBBIQQddH`` = magic ``b"FC"``, version 3, kind,
+Messages are binary, little-endian: header ``<2sBBBIQQddH`` = magic ``b"FC"``, version 4, kind,
 status, sequence number, session id, step number, t, dt, n; then n float64 values; then
-optional UTF-8 text (JSON for describe/setup, the error for an error status); then a CRC-32C
-of all of it (:mod:`bridges.integrity`). A lockstep request without a valid answer within
+optional UTF-8 text (JSON for describe/setup, the error for an error status); then the
+16-byte authentication tag of all of it under the session's key (:mod:`bridges.auth`); then a
+CRC-32C of all of that (:mod:`bridges.integrity`). A lockstep request without a valid answer within
 ``retry`` is sent again with the same sequence number (the server answers it from its cache).
 
 A lockstep session is bound to one master: the master draws a random 64-bit session id at
@@ -21,7 +22,9 @@ SETUP; the server then serves only requests carrying it (others get an ERROR rep
 counted as ``foreign``) until that master sends TERMINATE or stays silent for the lease
 (``--lease``, default 10 s). The master, for its part, binds to the Zenoh id of the server that
 answered SETUP: replies from any other participant are ignored and counted, and two servers
-answering SETUP on one key stop the run with one error.
+answering SETUP on one key stop the run with one error. The session id names the session; what
+keeps others out is its key, agreed in SETUP (:mod:`bridges.auth`): a request with the right id
+and a wrong tag is refused (``forged``) and closes the session, whose master then stops.
 
 Sessions are Zenoh peers with explicit endpoints (loopback by default), multicast scouting
 off: nothing listens on all interfaces unless an endpoint says so; no router is needed.

@@ -12,9 +12,9 @@ import zenoh
 
 from bridges.options import is_loopback
 
-from ..auth import TAG_SIZE, Forged, check, tag
+from ..auth import TAG_SIZE, Forged, check, sign
 from ..common import BridgeError
-from ..integrity import Corrupt, seal, unseal
+from ..integrity import Corrupt, unseal
 
 logger = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ def encode(kind, status, seq, step, t, dt, values=(), text: str = "", session: i
     body = (HDR.pack(MAGIC, VERSION, kind, status, seq & 0xFFFFFFFF, session & 0xFFFFFFFFFFFFFFFF,
                      step & 0xFFFFFFFFFFFFFFFF, t, dt, n)
             + struct.pack(f"<{n}d", *values) + text.encode())
-    return seal(body + tag(key, body))
+    return sign(body, key)
 
 
 def decode(buf: bytes, key=None) -> Message:
@@ -169,6 +169,15 @@ def exposed_endpoints(c: zenoh.Config) -> list:
     connects to (a router there forwards to anyone who reaches it)."""
     return [ep for key in ("listen/endpoints", "connect/endpoints") for ep in _config_list(c, key)
             if not is_loopback(ep) and not ep.startswith("unixsock-stream/")]
+
+
+def refuse_exposed(c: zenoh.Config, keyed: bool, open_link: bool, what: str) -> None:
+    """A BridgeError in one line if ``c`` reaches beyond loopback and there is no key file,
+    unless ``open_link`` (told to let in anyone who reaches it)."""
+    exposed = exposed_endpoints(c)
+    if exposed and not keyed and not open_link:
+        raise BridgeError(f"refusing to {what} on {', '.join(exposed)} (beyond loopback) without a key file: give "
+                          "--key-file (formation keygen writes one), or --open to let in anyone who reaches it")
 
 
 def _config_list(c: zenoh.Config, key: str) -> list:

@@ -36,7 +36,7 @@ from .protocol import (
     close_session,
     decode,
     encode,
-    exposed_endpoints,
+    refuse_exposed,
     warn_exposed,
     zenoh_config,
 )
@@ -80,11 +80,7 @@ class ZenohServer:
             try:
                 config = zenoh_config(_as_list(listen) or ([] if config_file else [DEFAULT_LISTEN]),
                                       _as_list(connect), config_file, warn=False)
-                exposed = exposed_endpoints(config)
-                if exposed and psk is None and not open_link:
-                    raise BridgeError(f"refusing to serve on {', '.join(exposed)} (beyond loopback) without a key "
-                                      "file: give --key-file (formation keygen writes one), or --open to serve "
-                                      "anyone who reaches it")
+                refuse_exposed(config, psk is not None, open_link, "serve")
                 warn_exposed(config)
                 session = zenoh.open(config)
             except BridgeError:

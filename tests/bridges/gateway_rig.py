@@ -6,7 +6,7 @@ through the gateway; then both get SIGTERM and one JSON line reports their exit 
 gateway's counters and how long each start took. KILL_DATA instead: the gateway is killed
 (SIGKILL, as a crash or a cut cable), to show what the master does when the rig goes silent.
 
-    python tests/bridges/gateway_rig.py --fmus DIR --listen tcp/0.0.0.0:7447 [--seconds 900]
+    python tests/bridges/gateway_rig.py --fmus DIR --listen tcp/0.0.0.0:7447 [--seconds 900] [--key-file K]
 """
 
 import argparse
@@ -47,6 +47,7 @@ def main():
     ap.add_argument("--channel", default="vcan0")
     ap.add_argument("--listen", default="tcp/0.0.0.0:7447")
     ap.add_argument("--seconds", type=float, default=900.0)
+    ap.add_argument("--key-file", help="the gateway's key file (beyond loopback it needs one, or --open)")
     a = ap.parse_args()
     node, node_log, t_node = start(["serve", "--can", "--interface", "socketcan", "--channel", a.channel,
                                     "--scenario", "paper2_covert2", "--signals", "used", "--fmus", a.fmus,
@@ -54,7 +55,8 @@ def main():
     bus = can.Bus(interface="socketcan", channel=a.channel,
                   can_filters=[{"can_id": STOP_ID, "can_mask": 0x7FF, "extended": False}])
     gw, gw_log, t_gw = start(["can-gateway", "--interface", "socketcan", "--channel", a.channel, "--key", "rig1/can0",
-                              "--listen", a.listen], "can-gateway", "/tmp/gateway.log", 600)
+                              "--listen", a.listen, *(["--key-file", a.key_file] if a.key_file else ["--open"])],
+                             "can-gateway", "/tmp/gateway.log", 600)
     print(f"rig up: node {t_node:.1f} s, gateway {t_gw:.1f} s", flush=True)
     t0, stopped = time.monotonic(), None
     while time.monotonic() - t0 < a.seconds and not stopped:

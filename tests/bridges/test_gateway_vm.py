@@ -19,6 +19,7 @@ import can
 import numpy as np
 import pytest
 
+from bridges.auth import write_key
 from bridges.common import BridgeTimeout
 from orchestrator.run.runner import run_scenario
 from tests.bridges.gateway_rig import KILL_DATA, STOP_DATA, STOP_ID
@@ -55,19 +56,21 @@ def test_master_here_rig_in_the_vm_over_the_gateway(fmu_dir, tmp_path):
     if not shutil.which("qemu-system-x86_64") and not os.environ.get("CI"):
         pytest.skip("no QEMU: run tests/vm/prepare.sh (CI does)")
     port = free_port()
+    key = write_key(tmp_path / "rig.key")  # the VM sees this machine's files (read-only)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "VM_HOSTFWD": f"tcp:127.0.0.1:{port}-:7447"}
     vm = subprocess.Popen(["bash", str(ROOT / "tests" / "vm" / "run.sh"), "1500",
-                           f"{sys.executable} tests/bridges/gateway_rig.py --fmus {fmu_dir}"],
+                           f"{sys.executable} tests/bridges/gateway_rig.py --fmus {fmu_dir} --key-file {key}"],
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=ROOT)
     where = f"rig1/can0@tcp/127.0.0.1:{port}"
     bus = logger = None
     try:
-        bus = can.Bus(interface="zenoh", channel=where, wait=0)  # this test's own client: heartbeat, stop frame
+        # this test's own client: heartbeat, stop frame
+        bus = can.Bus(interface="zenoh", channel=where, wait=0, key_file=str(key))
         _wait("heartbeat of the rig's gateway", lambda: bus.last_alive is not None, 900, vm)
         # python-can's own logger on the rig's bus, from this machine
         log = tmp_path / "rig.asc"
         logger = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "can.logger", "-i", "zenoh", "-c", where,
-                                   "-f", str(log)],
+                                   "-f", str(log), "--bus-kwargs", f"key_file={key}"],
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         _wait("logger at the gateway", lambda: bus.gateway_stats.get("clients", 0) >= 2 or logger.poll() is not None,
               60, vm)
@@ -75,7 +78,8 @@ def test_master_here_rig_in_the_vm_over_the_gateway(fmu_dir, tmp_path):
         # the node in the rig may still be starting (under emulation it comes up seconds after
         # the gateway): the master sends RESET again until it answers (start_timeout), as it
         # would to a rig that is still booting
-        remote = run_scenario(covert2(STOP, zenoh_spec(port, timeout=5.0, start_timeout=START_TIMEOUT)),
+        remote = run_scenario(covert2(STOP, zenoh_spec(port, timeout=5.0, start_timeout=START_TIMEOUT,
+                                                           bus={"key_file": str(key)})),
                               tmp_path / "two", fmu_dir, make_figures=False)
         _after_heartbeats(bus, 3, vm)  # the rig's counters include the run's last frames
         settled(log)  # and the logger has written what reached it
@@ -91,8 +95,8 @@ def test_master_here_rig_in_the_vm_over_the_gateway(fmu_dir, tmp_path):
                 sent.append(k)
 
         with pytest.raises(BridgeTimeout) as info:
-            run_scenario(covert2(STOP, zenoh_spec(port, timeout=1.0)), tmp_path / "killed", fmu_dir,
-                         progress=kill, make_figures=False)
+            run_scenario(covert2(STOP, zenoh_spec(port, timeout=1.0, bus={"key_file": str(key)})), tmp_path / "killed",
+                         fmu_dir, progress=kill, make_figures=False)
         out, _ = vm.communicate(timeout=300)
     finally:
         if vm.poll() is None:  # the run failed early: stop the rig, then the VM

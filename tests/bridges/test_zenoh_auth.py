@@ -198,3 +198,40 @@ def test_a_key_file_through_the_cli(fmu_dir, tmp_path):
                         "leader.ctrl=LeaderController")
     assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
         refused.stderr.strip()] and "without a key file" in refused.stderr and "--open" in refused.stderr
+
+
+@pytest.mark.parametrize("way", ["out", "in"])
+def test_a_forged_free_running_sample_stops_the_run(fmu_dir, tmp_path, way):
+    """Free-running: the cart on the server's clock. A sample with the sniffed session id and a
+    made-up tag, as the server's output (``out``) or as the master's input (``in``): the master
+    stops with one line (on ``in`` the server closes the session and tells it why)."""
+    from bridges.zenoh import SAMPLE
+
+    port = free_port()
+    server = ZenohServer({"cart": LocalFMU("cart", fmu_dir / "ReferenceCart.fmu")}, system="paper2_covert1",
+                         listen=[f"tcp/127.0.0.1:{port}"], free_running=True, rate=100.0)
+    spy = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}"]))
+    seen = []
+    sub = spy.declare_subscriber("formation/paper2_covert1/cart/out", lambda s: seen.append(s.payload.to_bytes()))
+    pub = spy.declare_publisher(f"formation/paper2_covert1/cart/{way}")
+    remote = {"transport": "zenoh", "connect": f"tcp/127.0.0.1:{port}", "mode": "free-running", "timeout": 1.0}
+
+    def progress(k, n):
+        if k == 100:
+            assert seen, "the spy never saw a sample"
+            m = decode(seen[-1])
+            pub.put(encode(SAMPLE, 0, m.seq + 10**6, m.step, m.t, m.dt, [9.0] * len(m.values), session=m.session))
+
+    try:
+        sc = covert1({"cart": remote}).replace(run={"realtime": 1.0})
+        with pytest.raises(BridgeProtocolError) as info:
+            run_scenario(sc, tmp_path / "fr", fmu_dir, progress=progress, make_figures=False)
+        text = str(info.value)
+        assert "\n" not in text and "formation/paper2_covert1/cart/out" in text
+        assert ("fails its authentication tag" if way == "out" else "the server stopped the session") in text
+        assert server.hosts["cart"].counters.forged == (1 if way == "in" else 0)
+    finally:
+        sub.undeclare()
+        pub.undeclare()
+        spy.close()
+        server.close()
