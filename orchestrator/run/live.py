@@ -119,7 +119,7 @@ class LiveServer(Observer):
         never finished its WebSocket handshake (the SDK's stop would, as long as it keeps its
         socket open): after :data:`STOP_GRACE` its connection is shut down."""
         self.finished(None)
-        stopping = threading.Thread(target=self.server.stop, name="live-stop", daemon=True)
+        stopping = threading.Thread(target=self._stop, name="live-stop", daemon=True)
         stopping.start()
         stopping.join(STOP_GRACE)
         if stopping.is_alive():
@@ -129,6 +129,12 @@ class LiveServer(Observer):
             logger.warning("%s: %s", self.url, f"cut off {n} connection(s) that had not finished the WebSocket "
                            f"handshake {STOP_GRACE:g} s after the run" if not stopping.is_alive() else
                            "the server did not stop; going on without it")
+
+    def _stop(self) -> None:
+        try:
+            self.server.stop()
+        except Exception as exc:  # the SDK's own failure: the run's results are written already
+            logger.warning("%s: the server did not stop cleanly (%s)", self.url, exc)
 
 
 def _cut_off(record) -> bool:
