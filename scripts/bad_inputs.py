@@ -171,6 +171,33 @@ def path_cases(work: Path, fmus: Path) -> dict:
     return out
 
 
+def link_cases(work: Path) -> dict:
+    """Issue 42: servers and gateways that would let anyone in, key files that are not keys or that
+    others may read: name -> (CLI arguments, what the line says)."""
+    from bridges.common import free_port
+
+    keys = {"short": ("ab" * 8, 0o600), "not hex": ("zz" * 16, 0o600), "readable by others": ("ab" * 16, 0o644)}
+    for name, (text, mode) in keys.items():
+        f = work / f"{name.replace(' ', '_')}.key"
+        f.write_text(text)
+        f.chmod(mode)
+    gw = ["can-gateway", "--interface", "virtual", "--channel", "bad_inputs", "--key", "rig/can0"]
+    out = {"serve beyond loopback without a key file": (["serve", "--zenoh", "--listen", f"tcp/0.0.0.0:{free_port()}",
+                                                         "leader.ctrl=LeaderController"], "without a key file"),
+           "serve connecting beyond loopback without a key file": (
+               ["serve", "--zenoh", "--connect", "tcp/192.0.2.1:7447", "leader.ctrl=LeaderController"],
+               "without a key file"),
+           "can-gateway beyond loopback without a key file": (gw + ["--listen", f"tcp/0.0.0.0:{free_port()}"],
+                                                              "without a key file"),
+           "keygen over an existing file": (["keygen", str(work / "short.key")], "File exists")}
+    for name, (_, _) in keys.items():
+        f = str(work / f"{name.replace(' ', '_')}.key")
+        out[f"serve --key-file {name}"] = (["serve", "--zenoh", "--key-file", f, "leader.ctrl=LeaderController"],
+                                           f"key file {f}")
+        out[f"can-gateway --key-file {name}"] = (gw + ["--key-file", f], f"key file {f}")
+    return out
+
+
 # issue 42, four ways to lose rows or block: each one line, nothing already computed lost
 def campaign_number_cases(work: Path) -> dict:
     """A campaign file with a string for a number: name -> (CLI arguments, what the line names)."""
@@ -304,6 +331,8 @@ def main(argv=None) -> int:
     for name, (cli, needle) in path_cases(work, fmus).items():  # issue 42: paths in the user's files
         cases[name] = (cli, needle, None)
     for name, (cli, needle) in campaign_number_cases(work).items():  # issue 42: strings for numbers
+        cases[name] = (cli, needle, None)
+    for name, (cli, needle) in link_cases(work).items():  # issue 42: who may join a link
         cases[name] = (cli, needle, None)
     for name, cli in file_cases(work, fmus).items():
         cases[name] = (cli + (fmu_args if cli[0] in ("dbc", "serve") or cli[0] == "validate" and "--fmus" not in cli
