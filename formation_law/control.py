@@ -291,10 +291,22 @@ class ControllerObserver:
         zr = tuple(zs[i][i] for i in range(5)) + (self.z[5],)
         return zr, tuple(y[i] if n >= m else zr[i] for i, m in enumerate(self.delay_y))
 
+    def _unwrapped(self, y):
+        """A follower's measured bearing (y[1], wrapped to (-pi, pi] by the sensor) taken within
+        pi of the observer's estimate: a follower behind its leader (psi near +-pi) crosses the
+        wrap, and its bearing must not jump by 2 pi in the observer's output injection. Values
+        within pi of the estimate are used as measured, bit for bit."""
+        if self.role != FOLLOWER:
+            return y
+        gap = y[1] - self.z[1]
+        if -math.pi <= gap <= math.pi:
+            return y
+        return (y[0], y[1] - 2.0 * math.pi * round(gap / (2.0 * math.pi)), *y[2:])
+
     def evaluate(self, y, ref) -> dict:
         """All outputs at the current instant from state and inputs (y, ref)."""
         p = self.p
-        zr, y = self._compared(y)
+        zr, y = self._compared(self._unwrapped(y))
         inj = injection(zr, y, p.gains)
         terms = TERMS[self.role](self.z, inj, ref, p)
         xt = residual(zr, y)

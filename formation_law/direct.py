@@ -9,13 +9,13 @@ advances to t_k + h with its inputs held. Used as an independent path for tests 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from .attack import Attacker
 from .aux import AuxDetector
 from .cart import cart_step, cart_velocity
 from .control import FOLLOWER, LEADER, ControllerObserver, ControllerParams
-from .params import AttackParams, AuxParams, CartProfile, FormationGeometry, RobotParams
+from .params import AttackParams, AuxParams, CartProfile, RobotParams
 from .robot import acceleration, follower_pose_at, plant_step, separation_bearing
 
 
@@ -30,21 +30,22 @@ class InitialErrors:
     observer: tuple = (0.02, -0.02, 0.01, 0.01, -0.01)  # x_hat(0) - y(0)
 
 
-def initial_poses(parents, geometry: FormationGeometry, robot: RobotParams, errors: InitialErrors,
-                  cart0=(0.0, 0.0, 0.0)):
-    """Initial global (X, Y, theta) of every robot; parents[i] = index of i's leader (-1: root)."""
+def initial_poses(parents, geometry, robot: RobotParams, errors: InitialErrors, cart0=(0.0, 0.0, 0.0)):
+    """Initial global (X, Y, theta) of every robot; parents[i] = index of i's leader (-1: root);
+    ``geometry``: every follower's, or a list of each robot's (formation_law.layout)."""
     poses = [None] * len(parents)
     for i in topological_order(parents):
         if parents[i] < 0:
             poses[i] = (cart0[0] + errors.leader[0], cart0[1] + errors.leader[1], cart0[2] + errors.leader[2])
         else:
+            g = geometry[i] if isinstance(geometry, list | tuple) else geometry
             lp = poses[parents[i]]
-            poses[i] = follower_pose_at(lp, geometry.L_d + errors.separation, geometry.psi_d + errors.bearing,
+            poses[i] = follower_pose_at(lp, g.L_d + errors.separation, g.psi_d + errors.bearing,
                                         lp[2] + errors.heading, robot)
     return poses
 
 
-def initial_states(parents, geometry: FormationGeometry, robot: RobotParams, errors: InitialErrors):
+def initial_states(parents, geometry, robot: RobotParams, errors: InitialErrors):
     """Per robot (x0, z0): plant state (X, Y, theta, v, w) at rest and the controller-observer
     state (x_hat (5), theta_R_hat) = measured state + observer error, theta_R_hat = theta_hat."""
     poses = initial_poses(parents, geometry, robot, errors)
@@ -97,17 +98,21 @@ class DirectFormation:
     """N robots on a spanning tree, one cart, every part stepped directly."""
 
     def __init__(self, parents, attacks=None, robot=RobotParams(), ctrl: ControllerParams | None = None,
-                 ctrl_overrides=None, aux=AuxParams(), cart=CartProfile(), errors=InitialErrors()):
+                 ctrl_overrides=None, aux=AuxParams(), cart=CartProfile(), errors=InitialErrors(), geometries=None):
+        """``geometries``: each robot's geometry to its leader (formation_law.layout), else every
+        follower's is the controller parameters'."""
         self.parents = list(parents)
         self.order = topological_order(self.parents)
         self.cart_p, self.robot_p = cart, robot
         self.cart = (0.0, 0.0, 0.0)
         base = ctrl or ControllerParams(robot=robot)
-        states = initial_states(self.parents, base.geometry, robot, errors)
+        states = initial_states(self.parents, list(geometries) if geometries else base.geometry, robot, errors)
         self.robots = []
         for i, par in enumerate(self.parents):
             role = LEADER if par < 0 else FOLLOWER
             cp = (ctrl_overrides or {}).get(i, base)
+            if geometries and par >= 0:
+                cp = replace(cp, geometry=geometries[i])
             x0, z0 = states[i]
             att = (attacks or {}).get(i, AttackParams())
             self.robots.append(Robot(role, par, x0, ControllerObserver(role, cp, z0),

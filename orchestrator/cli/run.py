@@ -71,7 +71,7 @@ def with_flags(sc, given: dict, sets: tuple):
     """The scenario with the command line's [run] flags and --set values; a flag that does not
     fit is the flag's error, not the scenario file's."""
     try:
-        return sc.replace(run=given or None, overrides=sets)
+        return sc.replace(run=given or None, overrides=tuple(sc.overrides) + tuple(sets))
     except ScenarioError as exc:
         flags = " ".join(f"--{k} {v:g}" if isinstance(v, float) else f"--{k} {v}" for k, v in given.items())
         text = str(exc)

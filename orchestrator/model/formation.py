@@ -78,8 +78,11 @@ def robot_names(parents) -> list[str]:
 
 def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source: str = "true",
                      robot_params: dict | None = None, errors: InitialErrors = InitialErrors(),
-                     geometry: FormationGeometry = FormationGeometry(), portable: bool = False) -> System:
+                     geometry: FormationGeometry | list = FormationGeometry(), portable: bool = False) -> System:
     """The system for robots on the tree ``parents`` with FMUs from ``fmu_dir``.
+
+    ``geometry``: every follower's separation and bearing to its leader, or a list of each
+    robot's (None for the leader; :func:`formation_law.layout.topology_geometries`).
 
     ``accel_source``: what a leader forwards as its acceleration (Assumption 6): its true
     acceleration (plant) or its observer's estimate (NOTES offers both). ``portable``: every
@@ -108,7 +111,8 @@ def formation_system(parents, fmu_dir, *, name: str = "formation", accel_source:
             ("init.x", "init.y", "init.theta", "init.v", "init.w"), x0)), **{"leader.d": rp.d})
         cparams = {**robot_p, **{f"init.x_hat[{j + 1}]": z0[j] for j in range(5)}, "init.theta_R": z0[5]}
         if not leader:
-            cparams.update({"geom.L_d": geometry.L_d, "geom.psi_d": geometry.psi_d})
+            g = geometry[i] if isinstance(geometry, list | tuple) else geometry
+            cparams.update({"geom.L_d": g.L_d, "geom.psi_d": g.psi_d})
         sysm.add(ctrl, fmu["LeaderController" if leader else "FollowerController"], **cparams)
         sysm.add(aux, fmu["AuxDetector"], **robot_p)
         sysm.add(att, fmu["Attacker"], **robot_p, **{"leader.d": rp.d})

@@ -15,15 +15,14 @@ from pathlib import Path
 from cosim_core import checks
 from cosim_core.errors import ScenarioError
 from cosim_core.transports import from_file, parse_options
-from orchestrator.model.formation import ACCEL_SOURCES, TOPOLOGIES
+from orchestrator.model.formation_config import MAX_ROBOTS, FormationConfig, formation_table  # noqa: F401
 
 SYSTEM_SUFFIXES = (".ssp", ".ssd", ".fmu")  # files run as they are (a single FMU: as fmpy simulate does)
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 FOREVER = 1e9  # the attacker FMU's "for ever" duration
-MAX_ROBOTS = 500  # of a generated formation
 
 _TOP = {"name", "title", "description", "formation", "system", "run", "detector", "aux_detector", "mitigation",
-        "attack", "compare", "remote", "noise"}
+        "attack", "compare", "remote", "noise", "parameters"}
 _ATTACK = {"robot": str, "type": str, "onset": float, "duration": float, "offset": list, "amplitude": list,
            "frequency": list, "phase": list, "sensor_onset": float, "sensor_duration": float}
 ATTACK_TYPES = {"fdi": 1, "covert": 2}
@@ -31,19 +30,6 @@ opt, real = checks.opt, checks.real
 
 
 FORMATS = ("csv", "parquet", "mcap")  # what results.<format> a run writes (--format, [run] format)
-
-
-@dataclass(frozen=True)
-class FormationConfig:
-    """``[formation]``: the generated system (when the scenario names no ``system`` file)."""
-
-    robots: int = opt(3, checks.whole(1, MAX_ROBOTS))
-    topology: str = opt("right-wing", checks.one_of(*TOPOLOGIES))
-    branching: int = opt(2, checks.whole(1, 20))
-    accel_source: str = opt("true", checks.one_of(*ACCEL_SOURCES))  # what a leader forwards
-    # portable mode: no output depends on an input (a one-sample delay per component), for
-    # masters that do not resolve feedthrough (orchestrator/model/formation.py, portable_delays)
-    portable: bool = opt(False, checks.flag)
 
 
 @dataclass(frozen=True)
@@ -130,7 +116,7 @@ def _noise(path, table, section: str = "noise") -> NoiseConfig:
     return dataclasses.replace(base, robots=tuple(robots))
 
 
-_SECTIONS = {"formation": FormationConfig, "run": RunConfig, "detector": DetectorConfig,
+_SECTIONS = {"run": RunConfig, "detector": DetectorConfig,
              "aux_detector": DetectorConfig, "mitigation": MitigationConfig}
 
 
@@ -182,7 +168,7 @@ class Scenario:
     compare: dict = field(default_factory=dict)
     remote: dict = field(default_factory=dict)  # component -> its checked [remote.*] table
     text: str | None = None  # the file as read (kept in the run's metadata)
-    overrides: tuple = ()  # ("<component>.<parameter>", value) from the command line (--set)
+    overrides: tuple = ()  # ("<component>.<parameter>", value): [parameters], then the command line's --set
     run_given: frozenset = frozenset()  # [run] keys the file sets (the others: the system's DefaultExperiment)
 
     @property
@@ -194,12 +180,39 @@ class Scenario:
         remote tables given are checked as on load."""
         if "remote" in changes:
             changes["remote"] = _remote_tables(self.path or Path("."), changes["remote"], confined=False)
+        if isinstance(changes.get("formation"), dict):
+            changes["formation"] = formation_table(f"{self.path}:", changes["formation"], self.formation)
+        if isinstance(changes.get("parameters"), dict):
+            changes["overrides"] = tuple(self.overrides) + _parameters(self.path, changes.pop("parameters"))
         if run:
             checked = checks.typed_table(RunConfig, run, f"{self.path}: [run]")
             changes["run"] = dataclasses.replace(self.run, **{k: getattr(checked, k) for k in run})
             changes["run_given"] = self.run_given | set(run)
             _check_run(self.path, changes["run"])
         return dataclasses.replace(self, **changes)
+
+
+def _parameters(path, table) -> tuple:
+    """``[parameters."<component>"]`` tables of ``"<variable>" = value`` (numbers, true/false,
+    text), as ``--set <component>.<variable>=value`` (given after them, --set wins)."""
+    where = f"{path}: [parameters]"
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: must be tables [parameters.\"<component>\"] of \"<variable>\" = value")
+    out = []
+    for comp, values in table.items():
+        if not isinstance(values, dict):
+            raise ScenarioError(f'{where}: "{comp}" must be a table [parameters."{comp}"] of "<variable>" = value '
+                                f"(a name with dots in quotes), got {values!r}")
+        for var, value in values.items():
+            if isinstance(value, dict):
+                raise ScenarioError(f'{where} "{comp}": "{var}" is a table; quote a variable name with dots: '
+                                    f'"{var}.{next(iter(value), "")}" = ...')
+            finite = not isinstance(value, float) or math.isfinite(value)
+            if not isinstance(value, bool | int | float | str) or not finite:
+                raise ScenarioError(f'{where} "{comp}" "{var}": expected a finite number, true/false or text, '
+                                    f"got {value!r}")
+            out.append((f"{comp}.{var}", value))
+    return tuple(out)
 
 
 def _typed(value, want, where):
@@ -243,6 +256,10 @@ def load_scenario(path) -> Scenario:
     kw = {"name": checks.safe_name(data.get("name", path.stem), f"{path}: name"), "path": path, "text": text,
           "title": _typed(data.get("title", ""), str, f"{path}: title"),
           "description": _typed(data.get("description", ""), str, f"{path}: description")}
+    if "formation" in data:
+        kw["formation"] = formation_table(f"{path}:", data["formation"])
+    if "parameters" in data:
+        kw["overrides"] = _parameters(path, data["parameters"])
     for section, cls in _SECTIONS.items():
         if section in data:
             base = dataclasses.asdict(getattr(Scenario, section)) if section == "aux_detector" else {}

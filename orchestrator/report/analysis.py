@@ -223,4 +223,26 @@ def summarize(res, system, scenario) -> dict:
             "mitigation_active_end": bool(res.column(f"{component(r, CTRL)}.mitigation.active")[-1]),
         }
         out["robots"][r] = info  # full precision (a floor of 4e-12 is not 0)
+    out["closest_approach"] = closest_approach(res, robots_of(system))
     return out
+
+
+def closest_approach(res, robots, budget: float = 5e7) -> dict | None:
+    """The least distance between two robots' controlled points over the recorded rows:
+    {"distance" [m], "robots", "t" [s], "every_row"} (None for fewer than two robots). With
+    more pairs x rows than ``budget``, every k-th row is taken (``every_row``: k)."""
+    cols = [(res.column(f"{component(r, PLANT)}.pose.x"), res.column(f"{component(r, PLANT)}.pose.y"))
+            for r in robots]
+    if len(cols) < 2 or any(x is None or y is None for x, y in cols):
+        return None
+    xy = np.stack([np.stack(c, axis=1) for c in cols], axis=1)  # rows, robots, 2
+    n = len(robots)
+    k = max(1, int(math.ceil(len(xy) * n * (n - 1) / 2 / budget)))
+    sub = xy[::k]
+    iu, ju = np.triu_indices(n, 1)
+    d = np.linalg.norm(sub[:, iu] - sub[:, ju], axis=2)  # rows, pairs
+    d = np.where(np.isfinite(d), d, np.inf)
+    row, pair = np.unravel_index(int(np.argmin(d)), d.shape)
+    t = res.time[::k]
+    return {"distance": float(d[row, pair]), "robots": [robots[iu[pair]], robots[ju[pair]]], "t": float(t[row]),
+            "every_row": k}

@@ -17,7 +17,7 @@ from cosim_core.partition import PartitionedMaster
 from cosim_core.protocol import capabilities, terminate_all
 from cosim_core.ssp import read_ssp
 from cosim_core.transports import parse_options
-from fmus.names import ATTACKER, CART, ROLES, component
+from fmus.names import ATTACKER, CART, CTRL, ROLES, component
 from orchestrator.model.formation import formation_system, tree_parents
 from orchestrator.model.scenario import Scenario
 from orchestrator.report.analysis import leader_of, robots_of
@@ -69,6 +69,7 @@ def prepare(sc: Scenario, fmu_dir, portable: bool | None = None):
         f = sc.formation
         parents = tree_parents(f.robots, f.topology, f.branching)
         system = formation_system(parents, fmu_dir, name=sc.name, accel_source=f.accel_source,
+                                  geometry=f.geometries(f"{sc.path}:"),
                                   portable=f.portable if portable is None else portable)
         experiment = {}
     robots = robots_of(system)
@@ -100,7 +101,26 @@ def prepare(sc: Scenario, fmu_dir, portable: bool | None = None):
             raise ScenarioError(f"--set {name}={value}: no component of {sc.name} starts {name!r} (components: "
                                 f"{', '.join(system.components)})")
         system.components[comp].parameters[name[len(comp) + 1:]] = value
+    if sc.system is None and sc.overrides:
+        _check_geometry(sc, system)
     return system, experiment, profile
+
+
+def _check_geometry(sc: Scenario, system) -> None:
+    """The formation as its controllers' parameters place it, after [parameters] and --set:
+    refused in one line if it stacks robots or cannot be held (formation_law.layout.check)."""
+    from formation_law import layout
+    from formation_law.params import FormationGeometry, RobotParams
+
+    parents, names = system.annotations["parents"], system.annotations["robots"]
+    geoms = []
+    for r, p in zip(names, parents):
+        params = system.components[component(r, CTRL)].parameters
+        geoms.append(None if p < 0 else FormationGeometry(float(params["geom.L_d"]), float(params["geom.psi_d"])))
+    try:
+        layout.check(parents, geoms, RobotParams().d, names, sc.formation.min_spacing, sc.formation.max_amplification)
+    except (ValueError, TypeError) as exc:
+        raise ScenarioError(f"{sc.path}: [formation] with the parameters given ([parameters], --set): {exc}") from None
 
 
 def run_window(sc: Scenario, system, experiment: dict, profile=None) -> dict:

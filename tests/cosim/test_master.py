@@ -144,8 +144,8 @@ def test_bad_scenario_files_get_one_clear_error(tmp_path, capsys):
 def test_divergent_chain_fails_clearly_and_keeps_results(tmp_path, fmu_dir, capsys):
     # NOTES: the separation-bearing law amplifies angular motion down a chain; 10 robots diverge
     sc = tmp_path / "chain10.toml"
-    sc.write_text('name = "chain10"\n[formation]\nrobots = 10\ntopology = "chain"\n[run]\nstop = 5.0\n'
-                  "record_interval = 0.01\n")
+    sc.write_text('name = "chain10"\n[formation]\nrobots = 10\ntopology = "chain"\nmax_amplification = 1000\n'
+                  '[run]\nstop = 5.0\nrecord_interval = 0.01\n')  # a chain that is refused unless told to study it
     assert main(["run", str(sc), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir)]) == 1
     out = capsys.readouterr().out
     assert "chain10: FAILED: component" in out and "not finite" in out and "diverged" in out

@@ -163,7 +163,8 @@ def test_a_diverged_run_keeps_its_mcap_and_its_summary(fmu_dir, tmp_path):
     computed is kept in results.mcap, every last message valid against its schema, the status
     in its metadata."""
     sc = tmp_path / "chain.toml"
-    sc.write_text('name = "chain"\n[formation]\nrobots = 10\ntopology = "chain"\n[run]\nstop = 1.0\n')
+    sc.write_text('name = "chain"\n[formation]\nrobots = 10\ntopology = "chain"\nmax_amplification = 1000\n'
+                  '[run]\nstop = 1.0\n')
     assert main(["run", str(sc), "--out", str(tmp_path / "o"), "--format", "mcap", "--no-figures", "-q",
                  "--fmus", str(fmu_dir)]) == 1
     folder = tmp_path / "o" / "chain"

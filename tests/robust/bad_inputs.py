@@ -96,7 +96,8 @@ def broken_library(name, data):
 
 
 OUTSIDE = "../" * 12  # from any extraction folder up to the root
-DIVERGING_CHAIN = ('name = "chain10"\n[formation]\nrobots = 10\ntopology = "chain"\n[run]\nstop = 2.0\n',
+DIVERGING_CHAIN = ('name = "chain10"\n[formation]\nrobots = 10\ntopology = "chain"\nmax_amplification = 1000\n'
+                   '[run]\nstop = 2.0\n',
                    "f9.ctrl.gain.k4=1e200")  # a controller whose torque is not finite at its first step
 
 
