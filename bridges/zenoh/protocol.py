@@ -24,6 +24,7 @@ DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA, EVAL_STEP, EVAL_THEN_STEP
 OK, ERROR, MALFORMED, STALE, CORRUPT = 0, 1, 2, 3, 4  # CORRUPT: the request failed its checksum
 KINDS = {DESCRIBE, SETUP, EVAL, STEP, TERMINATE, SAMPLE, EXTRA, EVAL_STEP, EVAL_THEN_STEP}
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+LINK_LEASE_MS = 3000
 
 
 class Malformed(ValueError):
@@ -151,6 +152,10 @@ def zenoh_config(listen=None, connect=None, config_file=None, warn: bool = True)
         c.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
     if config_file is None:  # a server not up yet is connected to within 1 s of its start (Zenoh's default: 4 s)
         c.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}')
+        # a link that delivers nothing for LINK_LEASE_MS (keep-alives every quarter of it) is closed and
+        # opened again: a byte changed in Zenoh's own framing can leave a receiver waiting for bytes that
+        # never come (Zenoh's default: 10 s, longer than a lockstep timeout)
+        c.insert_json5("transport/link/tx/lease", str(LINK_LEASE_MS))
     if warn:
         warn_exposed(c)
     return c

@@ -21,6 +21,10 @@ def test_resets_and_flipped_bytes_never_reach_the_results(fmu_dir):
     assert len(rows) == 4 and all("| yes |" in r for r in rows), p.stdout
     by_fault = {r.split(" | ")[0][2:]: r.split(" | ") for r in rows}
     assert by_fault["none"][3] == "identical" and by_fault["reset once"][3] == "identical"
-    # 1 byte in 20,000 flipped on the replies: bad checksums counted, the run identical all the same
+    # 1 byte in 20,000 flipped on the replies: bad checksums counted and the run identical, or, when a
+    # flip lands in Zenoh's own framing (no checksum there) and the link stalls past the lockstep
+    # timeout, one line that names the link; never a changed value (the "rule kept" column)
     down = by_fault["1 byte in 20,000 flipped, down"]
-    assert down[3] == "identical" and int(down[6]) > 0, down
+    assert int(down[6]) > 0, down
+    stalled = "no valid answer" in down[3] and "formation/links/leader.ctrl/rpc" in down[3]
+    assert down[3] == "identical" or stalled, down
