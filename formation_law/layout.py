@@ -24,8 +24,8 @@ accelerate more than the leader (Paper I's law feeds the leader's acceleration f
 down a path of followers this compounds. :func:`amplification` estimates it for each robot as
 the product of (1 + L_i / 2 m) over the leaders on its path (2 m: the thesis's separation). On
 the thesis's trajectory with its gains and initial errors (``scripts/formations.py``): a chain of
-5 (16) and a tree of 15 (25.2) hold; a chain of 6 (32) closes two robots to 0.28 m, a tree of 20
-(101) to 0.05 m; a chain of 10 (512) diverges at t = 0.13 s, a binary tree of 30 (198) at 0.24
+5 (16) and a tree of 15 (25.2) hold; a chain of 6 (32) closes two robots to 0.31 m, a tree of 20
+(101) to 0.05 m; a chain of 10 (512) diverges at t = 0.12 s, a binary tree of 30 (198) at 0.24
 s. A generated formation above :data:`MAX_AMPLIFICATION` is refused unless told otherwise.
 """
 
@@ -163,7 +163,7 @@ def check(parents, geometries, d: float, names, min_spacing: float = MIN_SPACING
         raise ValueError(f"{names[worst]}: the leader's accelerations reach it amplified about {amp[worst]:.3g} "
                          f"times (the product of 1 + L / {LEVER:g} m over its {levels} leader-follower levels), "
                          f"above max_amplification {max_amplification:g}: separation-bearing following is not string "
-                         f"stable (a chain of 6 closes two robots to 0.28 m, a chain of 10 diverges at t = 0.13 s); "
+                         f"stable (a chain of 6 closes two robots to 0.31 m, a chain of 10 diverges at t = 0.12 s); "
                          f"use fewer levels (a star) or shorter separations, or raise [formation] max_amplification "
                          f"to study it")
     pts = places(parents, geometries, d)
