@@ -108,8 +108,8 @@ class ZenohRemote(RemoteInputs, Component):
                 if time.monotonic() > deadline:
                     self._close()
                     raise never_answered(self.name, 0.0, "describe", f"{self.where()}", o.start_timeout,
-                                         "is `formation serve` running there, and does it let this master in: TLS, "
-                                         "access control?") from None
+                                         f"is `formation serve --zenoh --system {self.key.split('/')[1]}` running "
+                                         "there, and does it let this master in: TLS, access control?") from None
                 self.counters.add("resent")
                 time.sleep(min(next(gaps), max(0.0, deadline - time.monotonic())))
         self.variables = variables_from_description(json.loads(info[1])["variables"])

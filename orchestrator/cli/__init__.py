@@ -70,6 +70,9 @@ def cmd_validate(args) -> int:
             p = resolve(f)
             if p.suffix.lower() == ".fmu":
                 _validate_fmu(p)
+            if _is_campaign(p):  # a campaign file: checked as `formation campaign` reads it
+                report.append(_validate_campaign(f, p, args))
+                continue
             sc = load_scenario(p)
             if p.suffix.lower() in SYSTEM_SUFFIXES:
                 system, _ = read_ssp(p)
@@ -96,6 +99,28 @@ def cmd_validate(args) -> int:
     if args.json:
         emit(args, {"files": report, "ok": not bad}, "")
     return 2 if bad else 0
+
+
+def _is_campaign(path) -> bool:
+    """A .toml file with a [campaign] table (unreadable ones are the scenario reader's to refuse)."""
+    import tomllib
+
+    if path.suffix.lower() != ".toml" or not path.is_file():
+        return False
+    try:
+        return isinstance(tomllib.loads(path.read_text("utf-8")).get("campaign"), dict)
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+
+
+def _validate_campaign(f: str, path, args) -> dict:
+    from orchestrator.campaign.plan import load_campaign
+
+    c = load_campaign(path)
+    if not args.json:
+        print(f"{f}: ok (campaign {c.name}: {len(c.runs)} runs and {len(c.calibration_runs)} calibration runs of "
+              f"scenario {c.base.name}; formation campaign {f} runs it)")
+    return {"file": f, "ok": True, "campaign": c.name, "runs": len(c.runs), "calibration_runs": len(c.calibration_runs)}
 
 
 def _validate_fmu(path) -> None:
@@ -322,6 +347,10 @@ def main(argv=None) -> int:
     except FormationError as exc:
         print(f"formation: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `formation info --json | head`: the reader stopped reading; nothing more to say
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's last flush must not fail again
+        return 141  # as a shell reports a writer stopped by SIGPIPE
 
 
 if __name__ == "__main__":

@@ -124,3 +124,36 @@ def test_a_full_disk_on_the_second_run_names_the_results_folder(small_disk, fmu_
     assert f"{out / 'attack_free'}" in said and ".partial" not in said, said
     assert "No space left on device" in said
     assert (out / "attack_free" / "results.csv").read_bytes() == kept  # the earlier results as they were
+
+
+def test_a_reader_that_stops_reading_gets_no_traceback(tmp_path):
+    """`formation info --json | head`: the pipe closes under a 120 kB answer; exit 141, stderr empty."""
+    import subprocess
+    import sys
+
+    f = tmp_path / "s100.toml"
+    f.write_text('[formation]\nrobots = 100\ntopology = "star"\n')
+    p = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "info", str(f), "--json"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    assert p.stdout.read(3) == b'{\n '
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141 and err == "", err
+
+
+def test_validate_reads_a_campaign_file_as_a_campaign(tmp_path):
+    import subprocess
+    import sys
+
+    def validate(f):
+        return subprocess.run([sys.executable, "-m", "orchestrator.cli", "validate", str(f)], capture_output=True,
+                              text=True, timeout=120)
+
+    good, bad = tmp_path / "mini.toml", tmp_path / "bad.toml"
+    good.write_text('[campaign]\nscenario = "attack_free"\nstop = 20.0\n[sweep]\nonset = [12.0, 14.0]\n')
+    bad.write_text('[campaign]\nscenario = "attack_free"\n[calibration]\nruns = "8"\n')
+    p = validate(good)
+    assert p.returncode == 0 and f"{good}: ok (campaign mini:" in p.stdout and "unknown key" not in p.stderr, p.stderr
+    p = validate(bad)
+    assert p.returncode == 2 and p.stderr.strip() == f"formation: error: {bad}: [calibration] runs: expected an " \
+                                                     "integer, got str '8'", p.stderr
