@@ -97,6 +97,9 @@ def prepare(sc: Scenario, fmu_dir, portable: bool | None = None):
         system.components[comp].parameters.update(values)
     for name, value in sc.overrides:
         comp = max((c for c in system.components if name.startswith(c + ".")), key=len, default=None)
+        if comp is None and len(system.components) == 1:  # a single FMU: its variable names alone, as fmpy's
+            comp = next(iter(system.components))
+            name = f"{comp}.{name}"
         if comp is None:
             raise ScenarioError(f"--set {name}={value}: no component of {sc.name} starts {name!r} (components: "
                                 f"{', '.join(system.components)})")

@@ -157,3 +157,24 @@ def test_validate_reads_a_campaign_file_as_a_campaign(tmp_path):
     p = validate(bad)
     assert p.returncode == 2 and p.stderr.strip() == f"formation: error: {bad}: [calibration] runs: expected an " \
                                                      "integer, got str '8'", p.stderr
+
+
+def test_a_single_fmu_takes_its_variable_names_alone_as_fmpy_does(tmp_path, fmu_dir):
+    """`formation run RobotPlant.fmu --set torque.tau_v=1.0` (no component prefix) gives what
+    `fmpy.simulate_fmu(start_values={"torque.tau_v": 1.0})` gives, to the last bit."""
+    import subprocess
+    import sys
+
+    import fmpy
+    import numpy as np
+
+    fmu = fmu_dir / "RobotPlant.fmu"
+    p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(fmu), "--stop", "0.5", "--set",
+                        "torque.tau_v=1.0", "--out", str(tmp_path), "--no-figures", "-q"], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    ours = np.genfromtxt(tmp_path / "RobotPlant" / "results.csv", delimiter=",", names=True)
+    ref = fmpy.simulate_fmu(str(fmu), stop_time=0.5, start_values={"torque.tau_v": 1.0}, output_interval=0.01,
+                            output=["pose.x"])
+    assert len(ours) == len(ref) == 51 and np.array_equal(ours["RobotPlantposex"], ref["pose.x"])
+    assert ref["pose.x"][-1] > 0.01  # the torque acted
