@@ -37,3 +37,69 @@ def test_the_python_tutorial_runs_as_written(fmu_dir, tmp_path, monkeypatch):
             assert got == [ln.rstrip() for ln in expected.rstrip("\n").split("\n")], f"block {i}:\n{code}"
     assert (tmp_path / "residual.png").stat().st_size > 10_000  # the plot cell drew something
     assert (tmp_path / "out" / "covert1" / "figures" / "trajectories.png").is_file()
+
+
+CONSOLE = re.compile(r"```console\n(.*?)```", re.S)
+TEXT_AFTER_PYTHON = re.compile(r"```python\n(.*?)```\s*```text\n(.*?)```", re.S)
+WALL = re.compile(r"ok in [\d.]+ s")  # a run's wall time: the one number that is not the run's
+
+
+def console_steps(block: str) -> list:
+    """(command, the lines it prints) of a console block: ``$ formation ...`` and its output."""
+    steps = []
+    for line in block.rstrip("\n").split("\n"):
+        if line.startswith("$ "):
+            steps.append((line[2:], []))
+        elif steps:
+            steps[-1][1].append(line)
+    return steps
+
+
+def run_console(command: str, cwd: Path) -> list:
+    import shlex
+    import subprocess
+    import sys
+
+    args = shlex.split(command)
+    assert args[0] == "formation", command
+    p = subprocess.run([sys.executable, "-m", "orchestrator.cli", *args[1:]], cwd=cwd, capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 0, f"{command}: exit {p.returncode}: {p.stderr}"
+    return [WALL.sub("ok in <t> s", ln.rstrip()) for ln in p.stdout.rstrip("\n").split("\n")]
+
+
+def check_console(page: Path, block: str, cwd: Path) -> None:
+    for command, expected in console_steps(block):
+        got = run_console(command, cwd)
+        if expected:
+            assert got == [WALL.sub("ok in <t> s", ln.rstrip()) for ln in expected], f"{page.name}: {command}"
+
+
+def test_the_first_run_page_runs_as_written(fmu_dir, tmp_path):
+    page = ROOT / "docs" / "tutorial" / "first-run.md"
+    blocks = CONSOLE.findall(page.read_text())
+    assert len(blocks) == 3
+    for block in blocks:
+        check_console(page, block, tmp_path)
+    assert (tmp_path / "out" / "paper2_covert1" / "results.csv").is_file()
+    assert (tmp_path / "out" / "threshold" / "paper1_case2" / "results.csv").is_file()
+
+
+def test_the_another_tool_page_runs_the_export_in_libcosim_as_written(fmu_dir, tmp_path):
+    """The export, the page's libcosim script (a separate Python process, as a user runs it) and
+    this project's own run of the same portable system, each printing what the page says."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("libcosimpy")
+    page = ROOT / "docs" / "tutorial" / "another-tool.md"
+    text = page.read_text()
+    blocks = CONSOLE.findall(text)
+    check_console(page, blocks[0], tmp_path)  # formation export
+    script, expected = TEXT_AFTER_PYTHON.findall(text)[0]
+    (tmp_path / "run_in_libcosim.py").write_text(script)
+    p = subprocess.run([sys.executable, "run_in_libcosim.py"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.rstrip("\n").split("\n") == expected.rstrip("\n").split("\n")
+    check_console(page, blocks[1], tmp_path)  # the same system here: the same alarm
