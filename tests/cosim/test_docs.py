@@ -62,8 +62,11 @@ def run_console(command: str, cwd: Path) -> list:
 
     args = shlex.split(command)
     assert args[0] == "formation", command
+    import os
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}  # this checkout's package, from the page's own folder
     p = subprocess.run([sys.executable, "-m", "orchestrator.cli", *args[1:]], cwd=cwd, capture_output=True, text=True,
-                       timeout=600)
+                       timeout=600, env=env)
     assert p.returncode == 0, f"{command}: exit {p.returncode}: {p.stderr}"
     return [WALL.sub("ok in <t> s", ln.rstrip()) for ln in p.stdout.rstrip("\n").split("\n")]
 
@@ -103,3 +106,21 @@ def test_the_another_tool_page_runs_the_export_in_libcosim_as_written(fmu_dir, t
     assert p.returncode == 0, p.stderr
     assert p.stdout.rstrip("\n").split("\n") == expected.rstrip("\n").split("\n")
     check_console(page, blocks[1], tmp_path)  # the same system here: the same alarm
+
+
+def test_the_campaign_page_runs_its_minute_campaign(fmu_dir, tmp_path):
+    import json
+
+    import pyarrow.parquet as pq
+
+    page = ROOT / "docs" / "tutorial" / "campaign.md"
+    block = CONSOLE.findall(page.read_text())[0]
+    (command, expected), = console_steps(block)
+    assert command == "formation campaign quick --out out/quick" and expected == []
+    out = run_console(command, tmp_path)
+    assert any(ln.startswith("quick: 10 of 10 runs in out/quick/table; 10 ran now (0 failed)") for ln in out), out
+    folder = tmp_path / "out" / "quick"
+    table = pq.read_table(folder / "runs.parquet").to_pandas()
+    assert len(table) == 30 and set(table["attack"].fillna("none")) == {"none", "fdi", "covert"}  # 10 runs x 3 robots
+    assert json.loads((folder / "campaign.json").read_text())["runs"] == 10
+    assert (folder / "thresholds.json").is_file() and (folder / "report.md").is_file()

@@ -218,7 +218,7 @@ def test_list_and_validate_shipped(capsys, fmu_dir):
     lines = capsys.readouterr().out.splitlines()
     names = [line.split()[0] for line in lines if line.startswith("  ")]
     assert names == ["attack_free", "paper1_case1", "paper1_case2", "paper1_case3", "paper1_case3_nomit",
-                     "paper2_covert1", "paper2_covert2", "detectors"]
+                     "paper2_covert1", "paper2_covert2", "detectors", "quick"]
     assert lines[0].startswith("scenarios") and lines[8].startswith("campaigns")
     from orchestrator.model.scenario import shipped_scenarios
 
