@@ -124,3 +124,40 @@ def test_the_campaign_page_runs_its_minute_campaign(fmu_dir, tmp_path):
     assert len(table) == 30 and set(table["attack"].fillna("none")) == {"none", "fdi", "covert"}  # 10 runs x 3 robots
     assert json.loads((folder / "campaign.json").read_text())["runs"] == 10
     assert (folder / "thresholds.json").is_file() and (folder / "report.md").is_file()
+
+
+def test_the_remote_page_serves_the_leaders_controller_as_written(fmu_dir, tmp_path):
+    """The page's scenario file, key file, server (a process of its own, on a free port instead of
+    7447) and run: the page's lines, and every value of the all-local run of the same scenario."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from tests.helpers import free_port, wait_line
+
+    page = ROOT / "docs" / "tutorial" / "remote.md"
+    port = str(free_port())
+    text = page.read_text().replace("127.0.0.1:7447", f"127.0.0.1:{port}")
+    toml = re.findall(r"```toml\n(.*?)```", text, re.S)[0]
+    (tmp_path / "remote_covert1.toml").write_text(toml)
+    setup, run = CONSOLE.findall(text)[:2]
+    (keygen, key_out), (serve, _) = console_steps(setup)
+    assert run_console(keygen, tmp_path) == key_out
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    import shlex
+
+    server = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *shlex.split(serve)[1:]], cwd=tmp_path,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    output = None
+    try:
+        output = wait_line(server, lambda ln: ln.strip() == "ready", 120, "the page's formation serve")
+        check_console(page, run, tmp_path)
+        local = run_console("formation run paper2_covert1 --stop 95 --out local --no-figures", tmp_path)
+        assert local[0].startswith("paper2_covert1: ok") and local[0].endswith("aux alarms: leader 90.02")
+        assert (tmp_path / "out" / "remote_covert1" / "results.csv").read_bytes() == \
+            (tmp_path / "local" / "paper2_covert1" / "results.csv").read_bytes()
+    finally:
+        server.send_signal(signal.SIGINT)  # Ctrl-C: it prints its counters and ends
+        out = output.all() if output is not None else server.communicate(timeout=60)[0]
+    assert server.returncode == 0 and "served leader.ctrl: {" in out and '"forged": 0' in out, out
