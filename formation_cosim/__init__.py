@@ -23,11 +23,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from cosim_core.errors import FormationError
+from cosim_core.errors import FormationError, RunInterrupted
 from cosim_core.master import Result
 from orchestrator.model.scenario import Scenario
 
-__all__ = ["run", "load", "export", "campaign", "Run", "Scenario", "FormationError", "scenarios", "campaigns"]
+__all__ = ["run", "load", "export", "campaign", "simulate_fmu", "Run", "Scenario", "FormationError", "scenarios",
+           "campaigns"]
 
 
 @dataclass
@@ -151,6 +152,44 @@ def run(scenario: str | Path | Scenario, out: str | Path | None = None, *, fmus:
 
     oc = run_in_memory(sc, fmus, progress=progress)
     return Run(sc, oc.summary, oc.result, oc.error)
+
+
+class _StepFinished(RunInterrupted):
+    """``step_finished`` returned False: the run ends there, its rows kept (not an error)."""
+
+
+def simulate_fmu(filename: str | Path, start_time: float | None = None, stop_time: float | None = None,
+                 start_values: Mapping[str, Any] | None = None, output: list | None = None,
+                 output_interval: float | None = None, step_finished=None,
+                 fmus: str | Path | None = None) -> np.ndarray:
+    """One FMU co-simulated by this project's master, called as fmpy's ``simulate_fmu``: the
+    recorded outputs (``output``: those named, else every one) as a NumPy structured array with
+    ``time`` first and fmpy's names (no component prefix). ``start_values``: values of its
+    variables by name; ``output_interval``: the communication step (default: the FMU's
+    DefaultExperiment step, else 0.01 s); ``step_finished(time)``: called after every step,
+    returning False ends the run there, as fmpy's does. A run that fails raises its error."""
+    from cosim_core.observers import Observer
+    from orchestrator.run.runner import run_in_memory
+
+    class Finished(Observer):
+        def stepped(self, k, t):
+            if step_finished(t) is False:
+                raise _StepFinished(f"step_finished returned False at t={t:.6g} s", 0)
+
+    sc = load(filename, start=start_time, stop=stop_time, step=output_interval, set=start_values)
+    oc = run_in_memory(sc, fmus, observers=[Finished()] if step_finished else (), summarize=False)
+    if oc.error is not None and not isinstance(oc.error, _StepFinished):
+        raise oc.error
+    res, prefix = oc.result, f"{next(iter(oc.system.components))}."
+    names = [c.removeprefix(prefix) for c in res.columns[1:]]
+    keep = [j for j, n in enumerate(names) if output is None or n in output]
+    missing = sorted(set(output or ()) - set(names))
+    if missing:
+        raise FormationError(f"{filename}: no output named {', '.join(map(repr, missing))} (outputs: "
+                             f"{', '.join(names)})")
+    dtype = [("time", float)] + [(names[j], float) for j in keep]
+    return np.array([tuple(row) for row in np.column_stack([res.time, res.data[:, [j + 1 for j in keep]]])],
+                    dtype=dtype)
 
 
 def export(scenario: str | Path | Scenario, path: str | Path, *, fmus: str | Path | None = None,

@@ -109,3 +109,21 @@ def test_a_bad_figure_style_is_one_error_before_anything_runs(tmp_path):
     with pytest.raises(fc.FormationError, match="figure style 'papr'"):
         fc.run("paper2_covert1", tmp_path / "o", stop=1.0, style="papr")
     assert not (tmp_path / "o").exists()
+
+
+def test_simulate_fmu_is_fmpy_simulate_fmu_with_this_master(fmu_dir):
+    """The same call as fmpy's, the same numbers (every output, to the last bit), and
+    step_finished ending the run where it says."""
+    import fmpy
+
+    fmu = str(fmu_dir / "RobotPlant.fmu")
+    kw = dict(stop_time=3.0, start_values={"torque.tau_v": 1.0, "torque.tau_w": -0.2}, output_interval=0.01)
+    ours, ref = fc.simulate_fmu(fmu, **kw), fmpy.simulate_fmu(fmu, **kw)
+    assert ours.dtype.names == ref.dtype.names and len(ours) == len(ref) == 301
+    for name in ref.dtype.names:
+        assert np.array_equal(ours[name], ref[name]), name
+    assert ref["pose.x"][-1] > 0.1 and ref["pose.theta"][-1] < -0.005  # the start values acted
+    part = fc.simulate_fmu(fmu, stop_time=3.0, output=["pose.x"], step_finished=lambda t: t < 1.0)
+    assert part.dtype.names == ("time", "pose.x") and part["time"][-1] == pytest.approx(1.0)
+    with pytest.raises(fc.FormationError, match="no output named 'pose.z'"):
+        fc.simulate_fmu(fmu, stop_time=0.1, output=["pose.z"])
