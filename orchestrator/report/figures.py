@@ -58,7 +58,8 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
     def save(fig, name):
         fig.tight_layout()
         for ext in style.extensions():  # 150 dpi PNG for the report, SVG (and PDF on paper) for papers
-            fig.savefig(out_dir / f"{name}.{ext}", dpi=300 if style.paper() and ext == "png" else 150)
+            fig.savefig(out_dir / f"{name}.{ext}", dpi=300 if style.paper() and ext == "png" else 150,
+                        bbox_inches="tight")  # the legend beside or below the axes is in the file
         write_figure_data(fig, out_dir / f"{name}.json")
         plt.close(fig)
         paths.append(out_dir / f"{name}.png")
@@ -76,11 +77,13 @@ def figures(res, system, scenario, out_dir) -> list[Path]:
                    scenario, key_fn, name, ylabel, **{k: v for k, v in kw.items() if k != "only"})
 
     per_robot(lambda r: series[r]["true_tracking_error"], "tracking_error_norms",
-              "||e|| true (m, rad, m/s, rad/s: mixed)", log=True)
-    per_robot(_of(res, CTRL, RESIDUAL_NORM), "residual_norms", "||x_hat - y|| (m, m, rad, m/s, rad/s: mixed)",
-              log=True, threshold=scenario.detector.threshold, alarm=_alarm_of(res, CTRL))
-    per_robot(_of(res, AUX, RESIDUAL_NORM), "aux_residual_norms", "||Z_hat - Z|| (m, rad, rates)",
-              log=True, threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, AUX))
+              "||e|| true (channels in SI units)", log=True)
+    per_robot(_of(res, CTRL, RESIDUAL_NORM), "residual_norms",
+              "||x_hat - y|| (5 channels, SI units)", log=True,
+              threshold=scenario.detector.threshold, alarm=_alarm_of(res, CTRL))
+    per_robot(_of(res, AUX, RESIDUAL_NORM), "aux_residual_norms",
+              "||Z_hat - Z|| (channels in SI units)", log=True,
+              threshold=scenario.aux_detector.threshold, alarm=_alarm_of(res, AUX))
     estimation_channels(plt, t, series, styles, scenario, mark, save)
     learning = [r for r in robots if np.any(res.column(f"{component(r, CTRL)}.nn.w_norm") != 0)]
     per_robot(_of(res, CTRL, NN_NORM), "nn_weight_norms",
@@ -127,16 +130,15 @@ def _mark_attacks(ax, scenario, t_end: float):
     """Attack windows shaded (the covert sensor replacement lighter), each robot's with its own
     edge and legend entry (overlapping windows are told apart), the arming time dashed."""
     ax.axvline(scenario.detector.arm_time, color="grey", lw=0.8, ls="--", label="detectors armed")
-    hatches = ("", "//", "\\\\", "..", "xx")
-    for i, a in enumerate(scenario.attacks):
+    for i, a in enumerate(scenario.attacks):  # no hatches over the curves: a light fill, its own edge colour
         end = min(a.onset + a.duration, t_end) if np.isfinite(a.duration) else t_end
-        hatch = hatches[i % len(hatches)]
+        edge = ("darkred", "purple", "saddlebrown", "teal", "olive")[i % 5]
         if a.onset < t_end:
-            ax.axvspan(a.onset, max(end, a.onset), facecolor="r", alpha=0.12, lw=0, hatch=hatch,
+            ax.axvspan(a.onset, max(end, a.onset), facecolor="r", alpha=0.08, edgecolor=edge, lw=1.0,
                        label=f"actuator attack on {a.robot}")
         if a.type == "covert" and a.sensor_onset is not None and a.sensor_onset < t_end:
             s_end = min(a.sensor_onset + a.sensor_duration, t_end) if np.isfinite(a.sensor_duration) else t_end
-            ax.axvspan(a.sensor_onset, s_end, facecolor="orange", alpha=0.08, lw=0, hatch=hatch,
+            ax.axvspan(a.sensor_onset, s_end, facecolor="orange", alpha=0.06, edgecolor=edge, lw=0.6, ls=":",
                        label=f"sensors of {a.robot} replaced")
 
 
@@ -201,13 +203,14 @@ def system_figures(res, system, scenario, out_dir) -> list[Path]:
                 ax.plot(t, res.data[:, j].astype(float), lw=1, drawstyle="steps-post" if discrete else "default",
                         label=res.columns[j][len(comp) + 1:])
             ax.set_ylabel(f"[{unit}]" if unit else "value")
-            ax.legend(fontsize=8)
+            style.legend(ax, fontsize=8)  # beside the axes, off the data
         axes[-1, 0].set_xlabel("t [s]")
         style.title(axes[0, 0], f"{scenario.name}: {comp}")
         fig.tight_layout()
         p = out_dir / f"{_file_name(comp)}.png"
         for ext in style.extensions():
-            fig.savefig(p.with_suffix(f".{ext}"), dpi=300 if style.paper() and ext == "png" else 150)
+            fig.savefig(p.with_suffix(f".{ext}"), dpi=300 if style.paper() and ext == "png" else 150,
+                        bbox_inches="tight")
         plt.close(fig)
         paths.append(p)
     return paths
@@ -218,16 +221,18 @@ def _file_name(name: str) -> str:
 
 
 def _trajectories(plt, res, robots, scenario, save):
-    t, onset = res.time, scenario.onset
+    t = res.time
+    onsets = {}
+    for a in scenario.attacks:  # each attacked robot's first onset, on that robot only
+        onsets[a.robot] = min(onsets.get(a.robot, a.onset), a.onset)
     fig, ax = plt.subplots(figsize=style.size(7, 5))
     ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=1, label="reference cart")
     for r in robots:
         x, y = res.column(f"{component(r, PLANT)}.pose.x"), res.column(f"{component(r, PLANT)}.pose.y")
         ax.plot(x, y, lw=1.2, label=r)
-        if onset is not None:
-            k = np.searchsorted(t, onset)
-            if k < len(t):
-                ax.plot(x[k], y[k], "kx", label="first attack's onset" if r == robots[0] else None)
+        k = int(np.searchsorted(t, onsets[r])) if r in onsets else len(t)
+        if k < len(t):
+            ax.plot(x[k], y[k], "kx", ms=8, label=f"{r}: attack onset ({onsets[r]:g} s)")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     style.title(ax, _title(scenario, "trajectories"))
@@ -251,7 +256,7 @@ def _covert(plt, res, series, scenario, save, mark):
     ax.set_yscale("log")
     mark(ax)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("norm (mixed units)")
+    ax.set_ylabel("norm (channels in SI units)")
     style.title(ax, _title(scenario, "falsified vs true estimation error"))
     style.legend(ax, fontsize=8)
     save(fig, "covert_estimation_error")
@@ -259,10 +264,12 @@ def _covert(plt, res, series, scenario, save, mark):
 
 
 def _believed(plt, res, scenario, save):
-    """Under a covert attack: where the robot is against where its sensors say it is."""
-    fig, ax = plt.subplots(figsize=style.size(7, 5))
+    """Under a covert attack: where the robot is against where its sensors say it is (which, for
+    a leader, is the reference cart's line: drawn over it), and below, how far apart the two are."""
+    fig, (ax, gap) = plt.subplots(2, 1, figsize=style.size(7, 6.5), gridspec_kw={"height_ratios": [3, 1.2]})
     t = res.time
-    ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), "k--", lw=0.8, label="reference cart")
+    ax.plot(res.column("cart.pose.x"), res.column("cart.pose.y"), color="0.6", lw=2.5, label="reference cart",
+            zorder=1)
     for i, a in enumerate(x for x in scenario.attacks if x.type == "covert"):
         try:
             bx, by = res.column(f"{a.robot}.attacker.sensor_out.x"), res.column(f"{a.robot}.attacker.sensor_out.y")
@@ -270,16 +277,22 @@ def _believed(plt, res, scenario, save):
             continue
         x, y = res.column(f"{a.robot}.plant.pose.x"), res.column(f"{a.robot}.plant.pose.y")
         on = t >= (a.sensor_onset if a.sensor_onset is not None else a.onset)
-        ax.plot(x, y, "-", color=f"C{i}", lw=1.2, label=f"{a.robot}: true")
-        ax.plot(bx[on], by[on], ":", color=f"C{i}", lw=1.6, label=f"{a.robot}: what its sensors report")
+        ax.plot(x, y, "-", color=f"C{i}", lw=1.2, label=f"{a.robot}: true", zorder=2)
+        ax.plot(bx[on], by[on], "--", color="k", lw=1.2, dashes=(4, 3), zorder=3,
+                label=f"{a.robot}: what its sensors report")
         if on.any():
             k = int(np.argmax(on))
-            ax.plot([x[k]], [y[k]], "o", color=f"C{i}", label=f"{a.robot}: sensors replaced ({t[k]:.2f} s)")
+            ax.plot([x[k]], [y[k]], "o", color=f"C{i}", zorder=4, label=f"{a.robot}: sensors replaced ({t[k]:.2f} s)")
+            gap.plot(t[on], np.hypot(x[on] - bx[on], y[on] - by[on]), color=f"C{i}", lw=1.2,
+                     label=f"{a.robot}: true - reported position")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.axis("equal")
     style.title(ax, _title(scenario, "true vs believed trajectory"))
     style.legend(ax, fontsize=8)
+    gap.set_xlabel("t [s]")
+    gap.set_ylabel("distance [m]")
+    style.legend(gap, fontsize=8)
     save(fig, "covert_trajectory")
 
 

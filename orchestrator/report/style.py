@@ -56,13 +56,14 @@ def title(ax, text: str) -> None:
 
 
 def legend(ax, **kw):
-    """The legend: on screen where matplotlib finds room; on paper below the axes, out of the
-    data's way."""
+    """The legend, out of the data's way: on screen to the right of the axes, one column; on
+    paper below them (the figure grows to hold it: savefig with a tight box)."""
+    kw.pop("loc", None)
     if paper():
         kw.pop("fontsize", None)
-        kw.pop("loc", None)
         return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=kw.pop("ncol", 2), **kw)
-    return ax.legend(**kw)
+    kw.pop("ncol", None)
+    return ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)
 
 
 def extensions() -> tuple[str, ...]:

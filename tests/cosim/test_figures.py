@@ -7,6 +7,7 @@ import json
 import re
 import struct
 
+import numpy as np
 import pytest
 
 from orchestrator.model.scenario import load_scenario, resolve
@@ -51,8 +52,21 @@ def test_figures_show_thresholds_alarms_arming_and_attack_windows(fmu_dir, tmp_p
             assert on and on[0]["x"][0] == pytest.approx(info["alarm_time"] + sc.mitigation.delay, abs=0.06), r
         else:
             assert not on, r
-    traj = {ln["label"] for ln in _lines(figs / "trajectories.json")["lines"]}
-    assert "first attack's onset" in traj  # every mark in the legend
+    traj = _lines(figs / "trajectories.json")
+    crosses = [ln for ln in traj["lines"] if ln["marker"] == "x"]
+    # the onset on each attacked robot, at its own onset (case 3 attacks all three), in the legend
+    assert sorted(ln["label"] for ln in crosses) == sorted(f"{a.robot}: attack onset ({a.onset:g} s)"
+                                                          for a in sc.attacks)
+    assert all(ln["label"] in traj["legend"] for ln in crosses)
+    for a in sc.attacks:
+        k = int(np.searchsorted(oc.result.time, a.onset))
+        cross = next(ln for ln in crosses if ln["label"].startswith(f"{a.robot}:"))
+        assert cross["x"] == [oc.result.column(f"{a.robot}.plant.pose.x")[k]]
+    # legends beside the data, not over it; no hatches over the curves
+    for name in ("residual_norms", "trajectories", "aux_residual_norms", "tracking_error_norms"):
+        for axes in json.loads((figs / f"{name}.json").read_text())["axes"]:
+            assert axes["legend_over_data"] is False, name
+            assert all(not sp["hatch"] for sp in axes["spans"]), name
     assert sc.title in ax["title"]
     aux = {ln["label"]: ln for ln in _lines(figs / "aux_residual_norms.json")["lines"]}
     assert aux[f"threshold {sc.aux_detector.threshold:g}"]["y"] == [sc.aux_detector.threshold] * 2
@@ -61,15 +75,21 @@ def test_figures_show_thresholds_alarms_arming_and_attack_windows(fmu_dir, tmp_p
     assert starts and all(ln["x"][0] >= 85.0 for ln in starts)  # 5 s after the first alarm (80 s)
     for name in ("residual_norms", "trajectories", "tracking_error_norms"):
         assert _png_size(figs / f"{name}.png")[0] >= 1000 and (figs / f"{name}.svg").stat().st_size > 5000
-    assert "mixed" in ax["ylabel"]
+    assert "SI units" in ax["ylabel"] and "mixed" not in ax["ylabel"]
 
 
 def test_covert_figures_and_the_html_report(fmu_dir, tmp_path):
     sc = load_scenario(resolve("paper2_covert2")).replace(run={"stop": 85.0})
     oc = run_scenario(sc, tmp_path / "cv", fmu_dir)
     figs = tmp_path / "cv" / "figures"
-    traj = {ln["label"]: ln for ln in _lines(figs / "covert_trajectory.json")["lines"]}
+    data = json.loads((figs / "covert_trajectory.json").read_text())
+    traj = {ln["label"]: ln for ln in data["axes"][0]["lines"]}
     assert "f1: true" in traj and "f1: what its sensors report" in traj
+    # the report drawn over the cart's line (it follows it), and below, how far it is from the truth
+    assert traj["f1: what its sensors report"]["linestyle"] == "--" and traj["reference cart"]["linestyle"] == "-"
+    gap = data["axes"][1]["lines"][0]
+    assert gap["label"] == "f1: true - reported position" and gap["y_range"][1] > 1.0  # metres apart by 85 s
+    assert data["axes"][0]["legend_over_data"] is False
     aux = _lines(figs / "aux_residual_norms.json")
     marker = next(ln for ln in aux["lines"] if ln["label"].startswith("f1 alarm "))
     assert marker["x"] == [oc.summary["robots"]["f1"]["aux_alarm_time"]]
