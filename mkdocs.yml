@@ -1,11 +1,9 @@
-# the documentation: `mkdocs serve` to read it, `mkdocs build --strict` (CI) to check it
+# the documentation, built with Zensical (which reads this file): `zensical serve` to read it,
+# `zensical build --strict` (CI) to check every page, link and anchor; the CLI reference in
+# docs/reference/cli.md is written by `python scripts/cli_reference.py` (CI checks it is current)
 site_name: formation-cosim
 site_description: Co-simulation of attack detection and mitigation in mobile robot formations
 docs_dir: docs
-exclude_docs: |
-  hooks.py
-hooks:
-  - docs/hooks.py
 strict: true
 theme:
   name: material

@@ -5,14 +5,14 @@
 >>> r.summary["robots"]["f1"]["alarm_time"]      # doctest: +SKIP
 >>> df = r.to_pandas()                             # one column per recorded signal, indexed by time
 
-:func:`run` keeps the results in memory unless ``out`` names a folder (then the folder holds
-what ``formation run`` writes: results, metadata, summary, figures, report). :func:`load`
-reads a scenario (a shipped name, a ``.toml``, an ``.ssp``/``.ssd``), :func:`export` writes
-its system as an SSP package for another tool, :func:`campaign` runs a campaign on Dask.
+[`run`][formation_cosim.run] keeps the results in memory unless ``out`` names a folder (then the folder holds
+what ``formation run`` writes: results, metadata, summary, figures, report). [`load`][formation_cosim.load]
+reads a scenario (a shipped name, a ``.toml``, an ``.ssp``/``.ssd``), [`export`][formation_cosim.export] writes
+its system as an SSP package for another tool, [`campaign`][formation_cosim.campaign] runs a campaign on Dask.
 
 The same checks as the command line apply: a bad scenario, parameter or folder raises a
-:class:`~cosim_core.errors.FormationError` subclass with a one-line message; a run that fails
-or is interrupted returns its :class:`Run` with ``error`` set and the rows computed up to then.
+[`FormationError`][cosim_core.errors.FormationError] subclass with a one-line message; a run that fails
+or is interrupted returns its [`Run`][formation_cosim.Run] with ``error`` set and the rows computed up to then.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class Run:
 
     @property
     def columns(self) -> list:
-        """"time", then "<component>.<variable>" per recorded signal."""
+        """``"time"``, then ``"<component>.<variable>"`` per recorded signal (``"f1.ctrl.alarm_time"``)."""
         return list(self.result.columns)
 
     @property
@@ -115,9 +115,10 @@ def campaigns() -> list[str]:
 def load(scenario: str | Path | Scenario, stop: float | None = None, step: float | None = None,
          start: float | None = None, set: Mapping[str, Any] | None = None, processes: int | None = None,
          **run_keys) -> Scenario:
-    """A scenario, checked: a shipped name (:func:`scenarios`), a ``.toml`` file, an
-    ``.ssp``/``.ssd`` system, or a :class:`Scenario` to change. ``stop``, ``step``, ``start``,
-    ``processes`` and any other ``[run]`` key change its run; ``set`` maps
+    """A scenario, checked: a shipped name ([`scenarios`][formation_cosim.scenarios]), a
+    ``.toml`` file, an ``.ssp``/``.ssd`` system, or a
+    [`Scenario`][orchestrator.model.scenario.Scenario] to change. ``stop``, ``step``,
+    ``start``, ``processes`` and any other ``[run]`` key change its run; ``set`` maps
     ``"<component>.<parameter>"`` to a value, as ``--set`` does."""
     from orchestrator.model.scenario import load_scenario, resolve
 
@@ -134,9 +135,9 @@ def load(scenario: str | Path | Scenario, stop: float | None = None, step: float
 
 def run(scenario: str | Path | Scenario, out: str | Path | None = None, *, fmus: str | Path | None = None,
         figures: bool = True, style: str = "screen", progress=None, **changes) -> Run:
-    """Run one scenario (see :func:`load` for ``scenario`` and ``changes``: ``stop=``,
+    """Run one scenario (see [`load`][formation_cosim.load] for ``scenario`` and ``changes``: ``stop=``,
     ``set={...}``, ...). With ``out=None`` nothing stays on disk: the results are in the
-    returned :class:`Run`; with a folder, it holds what ``formation run`` writes, figures
+    returned [`Run`][formation_cosim.Run]; with a folder, it holds what ``formation run`` writes, figures
     included unless ``figures=False``, drawn in ``style`` (``"screen"`` or ``"paper"``: a journal
     column, no titles, PDF too). ``fmus``: a folder of built FMUs (default: this
     version's, built on first use); ``progress(k, n)`` is called as the run goes. Files the
@@ -207,7 +208,7 @@ def export(scenario: str | Path | Scenario, path: str | Path, *, fmus: str | Pat
 
 def campaign(name_or_path: str | Path, out: str | Path, *, workers: int = 2, scheduler: str | None = None,
              fmus: str | Path | None = None, retry_failed: bool = False, progress: bool = False) -> dict:
-    """Run a campaign (a shipped name, :func:`campaigns`, or a file) into ``out`` on Dask:
+    """Run a campaign (a shipped name, [`campaigns`][formation_cosim.campaigns], or a file) into ``out`` on Dask:
     ``workers`` local processes, or the cluster at ``scheduler``. What ``out`` already holds is
     kept (a campaign resumes). Returns the totals; the table is ``out/table`` (Parquet)."""
     from orchestrator.campaign.execute import run_campaign

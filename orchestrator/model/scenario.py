@@ -150,8 +150,10 @@ class Attack:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A scenario, loaded once and checked (:func:`load_scenario`); change it with
-    :meth:`replace`."""
+    """A scenario, loaded once and checked (`load_scenario`); change it with `replace`. Its
+    fields are the file's tables (`formation`, `run`, `detector`, `aux_detector`, `mitigation`,
+    `noise`, `attacks`, `remote`) and `overrides`, the ``("<component>.<variable>", value)``
+    pairs of ``[parameters]`` and ``--set``."""
 
     name: str
     path: Path | None
@@ -177,7 +179,9 @@ class Scenario:
 
     def replace(self, run: dict | None = None, **changes) -> Scenario:
         """A copy with ``changes`` (fields of the scenario) and ``run`` (fields of [run]); the
-        remote tables given are checked as on load."""
+        remote tables given are checked as on load, ``formation={...}`` as a ``[formation]``
+        table (with ``followers``) over the scenario's, ``parameters={"<component>": {...}}`` as
+        ``[parameters]`` tables (added to the overrides)."""
         if "remote" in changes:
             changes["remote"] = _remote_tables(self.path or Path("."), changes["remote"], confined=False)
         if isinstance(changes.get("formation"), dict):

@@ -161,3 +161,18 @@ def test_the_remote_page_serves_the_leaders_controller_as_written(fmu_dir, tmp_p
         server.send_signal(signal.SIGINT)  # Ctrl-C: it prints its counters and ends
         out = output.all() if output is not None else server.communicate(timeout=60)[0]
     assert server.returncode == 0 and "served leader.ctrl: {" in out and '"forged": 0' in out, out
+
+
+def test_the_command_line_reference_is_the_parsers():
+    """docs/reference/cli.md holds the reference as text (GitHub shows it); it must be what the
+    parser says, every command and option (scripts/cli_reference.py writes it)."""
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "cli_reference.py"), "--check"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    text = (ROOT / "docs" / "reference" / "cli.md").read_text()
+    for command in ("run", "serve", "keygen", "can-gateway", "campaign", "validate"):
+        assert f"### formation {command}\n" in text, command
+    assert "`--key-file` `KEY_FILE`" in text and "`--open`" in text

@@ -1,11 +1,21 @@
-"""mkdocs hook: the command-line reference, written from the parser itself at every build
-(``<!-- cli-reference -->`` in a page is replaced by it), so it cannot drift from the code."""
+"""The command-line reference of docs/reference/cli.md, written from the parser itself between
+``<!-- cli-reference -->`` and ``<!-- /cli-reference -->``, so the page (on the site and on
+GitHub alike) holds it as text and cannot drift from the code: ``--check`` (CI, and
+tests/cosim/test_docs.py) fails if the page is not what the parser says.
+
+    python scripts/cli_reference.py [--check]
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-MARK = "<!-- cli-reference -->"
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+PAGE = ROOT / "docs" / "reference" / "cli.md"
+MARK, END = "<!-- cli-reference -->", "<!-- /cli-reference -->"
 COMMON = {"verbose", "log_level", "log_file", "json"}  # every command's, listed once
 
 
@@ -46,5 +56,29 @@ def reference() -> str:
     return "\n".join(out)
 
 
-def on_page_markdown(markdown, page, config, files, **kw):
-    return markdown.replace(MARK, reference()) if MARK in markdown else markdown
+def page_with_reference(text: str) -> str:
+    """The page's text with the reference between the marks (after the first mark if there is
+    no end mark yet)."""
+    head, _, rest = text.partition(MARK)
+    _, _, tail = rest.partition(END) if END in rest else ("", "", "")
+    return f"{head}{MARK}\n{reference()}\n{END}\n{tail.lstrip(chr(10))}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--check", action="store_true", help="exit 1 if the page is not up to date")
+    args = ap.parse_args(argv)
+    text = PAGE.read_text()
+    new = page_with_reference(text)
+    if args.check:
+        if new != text:
+            print(f"{PAGE}: the command-line reference is out of date: python scripts/cli_reference.py",
+                  file=sys.stderr)
+            return 1
+        return 0
+    PAGE.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
