@@ -135,19 +135,27 @@ def load(scenario: str | Path | Scenario, stop: float | None = None, step: float
 
 def run(scenario: str | Path | Scenario, out: str | Path | None = None, *, fmus: str | Path | None = None,
         figures: bool = True, style: str = "screen", progress=None, **changes) -> Run:
-    """Run one scenario (see [`load`][formation_cosim.load] for ``scenario`` and ``changes``: ``stop=``,
-    ``set={...}``, ...). With ``out=None`` nothing stays on disk: the results are in the
-    returned [`Run`][formation_cosim.Run]; with a folder, it holds what ``formation run`` writes, figures
-    included unless ``figures=False``, drawn in ``style`` (``"screen"`` or ``"paper"``: a journal
-    column, no titles, PDF too). ``fmus``: a folder of built FMUs (default: this
-    version's, built on first use); ``progress(k, n)`` is called as the run goes. Files the
-    scenario's remotes write (a Zenoh ``log``, a CAN ``record``) go into ``out``, or without it
-    into the current directory (docs/reference/scenario-files.md, "Files")."""
+    """Run one scenario (see [`load`][formation_cosim.load] for ``scenario`` and ``changes``:
+    ``stop=``, ``set={...}``, ...). With ``out=None`` nothing stays on disk: the results are in
+    the returned [`Run`][formation_cosim.Run]. With a folder, ``out`` holds what ``formation run
+    --out DIR`` writes into ``DIR/<name>/``, and this run's ``report.md`` and ``report.html``;
+    figures are included unless ``figures=False``, drawn in ``style`` (``"screen"`` or
+    ``"paper"``: a journal column, no titles, PDF too). ``fmus``: a folder of built FMUs
+    (default: this version's, built on first use); ``progress(k, n)`` is called as the run
+    goes. Files the scenario's remotes write (a Zenoh ``log``, a CAN ``record``) go into
+    ``out``, or without it into the current directory (docs/reference/scenario-files.md,
+    "Files")."""
     from orchestrator.run.runner import run as run_one
 
     sc = load(scenario, **changes)
     if out is not None:
+        from orchestrator.report.figures import write_report
+        from orchestrator.report.style import use
+
         oc = run_one(sc, Path(out), fmus, progress=progress, make_figures=figures, style=style)
+        if oc.summary is not None:  # report.md and report.html of this run, in its folder
+            with use(style):
+                write_report([oc.summary], Path(out), {sc.name: list(oc.figures)})
         return Run(sc, oc.summary, oc.result, oc.error, Path(out), list(oc.figures))
     from orchestrator.run.runner import run_in_memory
 

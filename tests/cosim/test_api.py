@@ -127,3 +127,11 @@ def test_simulate_fmu_is_fmpy_simulate_fmu_with_this_master(fmu_dir):
     assert part.dtype.names == ("time", "pose.x") and part["time"][-1] == pytest.approx(1.0)
     with pytest.raises(fc.FormationError, match="no output named 'pose.z'"):
         fc.simulate_fmu(fmu, stop_time=0.1, output=["pose.z"])
+
+
+def test_run_into_a_folder_writes_its_report_there(fmu_dir, tmp_path):
+    r = fc.run("paper2_covert1", tmp_path / "covert1", fmus=fmu_dir, stop=92.0)
+    report = (tmp_path / "covert1" / "report.md").read_text()
+    assert r.ok and "| paper2_covert1 | leader | covert |" in report and "(figures/trajectories.png)" in report
+    folder = tmp_path / "covert1"
+    assert (folder / "report.html").is_file() and (folder / "figures" / "trajectories.png").is_file()
