@@ -26,6 +26,11 @@ def f(x, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
+def _dashboard(link) -> None:
+    if link:  # bokeh (the campaign extra) draws it
+        print(f"dashboard: {link}", file=sys.stderr, flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="campaign folder")
@@ -38,11 +43,13 @@ def main(argv=None) -> int:
     from orchestrator.campaign.execute import run_campaign
     from orchestrator.campaign.plan import load_campaign
     from orchestrator.campaign.report import write_report
+    from orchestrator.cli.campaign import dashboard
 
     try:
         c = load_campaign(args.campaign)
         t0 = time.monotonic()
-        totals = run_campaign(c, args.out, workers=args.workers, scheduler=args.scheduler, fmu_dir=args.fmus)
+        totals = run_campaign(c, args.out, workers=args.workers, scheduler=args.scheduler, fmu_dir=args.fmus,
+                              on_client=lambda client: _dashboard(dashboard(client)))
         wall = time.monotonic() - t0
         write_report(Path(args.out))
     except FormationError as exc:

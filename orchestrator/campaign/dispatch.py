@@ -46,23 +46,41 @@ class BatchSizer:
 
 class Progress:
     """count, rate and time left on stderr: one updating line on a terminal, else a line every
-    ``every`` seconds."""
+    ``every`` seconds. ``work`` (total, done): the runs' simulated seconds, by which the time
+    left is estimated (a campaign's calibration runs are 19 times longer than its scored runs:
+    counted in runs, the estimate swung from 594 to 329 minutes while they ran)."""
 
-    def __init__(self, total: int, done: int, stream=None, every: float = 10.0):
+    def __init__(self, total: int, done: int, stream=None, every: float = 10.0, work: tuple | None = None):
         self.total, self.done, self.new, self.t0 = total, done, 0, time.monotonic()
+        self.work_total, self.work_done = work if work is not None else (None, 0.0)
+        self.work_new = 0.0
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty()
         self.every, self.last = every, 0.0
 
-    def update(self, n: int = 1, final: bool = False):
+    @classmethod
+    def of_runs(cls, runs, todo, stop: float) -> Progress:
+        """Over ``runs`` (dicts with their ``stop``, else ``stop``), ``todo`` of them still to run."""
+        seconds = sum(float(r.get("stop", stop)) for r in runs)
+        left = sum(float(r.get("stop", stop)) for r in todo)
+        return cls(len(runs), len(runs) - len(todo), work=(seconds, seconds - left))
+
+    def update(self, n: int = 1, final: bool = False, work: float = 0.0, first: bool = False):
         self.done += n
         self.new += n
+        self.work_done += work
+        self.work_new += work
         now = time.monotonic()
-        if not final and not self.tty and now - self.last < self.every:
+        if not (final or first) and not self.tty and now - self.last < self.every:
             return
         self.last = now
-        rate = self.new / max(now - self.t0, 1e-9)
-        left = (self.total - self.done) / rate if rate > 0 else float("inf")
+        elapsed = max(now - self.t0, 1e-9)
+        rate = self.new / elapsed
+        if self.work_total is not None:  # by simulated time: long and short runs weigh what they cost
+            speed = self.work_new / elapsed
+            left = (self.work_total - self.work_done) / speed if speed > 0 else float("inf")
+        else:
+            left = (self.total - self.done) / rate if rate > 0 else float("inf")
         eta = "?" if left == float("inf") else f"{int(left // 60)}:{int(left % 60):02d}"
         width = 30
         bar = "#" * int(width * self.done / max(self.total, 1))

@@ -314,7 +314,7 @@ def _execute(client, c: Campaign, runs, out: Path, fmu_dir: str, models, bar, ti
             ran += 1
             failed += rows[0]["status"] != "ok"
             if bar:
-                bar.update()
+                bar.update(work=float(run.get("stop", c.stop)))
         sizer.observe([took["task_s"] for rows, _, took in results if took and rows[0]["status"] == "ok"])
         submit()
     return ran, failed
@@ -353,17 +353,17 @@ def run_campaign(c: Campaign, out, workers: int = 2, scheduler: str | None = Non
         (out / d).mkdir(parents=True, exist_ok=True)
     (out / "campaign.toml").write_text(c.text)
     fmu_dir = str(ensure_fmus(fmu_dir))  # built once here, not by every worker
-    done = finished(out, retry_failed)
+    done, cal_done = finished(out, retry_failed), finished(out / "calibration", True)  # (none: an empty glob)
     todo = [r for r in c.runs if run_id(c, r) not in done]
-    cal_todo = len(c.calibration_runs) - len(finished(out / "calibration", True)) if (out / "calibration").is_dir() \
-        else len(c.calibration_runs)
-    total = len(c.runs) + len(c.calibration_runs)
-    bar = Progress(total, total - len(todo) - cal_todo) if progress else None
+    cal_todo = [r for r in c.calibration_runs if run_id(c, r) not in cal_done]
+    bar = Progress.of_runs([*c.runs, *c.calibration_runs], [*todo, *cal_todo], c.stop) if progress else None
     t0, ran, failed, timing = time.monotonic(), 0, 0, {}
     client, cluster = connect(workers, scheduler, scheduler_file, connect_timeout) if todo or cal_todo \
         else (None, None)
     if on_client is not None and client is not None:
         on_client(client)  # the command line prints the dashboard's link
+    if bar and client is not None:
+        bar.update(0, first=True)  # at once: the first run to end may be minutes away
     try:
         sizer = BatchSizer(len(client.scheduler_info().get("workers", {}))) if client is not None else None
         models = _calibrated(client, c, out, fmu_dir, bar, timing, sizer)
