@@ -176,3 +176,21 @@ def test_the_command_line_reference_is_the_parsers():
     for command in ("run", "serve", "keygen", "can-gateway", "campaign", "validate"):
         assert f"### formation {command}\n" in text, command
     assert "`--key-file` `KEY_FILE`" in text and "`--open`" in text
+
+
+def test_the_foxglove_page_writes_and_reads_its_mcap_as_written(fmu_dir, tmp_path):
+    """The page's `--format mcap` run and its reading with the mcap library (a Python process of
+    its own, from the run's folder), printing the page's alarm line."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("mcap")
+    page = ROOT / "docs" / "how-to" / "foxglove.md"
+    text = page.read_text()
+    mcap_run = next(b for b in CONSOLE.findall(text) if "--format mcap" in b)
+    check_console(page, mcap_run, tmp_path)
+    script, expected = TEXT_AFTER_PYTHON.findall(text)[0]
+    (tmp_path / "read_alarms.py").write_text(script)
+    p = subprocess.run([sys.executable, "read_alarms.py"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.rstrip("\n").split("\n") == expected.rstrip("\n").split("\n")
