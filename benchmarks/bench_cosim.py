@@ -6,8 +6,10 @@
 1. the 3-robot thesis scenario (Paper II covert case 1, 0-150 s, 10 ms, 13 FMUs) co-simulated
    through fmpy and pythonfmu (default recording), against the same laws stepped directly in
    Python (formation_law.direct, no FMI): ratio, real-time factors, overhead per FMU and step;
-2. --robots robots on a tree of depth 3, attack-free, --duration-large s: co-simulated with 1
-   and with 2 worker processes (results compared bit for bit), against the direct laws;
+2. --robots robots in a star (every follower at a place of its own, formation_law.layout: a
+   formation the law holds, the closest approach of two robots printed), attack-free,
+   --duration-large s: co-simulated with 1 and with 2 worker processes (results compared bit
+   for bit), against the direct laws;
 3. --huge robots, --huge-duration s, 1 and 2 processes (reported, not compared);
 
 with --before REV, first the thesis scenario's ratio with the code of the git revision REV (a
@@ -26,21 +28,23 @@ from cosim_core.master import Master
 from cosim_core.partition import PartitionedMaster
 from formation_law.direct import DirectFormation
 from formation_law.params import AttackParams
-from orchestrator.model.formation import formation_system, tree_depth, tree_parents
+from orchestrator.model.formation import formation_system
+from orchestrator.model.formation_config import FormationConfig
 from orchestrator.model.scenario import load_scenario, resolve
+from orchestrator.report.analysis import closest_approach, robots_of
 from orchestrator.run.profile import profile_of
 from orchestrator.run.runner import ensure_fmus, make_components, partitions, run_scenario
 
 
-def branching_for(n, depth=3):
-    k = 1
-    while sum(k ** i for i in range(depth + 1)) < n:
-        k += 1
-    return k
+def star(n):
+    """(parents, geometries) of a star of ``n`` robots, checked as a scenario's [formation] is
+    (places at least 1 m apart, string amplification within its bound)."""
+    cfg = FormationConfig(robots=n, topology="star")
+    return cfg.parents(), cfg.geometries("bench_cosim")
 
 
-def direct(parents, duration, attacks=None):
-    f = DirectFormation(parents, attacks or {})
+def direct(parents, duration, attacks=None, geometries=None):
+    f = DirectFormation(parents, attacks or {}, geometries=geometries)
     t0 = time.perf_counter()
     for k in range(int(round(duration / 0.01))):
         f.step(k * 0.01, 0.01)
@@ -100,9 +104,9 @@ def fmi3_against_fmi2(rounds: int, robots: int, duration: float):
           f"{', '.join(f'{a:.2f}/{b:.2f}' for a, b in zip(walls[2], walls[3]))}); 3.0 / 2.0 {med[3] / med[2]:5.2f}")
     same = np.array_equal(data[2], data[3])
     print(f"   results bit-identical: {'yes' if same else 'NO'}")
-    parents = tree_parents(robots, "tree", branching_for(robots))
+    parents, geoms = star(robots)
     sc = load_scenario(resolve("attack_free"))
-    res = {f: cosim(formation_system(parents, dirs[f]), sc, duration, 1)[0] for f in (2, 3)}
+    res = {f: cosim(formation_system(parents, dirs[f], geometry=geoms), sc, duration, 1)[0] for f in (2, 3)}
     print(f"   {robots} robots, {duration:g} s, 1 process: FMI 2.0 {res[2].wall_time:6.2f} s, FMI 3.0 "
           f"{res[3].wall_time:6.2f} s; 3.0 / 2.0 {res[3].wall_time / res[2].wall_time:5.2f}; bit-identical: "
           f"{'yes' if np.array_equal(res[2].data, res[3].data) else 'NO'}")
@@ -111,13 +115,14 @@ def fmi3_against_fmi2(rounds: int, robots: int, duration: float):
 
 def large(fmu_dir, n, duration, compare_direct=True):
     sc = load_scenario(resolve("attack_free"))
-    k = branching_for(n)
-    parents = tree_parents(n, "tree", k)
-    system = formation_system(parents, fmu_dir)
+    parents, geoms = star(n)
+    system = formation_system(parents, fmu_dir, geometry=geoms)
     n_fmu = len(system.components)
     one, setup1 = cosim(system, sc, duration, 1)
     two, setup2 = cosim(system, sc, duration, 2)
-    print(f"   {n} robots ({n_fmu} FMUs, depth {tree_depth(parents)}, branching {k}), {duration:g} s simulated:")
+    ca = closest_approach(one, robots_of(system))
+    print(f"   {n} robots in a star ({n_fmu} FMUs), {duration:g} s simulated; closest approach of two robots "
+          f"{ca['distance']:.2f} m ({' and '.join(ca['robots'])} at t = {ca['t']:.2f} s):")
     print(f"   1 process   : {one.wall_time:8.2f} s  (setup {setup1:5.2f} s, real-time factor "
           f"{duration / one.wall_time:6.2f})")
     print(f"   2 processes : {two.wall_time:8.2f} s  (setup {setup2:5.2f} s, real-time factor "
@@ -126,7 +131,7 @@ def large(fmu_dir, n, duration, compare_direct=True):
     print(f"   results of 1 and 2 processes bit-identical: {'yes' if same else 'NO'} "
           f"({one.data.shape[0]} rows x {one.data.shape[1]} columns)")
     if compare_direct:
-        wall_direct = direct(parents, duration)
+        wall_direct = direct(parents, duration, geometries=geoms)
         print(f"   direct laws : {wall_direct:8.2f} s; co-simulated / direct {one.wall_time / wall_direct:5.2f} "
               f"(1 process), {two.wall_time / wall_direct:5.2f} (2 processes)")
     return same

@@ -203,7 +203,7 @@ class ZenohCanBus(can.BusABC):
             if key_file else None
         self.keyed, self.bkey = psk is not None, bus_key(psk, key)
         self.gateway_id = 0  # the gateway's id, from its heartbeat: the sends are made for it
-        self.forged, self._gateway_forged = 0, None
+        self.forged, self._gateway_forged, self._heard_forged = 0, None, 0
         connect = list(connect or []) + eps
         self.key = key
         self.channel_info = f"zenoh:{key}" + (f"@{','.join(connect)}" if connect else "")
@@ -247,7 +247,7 @@ class ZenohCanBus(can.BusABC):
     def _on_alive(self, sample):
         try:
             stats = json.loads(bytes(verify(sample.payload.to_bytes(), self.bkey)))
-            gateway = int(stats.get("gateway", 0))
+            gateway, forged = int(stats.get("gateway", 0)), int(stats.get("forged", 0))
         except Forged as exc:  # not the gateway's: no sign of its life
             self.forged = count_corrupt(self.forged, "heartbeat", exc)
             return
@@ -264,8 +264,8 @@ class ZenohCanBus(can.BusABC):
             self._redeclare = True
             self._wake.set()
         if self._gateway_forged is None or gateway != self.gateway_id:
-            self._gateway_forged = int(stats.get("forged", 0))
-        self.last_alive, self.gateway_stats, self.gateway_id = now, stats, gateway
+            self._gateway_forged = forged
+        self.last_alive, self.gateway_stats, self.gateway_id, self._heard_forged = now, stats, gateway, forged
 
     def _on_bus(self, sample):
         try:
@@ -328,7 +328,7 @@ class ZenohCanBus(can.BusABC):
     def _check_forged(self):
         """Someone without the key publishes on this bus (here, or to the gateway, which said so
         in its heartbeat): the bus stops with one error that names it."""
-        theirs = int(self.gateway_stats.get("forged", 0)) - (self._gateway_forged or 0)
+        theirs = self._heard_forged - (self._gateway_forged or 0)
         if self.forged or theirs > 0:
             raise can.CanOperationError(f"{self.channel_info}: {self.forged + max(theirs, 0)} samples failed their "
                                         "authentication tag (someone without the key file publishes on "
@@ -367,8 +367,6 @@ def run_gateway(args, emit=None) -> int:
             options.endpoints(eps, f"can-gateway {opt}", BridgeError)
     listen = args.listen or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"])
     psk = load_key(args.key_file, "can-gateway --key-file", BridgeError) if args.key_file else None
-    refuse_exposed(zenoh_config(listen, args.connect or [], args.zenoh_config, warn=False), psk is not None,
-                   args.open, f"join {args.key} to Zenoh")
     bus = open_bus(args.interface, args.channel)
     try:
         gw = CanGateway(bus, args.key, listen, args.connect or [], args.zenoh_config, psk, args.open)

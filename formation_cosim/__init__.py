@@ -175,15 +175,16 @@ def simulate_fmu(filename: str | Path, start_time: float | None = None, stop_tim
     recorded outputs (``output``: those named, else every one) as a NumPy structured array with
     ``time`` first and fmpy's names (no component prefix). ``start_values``: values of its
     variables by name; ``output_interval``: the communication step (default: the FMU's
-    DefaultExperiment step, else 0.01 s); ``step_finished(time)``: called after every step,
-    returning False ends the run there, as fmpy's does. A run that fails raises its error."""
+    DefaultExperiment step, else 0.01 s); ``step_finished(time, recorder)``: called as fmpy
+    calls it, after every step with the time reached (``recorder`` is None here); a falsy
+    return ends the run there. A run that fails raises its error."""
     from cosim_core.observers import Observer
     from orchestrator.run.runner import run_in_memory
 
-    class Finished(Observer):
-        def stepped(self, k, t):
-            if step_finished(t) is False:
-                raise _StepFinished(f"step_finished returned False at t={t:.6g} s", 0)
+    class Finished(Observer):  # as fmpy calls it: after each step, the row at the time reached recorded
+        def communication_point(self, k, t, outs):
+            if k and not step_finished(t, None):  # falsy: the run ends there
+                raise _StepFinished(f"step_finished ended the run at t={t:.6g} s", 0)
 
     sc = load(filename, start=start_time, stop=stop_time, step=output_interval, set=start_values)
     oc = run_in_memory(sc, fmus, observers=[Finished()] if step_finished else (), summarize=False)
@@ -196,9 +197,9 @@ def simulate_fmu(filename: str | Path, start_time: float | None = None, stop_tim
     if missing:
         raise FormationError(f"{filename}: no output named {', '.join(map(repr, missing))} (outputs: "
                              f"{', '.join(names)})")
-    dtype = [("time", float)] + [(names[j], float) for j in keep]
-    return np.array([tuple(row) for row in np.column_stack([res.time, res.data[:, [j + 1 for j in keep]]])],
-                    dtype=dtype)
+    data = res.data[:, [j + 1 for j in keep]].astype(float)
+    fields = ["time", *(names[j] for j in keep)]
+    return np.rec.fromarrays([res.time.astype(float), *data.T], names=fields).view(np.ndarray)
 
 
 def export(scenario: str | Path | Scenario, path: str | Path, *, fmus: str | Path | None = None,
@@ -221,9 +222,7 @@ def campaign(name_or_path: str | Path, out: str | Path, *, workers: int = 2, sch
     kept (a campaign resumes). Returns the totals; the table is ``out/table`` (Parquet)."""
     from orchestrator.campaign.execute import run_campaign
     from orchestrator.campaign.plan import load_campaign
-    from orchestrator.run.paths import refuse_in_campaign
 
-    c = load_campaign(name_or_path)
-    refuse_in_campaign(c.base, str(name_or_path))  # its runs write no file of their own
+    c = load_campaign(name_or_path)  # refused there if its runs would write files of their own
     return run_campaign(c, Path(out), workers=workers, scheduler=scheduler, fmu_dir=fmus,
                         retry_failed=retry_failed, progress=progress)

@@ -12,7 +12,7 @@ import zenoh
 
 from bridges.options import is_loopback
 
-from ..auth import TAG_SIZE, Forged, check, sign
+from ..auth import TAG_SIZE, Forged, check, sign, verify
 from ..common import BridgeError
 from ..integrity import Corrupt, unseal
 
@@ -100,11 +100,10 @@ def decode(buf: bytes, key=None) -> Message:
 
 
 def authenticate(buf: bytes, key: bytes) -> None:
-    """Raises :class:`Unauthentic` unless the tag of the (checksummed) message ``buf`` is right
-    under ``key``: for a reply whose key its own text gives (SETUP)."""
-    body = memoryview(buf)[:-4]
+    """Raises :class:`Unauthentic` unless the tag of the message ``buf`` is right under ``key``:
+    for a reply whose key its own text gives (SETUP) or that is checked after it was read."""
     try:
-        check(key, body[:-TAG_SIZE], body[-TAG_SIZE:])
+        verify(buf, key)
     except Forged as exc:
         raise Unauthentic(str(exc), None) from None
 

@@ -10,7 +10,7 @@ import time
 
 import zenoh
 
-from ..auth import Exchange, setup_key
+from ..auth import Exchange, parse_offer, setup_key
 from ..common import BridgeError, BridgeStateError, HostedComponent, SampleLog, warn_later
 from .protocol import (
     CORRUPT,
@@ -201,10 +201,9 @@ class ZenohServer:
             reply(MALFORMED, text="setup without a session id")
             return
         try:
-            ex = Exchange(self.psk)
-            nonce = bytes.fromhex(req["auth"]["nonce"])
-            ex_offer = req["auth"]
-        except (KeyError, TypeError, ValueError):
+            ex, ex_offer = Exchange(self.psk), req.get("auth")
+            nonce = parse_offer(ex_offer)[1]
+        except ValueError:
             host.counters.add("malformed")
             reply(MALFORMED, text="setup without a key exchange offer")
             return

@@ -170,6 +170,13 @@ def _expand(path, sweep, rnd):
 CAMPAIGN_DIR = Path(__file__).resolve().parents[1] / "campaigns"
 
 
+def _no_files(base, path) -> None:
+    """A campaign's runs are kept in memory: refused if its scenario's remotes write files."""
+    from orchestrator.run.paths import refuse_in_campaign
+
+    refuse_in_campaign(base, str(path))
+
+
 def load_campaign(path) -> Campaign:
     """A campaign file, or the name of a shipped one (orchestrator/campaigns)."""
     path = Path(path)
@@ -222,6 +229,7 @@ def load_campaign(path) -> Campaign:
         if run["attack"] != "none" and run["robot"] not in robots:
             raise ScenarioError(f"{path}: [sweep] robot {run['robot']!r} is not a robot of {base.name} "
                                 f"({', '.join(robots)})")
+    _no_files(base, path)
     return Campaign(name=checks.safe_name(c.get("name", path.stem), f"{path}: [campaign] name"), path=path, base=base,
                     stop=stop, noise=_noise(path, c.get("noise", {}), "campaign.noise"),
                     offset=_pair(prof.get("offset", [1.0, 0.25]), f"{path}: [campaign.profile] offset"),

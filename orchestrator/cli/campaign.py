@@ -23,10 +23,8 @@ def cmd_campaign(args) -> int:
     _need_extras()
     from orchestrator.campaign.execute import finished, run_campaign
     from orchestrator.campaign.plan import load_campaign
-    from orchestrator.run.paths import refuse_in_campaign
 
     c = load_campaign(args.file)
-    refuse_in_campaign(c.base, args.file)
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)

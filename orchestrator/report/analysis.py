@@ -238,11 +238,15 @@ def closest_approach(res, robots, budget: float = 5e7) -> dict | None:
     xy = np.stack([np.stack(c, axis=1) for c in cols], axis=1)  # rows, robots, 2
     n = len(robots)
     k = max(1, int(math.ceil(len(xy) * n * (n - 1) / 2 / budget)))
-    sub = xy[::k]
+    sub, t = xy[::k], res.time[::k]
     iu, ju = np.triu_indices(n, 1)
-    d = np.linalg.norm(sub[:, iu] - sub[:, ju], axis=2)  # rows, pairs
-    d = np.where(np.isfinite(d), d, np.inf)
-    row, pair = np.unravel_index(int(np.argmin(d)), d.shape)
-    t = res.time[::k]
-    return {"distance": float(d[row, pair]), "robots": [robots[iu[pair]], robots[ju[pair]]], "t": float(t[row]),
-            "every_row": k}
+    best = (math.inf, 0, 0)  # distance, row, pair: rows in blocks of about 2e6 distances (memory)
+    block = max(1, int(2e6 // max(len(iu), 1)))
+    for r0 in range(0, len(sub), block):
+        d = np.linalg.norm(sub[r0:r0 + block, iu] - sub[r0:r0 + block, ju], axis=2)  # rows, pairs
+        d = np.where(np.isfinite(d), d, np.inf)
+        row, pair = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[row, pair] < best[0]:
+            best = (float(d[row, pair]), r0 + row, pair)
+    dist, row, pair = best
+    return {"distance": dist, "robots": [robots[iu[pair]], robots[ju[pair]]], "t": float(t[row]), "every_row": k}

@@ -127,9 +127,11 @@ def _summarize_into(res, system, profile, sc, meta, stage) -> tuple:
     lost = None
     if sc.run.format in ("parquet", "mcap"):
         lost = _convert(res, system, sc, meta, summary, stage)
-    if lost is not None:  # the records say what is missing, before anything else is written
-        for record in (meta, summary):
-            record.update(status="error", error=str(lost))
+    if lost is not None:  # the records say what is missing, before anything else is written; a status the
+        for record in (meta, summary):  # run had (interrupted, an error) is kept, the loss added to its error
+            first = record.get("error")
+            record.update(status=record.get("status") if first else "error",
+                          error=f"{first}; {lost}" if first else str(lost))
     write_json(stage / "metadata.json", meta)
     write_json(stage / "summary.json", summary)
     return summary, lost

@@ -157,8 +157,13 @@ def hang_up(port: int) -> int:
         try:
             if not os.readlink(f"/proc/self/fd/{fd}").startswith("socket:"):
                 continue
-            sock = socket.socket(fileno=os.dup(int(fd)))  # a copy: closing it leaves the server's fd
+            copy = os.dup(int(fd))  # a copy: closing it leaves the server's fd
         except (OSError, ValueError):
+            continue
+        try:
+            sock = socket.socket(fileno=copy)
+        except OSError:
+            os.close(copy)
             continue
         with sock:
             try:

@@ -24,7 +24,8 @@ from cosim_core.transports import written
 RUN_FILES = {"results.csv": "the results; with --format parquet or mcap, their journal during the run",
              "results.parquet": "the results, --format parquet", "results.mcap": "the results, --format mcap",
              "metadata.json": "what ran, from which files and versions", "summary.json": "the run's summary",
-             "figures": "the figures, unless --no-figures"}
+             "figures": "the figures, unless --no-figures",
+             "report.md": "the report (formation_cosim.run's folder)", "report.html": "the report, one page"}
 
 
 @dataclass(frozen=True)
@@ -104,8 +105,9 @@ def refuse_in_campaign(sc, where: str) -> None:
     refused with one line (and any path of its system file, by the rule, as it is read)."""
     from cosim_core.ssp import read_ssp
 
-    system = read_ssp(sc.system)[0] if sc.system is not None else None
-    for f in written_files(sc, system):
+    files = written_files(sc, read_ssp(sc.system)[0] if sc.system is not None else None)
+    if files:
+        f = files[0]
         raise ScenarioError(f"{f.where}: {f.path!r}: the runs of a campaign ({where}) are kept in memory and write "
                             f"no file of their own; run the scenario alone (formation run) for its {f.option} file")
 

@@ -109,6 +109,14 @@ def run_in_memory(sc: Scenario, fmu_dir=None, progress=None, components=None, po
     return Outcome(sc, summary, res, [], None, system, res.error, profile)
 
 
+def _lost(exc, res, out_dir):
+    """The error of a run whose records could not all be written: an interrupt stays one (the
+    command line stops there); else the loss, with the run's own error if it had one."""
+    if isinstance(exc, RunInterrupted) or isinstance(res.error, RunInterrupted):
+        return exc if isinstance(exc, RunInterrupted) else res.error
+    return ResultsError(f"{out_dir}: {exc}" + (f" (the run had failed first: {res.error})" if res.error else ""))
+
+
 def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
         components=None, portable: bool | None = None, observers=(), style: str | None = None) -> Outcome:
     """Run one scenario into ``out_dir`` (replaced whole, see :mod:`.results`). A failure or
@@ -147,8 +155,7 @@ def run(sc: Scenario, out_dir, fmu_dir=None, progress=None, make_figures=True,
             summary = write_records(res, system, profile, sc, meta, stage)
         except (RunInterrupted, FormatNotWritten) as exc:  # the results (or their journal) and summary
             publish(stage, out_dir)
-            error = exc if isinstance(exc, RunInterrupted) else ResultsError(f"{out_dir}: {exc}")
-            return Outcome(sc, read_summary(out_dir), res, [], out_dir, system, error, profile)
+            return Outcome(sc, read_summary(out_dir), res, [], out_dir, system, _lost(exc, res, out_dir), profile)
         publish(stage, out_dir)
     except ResultsError as exc:
         discard(stage)

@@ -123,8 +123,18 @@ def test_simulate_fmu_is_fmpy_simulate_fmu_with_this_master(fmu_dir):
     for name in ref.dtype.names:
         assert np.array_equal(ours[name], ref[name]), name
     assert ref["pose.x"][-1] > 0.1 and ref["pose.theta"][-1] < -0.005  # the start values acted
-    part = fc.simulate_fmu(fmu, stop_time=3.0, output=["pose.x"], step_finished=lambda t: t < 1.0)
+    calls = []
+
+    def finished(time, recorder):  # fmpy's signature: the time after the step; falsy ends the run
+        calls.append(time)
+        return time < 1.0 or None
+
+    part = fc.simulate_fmu(fmu, stop_time=3.0, output=["pose.x"], step_finished=finished)
     assert part.dtype.names == ("time", "pose.x") and part["time"][-1] == pytest.approx(1.0)
+    assert calls[0] == pytest.approx(0.01) and calls[-1] == pytest.approx(1.0)
+    ref_part = fmpy.simulate_fmu(fmu, stop_time=3.0, output=["pose.x"], output_interval=0.01,
+                                 step_finished=finished)
+    assert np.array_equal(part["pose.x"], ref_part["pose.x"][:len(part)])  # fmpy's own, cut at the same step
     with pytest.raises(fc.FormationError, match="no output named 'pose.z'"):
         fc.simulate_fmu(fmu, stop_time=0.1, output=["pose.z"])
 

@@ -69,3 +69,28 @@ def test_a_follower_straight_behind_its_leader_holds():
         t += h
     x = f.robots[1].x
     assert all(map(math.isfinite, x)) and abs(x[3]) < 2.0
+
+
+def test_the_closest_approach_of_two_robots_crossing_is_the_analytic_one():
+    """a = (t - 5, 0), b = (0, t - 4): |a - b| = sqrt((t-5)^2 + (t-4)^2), least at t = 4.5,
+    sqrt(0.5) m; a third robot far away; the row budget taking every k-th row says so."""
+    import numpy as np
+
+    from orchestrator.report.analysis import closest_approach
+
+    t = np.round(np.arange(0, 10.0001, 0.05), 10)
+    cols = {"a.plant.pose.x": t - 5, "a.plant.pose.y": 0 * t, "b.plant.pose.x": 0 * t, "b.plant.pose.y": t - 4,
+            "c.plant.pose.x": 0 * t + 100, "c.plant.pose.y": 0 * t}
+
+    class Result:  # the two things closest_approach reads of a run's result
+        time = t
+
+        @staticmethod
+        def column(name):
+            return cols[name]
+
+    ca = closest_approach(Result, ["a", "b", "c"])
+    assert ca["robots"] == ["a", "b"] and ca["t"] == 4.5 and ca["every_row"] == 1
+    assert math.isclose(ca["distance"], math.sqrt(0.5), rel_tol=1e-12)
+    coarse = closest_approach(Result, ["a", "b", "c"], budget=len(t))  # 3 pairs: every 3rd row
+    assert coarse["every_row"] == 3 and coarse["distance"] >= ca["distance"]
